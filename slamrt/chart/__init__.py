@@ -1,0 +1,1 @@
+"""Reading, checking and building statecharts (the only package that imports statemachine)."""

@@ -1,0 +1,1 @@
+"""The CLI commands, one module per command group; each exposes ``register(app)``."""

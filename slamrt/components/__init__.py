@@ -1,0 +1,1 @@
+"""Component roles, their interfaces, status flags and the plugin registry."""

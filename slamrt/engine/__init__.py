@@ -1,0 +1,1 @@
+"""The engine: feeds measurements to a chart and records a trace."""

@@ -1,0 +1,1 @@
+"""Data sources (readers) and writers for the formats of the field."""

@@ -1,0 +1,1 @@
+"""Baseline charts reconstructed from section IV of the paper."""
