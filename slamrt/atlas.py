@@ -9,11 +9,13 @@ map it was tracked in, so the trajectory follows the optimized graph too.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from slamrt.posegraph.graph import PoseGraph
+from slamrt.posegraph.graph import EdgeKind, PoseGraph
 
 
 @dataclass(slots=True)
@@ -37,13 +39,24 @@ class TrajectorySample:
 
 @dataclass
 class Atlas:
-    """All maps, local maps, the pose graph and the trajectory of a session (or several)."""
+    """All maps, local maps, the pose graph and the trajectory of a session (or several).
+
+    Attributes:
+        dimension: 2 (planar laser) or 3 (LiDAR).
+        graph: the pose graph; its nodes anchor the local maps.
+        local_maps: local map id -> local map.
+        trajectory: every tracked frame, in order.
+        current_map: the map new local maps are added to.
+        sensor: what built the atlas (e.g. ``"laser2d"``, ``"lidar3d"``); checked when a later
+            session loads the atlas; empty when unknown.
+    """
 
     dimension: int = 2
     graph: PoseGraph = field(default_factory=PoseGraph)
     local_maps: dict[int, LocalMap] = field(default_factory=dict)
     trajectory: list[TrajectorySample] = field(default_factory=list)
     current_map: int = 0
+    sensor: str = ""
 
     def __post_init__(self) -> None:
         self.graph.dimension = self.dimension
@@ -73,3 +86,55 @@ class Atlas:
             if len(lm.points):
                 chunks.append(lm.points @ node.pose[:3, :3].T + node.pose[:3, 3])
         return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+
+    def add_sample(
+        self, timestamp: float, node_id: int, relative_pose: np.ndarray, state: str = ""
+    ) -> TrajectorySample:
+        """Append a trajectory sample tracked relative to node ``node_id``."""
+        if node_id not in self.graph.nodes:
+            raise KeyError(f"trajectory sample names node {node_id}, which is not in the graph")
+        sample = TrajectorySample(
+            float(timestamp), node_id, np.asarray(relative_pose, dtype=float).copy(), state
+        )
+        self.trajectory.append(sample)
+        return sample
+
+    def start_new_map(self) -> int:
+        """Make a fresh map (one id past every map so far) current and return its id."""
+        self.current_map = max([*self.map_ids(), self.current_map], default=-1) + 1
+        return self.current_map
+
+    def local_maps_of(self, map_id: int) -> list[LocalMap]:
+        """The local maps whose anchor node belongs to map ``map_id``, by id."""
+        nodes = self.graph.nodes
+        return [
+            lm for _, lm in sorted(self.local_maps.items()) if nodes[lm.node_id].map_id == map_id
+        ]
+
+    def trajectory_poses(self, map_id: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Timestamps (T,) and global poses (T, 4, 4) of the trajectory (of one map, if given)."""
+        nodes = self.graph.nodes
+        samples = [
+            s for s in self.trajectory if map_id is None or nodes[s.node_id].map_id == map_id
+        ]
+        times = np.array([s.timestamp for s in samples], dtype=float)
+        poses = np.array([self.global_pose(s) for s in samples], dtype=float).reshape(-1, 4, 4)
+        return times, poses
+
+    def counts(self) -> dict[str, Any]:
+        """How big the atlas is: maps, local maps, nodes, edges (by kind), closures, pools, ...
+
+        ``closures`` counts loop and relocalization edges; ``pools`` the distinct closure pools.
+        """
+        kinds = Counter(str(e.kind) for e in self.graph.edges)
+        return {
+            "maps": len(self.map_ids()),
+            "local_maps": len(self.local_maps),
+            "nodes": len(self.graph.nodes),
+            "edges": len(self.graph.edges),
+            "edges_by_kind": {str(k): kinds.get(str(k), 0) for k in EdgeKind},
+            "closures": sum(1 for e in self.graph.edges if e.kind != EdgeKind.ODOMETRY),
+            "pools": len(self.graph.pools()),
+            "trajectory": len(self.trajectory),
+            "points": int(sum(len(lm.points) for lm in self.local_maps.values())),
+        }

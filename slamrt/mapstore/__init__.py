@@ -1,0 +1,21 @@
+"""Saving and loading the atlas: a folder with a versioned manifest and hash-checked arrays."""
+
+from slamrt.mapstore.manifest import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    MANIFEST,
+    check_compatible,
+    read_manifest,
+)
+from slamrt.mapstore.store import MapStore, load_atlas, save_atlas
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "MANIFEST",
+    "MapStore",
+    "check_compatible",
+    "load_atlas",
+    "read_manifest",
+    "save_atlas",
+]

@@ -1,0 +1,86 @@
+"""The manifest of a saved atlas: what the format is, and checks that a reader applies first.
+
+``manifest.json`` names the format (``slamrt-atlas``) and its version, the atlas' dimension and
+sensor type, its counts, and for every file of the checkpoint its path and sha256. It is the
+last file a save writes, so it always describes a complete checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from slamrt.errors import MapStoreError
+
+FORMAT_NAME = "slamrt-atlas"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+
+
+def read_manifest(path: Path) -> dict[str, Any]:
+    """Read and check a manifest (format, version, fields); file hashes are not checked.
+
+    Raises:
+        MapStoreError: no manifest, bad JSON, another format, or a newer format version.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise MapStoreError(f"no saved atlas here: {MANIFEST} not found", path=path) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapStoreError(f"cannot read {MANIFEST}: {exc}", path=path) from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise MapStoreError(
+            f"{MANIFEST} is not valid JSON (truncated or edited?): {exc.msg}",
+            path=path,
+            line=exc.lineno,
+            column=exc.colno,
+        ) from exc
+    if not isinstance(data, dict) or data.get("format") != FORMAT_NAME:
+        raise MapStoreError(f"{MANIFEST} is not a {FORMAT_NAME} manifest", path=path)
+    version = data.get("format_version")
+    if not isinstance(version, int) or version < 1:
+        raise MapStoreError(f"{MANIFEST} has an invalid format_version {version!r}", path=path)
+    if version > FORMAT_VERSION:
+        raise MapStoreError(
+            f"atlas format version {version} is newer than this slamrt reads ({FORMAT_VERSION})",
+            path=path,
+        )
+    problems = [
+        key
+        for key, kind in (
+            ("dimension", int),
+            ("sensor", str),
+            ("files", dict),
+            ("counts", dict),
+        )
+        if not isinstance(data.get(key), kind)
+    ]
+    if problems or data["dimension"] not in (2, 3):
+        raise MapStoreError(
+            f"{MANIFEST} lacks or has bad fields: {problems or ['dimension']}", path=path
+        )
+    return data
+
+
+def check_compatible(
+    manifest: dict[str, Any],
+    *,
+    dimension: int | None = None,
+    sensor: str | None = None,
+    path: str | Path | None = None,
+) -> None:
+    """Refuse a saved atlas a session of ``dimension`` / ``sensor`` cannot continue from."""
+    saved_dim, saved_sensor = manifest.get("dimension"), manifest.get("sensor", "")
+    if dimension is not None and saved_dim != dimension:
+        raise MapStoreError(
+            f"the saved atlas is {saved_dim}D but this session is {dimension}D", path=path
+        )
+    if sensor and saved_sensor and sensor != saved_sensor:
+        raise MapStoreError(
+            f"the saved atlas was built with sensor {saved_sensor!r}, this session uses {sensor!r}",
+            path=path,
+        )
