@@ -1,0 +1,202 @@
+"""The component roles of the paper's Table I as typed interfaces (``Protocol``s).
+
+A component is a class registered under the entry-point group ``slamrt.<role>``. It declares, as
+class attributes, its ``role``, the ``operations`` a chart may call (``role.operation``), the
+``flags`` it reports with their initial values, and a pydantic ``Params`` model of its
+parameters. It is constructed as ``Class(params, context)`` and every operation has the
+signature ``(self, ctx: SlamContext) -> Mapping[str, bool] | None``: the mapping holds updates
+of the flags the component declares, None means "no change".
+
+Data sources (group ``slamrt.data_source``) follow the smaller ``DataSource`` protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+from pydantic import BaseModel
+
+from slamrt.components.context import SlamContext
+from slamrt.measurement import Measurement
+
+#: What an operation returns: flag updates (only the component's declared flags) or None.
+FlagUpdates = Mapping[str, bool] | None
+
+#: Every role, in the order of the paper's Table I.
+ROLES: tuple[str, ...] = (
+    "preprocessor",
+    "initializer",
+    "tracker",
+    "map_merger",
+    "loop_detector",
+    "loop_validator",
+    "relocalizer",
+    "global_optimizer",
+    "map_repair",
+    "map_store",
+)
+
+#: The operations each role must offer (a plugin may declare more).
+ROLE_OPERATIONS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        "preprocessor": ("process",),
+        "initializer": ("initialize", "reset"),
+        "tracker": ("track", "reset", "load_local_map"),
+        "map_merger": ("merge", "new_map"),
+        "loop_detector": ("detect",),
+        "loop_validator": ("validate", "reset"),
+        "relocalizer": ("relocalize", "reset"),
+        "global_optimizer": ("optimize", "refine"),
+        "map_repair": ("repair",),
+        "map_store": ("load", "save", "checkpoint"),
+    }
+)
+
+#: The standard flag each role reports by convention (informative; not enforced).
+ROLE_FLAGS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        "preprocessor": (),
+        "initializer": ("initialized",),
+        "tracker": ("able_to_track",),
+        "map_merger": (),
+        "loop_detector": (),
+        "loop_validator": ("able_to_localize",),
+        "relocalizer": ("able_to_relocalize",),
+        "global_optimizer": ("consistent_map",),
+        "map_repair": ("repaired",),
+        "map_store": (),
+    }
+)
+
+
+class Component(Protocol):
+    """What every component class declares, whatever its role."""
+
+    role: ClassVar[str]
+    operations: ClassVar[tuple[str, ...]]
+    flags: ClassVar[Mapping[str, bool]]
+    Params: ClassVar[type[BaseModel]]
+
+
+@runtime_checkable
+class Preprocessor(Component, Protocol):
+    """Cleans a raw measurement; ``process`` replaces ``ctx.measurement``. Called by the engine."""
+
+    def process(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class Initializer(Component, Protocol):
+    """Aggregates data until the system can start; reports ``initialized``."""
+
+    def initialize(self, ctx: SlamContext) -> FlagUpdates: ...
+    def reset(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class Tracker(Component, Protocol):
+    """Pose of the robot in the current local map; reports ``able_to_track``."""
+
+    def track(self, ctx: SlamContext) -> FlagUpdates: ...
+    def reset(self, ctx: SlamContext) -> FlagUpdates: ...
+    def load_local_map(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class MapMerger(Component, Protocol):
+    """Integrates a tracked measurement into the local map; starts new local maps."""
+
+    def merge(self, ctx: SlamContext) -> FlagUpdates: ...
+    def new_map(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class LoopDetector(Component, Protocol):
+    """Closure candidates between the current and earlier local maps (on the blackboard)."""
+
+    def detect(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class LoopValidator(Component, Protocol):
+    """Accepts or rejects candidates by consensus of a pool; reports ``able_to_localize``."""
+
+    def validate(self, ctx: SlamContext) -> FlagUpdates: ...
+    def reset(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class Relocalizer(Component, Protocol):
+    """Global localization against earlier, unmerged maps; reports ``able_to_relocalize``."""
+
+    def relocalize(self, ctx: SlamContext) -> FlagUpdates: ...
+    def reset(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class GlobalOptimizer(Component, Protocol):
+    """Optimizes the pose graph and checks its residuals; reports ``consistent_map``."""
+
+    def optimize(self, ctx: SlamContext) -> FlagUpdates: ...
+    def refine(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class MapRepair(Component, Protocol):
+    """Finds and removes the closure pool that corrupted the map; reports ``repaired``."""
+
+    def repair(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+@runtime_checkable
+class MapStore(Component, Protocol):
+    """Saves and loads the atlas (maps, graph, config, trace)."""
+
+    def load(self, ctx: SlamContext) -> FlagUpdates: ...
+    def save(self, ctx: SlamContext) -> FlagUpdates: ...
+    def checkpoint(self, ctx: SlamContext) -> FlagUpdates: ...
+
+
+#: role -> its Protocol.
+ROLE_PROTOCOLS: Mapping[str, type] = MappingProxyType(
+    {
+        "preprocessor": Preprocessor,
+        "initializer": Initializer,
+        "tracker": Tracker,
+        "map_merger": MapMerger,
+        "loop_detector": LoopDetector,
+        "loop_validator": LoopValidator,
+        "relocalizer": Relocalizer,
+        "global_optimizer": GlobalOptimizer,
+        "map_repair": MapRepair,
+        "map_store": MapStore,
+    }
+)
+
+#: Entry-point group of data sources.
+DATA_SOURCE_GROUP = "slamrt.data_source"
+
+
+@runtime_checkable
+class DataSource(Protocol):
+    """A reader of one kind of recorded data (group ``slamrt.data_source``).
+
+    The registered class is instantiated without arguments. ``sniff`` says whether a path
+    (a file or a folder) is of this kind, cheaply (suffix, first bytes); ``open`` yields the
+    measurements in order. A source that has ground truth may also define
+    ``ground_truth(path)``, returning it for evaluation only: it never enters a measurement.
+
+    Attributes:
+        name: short name used on the command line and in configs (``carmen``, ``kitti``).
+        suffixes: file suffixes it reads (``(".log", ".clf")``); empty for folders.
+    """
+
+    name: ClassVar[str]
+    suffixes: ClassVar[tuple[str, ...]]
+
+    def sniff(self, path: Path) -> bool: ...
+
+    def open(self, path: Path, params: Mapping[str, Any]) -> Iterable[Measurement]: ...
