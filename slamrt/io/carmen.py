@@ -1,0 +1,308 @@
+"""CARMEN log reader (plain or gzipped): FLASER / ROBOTLASER1 scans with ODOM increments.
+
+Each scan becomes a 2D :class:`~slamrt.measurement.Measurement`: every finite range is a point
+``(x, y, 0)`` in the robot frame (range limits are the preprocessor's job). FLASER beams span
+180 degrees from -90 to +90 (``n`` odd: both ends included, step 180/(n-1); ``n`` even: step
+180/n), shifted by the ``robot_frontlaser_offset`` PARAM; ROBOTLASER1 uses its own start angle,
+resolution and laser pose relative to the robot pose.
+
+Odometry (``odometry="anchored"``, the default, for the GMapping-corrected logs): the increment
+from scan k to scan k+1 is inverse(first ODOM after scan k) composed with (last ODOM before
+scan k+1); ODOM lines are never composed across a scan, because the first ODOM after a scan
+re-anchors on that scan's corrected pose. A segment without an ODOM line after the anchor gives
+no odometry (None). ``odometry="continuous"`` (raw logs) composes the last ODOM before each
+scan; ``"none"`` drops odometry. The pose fields of scan lines are never read into a
+Measurement: they are a reference trajectory (see ``reference_poses``), not a sensor.
+
+Timestamps are the scans' ipc_timestamp. A scan whose timestamp repeats or precedes the previous
+scan's is skipped with its reason (its odometry carries over to the next scan). If the log's
+clock is unusable (mostly non-increasing, e.g. all zero or printed as 1.13486e+09), the reader
+notes it in ``clock`` and uses the logger timestamp, or else the scan index, instead.
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Literal
+
+import numpy as np
+import pydantic
+
+from slamrt.io.sources import DataSourceBase, SourceParams
+from slamrt.measurement import Measurement
+
+SCAN_KINDS = ("FLASER", "ROBOTLASER1")
+_SUFFIXES = (".log", ".clf", ".gz", ".carmen")
+_USABLE_CLOCK = 0.9  # share of strictly increasing scan times a usable clock has
+
+
+class CarmenParams(SourceParams):
+    """Options of the CARMEN reader."""
+
+    odometry: Literal["anchored", "continuous", "none"] = pydantic.Field(
+        "anchored",
+        description="How ODOM lines become increments: 'anchored' (corrected logs, re-anchored "
+        "after each scan), 'continuous' (raw logs) or 'none'.",
+    )
+
+
+def _open_text(path: Path) -> IO[str]:
+    with open(path, "rb") as f:
+        magic = f.read(2)
+    if magic == b"\x1f\x8b":
+        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
+    return open(path, encoding="utf-8", errors="replace")
+
+
+def _compose_inverse(a: tuple[float, float, float], b: tuple[float, float, float]) -> np.ndarray:
+    """inverse(a) composed with b, as (dx, dy, dtheta)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    dth = math.atan2(math.sin(b[2] - a[2]), math.cos(b[2] - a[2]))
+    return np.array([c * dx + s * dy, -s * dx + c * dy, dth])
+
+
+def se2_matrix(x: float, y: float, theta: float) -> np.ndarray:
+    """A planar pose as a 4x4 homogeneous matrix."""
+    m = np.eye(4)
+    c, s = math.cos(theta), math.sin(theta)
+    m[:2, :2] = [[c, -s], [s, c]]
+    m[:2, 3] = [x, y]
+    return m
+
+
+class CarmenLog(DataSourceBase):
+    """A CARMEN log as a stream of 2D measurements.
+
+    Attributes:
+        clock: "ipc_timestamp", "logger_timestamp" or "index": where timestamps come from.
+        max_range: the laser's maximum range when the log says it (PARAM or ROBOTLASER1).
+    """
+
+    name = "carmen"
+    dimension = 2
+    Params = CarmenParams
+
+    def __init__(self, path: str | Path, params: dict | None = None) -> None:
+        super().__init__(path, params)
+        self.clock = "ipc_timestamp"
+        self.max_range: float | None = None
+        self._scan_lines: int | None = None
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        if not path.is_file():
+            return False
+        try:
+            with _open_text(path) as f:
+                head = [f.readline() for _ in range(200)]
+        except (OSError, EOFError, zlib.error):
+            return path.name.endswith(_SUFFIXES[:2]) or path.name.endswith(".log.gz")
+        kinds = {line.split(maxsplit=1)[0] for line in head if line.strip()}
+        return bool(kinds & {"ODOM", "FLASER", "ROBOTLASER1", "PARAM"})
+
+    def __len__(self) -> int:
+        """Number of scan lines in the log (before any is skipped)."""
+        if self._scan_lines is None:
+            self._choose_clock()
+        return self._scan_lines or 0
+
+    def _lines(self) -> Iterator[tuple[int, str]]:
+        """(line number, text); a broken compressed stream ends the log with a skip note."""
+        lineno = 0
+        try:
+            with _open_text(self.path) as f:
+                for lineno, line in enumerate(f, 1):  # noqa: B007
+                    yield lineno, line
+        except (EOFError, zlib.error, OSError) as e:
+            self._skip(f"log ends early (compressed stream broken: {e})", line=lineno + 1)
+
+    def _choose_clock(self) -> None:
+        ipc, logger = [], []
+        for _, line in self._lines():
+            if line.startswith(SCAN_KINDS):
+                tail = line.rsplit(maxsplit=3)
+                try:
+                    ipc.append(float(tail[-3]))
+                    logger.append(float(tail[-1]))
+                except (ValueError, IndexError):
+                    continue
+        self.skipped.clear()  # the real pass reports problems with their reasons
+        self._scan_lines = len(ipc)
+
+        def usable(times: list[float]) -> bool:
+            if len(times) < 2:
+                return True
+            steps = np.diff(np.asarray(times))
+            return float(np.mean(steps > 0)) >= _USABLE_CLOCK
+
+        if usable(ipc):
+            self.clock = "ipc_timestamp"
+        elif usable(logger):
+            self.clock = "logger_timestamp"
+        else:
+            self.clock = "index"
+
+    def __iter__(self) -> Iterator[Measurement]:
+        self._choose_clock()
+        self.skipped = []
+        mode = self.params.odometry
+        laser_x = 0.0
+        first: tuple[float, float, float] | None = None  # first ODOM after the last scan
+        last: tuple[float, float, float] | None = None  # last ODOM so far
+        odoms_in_segment = 0
+        carried: np.ndarray | None = np.eye(4)  # motion since the last emitted scan
+        prev_scan_odom: tuple[float, float, float] | None = None  # for "continuous"
+        prev_time: float | None = None
+        index = 0
+        scans_seen = 0
+        for lineno, line in self._lines():
+            kind = line.split(maxsplit=1)[0] if line.strip() else ""
+            if kind == "ODOM":
+                pose = self._odom(line, lineno)
+                if pose is None:
+                    continue
+                if odoms_in_segment == 0:
+                    first = pose
+                last = pose
+                odoms_in_segment += 1
+            elif kind == "PARAM":
+                laser_x = self._param(line, laser_x)
+            elif kind in SCAN_KINDS:
+                # the segment of ODOM lines since the previous scan ends here, valid scan or not
+                if mode == "anchored":
+                    seg = (
+                        se2_matrix(*_compose_inverse(first, last))
+                        if odoms_in_segment >= 2 and first is not None and last is not None
+                        else None
+                    )
+                elif mode == "continuous" and last is not None and prev_scan_odom is not None:
+                    seg = se2_matrix(*_compose_inverse(prev_scan_odom, last))
+                else:
+                    seg = None
+                prev_scan_odom = last
+                odoms_in_segment = 0
+                if scans_seen > 0:
+                    carried = None if carried is None or seg is None else carried @ seg
+                scans_seen += 1
+                scan = self._scan(kind, line, lineno, laser_x)
+                if scan is None:
+                    continue
+                points, ipc, logger = scan
+                stamp = {"ipc_timestamp": ipc, "logger_timestamp": logger}.get(
+                    self.clock, float(scans_seen - 1)
+                )
+                if prev_time is not None and stamp <= prev_time:
+                    what = "repeats" if stamp == prev_time else "precedes"
+                    self._skip(
+                        f"scan timestamp {stamp!r} {what} the previous scan's ({prev_time!r})",
+                        line=lineno,
+                    )
+                    continue
+                prev_time = stamp
+                odometry = None if index == 0 or mode == "none" else carried
+                yield Measurement(
+                    index=index,
+                    timestamp=stamp,
+                    points=points,
+                    odometry=odometry,
+                    dimension=2,
+                    source=f"{self.path}:{lineno}",
+                )
+                index += 1
+                carried = np.eye(4)
+
+    def _odom(self, line: str, lineno: int) -> tuple[float, float, float] | None:
+        parts = line.split()
+        try:
+            if len(parts) != 10:
+                raise ValueError(f"expected 10 fields, found {len(parts)}")
+            x, y, th = (float(v) for v in parts[1:4])
+            if not all(math.isfinite(v) for v in (x, y, th)):
+                raise ValueError("pose is not finite")
+        except ValueError as e:
+            self._skip(
+                f"malformed ODOM line ({e}); expected 'ODOM x y theta tv rv accel "
+                "ipc_timestamp host logger_timestamp'",
+                line=lineno,
+            )
+            return None
+        return (x, y, th)
+
+    def _param(self, line: str, laser_x: float) -> float:
+        parts = line.split()
+        try:
+            if len(parts) >= 3 and parts[1] == "robot_frontlaser_offset":
+                return float(parts[2])
+            if len(parts) >= 3 and parts[1] == "robot_front_laser_max":
+                self.max_range = float(parts[2])
+        except ValueError:
+            pass
+        return laser_x
+
+    def _scan(
+        self, kind: str, line: str, lineno: int, laser_x: float
+    ) -> tuple[np.ndarray, float, float] | None:
+        parts = line.split()
+        try:
+            if kind == "FLASER":
+                n = int(parts[1])
+                if n <= 0 or len(parts) != n + 11:
+                    raise ValueError(f"expected {n + 11} fields for {n} beams, found {len(parts)}")
+                ranges = np.array(parts[2 : 2 + n], dtype=float)
+                step = math.pi / (n - 1) if n % 2 == 1 else math.pi / n
+                angles = -math.pi / 2 + step * np.arange(n)
+                offset = (laser_x, 0.0, 0.0)
+            else:
+                n = int(parts[8])
+                m = int(parts[9 + n])
+                if n <= 0 or m < 0 or len(parts) != n + m + 24:
+                    raise ValueError(f"expected {n + m + 24} fields, found {len(parts)}")
+                start, res, self.max_range = float(parts[2]), float(parts[4]), float(parts[5])
+                ranges = np.array(parts[9 : 9 + n], dtype=float)
+                angles = start + res * np.arange(n)
+                k = 10 + n + m
+                laser = tuple(float(v) for v in parts[k : k + 3])
+                robot = tuple(float(v) for v in parts[k + 3 : k + 6])
+                offset = tuple(_compose_inverse(robot, laser))
+            ipc, logger = float(parts[-3]), float(parts[-1])
+        except (ValueError, IndexError) as e:
+            self._skip(f"malformed {kind} line, scan left out ({e})", line=lineno)
+            return None
+        finite = np.isfinite(ranges)
+        if not finite.all():
+            bad = int((~finite).sum())
+            self._skip(f"{bad} of {n} ranges not finite, left out of the scan", line=lineno)
+            ranges, angles = ranges[finite], angles[finite]
+        a = angles + offset[2]
+        points = np.zeros((len(ranges), 3))
+        points[:, 0] = ranges * np.cos(a) + offset[0]
+        points[:, 1] = ranges * np.sin(a) + offset[1]
+        return points, ipc, logger
+
+    def reference_poses(self) -> list[tuple[float, np.ndarray]]:
+        """The scan lines' pose fields (GMapping's corrected trajectory): evaluation only.
+
+        Returns (ipc_timestamp, 4x4 pose) per well-formed scan line, in file order. These are a
+        SLAM result to score as a peer, never an input to a component.
+        """
+        out = []
+        for _, line in self._lines():
+            parts = line.split()
+            if not parts or parts[0] not in SCAN_KINDS:
+                continue
+            try:
+                if parts[0] == "FLASER":
+                    k = 2 + int(parts[1])
+                else:
+                    n = int(parts[8])
+                    k = 10 + n + int(parts[9 + n]) + 3
+                x, y, th = (float(v) for v in parts[k : k + 3])
+                out.append((float(parts[-3]), se2_matrix(x, y, th)))
+            except (ValueError, IndexError):
+                continue
+        return out
