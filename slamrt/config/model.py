@@ -1,0 +1,148 @@
+"""The run configuration as pydantic models, and the one table of default plugins.
+
+A config file (TOML) names the chart and, per role, a plugin and that plugin's parameters::
+
+    chart = "slam"                 # a shipped chart's name, or a path to a .scxml file
+
+    [components.tracker]
+    plugin = "kiss_icp"
+    voxel_size = 0.12              # validated by the plugin's own Params model
+
+Roles left out get ``DEFAULT_PLUGINS[role]`` with its default parameters.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, SerializeAsAny
+
+from slamrt.components.roles import ROLES
+from slamrt.errors import ConfigError
+
+#: The plugin each role gets when a config does not name one. Edit one line to change a default.
+DEFAULT_PLUGINS: dict[str, str] = {
+    "preprocessor": "fake",
+    "initializer": "fake",
+    "tracker": "fake",
+    "map_merger": "fake",
+    "loop_detector": "fake",
+    "loop_validator": "fake",
+    "relocalizer": "fake",
+    "global_optimizer": "fake",
+    "map_repair": "fake",
+    "map_store": "fake",
+}
+
+#: The chart used when a config does not name one.
+DEFAULT_CHART = "slam"
+
+
+class ComponentConfig(BaseModel):
+    """The plugin chosen for one role and its validated parameters."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    plugin: str = Field(description="Name of the plugin: its entry point in group slamrt.<role>.")
+    params: SerializeAsAny[BaseModel] = Field(
+        description="The plugin's parameters, an instance of the plugin's own Params model."
+    )
+
+
+def _role_field(role: str) -> Any:
+    return Field(description=f"The {role} plugin (group slamrt.{role}) and its parameters.")
+
+
+class ComponentsConfig(BaseModel):
+    """One plugin per role."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    preprocessor: ComponentConfig = _role_field("preprocessor")
+    initializer: ComponentConfig = _role_field("initializer")
+    tracker: ComponentConfig = _role_field("tracker")
+    map_merger: ComponentConfig = _role_field("map_merger")
+    loop_detector: ComponentConfig = _role_field("loop_detector")
+    loop_validator: ComponentConfig = _role_field("loop_validator")
+    relocalizer: ComponentConfig = _role_field("relocalizer")
+    global_optimizer: ComponentConfig = _role_field("global_optimizer")
+    map_repair: ComponentConfig = _role_field("map_repair")
+    map_store: ComponentConfig = _role_field("map_store")
+
+
+if tuple(ComponentsConfig.model_fields) != ROLES:  # pragma: no cover - a guard for editors
+    raise RuntimeError("ComponentsConfig needs one field per role, in the order of ROLES")
+
+
+class SlamrtConfig(BaseModel):
+    """A resolved run configuration: every role has a plugin and complete parameters.
+
+    Build one with ``slamrt.config.load_config`` or ``default_config``, not by hand.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    chart: str = Field(
+        DEFAULT_CHART,
+        description=(
+            "The chart: the name of a shipped chart (slam, or a baseline such as "
+            "baselines/orb_slam2) or the path of a .scxml file (relative to the config file)."
+        ),
+    )
+    components: ComponentsConfig = Field(
+        description="The plugin of each role, from the tables [components.<role>]."
+    )
+
+    def component(self, role: str) -> ComponentConfig:
+        """The plugin choice of ``role``."""
+        return getattr(self.components, role)
+
+    def component_choices(self) -> dict[str, tuple[str, BaseModel]]:
+        """role -> (plugin name, params), as ``ComponentSet.create`` takes them."""
+        return {role: (c.plugin, c.params) for role, c in self.components}
+
+    def chart_path(self) -> Path:
+        """The chart file: a shipped chart's file, or the configured path."""
+        shipped = shipped_charts()
+        if self.chart in shipped:
+            return shipped[self.chart]
+        if is_chart_path(self.chart):
+            return Path(self.chart)
+        raise ConfigError(
+            f"chart: unknown chart {self.chart!r}; shipped: {', '.join(sorted(shipped)) or 'none'}"
+        )
+
+    def to_toml_dict(self) -> dict[str, Any]:
+        """The config as plain TOML data: all parameters filled in, None values left out."""
+        components = {}
+        for role, choice in self.components:
+            params = choice.params.model_dump(mode="json", by_alias=True, exclude_none=True)
+            components[role] = {"plugin": choice.plugin, **params}
+        return {"chart": self.chart, "components": components}
+
+
+def is_chart_path(value: str) -> bool:
+    """Whether a ``chart`` value is a file path rather than a shipped chart's name."""
+    return value.endswith(".scxml") or "/" in value or "\\" in value
+
+
+def shipped_charts() -> dict[str, Path]:
+    """Shipped charts by name: ``slam``; each baseline as ``baselines/<name>`` and ``<name>``."""
+    charts: dict[str, Path] = {}
+    try:
+        root = resources.files("slamrt_charts")
+    except ModuleNotFoundError:  # pragma: no cover - slamrt_charts ships with slamrt
+        return charts
+    for entry in root.iterdir():
+        if entry.name.endswith(".scxml"):
+            charts[entry.name[: -len(".scxml")]] = Path(str(entry))
+    baselines = root / "baselines"
+    if baselines.is_dir():
+        for entry in baselines.iterdir():
+            if entry.name.endswith(".scxml"):
+                stem = entry.name[: -len(".scxml")]
+                charts[f"baselines/{stem}"] = Path(str(entry))
+                charts.setdefault(stem, Path(str(entry)))
+    return charts
