@@ -1,0 +1,215 @@
+"""Build a running machine from a :class:`~slamrt.chart.model.Chart` on python-statemachine.
+
+The chart is converted to the engine's format-neutral IR (``statemachine.io.model``) and
+compiled by the engine's own ``DefinitionBuilder``: SCXML semantics (entry order, conflicts,
+eventless transitions, internal queue, history, done events) are the engine's, not ours.
+What we supply:
+
+- an evaluator that turns a guard's text into a closure over our guard AST and the caller's
+  ``guard(flag) -> bool`` (never ``eval``); trusted charts get the engine's Python evaluator;
+- each ``onentry``/``onexit``/transition block as one callable that runs its actions in
+  document order, ``<slam:call op>`` becoming ``call("role.operation")``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from statemachine.exceptions import InvalidDefinition
+from statemachine.io import model as ir
+from statemachine.io.actions import CallableAction, create_action_callable
+from statemachine.io.builder import DefinitionBuilder
+from statemachine.io.class_factory import create_machine_class_from_definition
+from statemachine.io.evaluators import PythonEvaluator
+from statemachine.io.interpreter import Interpreter
+
+from slamrt.chart.guards import compile_guard, parse_guard
+from slamrt.chart.machine import ChartMachine, Listener
+from slamrt.chart.model import Action, Call, Chart, Log, Raise, Send, StateNode, Transition
+from slamrt.errors import ChartError
+
+
+class FlagEvaluator:
+    """Evaluator port for untrusted charts: guards over flags, nothing else."""
+
+    def __init__(self, guard: Callable[[str], bool]) -> None:
+        self._guard = guard
+
+    def compile_bool(self, expr: str) -> Callable[..., bool]:
+        check = compile_guard(parse_guard(expr), self._guard)
+
+        def cond(*args: Any, **kwargs: Any) -> bool:
+            return check()
+
+        return cond
+
+    def compile_value(self, expr: str) -> Callable[..., Any]:
+        raise InvalidDefinition(f"expression {expr!r} needs a trusted chart")
+
+    def compile_script(self, content: str) -> Callable[..., Any]:
+        raise InvalidDefinition("<script> needs a trusted chart")
+
+    def eval_literal(self, content: str) -> Any:
+        return content
+
+    def ensure_external_src_allowed(self, descriptor: str) -> None:
+        raise InvalidDefinition(f"{descriptor} needs a trusted chart")
+
+
+class Block(CallableAction):
+    """One block of actions (``onentry``, ``onexit`` or a transition's body)."""
+
+    def __init__(self, actions: tuple[Action, ...], evaluator: Any, call, listener) -> None:
+        super().__init__()
+        self.action = actions
+        self._steps = [self._step(a, evaluator, call, listener) for a in actions]
+
+    @staticmethod
+    def _step(action: Action, evaluator: Any, call, listener) -> Callable[..., Any]:
+        if isinstance(action, Call):
+            op = action.op
+            notify = getattr(listener, "on_action", None)
+            if notify is None:
+                return lambda *a, **k: call(op)
+
+            def notify_and_call(*args: Any, **kwargs: Any) -> None:
+                notify(op)
+                call(op)
+
+            return notify_and_call
+        if isinstance(action, Raise):
+            return create_action_callable(ir.RaiseAction(event=action.event), evaluator)
+        if isinstance(action, Send):
+            send = ir.SendAction(event=action.event, delay=action.delay)
+            return create_action_callable(send, evaluator)
+        if isinstance(action, Log):
+            log = ir.LogAction(label=action.label, expr=action.expr)
+            return create_action_callable(log, evaluator)
+        return create_action_callable(action.ir, evaluator)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> None:
+        for step in self._steps:
+            step(*args, **kwargs)
+
+
+class _Hooks:
+    """Runtime hooks for untrusted charts: no system variables, no invoke."""
+
+    def __init__(self, chart: Chart, catch_errors: bool) -> None:
+        self._chart = chart
+        self._catch = catch_errors
+
+    def initial_enter_prefix(self, is_invoked: bool) -> list:
+        return []
+
+    def definition_kwargs(self, definition: ir.StateMachineDefinition) -> dict[str, Any]:
+        return {
+            "validate_disconnected_states": False,
+            "validate_trap_states": False,
+            "validate_final_reachability": False,
+            "start_configuration_values": list(definition.initial_states),
+            "catch_errors_as_events": self._catch,
+        }
+
+    def make_invoker(self, invoke_def: ir.InvokeDefinition) -> Any:
+        raise InvalidDefinition("<invoke> needs a trusted chart")
+
+
+class TrustedInterpreter(Interpreter):
+    """The engine's interpreter (system variables, invoke) for trusted charts."""
+
+    def definition_kwargs(self, definition: ir.StateMachineDefinition) -> dict[str, Any]:
+        return {**super().definition_kwargs(definition), "catch_errors_as_events": True}
+
+
+def to_definition(chart: Chart, make_block: Callable[[tuple[Action, ...]], Any]):
+    """The chart as the engine's IR; actions become ``make_block`` callables (refs)."""
+    marked = set(chart.initial)
+    for node in chart.states.values():
+        marked.update(node.initial)
+
+    def transition(t: Transition, initial: bool = False) -> ir.Transition:
+        refs = [make_block(t.actions)] if t.actions else []
+        return ir.Transition(
+            target=" ".join(t.targets) or None,
+            internal=t.internal,
+            initial=initial,
+            event=t.event,
+            cond=t.cond,
+            on_refs=refs,
+        )
+
+    def state(node: StateNode) -> ir.State:
+        out = ir.State(
+            id=node.id,
+            initial=node.id in marked,
+            final=node.kind == "final",
+            parallel=node.kind == "parallel",
+        )
+        out.transitions = [transition(t) for t in node.transitions]
+        if node.initial_transition is not None:
+            out.transitions.append(transition(node.initial_transition, initial=True))
+        elif node.initial and node.initial_where is not None:
+            out.transitions.append(ir.Transition(target=" ".join(node.initial), initial=True))
+        out.enter_refs = [make_block(b) for b in node.onentry if b]
+        out.exit_refs = [make_block(b) for b in node.onexit if b]
+        out.donedata = node.extra.get("donedata")
+        out.invocations = list(node.extra.get("invoke", ()))
+        for child_id in node.children:
+            child = chart.states[child_id]
+            if child.kind == "history":
+                out.history[child.id] = ir.HistoryState(
+                    id=child.id,
+                    type=child.history_type,  # type: ignore[arg-type]
+                    transitions=[transition(t) for t in child.transitions],
+                )
+            else:
+                out.states[child.id] = state(child)
+        return out
+
+    definition = ir.StateMachineDefinition(
+        name=chart.name, initial_states=list(chart.initial), datamodel=chart.datamodel
+    )
+    for top_id in chart.top:
+        definition.states[top_id] = state(chart.states[top_id])
+    return definition
+
+
+def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
+    """The engine's StateChart class for ``chart`` (not yet started)."""
+    if chart.trusted:
+        evaluator: Any = PythonEvaluator()
+        runtime = TrustedInterpreter(reader=TrustedReader(), evaluator=evaluator)
+        builder = runtime._builder
+        hooks: Any = runtime
+    else:
+        evaluator = FlagEvaluator(guard)
+        hooks = _Hooks(chart, catch_errors=chart.handles_errors())
+        builder = DefinitionBuilder(evaluator=evaluator, hooks=hooks)
+    definition = to_definition(chart, lambda b: Block(b, evaluator, call, listener))
+    try:
+        kwargs = builder.build_class_kwargs(definition, is_invoked=False)
+        name = chart.name or "chart"
+        cls = create_machine_class_from_definition(name, **kwargs)
+    except (InvalidDefinition, KeyError, ValueError) as exc:
+        raise ChartError(f"the chart cannot be built: {exc}", path=chart.path) from exc
+    if chart.trusted:
+        runtime.scs[name] = cls
+    return cls
+
+
+def build_machine(chart: Chart, *, guard, call, listener: Listener | None = None) -> ChartMachine:
+    """Build and start the machine (entering the initial configuration runs entry actions)."""
+    cls = build_class(chart, guard=guard, call=call, listener=listener)
+    return ChartMachine(cls, chart, listener)
+
+
+class TrustedReader:
+    """Reader port for invoked children of trusted charts: through our own loader."""
+
+    def read(self, text: str, *, source_name: str | None = None) -> ir.StateMachineDefinition:
+        from slamrt.chart.loader import chart_from_text
+
+        chart = chart_from_text(text.encode(), source_name or "<invoked>", trusted=True)
+        return to_definition(chart, lambda b: Block(b, PythonEvaluator(), None, None))

@@ -1,0 +1,79 @@
+"""The chart API: :func:`check_chart` lists every problem, :func:`load_chart` returns a Chart.
+
+Pipeline: read the bytes (size cap), parse safely (lxml, no DTD, no network), check the
+structure against the schema table, read the chart data, then check its meaning against the
+bindings. Every step after parsing appends diagnostics instead of stopping at the first.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from slamrt.chart.bindings import Bindings
+from slamrt.chart.checks import check_meaning
+from slamrt.chart.diagnostics import Diagnostic, Report
+from slamrt.chart.model import Chart, Where
+from slamrt.chart.reader import ChartReader
+from slamrt.chart.structure import check_structure
+from slamrt.chart.xmlread import SourceMap, parse_xml, read_bytes
+from slamrt.errors import ChartError
+
+
+def _analyse(
+    data: bytes, path: str, bindings: Bindings | None, trusted: bool
+) -> tuple[Chart | None, Report]:
+    report = Report(path)
+    try:
+        root, text = parse_xml(data, path)
+    except ChartError as exc:
+        report.error(Where(exc.line or 0, exc.column or 0), exc.message)
+        return None, report
+    smap = SourceMap(root, text)
+    if not check_structure(root, smap, report, trusted):
+        return None, report
+    chart = ChartReader(smap, report, trusted).read(root, path)
+    check_meaning(chart, report, bindings)
+    return chart, report
+
+
+def check_chart(
+    path: str | Path, *, bindings: Bindings | None = None, trusted: bool = False
+) -> list[Diagnostic]:
+    """Every problem of the chart at ``path`` (errors and warnings, in file order per check).
+
+    Unreadable files (missing, too large) are reported as one diagnostic at line 0.
+    """
+    try:
+        data = read_bytes(path)
+    except ChartError as exc:
+        return [Diagnostic(str(path), exc.line or 0, exc.column or 0, "error", exc.message)]
+    _chart, report = _analyse(data, str(path), bindings, trusted)
+    return report.items
+
+
+def chart_from_text(
+    data: bytes, path: str, *, bindings: Bindings | None = None, trusted: bool = False
+) -> Chart:
+    """Like :func:`load_chart` for bytes already in memory; ``path`` names them in messages."""
+    chart, report = _analyse(data, path, bindings, trusted)
+    report.raise_if_errors()
+    assert chart is not None
+    return chart
+
+
+def load_chart(
+    path: str | Path, *, bindings: Bindings | None = None, trusted: bool = False
+) -> Chart:
+    """Read and check a chart; raise :class:`~slamrt.errors.ChartError` listing all errors.
+
+    Args:
+        path: the ``.scxml`` file.
+        bindings: known flags and actions; None checks guards against the standard flags
+            and skips the action check.
+        trusted: allow ``<script>``, datamodel and Python expressions (W3C tests only).
+
+    Example:
+        >>> chart = load_chart("tests/charts/valid/minimal.scxml")  # doctest: +SKIP
+        >>> machine = chart.build(guard=flags.__getitem__, call=run_op)  # doctest: +SKIP
+    """
+    return chart_from_text(read_bytes(path), str(path), bindings=bindings, trusted=trusted)

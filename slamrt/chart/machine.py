@@ -1,0 +1,90 @@
+"""The running chart: a thin wrapper over a python-statemachine ``StateChart`` instance.
+
+:class:`ChartMachine` exposes only what the engine needs: ``send(event)``, the active
+``configuration`` as a frozenset of state ids, ``is_terminated``, and listener callbacks
+with plain arguments (state ids and event names, never engine objects).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from slamrt.chart.model import Chart
+
+
+class Listener(Protocol):
+    """What a chart listener may implement (all optional; missing methods are skipped)."""
+
+    def on_enter(self, state_id: str) -> None: ...
+    def on_exit(self, state_id: str) -> None: ...
+    def on_transition(self, source: str, event: str | None, targets: tuple[str, ...]) -> None: ...
+    def on_action(self, name: str) -> None: ...
+
+
+class _Relay:
+    """Translates the engine's listener convention into our plain callbacks."""
+
+    def __init__(self, listener: Any) -> None:
+        self._listener = listener
+        if hasattr(listener, "on_enter"):
+            self.on_enter_state = self._enter
+        if hasattr(listener, "on_exit"):
+            self.on_exit_state = self._exit
+        if hasattr(listener, "on_transition"):
+            self.on_transition = self._transition
+
+    def _enter(self, state: Any) -> None:
+        self._listener.on_enter(state.id)
+
+    def _exit(self, state: Any) -> None:
+        self._listener.on_exit(state.id)
+
+    def _transition(self, transition: Any, event: Any = None) -> None:
+        name = getattr(event, "id", None) or (str(event) if event else None)
+        targets = tuple(t.id for t in (transition.targets or ()))
+        self._listener.on_transition(transition.source.id, name, targets)
+
+
+class ChartMachine:
+    """A started chart. Build it with :meth:`slamrt.chart.Chart.build`.
+
+    Example:
+        >>> from slamrt.chart import load_chart
+        >>> chart = load_chart("tests/charts/valid/minimal.scxml")  # doctest: +SKIP
+        >>> flags = {"initialized": True}
+        >>> machine = chart.build(
+        ...     guard=lambda name: flags.get(name, False),
+        ...     call=lambda op: print("call", op),
+        ... )  # doctest: +SKIP
+        >>> machine.send("measurement")  # doctest: +SKIP
+        >>> sorted(machine.configuration)  # doctest: +SKIP
+    """
+
+    def __init__(self, cls: type, chart: Chart, listener: Any = None) -> None:
+        self.chart = chart
+        listeners = [_Relay(listener)] if listener is not None else []
+        self._sm = cls(listeners=listeners)
+
+    @property
+    def machine(self) -> Any:
+        """The underlying python-statemachine instance (for diagnostics and diagrams)."""
+        return self._sm
+
+    def send(self, event: str) -> None:
+        """Deliver ``event`` and run to completion (internal events and eventless steps).
+
+        An exception raised by an action propagates to the caller unless the chart handles
+        ``error.*`` itself (then the engine turns it into ``error.execution``).
+        """
+        self._sm.send(event)
+
+    @property
+    def configuration(self) -> frozenset[str]:
+        """Ids of all active states (atomic ones and their ancestors)."""
+        return frozenset(self._sm.configuration_values)
+
+    @property
+    def is_terminated(self) -> bool:
+        """True once a top-level final state is reached."""
+        return bool(self._sm.is_terminated)
