@@ -91,7 +91,9 @@ REQUIRED = {"raise": ("event",), "slam:call": ("op",), "history": ("id",)}
 
 
 def element_name(element: etree._Element) -> str | None:
-    """``state``, ``slam:call``, ...; None for a namespace we do not know."""
+    """``state``, ``slam:call``, ...; None for comments and namespaces we do not know."""
+    if not isinstance(element.tag, str):
+        return None
     qname = etree.QName(element)
     if qname.namespace == SCXML_NS:
         return qname.localname
