@@ -19,6 +19,7 @@ from slamrt.errors import SlamrtError
 # Command modules, in the order their commands appear in --help.
 COMMAND_MODULES = [
     "eval",
+    "plugins",
 ]
 
 app = typer.Typer(
