@@ -46,11 +46,12 @@ class Edge:
 
 @dataclass
 class PoseGraph:
-    """Nodes and edges of one atlas; ``dimension`` is 2 or 3."""
+    """Nodes and edges of one atlas; ``dimension`` is 2 or 3; ``fixed`` node ids stay put."""
 
     dimension: int = 2
     nodes: dict[int, Node] = field(default_factory=dict)
     edges: list[Edge] = field(default_factory=list)
+    fixed: set[int] = field(default_factory=set)
 
     @property
     def dof(self) -> int:

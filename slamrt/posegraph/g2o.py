@@ -1,0 +1,195 @@
+"""Read and write g2o pose-graph files (VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, EDGE_SE3:QUAT, FIX).
+
+Information matrices are stored as in the file: (x, y, theta) in 2D and (x, y, z, qx, qy, qz) in
+3D, from their upper triangle. An edge from ``i`` to ``i + 1`` is odometry, any other a loop
+closure. A file without any VERTEX line starts from chained odometry; otherwise an edge naming a
+missing vertex is an error. Unknown tags and disconnected graphs produce warnings, returned with
+the graph; only the CLI prints them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from slamrt.errors import OptimizerError
+from slamrt.posegraph import se2, se3
+from slamrt.posegraph.graph import Edge, EdgeKind, Node, PoseGraph
+
+_VERTEX = {"VERTEX_SE2": (2, 3), "VERTEX_SE3:QUAT": (3, 7)}
+_EDGE = {"EDGE_SE2": (2, 3, 6), "EDGE_SE3:QUAT": (3, 7, 21)}
+
+
+@dataclass
+class G2oData:
+    """A graph read from a g2o file, the reader's warnings and whether vertices were given."""
+
+    graph: PoseGraph
+    warnings: list[str] = field(default_factory=list)
+    has_vertices: bool = True
+
+
+def _upper_to_full(values: list[float], n: int) -> np.ndarray:
+    m = np.zeros((n, n))
+    m[np.triu_indices(n)] = values
+    return m + np.triu(m, 1).T
+
+
+def _pose(dim: int, v: list[float]) -> np.ndarray:
+    if dim == 2:
+        return se2.to_matrix(v[2], v[0], v[1])
+    m = np.eye(4)
+    m[:3, :3] = se3.quat_to_matrix(np.asarray([v[3:7]]))[0]
+    m[:3, 3] = v[:3]
+    return m
+
+
+def _check_information(edges: list[tuple[int, Edge]], path: Path) -> None:
+    if not edges:
+        return
+    infos = np.stack([e.information for _, e in edges])
+    finite = np.all(np.isfinite(infos), axis=(1, 2))
+    smallest = np.full(len(edges), -1.0)
+    smallest[finite] = np.linalg.eigvalsh(infos[finite])[:, 0]
+    bad = np.flatnonzero(smallest <= 0)
+    if bad.size:
+        lineno, e = edges[bad[0]]
+        raise OptimizerError(
+            f"information matrix of edge {e.source}->{e.target} is not positive definite "
+            f"(smallest eigenvalue {smallest[bad[0]]:.3g}); {bad.size} such edge(s) in the file",
+            path=path,
+            line=lineno,
+        )
+
+
+def read_g2o(path: str | Path) -> G2oData:
+    """Read a g2o file into a :class:`PoseGraph`.
+
+    Raises:
+        OptimizerError: malformed lines, mixed 2D/3D, an edge naming a missing vertex, an
+            information matrix that is not positive definite (each naming the line).
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise OptimizerError(f"cannot read g2o file: {exc.strerror}", path=path) from exc
+    dim: int | None = None
+    warnings: list[str] = []
+    vertices: dict[int, np.ndarray] = {}
+    edges: list[tuple[int, Edge]] = []
+    fixed: set[int] = set()
+    for lineno, text in enumerate(lines, 1):
+        tok = text.split()
+        if not tok or tok[0].startswith("#"):
+            continue
+        tag = tok[0]
+        kind = _VERTEX.get(tag) or _EDGE.get(tag)
+        if tag == "FIX":
+            try:
+                fixed.update(int(t) for t in tok[1:])
+            except ValueError as exc:
+                raise OptimizerError("FIX expects vertex ids", path=path, line=lineno) from exc
+            continue
+        if kind is None:
+            warnings.append(f"{path}:{lineno}: unknown tag {tag!r} ignored")
+            continue
+        if dim is None:
+            dim = kind[0]
+        elif dim != kind[0]:
+            raise OptimizerError(f"{tag} in a {dim}D graph", path=path, line=lineno)
+        try:
+            if tag in _VERTEX:
+                n = kind[1]
+                if len(tok) < 2 + n:
+                    raise ValueError
+                vertices[int(tok[1])] = _pose(dim, [float(x) for x in tok[2 : 2 + n]])
+                continue
+            n, ni = kind[1], kind[2]
+            if len(tok) < 3 + n + ni:
+                raise ValueError
+            i, j = int(tok[1]), int(tok[2])
+            meas = _pose(dim, [float(x) for x in tok[3 : 3 + n]])
+            info = _upper_to_full([float(x) for x in tok[3 + n : 3 + n + ni]], 3 if dim == 2 else 6)
+        except ValueError as exc:
+            need = f"{tag} id pose" if tag in _VERTEX else f"{tag} i j measurement information"
+            raise OptimizerError(
+                f"malformed line: expected '{need}'", path=path, line=lineno
+            ) from exc
+        edges.append((lineno, Edge(i, j, meas, info)))
+    if dim is None:
+        raise OptimizerError("no vertices or edges in g2o file", path=path)
+    _check_information(edges, path)
+    graph = PoseGraph(dimension=dim)
+    graph.nodes = {k: Node(k, v) for k, v in sorted(vertices.items())}
+    has_vertices = bool(vertices)
+    if not has_vertices:
+        ids = sorted({e.source for _, e in edges} | {e.target for _, e in edges})
+        graph.nodes = {k: Node(k, np.eye(4)) for k in ids}
+    seen_odometry: set[tuple[int, int]] = set()
+    for lineno, edge in edges:
+        for end in (edge.source, edge.target):
+            if end not in graph.nodes:
+                raise OptimizerError(
+                    f"edge names vertex {end}, which the file does not define",
+                    path=path,
+                    line=lineno,
+                )
+        pair = (edge.source, edge.target)
+        if edge.target == edge.source + 1 and pair not in seen_odometry:
+            seen_odometry.add(pair)
+        else:
+            edge.kind = EdgeKind.LOOP
+        graph.edges.append(edge)
+    graph.fixed = fixed & set(graph.nodes)
+    if not has_vertices:
+        from slamrt.posegraph.init import odometry_poses
+
+        for node_id, pose in odometry_poses(graph).items():
+            graph.nodes[node_id].pose = pose
+    from slamrt.posegraph.problem import components
+
+    n_comp = len(components(graph))
+    if n_comp > 1:
+        warnings.append(
+            f"{path}: graph has {n_comp} disconnected components; "
+            "each is anchored at its own first node"
+        )
+    return G2oData(graph, warnings, has_vertices)
+
+
+def _fmt(values) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def write_g2o(graph: PoseGraph, path: str | Path) -> None:
+    """Write ``graph`` as a g2o file with full float precision (``repr`` round-trips)."""
+    out: list[str] = []
+    ids = sorted(graph.nodes)
+    mats = np.stack([graph.nodes[k].pose for k in ids]) if ids else np.zeros((0, 4, 4))
+    if graph.dimension == 2:
+        th, t = se2.from_matrices(mats)
+        out += [f"VERTEX_SE2 {k} {_fmt((t[n, 0], t[n, 1], th[n]))}" for n, k in enumerate(ids)]
+    else:
+        q = se3.matrix_to_quat(mats[:, :3, :3]) if ids else np.zeros((0, 4))
+        out += [
+            f"VERTEX_SE3:QUAT {k} {_fmt(mats[n, :3, 3])} {_fmt(q[n])}" for n, k in enumerate(ids)
+        ]
+    tri = np.triu_indices(graph.dof)
+    for e in graph.edges:
+        m = e.measurement
+        if graph.dimension == 2:
+            meas = _fmt((m[0, 3], m[1, 3], np.arctan2(m[1, 0], m[0, 0])))
+            tag = "EDGE_SE2"
+        else:
+            meas = f"{_fmt(m[:3, 3])} {_fmt(se3.matrix_to_quat(m[None, :3, :3])[0])}"
+            tag = "EDGE_SE3:QUAT"
+        out.append(f"{tag} {e.source} {e.target} {meas} {_fmt(e.information[tri])}")
+    if graph.fixed:
+        out.append("FIX " + " ".join(str(k) for k in sorted(graph.fixed)))
+    try:
+        Path(path).write_text("\n".join(out) + "\n")
+    except OSError as exc:
+        raise OptimizerError(f"cannot write g2o file: {exc.strerror}", path=path) from exc

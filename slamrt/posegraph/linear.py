@@ -1,0 +1,104 @@
+"""Sparse normal equations of a pose graph: fixed sparsity pattern, fast refill, sparse solve.
+
+The block pattern of ``H = J^T Omega J`` is computed once per problem; each iteration only refills
+the CSC data array with ``np.bincount``. Anchor (gauge) nodes have no variables. The solve uses
+CHOLMOD when scikit-sparse is importable, otherwise SuperLU with a symmetric minimum-degree
+ordering (``MMD_AT_PLUS_A``) and diagonal pivoting (H is symmetric positive definite).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import splu
+
+try:  # optional: scikit-sparse builds against SuiteSparse, which pip cannot always provide
+    from sksparse.cholmod import cholesky as _cholmod
+except Exception:  # noqa: BLE001 - any import failure means "not available"
+    _cholmod = None
+
+SOLVER = "cholmod" if _cholmod is not None else "superlu"
+
+
+class SingularSystem(Exception):
+    """The damped normal equations could not be factored."""
+
+
+class NormalEquations:
+    """Assembles and solves ``(H + damping) dx = -b`` over the free nodes."""
+
+    def __init__(self, n_nodes: int, d: int, i: np.ndarray, j: np.ndarray, anchors: np.ndarray):
+        self.d = d
+        var = np.full(n_nodes, -1, dtype=np.int64)
+        free = np.setdiff1d(np.arange(n_nodes), anchors)
+        var[free] = np.arange(free.size)
+        self.var = var
+        self.n = free.size * d
+        vi, vj = var[i], var[j]
+        a, b = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
+        a, b = a.ravel(), b.ravel()
+        rows, cols, keep = [], [], []
+        for bi, bj in ((vi, vi), (vi, vj), (vj, vi), (vj, vj)):
+            ok = (bi >= 0) & (bj >= 0)
+            rows.append((bi[:, None] * d + a[None, :]).ravel())
+            cols.append((bj[:, None] * d + b[None, :]).ravel())
+            keep.append(np.repeat(ok, d * d))
+        self.keep = np.concatenate(keep)
+        rows = np.concatenate(rows)[self.keep]
+        cols = np.concatenate(cols)[self.keep]
+        keys, self.slot = np.unique(cols * max(self.n, 1) + rows, return_inverse=True)
+        self.indices = (keys % max(self.n, 1)).astype(np.int32)
+        col_of = keys // max(self.n, 1)
+        self.indptr = np.searchsorted(col_of, np.arange(self.n + 1)).astype(np.int32)
+        self.nnz = keys.size
+        self.diag_slot = np.flatnonzero(self.indices == col_of)
+        self.grad_rows = [
+            (vi[:, None] * d + np.arange(d)).ravel(),
+            (vj[:, None] * d + np.arange(d)).ravel(),
+        ]
+        self.grad_keep = [np.repeat(vi >= 0, d), np.repeat(vj >= 0, d)]
+
+    def assemble(self, e: np.ndarray, ji: np.ndarray, jj: np.ndarray, omega: np.ndarray):
+        """H data (CSC order) and gradient b = J^T Omega e over the free variables."""
+        oji, ojj = omega @ ji, omega @ jj
+        jit = np.swapaxes(ji, 1, 2)
+        jjt = np.swapaxes(jj, 1, 2)
+        hij = jit @ ojj
+        blocks = [jit @ oji, hij, np.swapaxes(hij, 1, 2), jjt @ ojj]
+        vals = np.concatenate([blk.ravel() for blk in blocks])[self.keep]
+        data = np.bincount(self.slot, weights=vals, minlength=self.nnz)
+        oe = np.einsum("mab,mb->ma", omega, e)
+        b = np.zeros(self.n)
+        for rows, keep, jac in zip(self.grad_rows, self.grad_keep, (jit, jjt), strict=True):
+            g = np.einsum("mab,mb->ma", jac, oe).ravel()
+            b += np.bincount(rows[keep], weights=g[keep], minlength=self.n)
+        return data, b
+
+    def solve(self, data: np.ndarray, b: np.ndarray, damping: float = 0.0) -> np.ndarray:
+        """Node increments (n_nodes, d) solving ``(H + damping * diag(H)) dx = -b``."""
+        out = np.zeros((self.var.size, self.d))
+        if self.n == 0:
+            return out
+        data = data.copy()
+        if damping > 0:
+            diag = data[self.diag_slot]
+            data[self.diag_slot] = diag + damping * np.maximum(diag, 1e-9)
+        h = csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        try:
+            if _cholmod is not None:
+                x = _cholmod(h)(-b)
+            else:
+                lu = splu(
+                    h,
+                    permc_spec="MMD_AT_PLUS_A",
+                    diag_pivot_thresh=0.0,
+                    options={"SymmetricMode": True},
+                )
+                x = lu.solve(-b)
+        except Exception as exc:  # noqa: BLE001 - SuperLU/CHOLMOD raise various types
+            raise SingularSystem(str(exc)) from exc
+        if not np.all(np.isfinite(x)):
+            raise SingularSystem("non-finite solution")
+        free = self.var >= 0
+        out[free] = x.reshape(-1, self.d)
+        return out
