@@ -95,7 +95,7 @@ def element_name(element: etree._Element) -> str | None:
     if not isinstance(element.tag, str):
         return None
     qname = etree.QName(element)
-    if qname.namespace == SCXML_NS:
+    if qname.namespace == SCXML_NS or qname.namespace is None:
         return qname.localname
     if qname.namespace == SLAM_NS:
         return f"slam:{qname.localname}"
@@ -117,6 +117,8 @@ def check_structure(root: etree._Element, smap: SourceMap, report: Report, trust
             f'expected <scxml xmlns="{SCXML_NS}">',
         )
         return False
+    if etree.QName(root).namespace is None:
+        report.warning(smap.where(root), f'<scxml> has no namespace; expected xmlns="{SCXML_NS}"')
     _check(root, "scxml", smap, report, trusted)
     return True
 
@@ -147,8 +149,8 @@ def _check(element: etree._Element, name: str, smap: SourceMap, rep: Report, tru
     for key in REQUIRED.get(name, ()):
         if element.get(key) is None:
             rep.error(smap.where(element), f"<{name}> needs a '{key}' attribute")
-    if name == "content":
-        return
+    if name in ("content", "assign", "data"):
+        return  # inline data, not chart structure
     for child in element:
         if not isinstance(child.tag, str):
             continue
