@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from slamrt.errors import DataError
 
@@ -30,20 +30,49 @@ def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle(rotation: np.ndarray) -> np.ndarray | float:
-    """Angle in radians (in [0, pi]) of rotation matrices, from their trace."""
+    """Angle in radians (in [0, pi]) of rotation matrices (or a stack of them).
+
+    Uses both the trace (cosine) and the skew-symmetric part (sine), which stays accurate for
+    small angles where ``arccos`` of the trace alone loses half the digits.
+    """
     rotation = np.asarray(rotation, dtype=float)
-    trace = np.trace(rotation, axis1=-2, axis2=-1)
-    return np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
+    cosine = (np.trace(rotation, axis1=-2, axis2=-1) - 1.0) / 2.0
+    skew = rotation - np.swapaxes(rotation, -1, -2)
+    sine = np.linalg.norm(np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]]), axis=0) / 2
+    return np.arctan2(sine, cosine)
+
+
+def _log_rotation(rotation: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis times angle) of one rotation matrix."""
+    angle = float(rotation_angle(rotation))
+    if angle < 1e-12:
+        return np.zeros(3)
+    if angle > np.pi - 1e-6:  # the skew part vanishes near pi; let scipy find the axis
+        return Rotation.from_matrix(rotation).as_rotvec()
+    skew = rotation - rotation.T
+    axis = np.array([skew[2, 1], skew[0, 2], skew[1, 0]]) / (2.0 * np.sin(angle))
+    return axis * angle
+
+
+def _exp_rotation(vector: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues' formula)."""
+    angle = float(np.linalg.norm(vector))
+    if angle < 1e-12:
+        return np.eye(3)
+    x, y, z = vector / angle
+    cross = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * cross @ cross
 
 
 def interpolate(a: np.ndarray, b: np.ndarray, fraction: float) -> np.ndarray:
     """The pose a fraction of the way from ``a`` to ``b``.
 
-    Translation is interpolated linearly, rotation by spherical linear interpolation (slerp).
+    Translation is interpolated linearly, rotation by spherical linear interpolation (slerp:
+    constant angular speed about the axis of the relative rotation).
     """
-    rotations = Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]]))
+    step = _log_rotation(a[:3, :3].T @ b[:3, :3])
     out = np.eye(4)
-    out[:3, :3] = Slerp([0.0, 1.0], rotations)([fraction]).as_matrix()[0]
+    out[:3, :3] = a[:3, :3] @ _exp_rotation(fraction * step)
     out[:3, 3] = (1.0 - fraction) * a[:3, 3] + fraction * b[:3, 3]
     return out
 
