@@ -116,13 +116,19 @@ def detect_format(path: str | Path) -> str:
     if not p.exists():
         raise DataError("no such file or folder", path=p)
     names = sorted(_entry_points(), key=_sniff_order)
+    broken = []
     for name in names:
-        reader = load_reader(name)
+        try:
+            reader = load_reader(name)
+        except DataError as e:  # one broken plugin must not hide the others
+            broken.append(str(e))
+            continue
         sniff = getattr(reader, "sniff", None)
         if sniff is not None and sniff(p):
             return name
+    note = "".join(f"; {b}" for b in broken)
     raise DataError(
-        "cannot tell the data format (use --format); installed: " + ", ".join(sorted(names)),
+        "cannot tell the data format (use --format); installed: " + ", ".join(sorted(names)) + note,
         path=p,
     )
 
