@@ -88,7 +88,7 @@ def _check_reachability(chart: Chart, report: Report) -> None:
     reached = reachable_states(chart)
     report_fn = report.warning if chart.trusted else report.error
     for node in chart.states.values():
-        if node.id in reached or node.kind == "history":
+        if node.id in reached or node.kind == "history" or node.extra.get("duplicate"):
             continue
         parent = node.parent
         if parent is not None and parent not in reached:
@@ -154,6 +154,8 @@ def _check_actions(chart: Chart, report: Report, bindings: Bindings | None) -> N
                 )
         if not isinstance(action, Call):
             continue
+        if not action.op:
+            continue  # reported by the structure check
         if not _OP.match(action.op):
             report.error(
                 action.where, f"action '{action.op}' must be 'role.operation', e.g. 'tracker.track'"

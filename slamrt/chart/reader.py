@@ -82,6 +82,7 @@ class ChartReader:
             )
             state_id = f"{state_id}__dup{where.line}_{where.column}"
             node.id = state_id
+            node.extra["duplicate"] = True
         self.states[state_id] = node
         if kind == "history":
             node.history_type = element.get("type", "shallow")

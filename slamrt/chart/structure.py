@@ -148,7 +148,7 @@ def _check(element: etree._Element, name: str, smap: SourceMap, rep: Report, tru
                 rep.error(smap.attribute(element, key), msg)
     for key in REQUIRED.get(name, ()):
         if element.get(key) is None:
-            rep.error(smap.where(element), f"<{name}> needs a '{key}' attribute")
+            rep.error(smap.where(element), f"<{name}> needs attribute '{key}'")
     if name in ("content", "assign", "data"):
         return  # inline data, not chart structure
     for child in element:

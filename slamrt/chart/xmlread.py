@@ -64,7 +64,10 @@ def parse_xml(data: bytes, path: str | Path) -> tuple[etree._Element, str]:
         ChartError: empty file, malformed XML (with line and column), or a DOCTYPE.
     """
     if not data.strip():
-        raise ChartError("chart file is empty, expected an SCXML document", path=path)
+        raise ChartError(
+            "chart file is empty, expected an SCXML document", path=path, line=1, column=1
+        )
+    _refuse_doctype(data, path)
     try:
         root = etree.fromstring(data, _parser())
     except etree.XMLSyntaxError as exc:
@@ -103,6 +106,26 @@ def _tag_end(text: str, start: int) -> int:
         elif char == ">":
             return index
     return len(text)
+
+
+def _refuse_doctype(data: bytes, path: str | Path) -> None:
+    """Refuse a DOCTYPE before parsing, so no entity is ever declared, expanded or fetched."""
+    for marker, encoding in (
+        (b"<!DOCTYPE", "utf-8"),
+        ("<!DOCTYPE".encode("utf-16-le"), "utf-16-le"),
+        ("<!DOCTYPE".encode("utf-16-be"), "utf-16-be"),
+    ):
+        offset = data.find(marker)
+        if offset >= 0:
+            before = data[:offset].decode(encoding, errors="replace")
+            line = before.count("\n") + 1
+            column = len(before) - (before.rfind("\n") + 1) + 1
+            raise ChartError(
+                "DOCTYPE and entity declarations are not allowed in a chart",
+                path=path,
+                line=line,
+                column=column,
+            )
 
 
 class SourceMap:
