@@ -35,7 +35,9 @@ _TOML_POSITION = re.compile(r"\(at line (\d+), column (\d+)\)")
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """`` (did you mean 'x'?)`` for the closest choice, or an empty string."""
-    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    choices = list(choices)
+    close = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
+    close = close or [c for c in choices if len(word) >= 3 and c.startswith(word)][:1]
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -137,7 +139,8 @@ class _Reader:
             loc = tuple(error["loc"])
             key = (*where, *loc)
             if error["type"] == "extra_forbidden":
-                valid = ["plugin", *_fields_at(model, loc[:-1])]
+                valid = ["plugin"] if len(loc) == 1 else []
+                valid += _fields_at(model, loc[:-1])
                 text = (
                     f"unknown key; valid keys: {', '.join(valid)}"
                     f"{did_you_mean(str(loc[-1]), valid)}"
