@@ -80,6 +80,9 @@ def test_tolerance_decides_exact_matches_and_outside_is_skipped() -> None:
     assert tight.exact_count == 0
     assert math.isnan(tight.exact_trans_mean)
     assert tight.to_dict()["exact_trans_mean"] is None
+    nothing = score_relations(gt, jittered, time_offset=0.0)
+    assert (nothing.count, nothing.skipped) == (0, 3)
+    assert nothing.to_dict()["trans_mean"] is None
 
 
 def test_interpolation_and_odometry_between_estimated_poses() -> None:

@@ -154,7 +154,16 @@ def rpe_command(
     _print(f"RPE (m), delta {delta:g} {delta_unit.value}", result.to_dict(), as_json)
 
 
-@eval_app.command("relations")
+_RELATIONS_HELP = (
+    "Kümmerle et al. 2009 relations metric (translation m, rotation deg).\n\n"
+    "Relation ends within --tolerance of an estimated pose use that pose (exact); ends between "
+    "estimated poses use the nearest pose composed with --odometry if given, else the two "
+    "neighbouring poses interpolated (linear translation, slerp rotation). Ends outside the "
+    "estimate are skipped and counted."
+)
+
+
+@eval_app.command("relations", help=_RELATIONS_HELP)
 def relations_command(
     estimate: Estimate,
     relations: Annotated[Path, typer.Argument(**_FILE, help="Kümmerle relations file.")],
@@ -178,7 +187,7 @@ def relations_command(
     est_times: EstTimes = None,
     as_json: AsJson = False,
 ) -> None:
-    """Kümmerle et al. 2009 relations metric (translation m, rotation deg)."""
+    """Kümmerle et al. 2009 relations metric (see ``_RELATIONS_HELP``)."""
     est = read_trajectory(estimate, fmt, est_times)
     odo = read_trajectory(odometry, TrajectoryFormat.TUM) if odometry is not None else None
     result = score_relations(

@@ -171,8 +171,8 @@ def score_relations(
         exact.append(first[1] is Lookup.EXACT and second[1] is Lookup.EXACT)
         spans.append(abs(float(t2 - t1)))
         lines.append(int(line))
-    trans_a, rot_a = np.array(trans), np.array(rot)
-    exact_a, spans_a = np.array(exact, dtype=bool), np.array(spans)
+    trans_a, rot_a = np.array(trans, dtype=float), np.array(rot, dtype=float)
+    exact_a, spans_a = np.array(exact, dtype=bool), np.array(spans, dtype=float)
     local = exact_a & (spans_a < local_seconds)
     loop = exact_a & ~(spans_a < local_seconds)
     return RelationsResult(
@@ -181,12 +181,12 @@ def score_relations(
         rot_mean_deg=mean_or_nan(rot_a),
         rot_std_deg=std_or_nan(rot_a),
         count=len(trans),
-        exact_trans_mean=mean_or_nan(trans_a[exact_a] if len(trans) else trans_a),
-        exact_rot_mean_deg=mean_or_nan(rot_a[exact_a] if len(rot) else rot_a),
+        exact_trans_mean=mean_or_nan(trans_a[exact_a]),
+        exact_rot_mean_deg=mean_or_nan(rot_a[exact_a]),
         exact_count=int(exact_a.sum()),
-        local_trans_mean=mean_or_nan(trans_a[local] if len(trans) else trans_a),
+        local_trans_mean=mean_or_nan(trans_a[local]),
         local_count=int(local.sum()),
-        loop_trans_mean=mean_or_nan(trans_a[loop] if len(trans) else trans_a),
+        loop_trans_mean=mean_or_nan(trans_a[loop]),
         loop_count=int(loop.sum()),
         skipped=skipped,
         trans_errors=trans_a,
