@@ -1,0 +1,101 @@
+"""``slamrt dry-run``: step a chart with the fake components, flags and events from a script.
+
+The fake components compute nothing and never change a flag, so a dry run shows the chart's
+modal logic alone: which states are active after each step of a script.
+
+Script format (YAML): a list of steps, each a mapping with optional keys
+
+- ``flags``: flag name -> true/false, set before the step's events; flags not named keep their
+  value; every flag starts at the value its plugin declares (``consistent_map`` true, the other
+  standard flags false);
+- ``events``: list of event names, default ``[measurement]`` (one synthetic measurement);
+  ``interrupt``, ``reset`` or any custom name is sent as that event;
+- ``expect``: the exact set of active state ids after the step (checked; a mismatch is an
+  error naming the step);
+- ``note``: free text.
+
+Example (``tests/scripts/table2.yaml`` is the paper's Table II)::
+
+    - flags: {initialized: true}
+      note: power on
+    - flags: {able_to_track: true}
+      expect: [Interruptible, Core, MappingRegion, Mapping, RelocalizeRegion, Relocalize]
+    - events: [interrupt]
+      expect: [Final]
+
+Without ``--script`` the chart is started and left to run to completion: a W3C conformance
+chart (``--trusted``) shows ``pass`` in its final configuration.
+
+``--json`` prints ``{"steps": [{"step": 0, "active": [...]}, ...], "final": [...]}`` with the
+active state ids sorted.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from slamrt.engine.dryrun import DryRunResult, check_expectations, dry_run
+from slamrt.engine.script import Script, load_script
+
+_FILE = {"exists": True, "dir_okay": False}
+
+
+def _show(result: DryRunResult, script: Script | None) -> None:
+    console = Console(highlight=False)
+    start = sorted(result.start.configuration)
+    console.print(f"[bold]{result.chart}[/bold]: started in {', '.join(start)}")
+    if script is not None:
+        table = Table("step", "flags set", "events", "active states", "note")
+        for outcome, step in zip(result.steps, script.steps, strict=True):
+            flags = ", ".join(f"{k}={'T' if v else 'F'}" for k, v in step.flags.items())
+            mark = "" if outcome.ok else " [red](expected other states)[/red]"
+            table.add_row(
+                str(step.index),
+                flags,
+                " ".join(step.events),
+                ", ".join(sorted(outcome.active)) + mark,
+                step.note,
+            )
+        console.print(table)
+    done = " (terminated)" if result.terminated else ""
+    console.print(f"final: {', '.join(sorted(result.final)) or '(none)'}{done}")
+
+
+def dry_run_command(
+    chart: Annotated[Path, typer.Argument(**_FILE, help="The chart (.scxml) to run.")],
+    script: Annotated[
+        Path | None,
+        typer.Option("--script", **_FILE, help="YAML list of steps (flags, events, expect)."),
+    ] = None,
+    trusted: Annotated[
+        bool, typer.Option("--trusted", help="Allow Python expressions and <script> (W3C tests).")
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Run a chart with the fake components; flags and events come from a script.
+
+    Examples:
+
+      slamrt dry-run statecharts/slam.scxml --script tests/scripts/table2.yaml
+
+      slamrt dry-run ../shared/data/w3c-scxml/mandatory/test144.scxml --trusted --json
+    """
+    parsed = load_script(script) if script is not None else None
+    result = dry_run(chart, parsed, trusted=trusted)
+    if as_json:
+        typer.echo(json.dumps(result.as_json()))
+    else:
+        _show(result, parsed)
+    if parsed is not None:
+        check_expectations(result, parsed)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``dry-run`` to the ``slamrt`` app."""
+    app.command("dry-run")(dry_run_command)
