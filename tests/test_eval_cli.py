@@ -164,3 +164,19 @@ def test_real_intel_gmapping_with_the_same_command(shared_data: Path, tmp_path: 
     assert out["exact_rot_mean_deg"] == pytest.approx(1.28, abs=0.02)
     assert (out["local_count"], out["loop_count"]) == (95, 32)
     assert out["local_trans_mean"] == pytest.approx(0.075, abs=0.0015)
+
+
+def test_relations_with_odometry_and_format_override(tmp_path: Path) -> None:
+    dense = fake_trajectory(101, dt=0.1, start_time=0.0, planar=True)
+    write_relations(tmp_path / "r.relations", relations_from(dense, [(13, 27), (44, 58)]))
+    sparse = dense.subset(list(range(0, 101, 10)))
+    write_tum(tmp_path / "est.dat", sparse)
+    write_tum(tmp_path / "odo.tum", moved(dense, 0.3, (1.0, 2.0, 0.0)))
+    common = ["eval", "relations", str(tmp_path / "est.dat"), str(tmp_path / "r.relations")]
+    common += ["--time-offset", "1000", "--format", "tum", "--json"]
+    interpolated = _json(common)
+    composed = _json([*common, "--odometry", str(tmp_path / "odo.tum")])
+    assert interpolated["count"] == composed["count"] == 2
+    assert interpolated["exact_count"] == 0
+    assert composed["trans_mean"] == pytest.approx(0.0, abs=1e-6)
+    assert interpolated["trans_mean"] > composed["trans_mean"]
