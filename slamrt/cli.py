@@ -20,6 +20,7 @@ from slamrt.errors import SlamrtError
 COMMAND_MODULES = [
     "eval",
     "plugins",
+    "dryrun",
 ]
 
 app = typer.Typer(
