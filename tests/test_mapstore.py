@@ -35,6 +35,8 @@ def random_atlas(local_maps: int = 6, *, dimension: int = 2, seed: int = 0) -> A
             atlas.add_sample(i + k / 3, lm.node_id, np.eye(4), ["Mapping", "Localized"][k % 2])
     if local_maps >= 3:
         atlas.graph.add_edge(Edge(0, 2, np.eye(4), np.eye(dof), EdgeKind.LOOP, pool=4))
+    if atlas.graph.nodes:
+        atlas.graph.fixed = {0}
     return atlas
 
 
@@ -42,6 +44,7 @@ def assert_same(a: Atlas, b: Atlas) -> None:
     """Two atlases hold the same data."""
     assert (a.dimension, a.sensor, a.current_map) == (b.dimension, b.sensor, b.current_map)
     assert a.counts() == b.counts()
+    assert a.graph.fixed == b.graph.fixed
     for i, node in a.graph.nodes.items():
         other = b.graph.nodes[i]
         np.testing.assert_array_equal(node.pose, other.pose)

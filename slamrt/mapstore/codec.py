@@ -23,6 +23,7 @@ ARRAY_SHAPES: Mapping[str, tuple[int | None, ...]] = {
     "nodes_pose": (4, 4),
     "nodes_map": (),
     "nodes_time": (),
+    "fixed_id": (),
     "edges_source": (),
     "edges_target": (),
     "edges_measurement": (4, 4),
@@ -58,6 +59,7 @@ def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         "nodes_pose": np.array([n.pose for n in nodes], dtype=np.float64).reshape(-1, 4, 4),
         "nodes_map": np.array([n.map_id for n in nodes], dtype=np.int64),
         "nodes_time": np.array([n.timestamp for n in nodes], dtype=np.float64),
+        "fixed_id": np.array(sorted(graph.fixed), dtype=np.int64),
         "edges_source": np.array([e.source for e in edges], dtype=np.int64),
         "edges_target": np.array([e.target for e in edges], dtype=np.int64),
         "edges_measurement": np.array([e.measurement for e in edges], dtype=np.float64).reshape(
@@ -141,6 +143,9 @@ def decode(
         strict=True,
     ):
         graph.nodes[int(i)] = Node(int(i), pose.copy(), int(map_id), float(t))
+    graph.fixed = {int(i) for i in arrays["fixed_id"]}
+    if not graph.fixed <= graph.nodes.keys():
+        raise MapStoreError(f"{where['fixed_id']} names unknown nodes", path=where["fixed_id"])
     try:
         for s, t, z, info, k, pool in zip(
             arrays["edges_source"],
