@@ -10,6 +10,7 @@ import pytest
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components import ComponentSet, Flags, SlamContext
+from slamrt.components.componentset import bindings_for_plugins
 from slamrt.components.flags import STANDARD_FLAGS, is_valid_flag_name
 from slamrt.components.roles import ROLE_OPERATIONS, ROLES
 from slamrt.config import default_config
@@ -162,3 +163,18 @@ def test_flags_helper_refuses_unknown_names_and_resets() -> None:
     assert flags.as_dict() == {**STANDARD_FLAGS, "odometry_ok": True}
     assert Flags.merged([{"a": True}, {"b": False}]).initial["a"] is True
     assert is_valid_flag_name("able_to_track") and not is_valid_flag_name("and")
+
+
+def test_bindings_without_instances_match_the_component_set() -> None:
+    config = default_config()
+    plugins = {role: choice.plugin for role, choice in config.components}
+    components = ComponentSet.from_config(config, SlamContext())
+    assert bindings_for_plugins(plugins) == components.bindings()
+
+
+def test_the_chart_packages_copy_of_the_contract_agrees() -> None:
+    from slamrt.chart.bindings import STANDARD_FLAGS as CHART_FLAGS
+    from slamrt.chart.bindings import STANDARD_OPERATIONS
+
+    assert dict(CHART_FLAGS) == dict(STANDARD_FLAGS)
+    assert dict(STANDARD_OPERATIONS) == dict(ROLE_OPERATIONS)

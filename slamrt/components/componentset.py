@@ -36,6 +36,21 @@ class ComponentBindings:
     actions: frozenset[str] = frozenset()
 
 
+def bindings_for_plugins(plugins: Mapping[str, str]) -> ComponentBindings:
+    """Bindings of the plugins ``role -> name`` without instantiating them (for ``validate``).
+
+    Raises:
+        PluginError: a plugin is unknown, broken or does not fulfil its role.
+    """
+    flags: dict[str, bool] = dict(STANDARD_FLAGS)
+    actions: set[str] = set()
+    for role, name in plugins.items():
+        cls = load_plugin(role, name)
+        flags.update(cls.flags)
+        actions.update(f"{role}.{op}" for op in cls.operations)
+    return ComponentBindings(flags=flags, actions=frozenset(actions))
+
+
 class ComponentSet:
     """The component instances of a run, by role.
 
