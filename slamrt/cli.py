@@ -20,7 +20,10 @@ from slamrt.errors import SlamrtError
 COMMAND_MODULES = [
     "eval",
     "plugins",
+    "optimize",
     "dryrun",
+    "validate",
+    "render",
 ]
 
 app = typer.Typer(
