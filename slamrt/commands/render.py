@@ -1,0 +1,85 @@
+"""``slamrt render``: draw a chart as Mermaid, DOT, SVG or PNG.
+
+Nested and parallel states are clusters. SVG and PNG need Graphviz's ``dot`` on PATH; without
+it the command says so and prints the DOT text, so the diagram can be drawn elsewhere.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from slamrt.chart import load_chart
+from slamrt.chart.diagram import to_dot, to_mermaid
+from slamrt.errors import ChartError
+
+_HELP = """Draw a chart: states as boxes, compound and parallel states as clusters.
+
+Examples:
+
+  slamrt render statecharts/slam.scxml --format svg -o slam.svg
+
+  slamrt render statecharts/slam.scxml --format mermaid -o slam.mmd
+"""
+
+
+class Format(StrEnum):
+    mermaid = "mermaid"
+    dot = "dot"
+    svg = "svg"
+    png = "png"
+
+
+def render_chart(chart_path: Path, fmt: Format, output: Path) -> str | None:
+    """Write the diagram; returns the DOT text when Graphviz is missing (nothing written)."""
+    chart = load_chart(chart_path)
+    if fmt is Format.mermaid:
+        output.write_text(to_mermaid(chart))
+        return None
+    dot_text = to_dot(chart)
+    if fmt is Format.dot:
+        output.write_text(dot_text)
+        return None
+    dot = shutil.which("dot")
+    if dot is None:
+        return dot_text
+    done = subprocess.run(
+        [dot, f"-T{fmt.value}", "-o", str(output)],
+        input=dot_text.encode(),
+        capture_output=True,
+        check=False,
+        timeout=60,
+    )
+    if done.returncode != 0:
+        raise ChartError(
+            f"Graphviz dot failed: {done.stderr.decode(errors='replace').strip()}",
+            path=chart_path,
+        )
+    return None
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("render", help=_HELP)
+    def render(
+        chart: Annotated[Path, typer.Argument(help="Chart file (.scxml).")],
+        fmt: Annotated[Format, typer.Option("--format", "-f", help="Output format.")] = Format.svg,
+        output: Annotated[Path, typer.Option("--output", "-o", help="File to write.")] = Path(
+            "chart.svg"
+        ),
+    ) -> None:
+        missing = render_chart(chart, fmt, output)
+        if missing is not None:
+            typer.echo(
+                f"Graphviz 'dot' was not found on PATH, so no {fmt.value.upper()} was written. "
+                "Install Graphviz (e.g. apt-get install graphviz) or draw this DOT text "
+                "elsewhere:",
+                err=True,
+            )
+            typer.echo(missing)
+            raise SystemExit(1)
+        typer.echo(f"wrote {output}")
