@@ -1,0 +1,153 @@
+"""A 2D occupancy grid from the atlas: free space ray-cast from local-map anchors to their points.
+
+The atlas keeps no scans, only local maps: points in the frame of an anchor node. Each point
+is treated as the end of a ray from its local map's anchor position: the cell holding the point
+counts a hit, the cells the ray crosses before it count a miss. Rays are sampled at half a cell
+(no Python loop over rays; chunks bound the memory), one ray per local map and end cell. A cell
+is occupied when enough of the rays that reached it ended there (``hit_ratio``), free when rays
+only crossed it, unknown otherwise.
+
+Since the points of a local map were seen from several poses near its anchor, a ray from the
+anchor can cross a wall that hides the point from it; ``hit_ratio`` keeps such walls occupied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slamrt.atlas import Atlas
+from slamrt.errors import DataError
+
+#: Pixel values of the ROS map_server trinary layout (negate = 0).
+OCCUPIED, FREE, UNKNOWN = 0, 254, 205
+_MAX_CELLS = 100_000_000
+_CHUNK_SAMPLES = 4_000_000
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """An occupancy image and where it lies.
+
+    Attributes:
+        image: (rows, cols) uint8, row 0 is the top (largest y), as map_server expects;
+            ``OCCUPIED`` = 0, ``FREE`` = 254, ``UNKNOWN`` = 205.
+        resolution: metres per cell.
+        origin: (x, y, yaw) of the lower-left corner of the bottom-left cell, in the map frame.
+    """
+
+    image: np.ndarray
+    resolution: float
+    origin: tuple[float, float, float]
+
+    def counts(self) -> dict[str, int]:
+        """How many cells are occupied, free and unknown."""
+        return {
+            "occupied": int(np.count_nonzero(self.image == OCCUPIED)),
+            "free": int(np.count_nonzero(self.image == FREE)),
+            "unknown": int(np.count_nonzero(self.image == UNKNOWN)),
+        }
+
+
+def rays_of(atlas: Atlas, map_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray origins and ends (both (R, 2)) of the local maps of ``map_id`` in its frame, and the
+    index (R,) of the local map each ray comes from."""
+    origins, ends, groups = [], [], []
+    for index, lm in enumerate(atlas.local_maps_of(map_id)):
+        pose = atlas.graph.nodes[lm.node_id].pose
+        points = np.asarray(lm.points, dtype=float).reshape(-1, 3)
+        points = points[np.isfinite(points).all(axis=1)]
+        world = points @ pose[:3, :3].T + pose[:3, 3]
+        ends.append(world[:, :2])
+        origins.append(np.broadcast_to(pose[:2, 3], (len(world), 2)))
+        groups.append(np.full(len(world), index, dtype=np.int64))
+    if not ends:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    return np.concatenate(origins), np.concatenate(ends), np.concatenate(groups)
+
+
+def occupancy_grid(
+    atlas: Atlas,
+    map_id: int | None = None,
+    *,
+    resolution: float = 0.05,
+    max_range: float | None = None,
+    margin: float = 0.5,
+    hit_ratio: float = 0.25,
+) -> OccupancyGrid:
+    """Ray-cast the local maps of one map into an occupancy grid.
+
+    Args:
+        atlas: a 2D atlas.
+        map_id: the map to draw (default: the current map, or the largest if that one is empty).
+        resolution: cell size in metres.
+        max_range: ignore points farther than this from their anchor (None = keep all).
+        margin: metres of unknown border around what was seen.
+        hit_ratio: share of the rays reaching a cell that must end there for it to be occupied.
+
+    Raises:
+        DataError: the atlas is not 2D, or the grid would be too large for ``resolution``.
+    """
+    if atlas.dimension != 2:
+        raise DataError(f"an occupancy grid needs a 2D atlas, this one is {atlas.dimension}D")
+    if resolution <= 0:
+        raise DataError(f"grid resolution must be positive, got {resolution}")
+    if map_id is None:
+        map_id = main_map(atlas)
+    origins, ends, groups = rays_of(atlas, map_id)
+    if max_range is not None and len(ends):
+        keep = np.linalg.norm(ends - origins, axis=1) <= max_range
+        origins, ends, groups = origins[keep], ends[keep], groups[keep]
+    everything = np.concatenate([origins, ends]) if len(ends) else np.zeros((1, 2))
+    low = everything.min(axis=0) - margin
+    cols, rows = np.ceil((everything.max(axis=0) + margin - low) / resolution).astype(int) + 1
+    if rows * cols > _MAX_CELLS:
+        raise DataError(
+            f"an occupancy grid of {cols} x {rows} cells at {resolution} m is too large; "
+            "use a coarser resolution"
+        )
+    hits = np.zeros(rows * cols, dtype=np.int64)
+    misses = np.zeros(rows * cols, dtype=np.int64)
+
+    def cell(xy: np.ndarray) -> np.ndarray:
+        ij = np.floor((xy - low) / resolution).astype(np.int64)
+        return ij[:, 1] * cols + ij[:, 0]
+
+    # One ray per local map and end cell: rays from one anchor into one cell are alike.
+    _, first = np.unique(groups * (rows * cols) + cell(ends), return_index=True)
+    origins, ends = origins[first], ends[first]
+    end_cells = cell(ends)
+    hits += np.bincount(end_cells, minlength=rows * cols)
+    start = (origins - low) / resolution  # in cell units
+    steps = np.maximum(np.ceil(2.0 * np.linalg.norm(ends - origins, axis=1) / resolution), 1)
+    steps = steps.astype(np.int64)
+    delta = ((ends - low) / resolution - start) / steps[:, None]
+    bounds = np.searchsorted(np.cumsum(steps), np.arange(0, steps.sum(), _CHUNK_SAMPLES)[1:])
+    for chunk in np.split(np.arange(len(ends)), bounds):
+        if not len(chunk):
+            continue
+        n = steps[chunk]
+        ray = np.repeat(np.arange(len(chunk), dtype=np.int32), n)
+        k = np.arange(n.sum(), dtype=np.float32) - np.repeat(np.cumsum(n) - n, n)
+        x = start[chunk, 0].astype(np.float32)[ray] + k * delta[chunk, 0].astype(np.float32)[ray]
+        y = start[chunk, 1].astype(np.float32)[ray] + k * delta[chunk, 1].astype(np.float32)[ray]
+        cells = y.astype(np.int64) * cols + x.astype(np.int64)
+        cells = cells[cells != end_cells[chunk][ray]]
+        misses += np.bincount(cells, minlength=rows * cols)
+    grid = np.full(rows * cols, UNKNOWN, dtype=np.uint8)
+    occupied = (hits > 0) & (hits >= hit_ratio * (hits + misses))
+    grid[(misses > 0) & ~occupied] = FREE
+    grid[occupied] = OCCUPIED
+    image = grid.reshape(rows, cols)[::-1].copy()
+    return OccupancyGrid(image, float(resolution), (float(low[0]), float(low[1]), 0.0))
+
+
+def main_map(atlas: Atlas) -> int:
+    """The map a single-map output shows: the current map, or the largest if it is empty."""
+    sizes: dict[int, int] = {}
+    for node in atlas.graph.nodes.values():
+        sizes[node.map_id] = sizes.get(node.map_id, 0) + 1
+    if sizes.get(atlas.current_map):
+        return atlas.current_map
+    return max(sizes, key=lambda m: (sizes[m], -m)) if sizes else atlas.current_map

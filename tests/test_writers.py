@@ -1,0 +1,159 @@
+"""Output writers: PLY, map_server grid (PGM + YAML), the summary and the results folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from slamrt.atlas import Atlas
+from slamrt.errors import DataError
+from slamrt.io.occupancy import FREE, OCCUPIED, UNKNOWN, occupancy_grid
+from slamrt.io.writers import (
+    run_summary,
+    state_visits,
+    write_occupancy_grid,
+    write_ply,
+    write_results,
+)
+from slamrt.posegraph.graph import Edge, EdgeKind
+
+
+def read_ply(path: Path) -> tuple[list[str], np.ndarray]:
+    """A minimal PLY reader for the tests: header lines and the vertex records."""
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").splitlines()
+    props = [line.split() for line in header if line.startswith("property")]
+    dtype = [(name, {"float": "<f4", "int": "<i4"}[kind]) for _, kind, name in props]
+    count = int(next(line for line in header if line.startswith("element vertex")).split()[-1])
+    if "format ascii 1.0" in header:
+        rows = np.loadtxt(data[end:].decode().splitlines(), ndmin=2).reshape(count, len(dtype))
+        out = np.empty(count, dtype=dtype)
+        for i, (name, _) in enumerate(dtype):
+            out[name] = rows[:, i]
+        return header, out
+    return header, np.frombuffer(data[end:], dtype=dtype, count=count)
+
+
+def _pose(x: float, y: float) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:2, 3] = [x, y]
+    return pose
+
+
+def room_atlas() -> Atlas:
+    """A 4 m x 4 m room around (5, 1) with an extra wall segment seen from a second map."""
+    atlas = Atlas(dimension=2, sensor="laser2d")
+    t = np.linspace(-2.0, 2.0, 200)
+    side = np.full_like(t, 2.0)
+    walls = np.concatenate(
+        [np.c_[t, side], np.c_[t, -side], np.c_[side, t], np.c_[-side, t]], axis=0
+    )
+    first = atlas.new_local_map(_pose(5.0, 1.0), np.c_[walls, np.zeros(len(walls))])
+    second = atlas.new_local_map(_pose(5.5, 1.0), np.c_[walls * 0.5, np.zeros(len(walls))])
+    atlas.graph.add_edge(Edge(first.node_id, second.node_id, _pose(0.5, 0), np.eye(3)))
+    atlas.graph.add_edge(Edge(0, 1, _pose(0.5, 0), np.eye(3), EdgeKind.LOOP, pool=0))
+    for k in range(5):
+        atlas.add_sample(k, first.node_id, _pose(0.1 * k, 0), "Mapping")
+    atlas.add_sample(5, second.node_id, _pose(0, 0), "Localized")
+    atlas.start_new_map()
+    third = atlas.new_local_map(_pose(0.0, 0.0), np.c_[walls[:100], np.zeros(100)])
+    atlas.add_sample(6, third.node_id, np.eye(4), "Mapping")
+    return atlas
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_ply_round_trip(tmp_path: Path, binary: bool) -> None:
+    points = np.random.default_rng(0).normal(size=(50, 3))
+    write_ply(tmp_path / "m.ply", points, np.arange(50) % 3, binary=binary)
+    header, vertices = read_ply(tmp_path / "m.ply")
+    assert header[1] == ("format binary_little_endian 1.0" if binary else "format ascii 1.0")
+    assert "property int map" in header
+    np.testing.assert_allclose(vertices["x"], points[:, 0], rtol=1e-6)
+    np.testing.assert_array_equal(vertices["map"], np.arange(50) % 3)
+
+
+def test_ply_without_map_ids(tmp_path: Path) -> None:
+    write_ply(tmp_path / "m.ply", np.zeros((2, 3)))
+    header, vertices = read_ply(tmp_path / "m.ply")
+    assert vertices.dtype.names == ("x", "y", "z") and len(vertices) == 2
+
+
+def test_grid_marks_walls_free_space_and_unknown() -> None:
+    grid = occupancy_grid(room_atlas(), 0, resolution=0.05, margin=0.5)
+    res, (x0, y0, yaw) = grid.resolution, grid.origin
+    rows = grid.image.shape[0]
+
+    def at(x: float, y: float) -> int:
+        return int(grid.image[rows - 1 - int((y - y0) / res), int((x - x0) / res)])
+
+    assert yaw == 0.0
+    assert at(5.0, 1.0) == FREE  # inside the room
+    assert at(5.0, 3.0) == OCCUPIED  # top wall (y = 1 + 2)
+    assert at(5.0, 3.3) == UNKNOWN  # behind the wall
+    # row 0 is the top of the map: the top wall is near the first rows, not the last.
+    wall_rows = np.flatnonzero((grid.image == OCCUPIED).any(axis=1))
+    assert wall_rows[0] < 15 and wall_rows[-1] > rows - 15
+
+
+def test_grid_refuses_3d() -> None:
+    with pytest.raises(DataError, match="needs a 2D atlas"):
+        occupancy_grid(Atlas(dimension=3))
+
+
+def test_map_server_files(tmp_path: Path) -> None:
+    grid = occupancy_grid(room_atlas(), 0, resolution=0.1)
+    pgm, yml = write_occupancy_grid(tmp_path / "map.pgm", grid)
+    meta = yaml.safe_load(yml.read_text())
+    assert meta == {
+        "image": "map.pgm",
+        "resolution": 0.1,
+        "origin": list(grid.origin),
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+        "mode": "trinary",
+    }
+    data = pgm.read_bytes()
+    magic, _comment, size, maxval, pixels = data.split(b"\n", 4)
+    cols, rows = map(int, size.split())
+    assert (magic, maxval, (rows, cols)) == (b"P5", b"255", grid.image.shape)
+    assert np.array_equal(np.frombuffer(pixels, np.uint8).reshape(rows, cols), grid.image)
+    assert set(np.unique(grid.image)) <= {0, 205, 254}
+
+
+def test_state_visits_from_trace() -> None:
+    trace = [
+        {"step": 0, "time": None, "wall": 0.0, "event": "start", "exited": [], "entered": ["A"]},
+        {"step": 1, "time": 1.0, "wall": 0.5, "event": "measurement", "exited": [], "entered": []},
+        {"step": 2, "time": 2.0, "wall": 1.0, "event": "measurement", "exited": ["A"],
+         "entered": ["B"]},
+        {"error": {"component": "tracker", "operation": "track", "frame": 3}},
+        {"step": 3, "time": 5.0, "wall": 2.0, "event": "measurement", "exited": ["B"],
+         "entered": ["A"]},
+    ]  # fmt: skip
+    visits = state_visits(trace)
+    assert visits["A"]["visits"] == 2 and visits["B"] == {
+        "visits": 1, "duration_s": 3.0, "wall_s": 1.0
+    }  # fmt: skip
+    summary = run_summary(room_atlas(), trace=trace, skipped=[(4, "no points"), (9, "no points")])
+    assert summary["frames"] == 3 and summary["fps"] == pytest.approx(1.5)
+    assert summary["skipped_frames"]["by_reason"] == {"no points": 2}
+    assert summary["component_errors"] == {"tracker.track": 1}
+    assert (summary["maps"], summary["nodes"], summary["closures"]) == (2, 3, 1)
+
+
+def test_write_results(tmp_path: Path) -> None:
+    written = write_results(tmp_path / "out", room_atlas(), component_times={"tracker": 0.5})
+    names = {p.name for p in (tmp_path / "out").iterdir()}
+    expected = {"map.ply", "map.pgm", "map.yaml", "map_0.pgm", "map_0.yaml", "graph.g2o"}
+    expected |= {"trajectory.tum", "trajectory.kitti", "trajectory.times", "summary.json"}
+    assert expected | {"map.png"} == names == set(written)
+    assert len((tmp_path / "out" / "trajectory.tum").read_text().splitlines()) == 7
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["component_time_s"] == {"tracker": 0.5}
+    assert (tmp_path / "out" / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
