@@ -158,12 +158,13 @@ def check_component_class(role: str, cls: type, *, name: str = "") -> None:
 
 def check_data_source_class(cls: type, *, name: str = "") -> None:
     """Check that ``cls`` fulfils ``roles.DataSource``; raise PluginError if not."""
-    problems = [f"has no {attr!r}" for attr in ("name", "suffixes") if not hasattr(cls, attr)]
-    problems += [
-        f"has no method {m!r}" for m in ("sniff", "open") if not callable(getattr(cls, m, None))
-    ]
+    problems = [f"has no {attr!r}" for attr in ("name", "Params") if not hasattr(cls, attr)]
+    for method in ("sniff", "__iter__"):
+        if not callable(getattr(cls, method, None)):
+            problems.append(f"has no method {method!r}")
     if problems:
-        raise PluginError(f"data source {name or cls.__name__!r}: " + "; ".join(problems))
+        what = f"data source {name or cls.__name__!r} ({cls.__module__}.{cls.__qualname__})"
+        raise PluginError(f"{what} does not fulfil its role: " + "; ".join(problems))
 
 
 def load_plugin(role: str, name: str) -> type:

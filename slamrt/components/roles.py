@@ -12,7 +12,7 @@ Data sources (group ``slamrt.data_source``) follow the smaller ``DataSource`` pr
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, ClassVar, Protocol, runtime_checkable
@@ -184,19 +184,25 @@ DATA_SOURCE_GROUP = "slamrt.data_source"
 class DataSource(Protocol):
     """A reader of one kind of recorded data (group ``slamrt.data_source``).
 
-    The registered class is instantiated without arguments. ``sniff`` says whether a path
-    (a file or a folder) is of this kind, cheaply (suffix, first bytes); ``open`` yields the
-    measurements in order. A source that has ground truth may also define
-    ``ground_truth(path)``, returning it for evaluation only: it never enters a measurement.
+    The registered class is the reader: ``Class(path, params)`` opens ``path`` (a file or a
+    folder) with reader parameters validated by its ``Params`` model, and iterating the
+    instance yields the measurements in order (``slamrt.io.sources.open_source`` does this).
+    ``sniff`` is a classmethod saying, cheaply (suffix, first bytes), whether a path is of this
+    kind. Optional: ``suffixes`` (the file suffixes it reads), ``dimension`` (2 or 3), and
+    ``ground_truth()`` returning ground truth for evaluation only: it never enters a
+    measurement and never reaches a component.
 
     Attributes:
         name: short name used on the command line and in configs (``carmen``, ``kitti``).
-        suffixes: file suffixes it reads (``(".log", ".clf")``); empty for folders.
+        Params: pydantic model of the reader's parameters.
     """
 
     name: ClassVar[str]
-    suffixes: ClassVar[tuple[str, ...]]
+    Params: ClassVar[type[BaseModel]]
 
-    def sniff(self, path: Path) -> bool: ...
+    def __init__(self, path: str | Path, params: Mapping[str, Any] | None = None) -> None: ...
 
-    def open(self, path: Path, params: Mapping[str, Any]) -> Iterable[Measurement]: ...
+    @classmethod
+    def sniff(cls, path: Path) -> bool: ...
+
+    def __iter__(self) -> Iterator[Measurement]: ...
