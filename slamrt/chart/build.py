@@ -132,8 +132,9 @@ def to_definition(chart: Chart, make_block: Callable[[tuple[Action, ...]], Any])
     def transition(t: Transition, initial: bool = False) -> ir.Transition:
         refs = [make_block(t.actions)] if t.actions else []
         return ir.Transition(
+            # a targetless transition exits nothing, internal or not (the engine refuses the pair)
             target=" ".join(t.targets) or None,
-            internal=t.internal,
+            internal=t.internal and bool(t.targets),
             initial=initial,
             event=t.event,
             cond=t.cond,
