@@ -30,6 +30,14 @@ class VoxelParams(BaseModel):
     adaptive: Adaptive = Field(default_factory=Adaptive, description="Threshold model.")
 
 
+class LaxParams(BaseModel):
+    size: int = Field(1, description="A model that would ignore unknown keys.")
+
+
+class LaxTracker(FakeTracker):
+    Params: ClassVar[type[BaseModel]] = LaxParams
+
+
 class VoxelTracker(FakeTracker):
     Params: ClassVar[type[BaseModel]] = VoxelParams
 
@@ -48,12 +56,14 @@ def test_plugins(monkeypatch: pytest.MonkeyPatch) -> None:
     """Trackers ``voxel`` and ``needy`` (test classes) and ``broken`` (does not import)."""
     module = types.ModuleType("slamrt_config_test_plugins")
     module.VoxelTracker, module.NeedyTracker = VoxelTracker, NeedyTracker
+    module.LaxTracker = LaxTracker
     monkeypatch.setitem(sys.modules, module.__name__, module)
     real = registry.entry_points
     extra = [
         EntryPoint("voxel", f"{module.__name__}:VoxelTracker", "slamrt.tracker"),
         EntryPoint("needy", f"{module.__name__}:NeedyTracker", "slamrt.tracker"),
         EntryPoint("broken", "slamrt_no_such_module:Tracker", "slamrt.tracker"),
+        EntryPoint("lax", f"{module.__name__}:LaxTracker", "slamrt.tracker"),
     ]
 
     def entry_points(*, group: str) -> list[EntryPoint]:
@@ -182,3 +192,9 @@ def test_load_config_of_a_missing_file() -> None:
     with pytest.raises(ConfigError, match="cannot read config"):
         load_config("/nonexistent/run.toml")
     assert load_config(None).chart == "slam"
+
+
+def test_unknown_keys_are_refused_even_if_the_plugin_model_would_ignore_them() -> None:
+    error = _error('[components.tracker]\nplugin = "lax"\nsise = 2\n')
+    assert error.line == 3
+    assert "components.tracker.sise: unknown key; valid keys: plugin, size" in str(error)

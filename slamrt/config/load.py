@@ -125,6 +125,8 @@ class _Reader:
             raise
         if "plugin" in cls.Params.model_fields:
             raise PluginError(f"{role} plugin {name!r}: its Params may not have a field 'plugin'")
+        # unknown keys are refused even when the plugin's Params model would ignore them
+        self.unknown_keys(where, table, ["plugin", *_fields_at(cls.Params, ())])
         try:
             params = cls.Params.model_validate(table)
         except ValidationError as exc:
