@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "dryrun",
     "validate",
     "render",
+    "map",
 ]
 
 app = typer.Typer(

@@ -225,6 +225,37 @@ class MapStore:
             )
         return atlas
 
+    def describe(self) -> dict[str, Any]:
+        """What the store holds, after a full verified load (for ``slamrt map info``)."""
+        manifest = self.manifest()
+        atlas = self._load(manifest, None, None)
+        per_map = {
+            str(m): {
+                "local_maps": len(atlas.local_maps_of(m)),
+                "nodes": sum(1 for n in atlas.graph.nodes.values() if n.map_id == m),
+                "points": int(sum(len(lm.points) for lm in atlas.local_maps_of(m))),
+            }
+            for m in atlas.map_ids()
+        }
+        pools = {
+            str(pool): {"edges": len(edges), "kinds": sorted({str(e.kind) for e in edges})}
+            for pool, edges in sorted(atlas.graph.pools().items())
+        }
+        return {
+            "folder": str(self.folder),
+            "format": manifest["format"],
+            "format_version": manifest["format_version"],
+            "generation": manifest.get("generation"),
+            "saved_at": manifest.get("saved_at"),
+            "dimension": atlas.dimension,
+            "sensor": atlas.sensor,
+            "current_map": atlas.current_map,
+            **atlas.counts(),
+            "per_map": per_map,
+            "per_pool": pools,
+            "stored_files": sorted(k for k in manifest["files"] if k in ("config", "trace")),
+        }
+
     def read_text(self, key: str) -> str | None:
         """A stored text file (``"config"`` or ``"trace"``), hash-checked; None if not stored."""
         entry = self.manifest()["files"].get(key)

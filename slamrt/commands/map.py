@@ -1,0 +1,83 @@
+"""``slamrt map``: inspect a saved atlas (a map-store folder).
+
+``slamrt map info DIR`` verifies the whole store (every file against its sha256) and prints
+what it holds: maps, local maps, nodes, edges by kind, closures, pools, trajectory samples,
+dimension and format version. A store that cannot be loaded is an error (exit 1).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from slamrt.mapstore import MapStore
+
+map_app = typer.Typer(
+    help=(
+        "Inspect saved atlases.\n\n"
+        "Examples:\n\n"
+        "  slamrt map info results/atlas\n\n"
+        "  slamrt map info results/atlas --json"
+    ),
+    no_args_is_help=True,
+)
+
+AtlasDir = Annotated[Path, typer.Argument(help="Folder of a saved atlas (holds manifest.json).")]
+AsJson = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+
+
+def atlas_info(folder: Path) -> dict[str, Any]:
+    """What the atlas saved in ``folder`` holds (raises MapStoreError if it cannot be loaded)."""
+    return MapStore(folder).describe()
+
+
+def _table(info: dict[str, Any]) -> Table:
+    table = Table(title=f"atlas {info['folder']}", show_header=False, title_justify="left")
+    table.add_column("what", style="bold")
+    table.add_column("value")
+    kinds = ", ".join(f"{k} {n}" for k, n in info["edges_by_kind"].items())
+    rows = [
+        ("format", f"{info['format']} version {info['format_version']}"),
+        ("saved", f"{info['saved_at']} (checkpoint {info['generation']})"),
+        (
+            "dimension",
+            f"{info['dimension']}D" + (f", sensor {info['sensor']}" if info["sensor"] else ""),
+        ),
+        ("maps", f"{info['maps']} (current: {info['current_map']})"),
+        ("local maps", str(info["local_maps"])),
+        ("nodes", str(info["nodes"])),
+        ("edges", f"{info['edges']} ({kinds})"),
+        ("closures", str(info["closures"])),
+        ("pools", str(info["pools"])),
+        ("trajectory samples", str(info["trajectory"])),
+        ("map points", str(info["points"])),
+        ("also stored", ", ".join(info["stored_files"]) or "-"),
+    ]
+    for name, value in rows:
+        table.add_row(name, value)
+    for map_id, m in info["per_map"].items():
+        table.add_row(
+            f"  map {map_id}",
+            f"{m['local_maps']} local maps, {m['nodes']} nodes, {m['points']} points",
+        )
+    return table
+
+
+@map_app.command("info")
+def info_command(folder: AtlasDir, as_json: AsJson = False) -> None:
+    """Verify a saved atlas and show what it holds."""
+    info = atlas_info(folder)
+    if as_json:
+        typer.echo(json.dumps(info))
+    else:
+        Console(highlight=False).print(_table(info))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``map`` command group to the ``slamrt`` app."""
+    app.add_typer(map_app, name="map")
