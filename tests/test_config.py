@@ -198,3 +198,12 @@ def test_unknown_keys_are_refused_even_if_the_plugin_model_would_ignore_them() -
     error = _error('[components.tracker]\nplugin = "lax"\nsise = 2\n')
     assert error.line == 3
     assert "components.tracker.sise: unknown key; valid keys: plugin, size" in str(error)
+
+
+def test_a_missing_default_plugin_says_it_is_the_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(DEFAULT_PLUGINS, "tracker", "kiss_icp_not_here")
+    error = _error("")
+    assert "the default tracker 'kiss_icp_not_here' (DEFAULT_PLUGINS) is not installed" in str(
+        error
+    )
+    assert parse_config('[components.tracker]\nplugin = "fake"\n').component("tracker").plugin

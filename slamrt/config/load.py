@@ -107,11 +107,16 @@ class _Reader:
         where = ("components", role)
         if not isinstance(table, dict):
             raise self.error(where, "must be a table with 'plugin' and the plugin's parameters")
-        table = dict(table)
-        name = table.pop("plugin", DEFAULT_PLUGINS[role])
+        name = table.get("plugin", DEFAULT_PLUGINS[role])
         if not isinstance(name, str):
             raise self.error((*where, "plugin"), f"must be a plugin name, not {name!r}")
         installed = plugin_names(role)
+        if name not in installed and "plugin" not in table and name == DEFAULT_PLUGINS[role]:
+            raise self.error(
+                (*where, "plugin"),
+                f"the default {role} {name!r} (DEFAULT_PLUGINS) is not installed; installed: "
+                f"{', '.join(installed) or 'none'}: name one with [components.{role}] plugin",
+            )
         if name not in installed:
             raise self.error(
                 (*where, "plugin"),
@@ -125,6 +130,7 @@ class _Reader:
             raise
         if "plugin" in cls.Params.model_fields:
             raise PluginError(f"{role} plugin {name!r}: its Params may not have a field 'plugin'")
+        table = {key: value for key, value in table.items() if key != "plugin"}
         # unknown keys are refused even when the plugin's Params model would ignore them
         self.unknown_keys(where, table, ["plugin", *_fields_at(cls.Params, ())])
         try:
