@@ -15,7 +15,7 @@ from slamrt_plugins import fake
 
 from slamrt.components import registry
 from slamrt.components.context import SlamContext
-from slamrt.components.roles import ROLE_OPERATIONS, ROLE_PROTOCOLS, ROLES
+from slamrt.components.roles import ROLE_OPERATIONS, ROLE_PROTOCOLS, ROLES, Component
 from slamrt.errors import PluginError
 
 Register = Callable[..., None]
@@ -178,3 +178,12 @@ def test_data_sources_are_checked_against_their_protocol(register: Register) -> 
     register("data_source", "nothing", NotASource)
     with pytest.raises(PluginError, match="has no 'Params'; has no method 'sniff'"):
         registry.load_plugin("data_source", "nothing")
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_each_protocol_declares_exactly_its_roles_operations(role: str) -> None:
+    protocol = ROLE_PROTOCOLS[role]
+    methods = {n for n, v in vars(protocol).items() if callable(v) and not n.startswith("_")}
+    assert methods == set(ROLE_OPERATIONS[role])
+    assert issubclass(protocol, Component)
+    assert set(Component.__annotations__) == {"role", "operations", "flags", "Params"}
