@@ -10,12 +10,16 @@ untrusted one. The children of ``<content>`` are not checked (inline documents, 
 from __future__ import annotations
 
 import difflib
+from pathlib import Path
 
 from lxml import etree
 
 from slamrt.chart.diagnostics import Report
 from slamrt.chart.model import SCXML_NS, SLAM_NS
 from slamrt.chart.xmlread import SourceMap
+
+SCHEMA_PATH = Path(__file__).parent / "schema" / "slamchart.rng"
+"""The RelaxNG schema of untrusted charts, shipped with the package."""
 
 _EXEC = ("raise", "log", "send", "slam:call")
 _EXEC_TRUSTED = ("assign", "script", "if", "foreach", "cancel")
