@@ -185,5 +185,5 @@ def test_each_protocol_declares_exactly_its_roles_operations(role: str) -> None:
     protocol = ROLE_PROTOCOLS[role]
     methods = {n for n, v in vars(protocol).items() if callable(v) and not n.startswith("_")}
     assert methods == set(ROLE_OPERATIONS[role])
-    assert issubclass(protocol, Component)
+    assert Component in protocol.__mro__
     assert set(Component.__annotations__) == {"role", "operations", "flags", "Params"}
