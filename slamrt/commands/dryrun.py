@@ -32,7 +32,9 @@ active state ids sorted.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -87,7 +89,9 @@ def dry_run_command(
       slamrt dry-run ../shared/data/w3c-scxml/mandatory/test144.scxml --trusted --json
     """
     parsed = load_script(script) if script is not None else None
-    result = dry_run(chart, parsed, trusted=trusted)
+    # a chart's <log> prints; with --json stdout must hold the JSON object only
+    with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
+        result = dry_run(chart, parsed, trusted=trusted)
     if as_json:
         typer.echo(json.dumps(result.as_json()))
     else:

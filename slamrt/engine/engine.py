@@ -119,6 +119,7 @@ class Engine:
         self._plan_key: Any = None
         self._plan: fastpath.Plan | None = None
         self.machine: Any = None
+        self.fast_steps = 0  # measurements handled by the fast path (for tests and benches)
 
     # -- public API -------------------------------------------------------------------------
 
@@ -141,6 +142,8 @@ class Engine:
         ctx.frame = measurement.index
         self._time = measurement.timestamp
         self._begin(MEASUREMENT)
+        if self.is_terminated:
+            return self._finish()
         try:
             if self._preprocess:
                 self._call(PREPROCESS)
@@ -154,6 +157,8 @@ class Engine:
     def send(self, event: str) -> StepRecord:
         """Deliver any event (``interrupt``, ``reset``, a custom one) through the machine."""
         self._begin(event)
+        if self.is_terminated:
+            return self._finish()
         try:
             self.machine.send(event)
         except ComponentError:
@@ -271,6 +276,7 @@ class Engine:
             settle = plan.settle[key] = fastpath.must_settle(plan)
         if settle:
             self.machine.send(fastpath.SETTLE_EVENT)
+        self.fast_steps += 1
         return True
 
     def _call(self, name: str) -> None:
