@@ -1,0 +1,115 @@
+"""``slamrt run``: SLAM on a log, a bag or a scan folder, with progress and a clean stop.
+
+The first Ctrl-C (or SIGTERM) delivers ``interrupt`` to the chart after the current frame, so
+the chart goes to ``Final`` (refine, save); a second Ctrl-C aborts at once, leaving the last
+checkpoint of the atlas.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from slamrt.pipeline import RunResult, StopRequest, run
+
+
+@contextmanager
+def _stop_on_signals(stop: StopRequest, console: Console):
+    """First SIGINT/SIGTERM: ask the run to stop cleanly; second SIGINT: abort."""
+
+    def first(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        console.print("[yellow]stopping: finishing the map (Ctrl-C again to abort)[/]")
+
+    old_int = signal.signal(signal.SIGINT, first)
+    old_term = signal.signal(signal.SIGTERM, first)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+
+
+def _summary_line(result: RunResult) -> str:
+    summary = json.loads((result.output_dir / "summary.json").read_text(encoding="utf-8"))
+    return (
+        f"{result.frames} frames in {result.wall_time:.1f} s ({result.fps:.0f} fps); "
+        f"maps {summary.get('maps')}, local maps {summary.get('local_maps')}, "
+        f"nodes {summary.get('nodes')}, closures {summary.get('closures')}; "
+        f"states visited: {', '.join(result.states)}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``run`` command."""
+
+    @app.command("run")
+    def run_command(
+        data: Annotated[
+            Path, typer.Argument(help="A CARMEN log, a KITTI/PLY/PCD folder or a bag.")
+        ],
+        output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
+            "out"
+        ),
+        config: Annotated[Path | None, typer.Option("--config", help="A TOML config.")] = None,
+        chart: Annotated[str | None, typer.Option("--chart", help="Chart file or name.")] = None,
+        data_format: Annotated[
+            str | None, typer.Option("--format", help="Reader name (default: sniffed).")
+        ] = None,
+        atlas: Annotated[
+            Path | None, typer.Option("--atlas", help="Start from a saved atlas.")
+        ] = None,
+        no_plot: Annotated[bool, typer.Option("--no-plot", help="Do not draw map.png.")] = False,
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    ) -> None:
+        """Map (and localize) with the chart's modal logic; writes trajectory, trace, map."""
+        console = Console(stderr=True)
+        stop = StopRequest()
+        progress = Progress(
+            TextColumn("[bold]{task.fields[state]}"),
+            BarColumn(),
+            TextColumn("{task.completed} frames"),
+            TextColumn("{task.fields[fps]:.0f} fps"),
+            TimeElapsedColumn(),
+            console=console,
+            disable=quiet,
+            transient=False,
+        )
+        started = time.perf_counter()
+        with progress, _stop_on_signals(stop, console):
+            task = progress.add_task("run", total=None, state="Init", fps=0.0)
+
+            def on_step(record: Any, frames: int) -> None:
+                if frames % 10 == 0:
+                    elapsed = time.perf_counter() - started
+                    leaves = record.entered[-1:] if record.entered else None
+                    fields = {"fps": frames / elapsed if elapsed > 0 else 0.0}
+                    if leaves:
+                        fields["state"] = leaves[0]
+                    progress.update(task, completed=frames, **fields)
+
+            result = run(
+                data,
+                output_dir=output,
+                config=config,
+                chart=chart,
+                data_format=data_format,
+                atlas_dir=atlas,
+                stop=stop,
+                progress=on_step,
+                plot=not no_plot,
+            )
+        if result.interrupted:
+            console.print("[yellow]stopped by the user; the map was finished and saved[/]")
+        console.print(_summary_line(result))
+        console.print(f"outputs in {result.output_dir}/ (atlas in {result.output_dir}/atlas)")
