@@ -18,6 +18,7 @@ from slamrt.errors import SlamrtError
 
 # Command modules, in the order their commands appear in --help.
 COMMAND_MODULES = [
+    "run",
     "eval",
     "plugins",
     "optimize",

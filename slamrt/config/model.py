@@ -24,8 +24,8 @@ from slamrt.errors import ConfigError
 
 #: The plugin each role gets when a config does not name one. Edit one line to change a default.
 DEFAULT_PLUGINS: dict[str, str] = {
-    "preprocessor": "fake",
-    "initializer": "fake",
+    "preprocessor": "default",
+    "initializer": "points",
     "tracker": "fake",
     "map_merger": "fake",
     "loop_detector": "fake",
@@ -33,7 +33,7 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "relocalizer": "fake",
     "global_optimizer": "fake",
     "map_repair": "fake",
-    "map_store": "fake",
+    "map_store": "folder",
 }
 
 #: The chart used when a config does not name one.
