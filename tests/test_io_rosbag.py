@@ -135,6 +135,9 @@ def test_pointcloud2_skips_nan(tmp_path: Path, ros1: bool) -> None:
     np.testing.assert_allclose(ms[1].points, [[1, 2, 3], [4, 5, 6]])
     assert all(m.odometry is None for m in ms)
     assert len(list(RosBag(path, {"scan_topic": "/scan"}))) == 5
+    assert RosBag(path, {"topic": "/scan"}).dimension == 2
+    with pytest.raises(DataError, match="topic '/nope'; the bag has topics: /points"):
+        RosBag(path, {"topic": "/nope"})
 
 
 @pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])

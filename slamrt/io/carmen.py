@@ -32,11 +32,12 @@ from typing import IO, Literal
 import numpy as np
 import pydantic
 
+from slamrt.errors import DataError
 from slamrt.io.sources import DataSourceBase, SourceParams
 from slamrt.measurement import Measurement
 
 SCAN_KINDS = ("FLASER", "ROBOTLASER1")
-_SUFFIXES = (".log", ".clf", ".gz", ".carmen")
+_KINDS = ("ODOM", "PARAM", *SCAN_KINDS)
 _USABLE_CLOCK = 0.9  # share of strictly increasing scan times a usable clock has
 
 
@@ -86,6 +87,7 @@ class CarmenLog(DataSourceBase):
     name = "carmen"
     dimension = 2
     Params = CarmenParams
+    suffixes = (".log", ".log.gz", ".clf", ".clf.gz", ".carmen")
 
     def __init__(self, path: str | Path, params: dict | None = None) -> None:
         super().__init__(path, params)
@@ -95,18 +97,19 @@ class CarmenLog(DataSourceBase):
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
+        """CARMEN message lines in the first 200 lines, or a CARMEN suffix."""
         if not path.is_file():
             return False
         try:
             with _open_text(path) as f:
                 head = [f.readline() for _ in range(200)]
+            if {line.split(maxsplit=1)[0] for line in head if line.strip()} & set(_KINDS):
+                return True
         except (OSError, EOFError, zlib.error):
-            return path.name.endswith(_SUFFIXES[:2]) or path.name.endswith(".log.gz")
-        kinds = {line.split(maxsplit=1)[0] for line in head if line.strip()}
-        return bool(kinds & {"ODOM", "FLASER", "ROBOTLASER1", "PARAM"})
+            pass
+        return path.name.lower().endswith(cls.suffixes)
 
-    def __len__(self) -> int:
-        """Number of scan lines in the log (before any is skipped)."""
+    def __len__(self) -> int:  # scan lines in the log, before any is skipped
         if self._scan_lines is None:
             self._choose_clock()
         return self._scan_lines or 0
@@ -122,9 +125,10 @@ class CarmenLog(DataSourceBase):
             self._skip(f"log ends early (compressed stream broken: {e})", line=lineno + 1)
 
     def _choose_clock(self) -> None:
-        ipc, logger = [], []
+        ipc, logger, count = [], [], 0
         for _, line in self._lines():
             if line.startswith(SCAN_KINDS):
+                count += 1
                 tail = line.rsplit(maxsplit=3)
                 try:
                     ipc.append(float(tail[-3]))
@@ -132,23 +136,14 @@ class CarmenLog(DataSourceBase):
                 except (ValueError, IndexError):
                     continue
         self.skipped.clear()  # the real pass reports problems with their reasons
-        self._scan_lines = len(ipc)
-
-        def usable(times: list[float]) -> bool:
-            if len(times) < 2:
-                return True
-            steps = np.diff(np.asarray(times))
-            return float(np.mean(steps > 0)) >= _USABLE_CLOCK
-
-        if usable(ipc):
-            self.clock = "ipc_timestamp"
-        elif usable(logger):
-            self.clock = "logger_timestamp"
-        else:
-            self.clock = "index"
+        self._scan_lines = count
+        usable = [len(t) < 2 or np.mean(np.diff(t) > 0) >= _USABLE_CLOCK for t in (ipc, logger)]
+        self.clock = "ipc_timestamp" if usable[0] else "logger_timestamp" if usable[1] else "index"
 
     def __iter__(self) -> Iterator[Measurement]:
         self._choose_clock()
+        if not self._scan_lines:
+            raise DataError("no FLASER or ROBOTLASER1 line: not a laser log", path=self.path)
         self.skipped = []
         mode = self.params.odometry
         laser_x = 0.0

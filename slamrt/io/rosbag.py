@@ -1,9 +1,10 @@
 """ROS 1 and ROS 2 bags (through ``rosbags``): LaserScan or PointCloud2 scans, Odometry increments.
 
-The scan topic is ``scan_topic`` (a ``sensor_msgs/LaserScan``, 2D) or ``cloud_topic`` (a
-``sensor_msgs/PointCloud2``, 3D); without either, the busiest PointCloud2 topic is used, else
-the busiest LaserScan topic. LaserScan ranges outside the message's own ``[range_min,
-range_max]`` or not finite are no return; beam times (``time_increment``) become point times.
+The scan topic is ``topic`` (either type), ``scan_topic`` (a ``sensor_msgs/LaserScan``, 2D) or
+``cloud_topic`` (a ``sensor_msgs/PointCloud2``, 3D); without any, the busiest PointCloud2
+topic is used, else the busiest LaserScan topic. LaserScan ranges outside the message's own
+``[range_min, range_max]`` or not finite are no return; beam times (``time_increment``) become
+point times.
 PointCloud2 points with a NaN coordinate are dropped; a ``t``/``time``/``timestamp`` field
 becomes point times. Timestamps are the header stamps (the bag time when a stamp is zero).
 
@@ -38,6 +39,9 @@ _TIME_FIELDS = ("t", "time", "timestamp")
 class RosbagParams(SourceParams):
     """Options of the bag reader."""
 
+    topic: str | None = pydantic.Field(
+        None, description="Scan topic of either type (LaserScan or PointCloud2): --topic."
+    )
     scan_topic: str | None = pydantic.Field(None, description="LaserScan topic to read.")
     cloud_topic: str | None = pydantic.Field(None, description="PointCloud2 topic to read.")
     odom_topic: str | None = pydantic.Field(
@@ -183,6 +187,10 @@ class RosBag(DataSourceBase):
 
     def _pick_scan(self, counts: dict[str, int]) -> tuple[str, str]:
         p = self.params
+        if p.topic is not None:
+            if self.topics.get(p.topic) not in (CLOUD, SCAN):
+                raise self._missing(f"no {CLOUD} or {SCAN} topic {p.topic!r}")
+            return p.topic, self.topics[p.topic]
         for topic, msgtype in ((p.cloud_topic, CLOUD), (p.scan_topic, SCAN)):
             if topic is not None:
                 if self.topics.get(topic) != msgtype:
