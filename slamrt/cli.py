@@ -26,6 +26,7 @@ COMMAND_MODULES = [
     "validate",
     "render",
     "map",
+    "bench",
 ]
 
 app = typer.Typer(
