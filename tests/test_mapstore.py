@@ -82,8 +82,23 @@ def test_old_generations_are_removed(tmp_path: Path) -> None:
     (tmp_path / "gen-000005").mkdir()  # debris of an interrupted save
     for n in (2, 3, 4):
         store.save(random_atlas(n))
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen-000008", MANIFEST]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen-000008", MANIFEST, "points"]
     assert load_atlas(tmp_path).counts()["local_maps"] == 4
+
+
+def test_checkpoints_write_only_new_point_files(tmp_path: Path) -> None:
+    atlas = random_atlas(4)
+    store = MapStore(tmp_path, fsync=False)
+    first = {e["path"] for e in store.save(atlas)["points"]}
+    stamps = {p: (tmp_path / p).stat().st_mtime_ns for p in first}
+    atlas.new_local_map(np.eye(4), np.ones((7, 3)))
+    atlas.local_maps[0].points = np.zeros((2, 3))  # a changed local map gets a new file
+    second = {e["path"] for e in store.save(atlas)["points"]}
+    assert len(second - first) == 2
+    assert all((tmp_path / p).stat().st_mtime_ns == stamps[p] for p in first & second)
+    on_disk = {f"points/{p.name}" for p in (tmp_path / "points").iterdir()}
+    assert on_disk == second
+    assert_same(atlas, load_atlas(tmp_path))
 
 
 def test_points_keep_float32(tmp_path: Path) -> None:
@@ -100,13 +115,17 @@ def _saved(tmp_path: Path) -> Path:
 
 def test_flipped_byte_is_refused_naming_the_file(tmp_path: Path) -> None:
     folder = _saved(tmp_path)
-    rel = read_manifest(folder / MANIFEST)["files"]["maps_points"]["path"]
-    data = bytearray((folder / rel).read_bytes())
-    data[-3] ^= 0x01
-    (folder / rel).write_bytes(bytes(data))
-    with pytest.raises(MapStoreError, match="maps_points.npy does not match its sha256") as info:
-        load_atlas(folder)
-    assert info.value.path is not None and info.value.path.endswith("maps_points.npy")
+    for section in ("files", "points"):
+        save_atlas(random_atlas(), folder)
+        manifest = read_manifest(folder / MANIFEST)
+        entries = manifest["files"].values() if section == "files" else manifest["points"]
+        rel = max(entries, key=lambda e: e["bytes"])["path"]  # the largest: its data, not header
+        data = bytearray((folder / rel).read_bytes())
+        data[-3] ^= 0x01
+        (folder / rel).write_bytes(bytes(data))
+        with pytest.raises(MapStoreError, match=f"{rel} does not match its sha256") as info:
+            load_atlas(folder)
+        assert info.value.path is not None and info.value.path.endswith(rel)
 
 
 def test_missing_file_is_refused(tmp_path: Path) -> None:

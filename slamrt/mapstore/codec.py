@@ -2,13 +2,13 @@
 
 Everything the atlas holds becomes a fixed set of named arrays of numbers (no objects, so they
 are stored with ``allow_pickle=False`` and loading never unpickles). Strings (edge kinds,
-chart states) become small integer codes whose names travel in the manifest. Local-map points
-are concatenated into one array with an offset per local map.
+chart states) become small integer codes whose names travel in the manifest. The points of each
+local map stay a separate array, so that a checkpoint only writes the local maps that changed.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -32,8 +32,6 @@ ARRAY_SHAPES: Mapping[str, tuple[int | None, ...]] = {
     "edges_pool": (),
     "maps_id": (),
     "maps_node": (),
-    "maps_offset": (),
-    "maps_points": (3,),
     "traj_time": (),
     "traj_node": (),
     "traj_pose": (4, 4),
@@ -43,16 +41,16 @@ _GROUPS = {"nodes": "nodes_id", "edges": "edges_source", "maps": "maps_id", "tra
 _NO_POOL = -1
 
 
-def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The arrays of ``atlas`` and the metadata (codes' names, current map) that go beside them."""
+def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], list[np.ndarray], dict[str, Any]]:
+    """The arrays of ``atlas``, the points (N, 3) of each local map in ``maps_id`` order, and the
+    metadata (codes' names, current map) that goes beside them in the manifest."""
     graph, dof = atlas.graph, atlas.graph.dof
     nodes = [graph.nodes[i] for i in sorted(graph.nodes)]
     kinds = [str(k) for k in EdgeKind]
     maps = [atlas.local_maps[i] for i in sorted(atlas.local_maps)]
     states = sorted({s.state for s in atlas.trajectory})
     state_code = {name: i for i, name in enumerate(states)}
-    points = [np.asarray(lm.points).reshape(-1, 3) for lm in maps]
-    dtype = np.float32 if points and all(p.dtype == np.float32 for p in points) else np.float64
+    points = [_points_array(lm.points) for lm in maps]
     edges = graph.edges
     arrays = {
         "nodes_id": np.array([n.id for n in nodes], dtype=np.int64),
@@ -74,10 +72,6 @@ def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         ),
         "maps_id": np.array([lm.id for lm in maps], dtype=np.int64),
         "maps_node": np.array([lm.node_id for lm in maps], dtype=np.int64),
-        "maps_offset": np.cumsum([0] + [len(p) for p in points], dtype=np.int64),
-        "maps_points": np.concatenate(points).astype(dtype, copy=False)
-        if points
-        else np.zeros((0, 3), dtype=np.float64),
         "traj_time": np.array([s.timestamp for s in atlas.trajectory], dtype=np.float64),
         "traj_node": np.array([s.node_id for s in atlas.trajectory], dtype=np.int64),
         "traj_pose": np.array(
@@ -86,7 +80,14 @@ def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         "traj_state": np.array([state_code[s.state] for s in atlas.trajectory], dtype=np.int32),
     }
     meta = {"current_map": int(atlas.current_map), "edge_kinds": kinds, "states": states}
-    return arrays, meta
+    return arrays, points, meta
+
+
+def _points_array(points: np.ndarray) -> np.ndarray:
+    """Points as a contiguous (N, 3) float32 or float64 array (float32 stays float32)."""
+    arr = np.asarray(points)
+    dtype = np.float32 if arr.dtype == np.float32 else np.float64
+    return np.ascontiguousarray(arr.reshape(-1, 3), dtype=dtype)
 
 
 def _check_shapes(arrays: Mapping[str, np.ndarray], dof: int, where: Mapping[str, str]) -> None:
@@ -105,9 +106,9 @@ def _check_shapes(arrays: Mapping[str, np.ndarray], dof: int, where: Mapping[str
     for group, first in _GROUPS.items():
         rows = len(arrays[first])
         for name in ARRAY_SHAPES:
-            if not name.startswith(group + "_") or name == "maps_points":
+            if not name.startswith(group + "_"):
                 continue
-            expected = rows + 1 if name == "maps_offset" else rows
+            expected = rows
             if len(arrays[name]) != expected:
                 raise MapStoreError(
                     f"{where[name]} has {len(arrays[name])} rows where {expected} were expected "
@@ -118,13 +119,15 @@ def _check_shapes(arrays: Mapping[str, np.ndarray], dof: int, where: Mapping[str
 
 def decode(
     arrays: Mapping[str, np.ndarray],
+    points: Sequence[np.ndarray],
     meta: Mapping[str, Any],
     *,
     dimension: int,
     sensor: str,
     where: Mapping[str, str],
 ) -> Atlas:
-    """Rebuild the atlas from its arrays; ``where`` names each array's file for messages.
+    """Rebuild the atlas from its arrays and the local maps' points (in ``maps_id`` order);
+    ``where`` names each array's file for messages (``"points"`` the points' files).
 
     Raises:
         MapStoreError: an array is missing, has the wrong shape or names an unknown node, kind
@@ -165,22 +168,24 @@ def decode(
         ) from exc
     atlas = Atlas(dimension=dimension, graph=graph, sensor=sensor)
     atlas.current_map = int(meta.get("current_map", 0))
-    offsets, points = arrays["maps_offset"], arrays["maps_points"]
-    if len(offsets) and (
-        offsets[0] != 0 or offsets[-1] != len(points) or np.any(np.diff(offsets) < 0)
-    ):
+    if len(points) != len(arrays["maps_id"]):
         raise MapStoreError(
-            f"{where['maps_offset']} does not partition the points", path=where["maps_offset"]
+            f"{len(points)} point files for {len(arrays['maps_id'])} local maps",
+            path=where["maps_id"],
         )
-    for j, (i, node_id) in enumerate(zip(arrays["maps_id"], arrays["maps_node"], strict=True)):
+    for i, node_id, pts in zip(arrays["maps_id"], arrays["maps_node"], points, strict=True):
         if int(node_id) not in graph.nodes:
             raise MapStoreError(
                 f"{where['maps_node']}: local map {int(i)} names unknown node {int(node_id)}",
                 path=where["maps_node"],
             )
-        atlas.local_maps[int(i)] = LocalMap(
-            int(i), int(node_id), points[offsets[j] : offsets[j + 1]]
-        )
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.dtype.kind != "f":
+            raise MapStoreError(
+                f"the points of local map {int(i)} are a {pts.dtype} array of shape {pts.shape}, "
+                "expected (n, 3) floats",
+                path=where["points"],
+            )
+        atlas.local_maps[int(i)] = LocalMap(int(i), int(node_id), pts)
     for t, node_id, pose, code in zip(
         arrays["traj_time"],
         arrays["traj_node"],

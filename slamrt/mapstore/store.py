@@ -7,9 +7,11 @@ Layout of a store folder::
         nodes_pose.npy ... one .npy per array (numpy.save, allow_pickle=False)
         config.toml        the run's configuration text (when given)
         trace.jsonl        the run's trace (when given)
+    points/<key>.npy       each local map's points, named by content, shared by checkpoints
 
-A save writes a whole new generation folder (each file atomically), then replaces
-``manifest.json`` atomically, then deletes older generations. A crash at any moment therefore
+A save writes a whole new generation folder and the point files that are new (each file
+atomically), then replaces ``manifest.json`` atomically, then deletes older generations and
+point files no longer listed. A crash at any moment therefore
 leaves a manifest whose files all exist and match their hashes: the previous checkpoint or the
 new one. Loading verifies every hash before it parses a file, and never unpickles.
 """
@@ -45,18 +47,19 @@ from slamrt.mapstore.manifest import (
     check_compatible,
     read_manifest,
 )
+from slamrt.mapstore.points import (
+    POINTS_DIR,
+    npy_bytes,
+    read_points,
+    remove_unreferenced,
+    write_points,
+)
 
 _GEN = re.compile(r"^gen-(\d{6,})$")
 
 
 def _gen_name(generation: int) -> str:
     return f"gen-{generation:06d}"
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
-    return buffer.getvalue()
 
 
 class MapStore:
@@ -104,7 +107,12 @@ class MapStore:
         generation = max(self._generations(), default=0) + 1
         gen_dir = self.folder / _gen_name(generation)
         gen_dir.mkdir()
-        arrays, meta = encode(atlas)
+        arrays, points, meta = encode(atlas)
+        try:
+            previous = read_manifest(self.manifest_path).get("points", [])
+        except MapStoreError:
+            previous = []
+        point_files = write_points(self.folder, points, previous, fsync=self.fsync)
         files: dict[str, dict[str, Any]] = {}
 
         def put(key: str, name: str, chunks: Any) -> None:
@@ -114,7 +122,7 @@ class MapStore:
             files[key]["bytes"] = path.stat().st_size
 
         for name, array in arrays.items():
-            put(name, f"{name}.npy", _npy_bytes(array))
+            put(name, f"{name}.npy", npy_bytes(array))
         if config_text is not None:
             put("config", "config.toml", config_text.encode("utf-8"))
         if trace_path is not None and Path(trace_path).is_file():
@@ -133,12 +141,14 @@ class MapStore:
             "counts": atlas.counts(),
             **meta,
             "files": files,
+            "points": point_files,
         }
         text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
         write_atomic(self.manifest_path, text.encode("utf-8"), fsync=self.fsync)
         if self.fsync:
             fsync_dir(self.folder)
         self._remove_stale(keep=gen_dir.name)
+        remove_unreferenced(self.folder, point_files)
         return manifest
 
     def _generations(self) -> list[int]:
@@ -208,8 +218,11 @@ class MapStore:
                 raise MapStoreError(
                     f"{entry['path']} is not a numeric .npy array: {exc}", path=path
                 ) from exc
+        where["points"] = str(self.folder / POINTS_DIR)
+        points = read_points(self.folder, manifest.get("points"), self.manifest_path)
         atlas = decode(
             arrays,
+            points,
             manifest,
             dimension=manifest["dimension"],
             sensor=manifest["sensor"],
