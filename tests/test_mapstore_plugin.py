@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from slamrt_plugins.map_store import FolderMapStore, MapStoreParams
 from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
 from slamrt.components.registry import check_component_class, load_plugin
+from slamrt.config import default_config
 from slamrt.errors import MapStoreError
 from slamrt.mapstore import MapStore, load_atlas, save_atlas
 
@@ -43,8 +45,9 @@ def test_checkpoint_saves_every_n_local_maps(tmp_path: Path) -> None:
         out = MapStore(tmp_path / "out")
         saved.append(load_atlas(out.folder).counts()["local_maps"] if out.exists() else 0)
     assert saved == [0, 0, 3, 3, 3, 6, 6]
-    assert MapStore(tmp_path / "out").read_text("trace") == "{}\n"
+    assert MapStore(tmp_path / "out").read_text("trace") is None  # not in checkpoints
     store.save(ctx)
+    assert MapStore(tmp_path / "out").read_text("trace") == "{}\n"
     assert load_atlas(tmp_path / "out").counts()["local_maps"] == 7
     assert ctx.blackboard["map_store"]["local_maps"] == 7
 
@@ -78,3 +81,12 @@ def test_load_refuses_another_dimension(tmp_path: Path) -> None:
     save_atlas(Atlas(dimension=3), tmp_path)
     with pytest.raises(MapStoreError, match="3D but this session is 2D"):
         _store(atlas_dir=str(tmp_path)).load(SlamContext(atlas=Atlas(dimension=2)))
+
+
+def test_save_stores_the_run_config(tmp_path: Path) -> None:
+    config = default_config()
+    ctx = SlamContext(atlas=Atlas(), config=config)
+    _grow(ctx.atlas, 1)
+    _store(output_dir=str(tmp_path), fsync=False).save(ctx)
+    text = MapStore(tmp_path).read_text("config")
+    assert text is not None and tomllib.loads(text)["chart"] == config.chart

@@ -18,11 +18,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
-import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.atlas import Atlas
-from slamrt.config.model import SlamrtConfig
+from slamrt.config import SlamrtConfig, config_to_toml
 from slamrt.mapstore import MapStore
 
 
@@ -43,6 +42,11 @@ class MapStoreParams(BaseModel):
     )
     trace_path: str = Field(
         "", description="Trace file copied into the store on save; empty = the run's, if known."
+    )
+    trace_in_checkpoints: bool = Field(
+        False,
+        description="Copy the trace into every checkpoint too, not only into the final save "
+        "(costs a copy of the growing trace each time).",
     )
     start_new_map: bool = Field(
         True,
@@ -86,10 +90,14 @@ class FolderMapStore:
 
     def save(self, ctx: Any) -> None:
         """Save ``ctx.atlas`` to ``output_dir`` (nothing when it is empty or there is no atlas)."""
+        return self._save(ctx, with_trace=True)
+
+    def _save(self, ctx: Any, *, with_trace: bool) -> None:
         if not self.params.output_dir or not isinstance(ctx.atlas, Atlas):
             return None
         store = MapStore(self.params.output_dir, fsync=self.params.fsync)
-        manifest = store.save(ctx.atlas, config_text=_config_text(ctx), trace_path=self._trace(ctx))
+        trace = self._trace(ctx) if with_trace else None
+        manifest = store.save(ctx.atlas, config_text=_config_text(ctx), trace_path=trace)
         self._saved_local_maps = len(ctx.atlas.local_maps)
         ctx.blackboard["map_store"] = {
             "saved": str(store.folder),
@@ -104,7 +112,7 @@ class FolderMapStore:
         if every <= 0 or not isinstance(ctx.atlas, Atlas):
             return None
         if len(ctx.atlas.local_maps) - self._saved_local_maps >= every:
-            self.save(ctx)
+            self._save(ctx, with_trace=self.params.trace_in_checkpoints)
         return None
 
     def _trace(self, ctx: Any) -> Path | None:
@@ -118,5 +126,5 @@ def _config_text(ctx: Any) -> str | None:
     if isinstance(text, str):
         return text
     if isinstance(ctx.config, SlamrtConfig):
-        return tomli_w.dumps(ctx.config.to_toml_dict())
+        return config_to_toml(ctx.config)
     return None
