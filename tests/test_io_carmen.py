@@ -173,20 +173,27 @@ def test_intel_real_log(shared_data: Path) -> None:
     assert 0.001 < float(np.median(errs)) < 0.15
 
 
-@pytest.mark.parametrize(
-    "rel",
-    [
-        "fr079/freiburg-079-corrected.log.gz",
-        "mit-csail/csail-corrected.log.gz",
-        "aces/aces-corrected.log.gz",
-        "radish-gfs-corrected/orebro-corrected.log.gz",
-        "radish-gfs-corrected/infinite-corridor-corrected.log.gz",
-    ],
-)
-def test_other_real_logs(shared_data: Path, rel: str) -> None:
+CORRECTED_LOGS = [
+    "intel/intel-corrected.log.gz",
+    "fr079/freiburg-079-corrected.log.gz",
+    "mit-csail/csail-corrected.log.gz",
+    "aces/aces-corrected.log.gz",
+    *(
+        f"radish-gfs-corrected/{name}-corrected.log.gz"
+        for name in (
+            "acapulco belgioioso edmonton fhw freiburg-101 freiburg-campus "
+            "infinite-corridor orebro seattle"
+        ).split()
+    ),
+]
+
+
+@pytest.mark.parametrize("rel", CORRECTED_LOGS)
+def test_every_corrected_log_reads(shared_data: Path, rel: str) -> None:
     log = open_source(shared_data / rel)
     ms = list(log)
-    assert len(ms) == len(log) - len(log.skipped)
+    assert len(ms) == len(log) - len(log.skipped) and len(ms) > 200
     times = np.array([m.timestamp for m in ms])
-    assert np.all(np.diff(times) > 0)
+    assert np.all(np.diff(times) > 0)  # a clock, or the scan index where the log has none
     assert ms[0].odometry is None
+    assert all(m.points.shape[1] == 3 and not m.points[:, 2].any() for m in ms)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
@@ -78,9 +79,12 @@ class Msgs:
         return self.ts.serialize_cdr(msg, msgtype)
 
 
-def write_bag(path: Path, ros1: bool, topics: dict[str, list[tuple[float, str, object]]]) -> Path:
+def write_bag(
+    path: Path, ros1: bool, topics: dict[str, list[tuple[float, str, object]]], mcap: bool = False
+) -> Path:
     m = Msgs(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    writer = Writer1(path) if ros1 else Writer2(path, version=9)
+    storage = StoragePlugin.MCAP if mcap else StoragePlugin.SQLITE3
+    writer = Writer1(path) if ros1 else Writer2(path, version=9, storage_plugin=storage)
     with writer:
         for topic, items in topics.items():
             if not items:
@@ -152,6 +156,14 @@ def test_bag_without_expected_topics(tmp_path: Path, ros1: bool) -> None:
         RosBag(path)
     with pytest.raises(DataError, match="no sensor_msgs/msg/LaserScan topic '/laser'"):
         RosBag(path, {"scan_topic": "/laser"})
+
+
+def test_ros2_mcap_storage(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "m", False, scans_and_odom(False), mcap=True)
+    assert any(path.glob("*.mcap")) and detect_format(path) == "rosbag"
+    assert len(list(open_source(path))) == 5
+    (mcap,) = path.glob("*.mcap")
+    assert len(list(open_source(mcap))) == 5  # the storage file itself opens its folder
 
 
 def test_corrupt_message_reported_with_frame(tmp_path: Path) -> None:
