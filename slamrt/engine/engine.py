@@ -23,56 +23,12 @@ from typing import Any
 from slamrt.chart.model import Chart
 from slamrt.components.context import SlamContext
 from slamrt.engine import fastpath
-from slamrt.engine.trace import ErrorRecord, StepRecord, Trace, TransitionRecord
+from slamrt.engine.trace import ErrorRecord, StepRecord, Trace, TraceListener
 from slamrt.errors import ComponentError
 from slamrt.measurement import Measurement
 
 PREPROCESS = "preprocessor.process"
 MEASUREMENT = "measurement"
-
-
-class _Recorder:
-    """Listener of the machine: collects the current step's entries, exits and transitions.
-
-    python-statemachine runs the default-entry (``initial``) content of each compound or
-    parallel state entered by a transition with that transition's arguments, so the listener
-    hears the same transition again once per such state. Such an echo is recognised as a
-    record equal to the previous one with only entries (no exit) since: it is dropped. A real
-    repeat always exits something first (a self-transition) or enters nothing (a targetless
-    transition taken twice).
-    """
-
-    def __init__(self) -> None:
-        self.exited: list[str] = []
-        self.entered: list[str] = []
-        self.transitions: list[TransitionRecord] = []
-        self._mark = (0, 0)  # (len(exited), len(entered)) at the last transition record
-
-    def clear(self) -> None:
-        self.exited, self.entered, self.transitions = [], [], []
-        self._mark = (0, 0)
-
-    def on_enter(self, state_id: str) -> None:
-        self.entered.append(state_id)
-
-    def on_exit(self, state_id: str) -> None:
-        self.exited.append(state_id)
-
-    def on_transition(self, source: str, event: str | None, targets: tuple[str, ...]) -> None:
-        record = TransitionRecord(source, event, targets)
-        mark = (len(self.exited), len(self.entered))
-        echo = (
-            self.transitions
-            and self.transitions[-1] == record
-            and mark[0] == self._mark[0]
-            and mark[1] > self._mark[1]
-        )
-        self._mark = mark
-        if not echo:
-            self.transitions.append(record)
-
-    def on_action(self, name: str) -> None:
-        """Actions are recorded by the engine's call wrapper (the fast path calls it too)."""
 
 
 class Engine:
@@ -112,7 +68,7 @@ class Engine:
         self._event = "start"
         self._actions: list[str] = []
         self._errors: list[ErrorRecord] = []
-        self._recorder = _Recorder()
+        self._recorder = TraceListener()
         flags = context.flags
         self._lookup = flags.__getitem__ if isinstance(flags, dict) else lambda n: flags[n]
         self._fast = fastpath.FastPath(chart, self._lookup) if fast_path else None

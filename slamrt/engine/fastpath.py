@@ -20,9 +20,9 @@ a :class:`Plan` that reproduces exactly what the engine would do in that case:
    transition matches (python-statemachine runs the eventless macrostep before taking it).
 
 The plan is void (never fast) for charts it cannot mirror: trusted charts, charts that handle
-``error.*``, or that use the ``*`` descriptor, and configurations with an unguarded eventless
-transition. ``tests/test_engine_fastpath.py`` checks on random runs that both paths give the
-same traces.
+``error.*``, use the ``*`` descriptor or ``<send>`` (events may wait in the machine's queue),
+and configurations with an unguarded eventless transition. ``tests/test_engine_fastpath.py``
+checks on random runs that both paths give the same traces.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from slamrt.chart.guards import compile_guard, flag_names
-from slamrt.chart.model import Call, Chart, Transition
+from slamrt.chart.model import Call, Chart, Send, Transition
 from slamrt.engine.trace import TransitionRecord
 
 #: The private event that makes the machine take its eventless transitions and nothing else.
@@ -104,6 +104,8 @@ class FastPath:
     def _chart_supported(chart: Chart) -> bool:
         if chart.trusted or chart.handles_errors():
             return False
+        if any(isinstance(a, Send) for a in chart.actions()):
+            return False  # queued (maybe delayed) external events: the machine must look
         return not any("*" in t.events for t in chart.transitions)
 
     def plan(self, ordered_ids: tuple[str, ...]) -> Plan | None:

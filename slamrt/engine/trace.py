@@ -2,7 +2,8 @@
 
 One :class:`StepRecord` per step (the start of the chart, each measurement, each other event):
 the states exited and entered, the transitions taken, the component operations called and the
-flags after the step. A component failure adds an :class:`ErrorRecord`. :class:`Trace` keeps
+flags after the step. A component failure adds an :class:`ErrorRecord`. :class:`TraceListener`
+hears the chart machine's entries, exits and transitions during a step. :class:`Trace` keeps
 the records in memory and/or writes them as JSON lines, one object per line::
 
     {"step": 3, "time": 0.3, "wall": 1234.5, "event": "measurement", "exited": ["Mapping"],
@@ -130,6 +131,50 @@ class StepRecord:
         out["configuration"] = sorted(self.configuration)
         out["errors"] = [{k: v for k, v in e.as_dict().items() if k != "wall"} for e in self.errors]
         return out
+
+
+class TraceListener:
+    """Listener of the chart machine: collects the current step's entries, exits and transitions.
+
+    python-statemachine runs the default-entry (``initial``) content of each compound or
+    parallel state entered by a transition with that transition's arguments, so the listener
+    hears the same transition again once per such state. Such an echo is recognised as a
+    record equal to the previous one with only entries (no exit) since: it is dropped. A real
+    repeat always exits something first (a self-transition) or enters nothing (a targetless
+    transition taken twice).
+    """
+
+    def __init__(self) -> None:
+        self.exited: list[str] = []
+        self.entered: list[str] = []
+        self.transitions: list[TransitionRecord] = []
+        self._mark = (0, 0)  # (len(exited), len(entered)) at the last transition record
+
+    def clear(self) -> None:
+        self.exited, self.entered, self.transitions = [], [], []
+        self._mark = (0, 0)
+
+    def on_enter(self, state_id: str) -> None:
+        self.entered.append(state_id)
+
+    def on_exit(self, state_id: str) -> None:
+        self.exited.append(state_id)
+
+    def on_transition(self, source: str, event: str | None, targets: tuple[str, ...]) -> None:
+        record = TransitionRecord(source, event, targets)
+        mark = (len(self.exited), len(self.entered))
+        echo = (
+            self.transitions
+            and self.transitions[-1] == record
+            and mark[0] == self._mark[0]
+            and mark[1] > self._mark[1]
+        )
+        self._mark = mark
+        if not echo:
+            self.transitions.append(record)
+
+    def on_action(self, name: str) -> None:
+        """Actions are recorded by the engine's call wrapper (the fast path calls it too)."""
 
 
 class Trace:
