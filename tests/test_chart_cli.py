@@ -126,3 +126,20 @@ def test_validate_with_broken_config_is_one_clear_error(tmp_path: Path):
         assert exc.code == 1
     else:  # pragma: no cover
         raise AssertionError("a broken config must exit 1")
+
+
+def test_render_with_python_statemachine_contrib(tmp_path: Path):
+    import pytest
+
+    pytest.importorskip("pydot")
+    out = tmp_path / "c.dot"
+    args = ["render", str(VALID), "-f", "dot", "-o", str(out), "--renderer", "statemachine"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    text = out.read_text()
+    assert "cluster" in text and "Relocalize" in text
+    mmd = tmp_path / "c.mmd"
+    args = ["render", str(VALID), "-f", "mermaid", "-o", str(mmd), "--renderer", "statemachine"]
+    assert runner.invoke(app, args).exit_code == 0
+    text = mmd.read_text()
+    assert text.startswith("stateDiagram-v2") and "Core" in text and "--" in text

@@ -57,6 +57,16 @@ class FlagEvaluator:
         raise InvalidDefinition(f"{descriptor} needs a trusted chart")
 
 
+def _action_name(action: Action) -> str:
+    if isinstance(action, Call):
+        return action.op
+    if isinstance(action, Raise | Send):
+        return f"^{action.event}"
+    if isinstance(action, Log):
+        return f"log {action.label or ''}".strip()
+    return type(action.ir).__name__
+
+
 class Block(CallableAction):
     """One block of actions (``onentry``, ``onexit`` or a transition's body)."""
 
@@ -87,6 +97,9 @@ class Block(CallableAction):
             log = ir.LogAction(label=action.label, expr=action.expr)
             return create_action_callable(log, evaluator)
         return create_action_callable(action.ir, evaluator)
+
+    def __str__(self) -> str:  # how diagrams and logs name the block
+        return ", ".join(_action_name(a) for a in self.action)
 
     def __call__(self, *args: Any, **kwargs: Any) -> None:
         for step in self._steps:

@@ -1,5 +1,11 @@
 """Diagrams of a chart: Graphviz DOT and Mermaid text, written from the Chart data.
 
+python-statemachine's own ``contrib.diagram`` draws nested and parallel states too
+(:func:`engine_dot`, :func:`engine_mermaid`), but it shows only the event and guard on edges
+and title-cases ids (``Mappingregion``); our charts keep their do-activities on targetless
+transitions, so the default drawing (:func:`to_dot`, :func:`to_mermaid`) labels every edge
+with its actions and keeps ids exactly as in the file.
+
 Compound and parallel states are drawn as clusters (parallel ones dashed, one sub-cluster per
 region), final states with a double border, the default entry of every compound state as a small
 black dot. Edges are labelled ``event [guard] / actions``. A transition leaving a compound
@@ -9,6 +15,7 @@ state starts at the cluster's border (Graphviz ``ltail``), using an invisible an
 from __future__ import annotations
 
 from slamrt.chart.model import Call, Chart, Raise, Send, StateNode, Transition
+from slamrt.errors import ChartError
 
 
 def _quote(text: str) -> str:
@@ -164,3 +171,28 @@ def to_mermaid(chart: Chart) -> str:
         if node.kind == "final" and node.parent is None:
             lines.append(f"  {node.id} --> [*]")
     return "\n".join(lines) + "\n"
+
+
+def _engine_machine(chart: Chart):
+    return chart.build(guard=lambda _flag: False, call=lambda _op: None).machine
+
+
+def engine_dot(chart: Chart) -> str:
+    """DOT text from python-statemachine's ``contrib.diagram`` (needs pydot)."""
+    try:
+        import pydot  # noqa: F401
+    except ImportError:
+        raise ChartError(
+            "the statemachine renderer needs pydot (pip install pydot); or use --renderer slamrt",
+            path=chart.path,
+        ) from None
+    from statemachine.contrib.diagram import DotGraphMachine
+
+    return DotGraphMachine(_engine_machine(chart)).get_graph().to_string()
+
+
+def engine_mermaid(chart: Chart) -> str:
+    """Mermaid text from python-statemachine's ``contrib.diagram``."""
+    from statemachine.contrib.diagram import MermaidGraphMachine
+
+    return MermaidGraphMachine(_engine_machine(chart)).get_mermaid()

@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from slamrt.chart import load_chart
-from slamrt.chart.diagram import to_dot, to_mermaid
+from slamrt.chart.diagram import engine_dot, engine_mermaid, to_dot, to_mermaid
 from slamrt.errors import ChartError
 
 _HELP = """Draw a chart: states as boxes, compound and parallel states as clusters.
@@ -28,6 +28,11 @@ Examples:
 """
 
 
+class Renderer(StrEnum):
+    slamrt = "slamrt"
+    statemachine = "statemachine"
+
+
 class Format(StrEnum):
     mermaid = "mermaid"
     dot = "dot"
@@ -35,13 +40,16 @@ class Format(StrEnum):
     png = "png"
 
 
-def render_chart(chart_path: Path, fmt: Format, output: Path) -> str | None:
+def render_chart(
+    chart_path: Path, fmt: Format, output: Path, renderer: Renderer = Renderer.slamrt
+) -> str | None:
     """Write the diagram; returns the DOT text when Graphviz is missing (nothing written)."""
     chart = load_chart(chart_path)
+    ours = renderer is Renderer.slamrt
     if fmt is Format.mermaid:
-        output.write_text(to_mermaid(chart))
+        output.write_text(to_mermaid(chart) if ours else engine_mermaid(chart))
         return None
-    dot_text = to_dot(chart)
+    dot_text = to_dot(chart) if ours else engine_dot(chart)
     if fmt is Format.dot:
         output.write_text(dot_text)
         return None
@@ -71,8 +79,16 @@ def register(app: typer.Typer) -> None:
         output: Annotated[Path, typer.Option("--output", "-o", help="File to write.")] = Path(
             "chart.svg"
         ),
+        renderer: Annotated[
+            Renderer,
+            typer.Option(
+                "--renderer",
+                help="slamrt: edges show actions, ids as written; statemachine: "
+                "python-statemachine's contrib.diagram.",
+            ),
+        ] = Renderer.slamrt,
     ) -> None:
-        missing = render_chart(chart, fmt, output)
+        missing = render_chart(chart, fmt, output, renderer)
         if missing is not None:
             typer.echo(
                 f"Graphviz 'dot' was not found on PATH, so no {fmt.value.upper()} was written. "
