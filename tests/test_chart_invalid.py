@@ -100,3 +100,50 @@ def test_all_problems_are_listed_in_one_error():
     assert "chart has 3 errors" in message
     assert "'Nowhere'" in message and "'initialised'" in message and "'tracker.trak'" in message
     assert len(info.value.diagnostics) == 3
+
+
+VALID_TEXT = (Path(__file__).parent / "charts" / "valid" / "parallel.scxml").read_text()
+
+
+def test_mutated_charts_give_diagnostics_never_tracebacks(tmp_path: Path):
+    """Random cuts, duplications and insertions in a valid chart: diagnostics or a clean load."""
+    import random
+
+    rng = random.Random(99)
+    snippets = [
+        '<state id="X">',
+        "</state>",
+        '<transition target="',
+        'cond="',
+        "<slam:call/>",
+        "&amp;",
+        "<!--",
+        "]]>",
+        '"',
+        "<",
+        ">",
+        'initial="',
+        "<parallel/>",
+        "<history/>",
+    ]
+    for index in range(300):
+        text = VALID_TEXT
+        for _ in range(rng.randrange(1, 4)):
+            at = rng.randrange(len(text))
+            kind = rng.randrange(3)
+            if kind == 0:
+                text = text[:at] + text[at + rng.randrange(1, 40) :]
+            elif kind == 1:
+                text = text[:at] + rng.choice(snippets) + text[at:]
+            else:
+                piece = text[at : at + rng.randrange(1, 80)]
+                text = text[:at] + piece + text[at:]
+        path = tmp_path / f"m{index}.scxml"
+        path.write_text(text)
+        diagnostics = check_chart(path, bindings=default_bindings())
+        if any(d.severity == "error" for d in diagnostics):
+            with pytest.raises(ChartError):
+                load_chart(path, bindings=default_bindings())
+        else:
+            chart = load_chart(path, bindings=default_bindings())
+            chart.build(guard=lambda _: True, call=lambda _: None)

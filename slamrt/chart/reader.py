@@ -106,6 +106,12 @@ class ChartReader:
             elif name == "invoke" and self.trusted:
                 node.extra.setdefault("invoke", []).append(trusted_ir.invoke(child))
         attr = element.get("initial")
+        if attr is not None and node.initial_transition is not None:
+            self.report.error(
+                self.smap.attribute(element, "initial"),
+                f"state '{state_id}' has both an 'initial' attribute and an <initial> element; "
+                "keep one",
+            )
         if attr is not None and kind == "state":
             node.initial = tuple(attr.split())
             node.initial_where = self.smap.attribute(element, "initial")
