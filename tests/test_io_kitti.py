@@ -86,3 +86,13 @@ def test_synthetic_sequence_speed(tmp_path: Path) -> None:
     elapsed = time.perf_counter() - start
     assert 20_000 <= info.mean_points <= 35_000
     assert elapsed < 40 * 0.15  # 200 frames in well under 30 s
+
+
+def test_repeated_time_is_skipped(tmp_path: Path) -> None:
+    for k in range(3):
+        write_bin(tmp_path / f"{k}.bin", np.ones((1, 3)))
+    (tmp_path / "times.txt").write_text("0.0\n0.1\n0.1\n")
+    src = KittiFolder(tmp_path)
+    assert [m.timestamp for m in src] == [0.0, 0.1]
+    (skip,) = src.skipped
+    assert skip.where.endswith("2.bin") and "repeats the previous frame's" in skip.reason

@@ -144,7 +144,7 @@ class CarmenLog(DataSourceBase):
         self._choose_clock()
         if not self._scan_lines:
             raise DataError("no FLASER or ROBOTLASER1 line: not a laser log", path=self.path)
-        self.skipped = []
+        self.skipped, self._last_time = [], None
         mode = self.params.odometry
         laser_x = 0.0
         first: tuple[float, float, float] | None = None  # first ODOM after the last scan
@@ -152,7 +152,6 @@ class CarmenLog(DataSourceBase):
         odoms_in_segment = 0
         carried: np.ndarray | None = np.eye(4)  # motion since the last emitted scan
         prev_scan_odom: tuple[float, float, float] | None = None  # for "continuous"
-        prev_time: float | None = None
         index = 0
         scans_seen = 0
         for lineno, line in self._lines():
@@ -191,14 +190,8 @@ class CarmenLog(DataSourceBase):
                 stamp = {"ipc_timestamp": ipc, "logger_timestamp": logger}.get(
                     self.clock, float(scans_seen - 1)
                 )
-                if prev_time is not None and stamp <= prev_time:
-                    what = "repeats" if stamp == prev_time else "precedes"
-                    self._skip(
-                        f"scan timestamp {stamp!r} {what} the previous scan's ({prev_time!r})",
-                        line=lineno,
-                    )
+                if not self._in_order(stamp, path=self.path, line=lineno):
                     continue
-                prev_time = stamp
                 odometry = None if index == 0 or mode == "none" else carried
                 yield Measurement(
                     index=index,

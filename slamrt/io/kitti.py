@@ -89,11 +89,11 @@ class KittiFolder(DataSourceBase):
         return times
 
     def __iter__(self) -> Iterator[Measurement]:
-        self.skipped = []
+        self.skipped, self._last_time = [], None
         index = 0
         for k, file in enumerate(self.files):
             points = self._read_bin(file)
-            if points is None:
+            if points is None or not self._in_order(float(self.times[k]), path=file):
                 continue
             yield Measurement(
                 index=index,

@@ -212,7 +212,7 @@ class _CloudFolder(DataSourceBase):
         raise NotImplementedError
 
     def __iter__(self) -> Iterator[Measurement]:
-        self.skipped = []
+        self.skipped, self._last_time = [], None
         index = 0
         for k, file in enumerate(self.files):
             try:
@@ -222,6 +222,8 @@ class _CloudFolder(DataSourceBase):
                 continue
             except OSError as e:
                 self._skip(f"cannot read ({e}); scan left out", path=file)
+                continue
+            if not self._in_order(float(self.times[k]), path=file):
                 continue
             yield Measurement(index, float(self.times[k]), points, dimension=3, source=str(file))
             index += 1

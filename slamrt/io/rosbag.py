@@ -228,7 +228,7 @@ class RosBag(DataSourceBase):
         return OdometryTrack(times, poses)
 
     def __iter__(self) -> Iterator[Measurement]:
-        self.skipped = []
+        self.skipped, self._last_time = [], None
         with self._reader() as reader:
             track = self._odometry(reader)
             conns = [c for c in reader.connections if c.topic == self.scan_topic]
@@ -244,6 +244,8 @@ class RosBag(DataSourceBase):
                     self._skip(f"cannot decode the scan ({reason}); frame left out", path=where)
                     continue
                 stamp = _stamp(msg, ns)
+                if not self._in_order(stamp, path=where):
+                    continue
                 pose = track.pose(stamp, self.params.odom_tolerance) if track else None
                 odometry = None
                 if index > 0 and pose is not None and prev_pose is not None:

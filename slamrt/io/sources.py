@@ -3,12 +3,14 @@
 Readers are found only through the entry-point group ``slamrt.data_source`` (name -> class).
 Each reader class has a ``name``, a pydantic ``Params`` model, a ``sniff(path) -> bool``
 classmethod, and yields :class:`~slamrt.measurement.Measurement` objects when iterated.
-``open_source`` picks the reader named by ``format`` or else the first one (in entry-point
-order) whose ``sniff`` accepts the path; an unknown or unrecognised format lists those installed.
+``open_source`` picks the reader named by ``format`` or else the first one (built-in readers
+first: carmen, rosbag, kitti, ply, pcd; then plugins by name) whose ``sniff`` accepts the path;
+an unknown or unrecognised format lists those installed.
 
-Bad parts of the input (a malformed line, a truncated file, an unreadable frame) do not stop a
-run: the reader records them in ``skipped`` as ``(where, reason)`` pairs, where ``where`` is
-``file:line`` or a frame's file name, and goes on. With ``strict=True`` it raises instead.
+Bad parts of the input (a malformed line, a truncated file, an unreadable frame, a frame whose
+timestamp repeats or goes back) do not stop a run: the reader records them in ``skipped`` as
+``(where, reason)`` pairs, where ``where`` is ``file:line``, a frame's file name or
+``bag:topic#n``, and goes on. With ``strict=True`` it raises instead.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ class DataSourceBase:
         if not self.path.exists():
             raise DataError(f"no such file or folder (expected {self.name} data)", path=self.path)
         self.skipped: list[Skipped] = []
+        self._last_time: float | None = None
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
@@ -87,6 +90,17 @@ class DataSourceBase:
             raise DataError(reason, path=path, line=line)
         where = str(path) if line is None else f"{path}:{line}"
         self.skipped.append(Skipped(where, reason))
+
+    def _in_order(self, stamp: float, *, path: str | Path, line: int | None = None) -> bool:
+        """False (and a skip note) when ``stamp`` repeats or precedes the last frame's time."""
+        last = self._last_time
+        if last is not None and stamp <= last:
+            what = "repeats" if stamp == last else "precedes"
+            reason = f"timestamp {stamp!r} {what} the previous frame's ({last!r}); frame left out"
+            self._skip(reason, path=path, line=line)
+            return False
+        self._last_time = stamp
+        return True
 
 
 def _entry_points() -> dict[str, EntryPoint]:
