@@ -50,14 +50,26 @@ def _summary_line(result: RunResult) -> str:
     )
 
 
+def _demo_data(output: Path, console: Console) -> Path:
+    """The built-in default: a synthetic 3D LiDAR lap of a corridor loop (made once)."""
+    from slamrt.io.lidar3d import generate_sequence
+
+    folder = output / "demo-data"
+    if not (folder / "times.txt").is_file():
+        console.print(f"no data given: generating the demo sequence in {folder}/")
+        generate_sequence(folder, frames=200, seed=0)
+    return folder
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``run`` command."""
 
     @app.command("run")
     def run_command(
         data: Annotated[
-            Path, typer.Argument(help="A CARMEN log, a KITTI/PLY/PCD folder or a bag.")
-        ],
+            Path | None,
+            typer.Argument(help="A CARMEN log, KITTI/PLY/PCD folder or bag (default: a demo)."),
+        ] = None,
         output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
             "out"
         ),
@@ -85,6 +97,8 @@ def register(app: typer.Typer) -> None:
             disable=quiet,
             transient=False,
         )
+        if data is None:
+            data = _demo_data(output, console)
         started = time.perf_counter()
         with progress, _stop_on_signals(stop, console):
             task = progress.add_task("run", total=None, state="Init", fps=0.0)
