@@ -82,6 +82,11 @@ def dry_run_command(
 ) -> None:
     """Run a chart with the fake components; flags and events come from a script.
 
+    The script is a YAML list of steps; each may set flags (flags: {able_to_track: true}),
+    send events (events: [measurement], the default, or interrupt, reset, ...) and check the
+    active states after it (expect: [Idle, Interruptible]). Without a script the chart only
+    starts and runs to completion (W3C tests: final state pass).
+
     Examples:
 
       slamrt dry-run statecharts/slam.scxml --script tests/scripts/table2.yaml
