@@ -100,6 +100,22 @@ def test_grid_marks_walls_free_space_and_unknown() -> None:
     assert wall_rows[0] < 15 and wall_rows[-1] > rows - 15
 
 
+def test_grid_rays_start_at_the_nearest_tracked_pose() -> None:
+    atlas = Atlas(dimension=2)
+    lm = atlas.new_local_map(np.eye(4), np.array([[6.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]))
+    atlas.add_sample(0.0, lm.node_id, _pose(5.0, 0.0))
+    atlas.add_sample(1.0, lm.node_id, _pose(0.0, 0.0))
+    grid = occupancy_grid(atlas, resolution=0.1, margin=0.5)
+    x0, y0, _ = grid.origin
+
+    def at(x: float, y: float) -> int:
+        return int(grid.image[grid.image.shape[0] - 1 - int((y - y0) / 0.1), int((x - x0) / 0.1)])
+
+    assert at(5.5, 0.05) == FREE and at(-0.5, 0.05) == FREE
+    assert at(2.5, 0.05) == UNKNOWN  # no ray crosses it: the anchor did not see (6, 0)
+    assert at(6.05, 0.05) == OCCUPIED
+
+
 def test_grid_refuses_3d() -> None:
     with pytest.raises(DataError, match="needs a 2D atlas"):
         occupancy_grid(Atlas(dimension=3))

@@ -1,14 +1,16 @@
-"""A 2D occupancy grid from the atlas: free space ray-cast from local-map anchors to their points.
+"""A 2D occupancy grid from the atlas: free space ray-cast from tracked poses to map points.
 
-The atlas keeps no scans, only local maps: points in the frame of an anchor node. Each point
-is treated as the end of a ray from its local map's anchor position: the cell holding the point
-counts a hit, the cells the ray crosses before it count a miss. Rays are sampled at half a cell
-(no Python loop over rays; chunks bound the memory), one ray per local map and end cell. A cell
-is occupied when enough of the rays that reached it ended there (``hit_ratio``), free when rays
-only crossed it, unknown otherwise.
+The atlas keeps no scans, only local maps (points in the frame of an anchor node) and the
+trajectory (poses relative to those anchors). Each point of a local map is treated as the end
+of a ray from the nearest trajectory pose tracked in that local map (its anchor, if none was):
+the cell holding the point counts a hit, the cells the ray crosses before it count a miss.
+Rays are sampled at half a cell (no Python loop over rays; chunks bound the memory), one ray
+per viewpoint and end cell. A cell is occupied when enough of the rays that reached it ended
+there (``hit_ratio``), free when rays only crossed it, unknown otherwise.
 
-Since the points of a local map were seen from several poses near its anchor, a ray from the
-anchor can cross a wall that hides the point from it; ``hit_ratio`` keeps such walls occupied.
+The nearest pose is not always the one that saw the point, so a ray can cross a wall that
+hid the point from it, and rays grazing a wall cross its cells often; a low ``hit_ratio``
+(0.1 by default; chosen on the Intel lab log, where 0.25 breaks walls into dots) keeps walls.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from slamrt.atlas import Atlas
 from slamrt.errors import DataError
@@ -51,20 +54,35 @@ class OccupancyGrid:
 
 
 def rays_of(atlas: Atlas, map_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ray origins and ends (both (R, 2)) of the local maps of ``map_id`` in its frame, and the
-    index (R,) of the local map each ray comes from."""
+    """The rays of the local maps of ``map_id``, in its frame.
+
+    Returns:
+        Origins (R, 2), ends (R, 2), and the viewpoint (R,) of each ray: rays with the same
+        viewpoint start at the same pose.
+    """
+    viewpoints: dict[int, list[np.ndarray]] = {}
+    for sample in atlas.trajectory:
+        viewpoints.setdefault(sample.node_id, []).append(sample.relative_pose[:3, 3])
     origins, ends, groups = [], [], []
-    for index, lm in enumerate(atlas.local_maps_of(map_id)):
+    offset = 0
+    for lm in atlas.local_maps_of(map_id):
         pose = atlas.graph.nodes[lm.node_id].pose
         points = np.asarray(lm.points, dtype=float).reshape(-1, 3)
         points = points[np.isfinite(points).all(axis=1)]
-        world = points @ pose[:3, :3].T + pose[:3, 3]
-        ends.append(world[:, :2])
-        origins.append(np.broadcast_to(pose[:2, 3], (len(world), 2)))
-        groups.append(np.full(len(world), index, dtype=np.int64))
+        views = np.array(viewpoints.get(lm.node_id, [np.zeros(3)]))
+        nearest = cKDTree(views[:, :2]).query(points[:, :2])[1] if len(points) else []
+        nearest = np.asarray(nearest, dtype=np.int64)
+        ends.append(points @ pose[:3, :3].T + pose[:3, 3])
+        origins.append(views[nearest] @ pose[:3, :3].T + pose[:3, 3])
+        groups.append(nearest + offset)
+        offset += len(views)
     if not ends:
         return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
-    return np.concatenate(origins), np.concatenate(ends), np.concatenate(groups)
+    return (
+        np.concatenate(origins)[:, :2],
+        np.concatenate(ends)[:, :2],
+        np.concatenate(groups),
+    )
 
 
 def occupancy_grid(
@@ -74,7 +92,7 @@ def occupancy_grid(
     resolution: float = 0.05,
     max_range: float | None = None,
     margin: float = 0.5,
-    hit_ratio: float = 0.25,
+    hit_ratio: float = 0.1,
 ) -> OccupancyGrid:
     """Ray-cast the local maps of one map into an occupancy grid.
 
@@ -114,7 +132,7 @@ def occupancy_grid(
         ij = np.floor((xy - low) / resolution).astype(np.int64)
         return ij[:, 1] * cols + ij[:, 0]
 
-    # One ray per local map and end cell: rays from one anchor into one cell are alike.
+    # One ray per viewpoint and end cell: rays from one pose into one cell are alike.
     _, first = np.unique(groups * (rows * cols) + cell(ends), return_index=True)
     origins, ends = origins[first], ends[first]
     end_cells = cell(ends)
