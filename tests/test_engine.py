@@ -14,7 +14,7 @@ from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
 from slamrt.engine import Engine, Trace, read_trace
 from slamrt.engine.dryrun import fake_components, synthetic_measurement
-from slamrt.errors import ComponentError
+from slamrt.errors import ChartError, ComponentError
 
 CHART = Path(__file__).resolve().parents[1] / "statecharts" / "slam.scxml"
 STEP_KEYS = {
@@ -199,3 +199,21 @@ def test_trace_lines_are_json_with_flush(tmp_path):
         assert engine.records == []
     lines = path.read_text().splitlines()
     assert len(lines) == 2 and all(set(json.loads(x)) == STEP_KEYS for x in lines)
+
+
+LOOP_CHART = """<scxml xmlns="http://www.w3.org/2005/07/scxml" version="1.0" initial="A">
+  <state id="A"><transition cond="able_to_track" target="B"/></state>
+  <state id="B"><transition cond="able_to_track" target="A"/></state>
+</scxml>
+"""
+
+
+def test_an_eventless_loop_is_an_error_not_a_hang(tmp_path):
+    chart = tmp_path / "loop.scxml"
+    chart.write_text(LOOP_CHART)
+    engine, context = make_engine(chart)
+    engine.start()
+    context.flags["able_to_track"] = True
+    with pytest.raises(ChartError, match="more than 1000 transitions in one step"):
+        engine.step(synthetic_measurement(0))
+    assert len(engine.records[-1].transitions) == 1001

@@ -24,7 +24,7 @@ from slamrt.chart.model import Chart
 from slamrt.components.context import SlamContext
 from slamrt.engine import fastpath
 from slamrt.engine.trace import ErrorRecord, StepRecord, Trace, TraceListener
-from slamrt.errors import ComponentError
+from slamrt.errors import ChartError, ComponentError
 from slamrt.measurement import Measurement
 
 PREPROCESS = "preprocessor.process"
@@ -86,7 +86,7 @@ class Engine:
             self.machine = self.chart.build(
                 guard=self._lookup, call=self._call, listener=self._recorder
             )
-        except ComponentError:
+        except (ComponentError, ChartError):
             self._abort()
             raise
         return self._finish()
@@ -105,7 +105,7 @@ class Engine:
                 self._call(PREPROCESS)
             if not self._try_fast():
                 self.machine.send(MEASUREMENT)
-        except ComponentError:
+        except (ComponentError, ChartError):
             self._abort()
             raise
         return self._finish()
@@ -117,7 +117,7 @@ class Engine:
             return self._finish()
         try:
             self.machine.send(event)
-        except ComponentError:
+        except (ComponentError, ChartError):
             self._abort()
             raise
         return self._finish()

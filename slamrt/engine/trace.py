@@ -24,6 +24,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
+from slamrt.errors import ChartError
+
 
 @dataclass(frozen=True, slots=True)
 class TransitionRecord:
@@ -142,9 +144,14 @@ class TraceListener:
     record equal to the previous one with only entries (no exit) since: it is dropped. A real
     repeat always exits something first (a self-transition) or enters nothing (a targetless
     transition taken twice).
+
+    A chart whose eventless transitions chase each other forever (``A -> B`` and ``B -> A``
+    under the same flags) would never return from a step: beyond ``limit`` transitions in one
+    step the listener raises :class:`~slamrt.errors.ChartError` naming the last ones.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, limit: int = 1000) -> None:
+        self.limit = limit
         self.exited: list[str] = []
         self.entered: list[str] = []
         self.transitions: list[TransitionRecord] = []
@@ -172,6 +179,15 @@ class TraceListener:
         self._mark = mark
         if not echo:
             self.transitions.append(record)
+            if len(self.transitions) > self.limit:
+                last = ", ".join(
+                    f"{t.source} -> {' '.join(t.targets) or '(targetless)'}"
+                    for t in self.transitions[-4:]
+                )
+                raise ChartError(
+                    f"more than {self.limit} transitions in one step: the chart loops "
+                    f"(eventless transitions enabled by the same flags?); last: {last}"
+                )
 
     def on_action(self, name: str) -> None:
         """Actions are recorded by the engine's call wrapper (the fast path calls it too)."""
