@@ -77,7 +77,10 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     debug = "--debug" in args
     try:
-        app(args=args, standalone_mode=False)
+        code = app(args=args, standalone_mode=False)
+        # Without standalone mode, click returns the code of a ``typer.Exit`` instead of exiting.
+        if isinstance(code, int) and code != 0:
+            sys.exit(code)
     except SlamrtError as exc:
         if debug:
             raise
