@@ -1,0 +1,239 @@
+"""The built-in tracker: KISS-ICP frame-to-map registration that knows when it has failed.
+
+``KissICP.register_frame`` writes every frame into its map, right or wrong. This tracker drives
+KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registration, voxel
+map) so that it can check the registration (:mod:`slamrt_plugins.tracking_checks`) *before*
+the map, the threshold model and the velocity model are updated: a failed frame leaves them
+untouched and only moves the pose by the prior (odometry, else constant velocity).
+
+The tracker works in one continuous frame, the frame of the current map of the atlas, until
+``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
+points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
+
+* ``ok`` (bool), ``reason`` (``ok``, ``first_frame``, ``too_few_points``, ``low_inlier_ratio``,
+  ``degenerate``, ``odometry_disagreement``, ``no_measurement``);
+* ``pose``: 4x4 pose of the sensor in the tracker's frame (the prediction when not ok);
+* ``delta``: 4x4 motion since the previous frame's pose;
+* ``information``: dof x dof information of the pose (body frame, right perturbation; x, y,
+  yaw in 2D; x, y, z, rx, ry, rz in 3D): ``J^T J / n * min(n, information_points) / sigma^2``
+  with ``sigma = information_sigma``; a diagonal fallback when there is no registration;
+* ``inlier_ratio``, ``min_eigenvalue`` (of ``J^T J / n``), ``frame``, ``timestamp``;
+* ``points``: the frame's downsampled points in the sensor frame (for the map merger);
+* ``frame_id``: increases on every ``reset`` and ``load_local_map``; ``frame_node``: the graph
+  node whose frame ``load_local_map`` was given, else None.
+
+``load_local_map`` reads ``ctx.blackboard["load_local_map"]`` (else ``["relocalization"]``): a
+dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) and optionally
+``node_id`` (the graph node whose frame F is). Tracking continues in F.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from kiss_icp.config import load_config
+from kiss_icp.mapping import get_voxel_hash_map
+from kiss_icp.preprocess import get_preprocessor
+from kiss_icp.registration import get_registration
+from kiss_icp.threshold import get_threshold_estimator
+from kiss_icp.voxelization import voxel_down_sample
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt.errors import ComponentError
+from slamrt_plugins.tracking_checks import CheckParams, CheckResult, check_alignment
+from slamrt_plugins.voxel_stats import VoxelStats
+
+
+class KissTrackerParams(BaseModel):
+    """Parameters of the ``kiss_icp`` tracker (None: a default chosen by the data dimension)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    voxel_size: float | None = Field(
+        None, gt=0.0, description="KISS-ICP map voxel, metres (default 0.1 in 2D, 1.0 in 3D)."
+    )
+    max_range: float | None = Field(
+        None, gt=0.0, description="Points beyond are dropped, metres (default 30 in 2D, 100 3D)."
+    )
+    min_range: float = Field(0.0, ge=0.0, description="Points closer are dropped, metres.")
+    deskew: bool = Field(False, description="Motion-compensate with per-point times (3D only).")
+    max_points_per_voxel: int = Field(20, ge=1, description="Map points kept per voxel.")
+    max_iterations: int = Field(500, ge=1, description="ICP iterations at most.")
+    convergence: float = Field(1e-4, gt=0.0, description="ICP convergence criterion.")
+    threads: int = Field(1, ge=0, description="Registration threads (0: all cores).")
+    initial_threshold: float = Field(2.0, gt=0.0, description="Initial adaptive threshold, m.")
+    min_motion: float = Field(0.1, ge=0.0, description="Motion below which the threshold rests.")
+    use_odometry: bool = Field(True, description="Use the odometry increment as initial guess.")
+    information_sigma: float = Field(
+        0.05, gt=0.0, description="Point noise (m) that scales the registration information."
+    )
+    information_points: int = Field(
+        30, ge=1, description="Cap on the point count the information is scaled by."
+    )
+    checks: CheckParams = Field(default_factory=CheckParams, description="Tracking checks.")
+
+
+class KissIcpTracker:
+    """Tracks the sensor in a KISS-ICP voxel map and reports ``able_to_track``."""
+
+    role: ClassVar[str] = "tracker"
+    operations: ClassVar[tuple[str, ...]] = ("track", "reset", "load_local_map")
+    flags: ClassVar[Mapping[str, bool]] = {"able_to_track": False}
+    Params: ClassVar[type[BaseModel]] = KissTrackerParams
+
+    def __init__(self, params: KissTrackerParams, context: Any = None) -> None:
+        self.params = params
+        self.dim: int | None = None
+        self.frame_id = 0
+        self.frame_node: int | None = None
+
+    def _build(self, dimension: int) -> None:
+        p = self.params
+        self.dim = 2 if dimension == 2 else 3
+        config = load_config(None)
+        config.data.max_range = p.max_range or (30.0 if self.dim == 2 else 100.0)
+        config.data.min_range = p.min_range
+        config.data.deskew = p.deskew
+        config.mapping.voxel_size = p.voxel_size or (0.1 if self.dim == 2 else 1.0)
+        config.mapping.max_points_per_voxel = p.max_points_per_voxel
+        config.registration.max_num_iterations = p.max_iterations
+        config.registration.convergence_criterion = p.convergence
+        config.registration.max_num_threads = p.threads
+        config.adaptive_threshold.initial_threshold = p.initial_threshold
+        config.adaptive_threshold.min_motion_th = p.min_motion
+        self.config = config
+        self.voxel = float(config.mapping.voxel_size)
+        self.preprocessor = get_preprocessor(config)
+        self.registration = get_registration(config)
+        self.threshold = get_threshold_estimator(config)
+        self.local_map = get_voxel_hash_map(config)
+        self.stats = VoxelStats(self.voxel * p.checks.voxel_scale, self.dim, config.data.max_range)
+        self.window: deque[np.ndarray] = deque(maxlen=p.checks.window)
+        self.pose = np.eye(4)
+        self.velocity = np.eye(4)
+        dof = 3 if self.dim == 2 else 6
+        fallback = np.full(dof, 1.0 / p.information_sigma**2)
+        fallback[dof // 2 if dof == 6 else 2 :] = 1.0 / np.radians(1.0) ** 2
+        self.fallback_information = np.diag(fallback)
+
+    def track(self, ctx: Any) -> Mapping[str, bool]:
+        """Register the current measurement; update the map only if the checks pass."""
+        m = ctx.measurement
+        if m is None:
+            self._publish(ctx, None, CheckResult(False, "no_measurement"), self.pose, np.zeros(0))
+            return {"able_to_track": False}
+        result, pose, guess, half, source = self.register(m)
+        delta = np.linalg.inv(self.pose) @ pose
+        if result.ok:
+            if result.reason == "ok":
+                self.threshold.update_model_deviation(np.linalg.inv(guess) @ pose)
+            self.local_map.update(half, pose)
+            self.velocity = delta
+        if self.params.checks.enabled and result.reason != "too_few_points":
+            # The checks compare with what the sensor saw lately, failed frames included, so
+            # that one frame of new ground does not leave every following frame without a
+            # reference; the KISS-ICP map and the motion model only ever get accepted frames.
+            self.window.append(half @ pose[:3, :3].T + pose[:3, 3])
+            self.stats.clear()
+            self.stats.update(np.concatenate(self.window), pose[:3, 3])
+        self.pose = pose
+        self._publish(ctx, m, result, delta, half)
+        return {"able_to_track": result.ok}
+
+    def register(
+        self, m: Any
+    ) -> tuple[CheckResult, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Register ``m`` against the map and check it, changing nothing.
+
+        Returns:
+            ``(result, pose, guess, half, source)``: the check, the registered pose (the
+            prediction when the frame cannot be registered), the prediction, the frame
+            downsampled for the map and the points registered (sensor frame).
+        """
+        if self.dim is None:
+            self._build(m.dimension)
+        p = self.params
+        points = np.asarray(m.points, dtype=np.float64)
+        times = np.asarray(m.point_times) if p.deskew else np.zeros(0)
+        odometry = m.odometry if p.use_odometry else None
+        prior = odometry if odometry is not None else self.velocity
+        frame = self.preprocessor.preprocess(points, times, prior) if len(points) else points
+        half = voxel_down_sample(frame, self.voxel * 0.5) if len(frame) else frame
+        source = voxel_down_sample(half, self.voxel * 1.5) if len(half) else half
+        guess = self.pose @ prior
+        if len(source) < p.checks.min_points:
+            return CheckResult(False, "too_few_points"), guess, guess, half, source
+        if self.local_map.empty():
+            return CheckResult(True, "first_frame"), guess, guess, half, source
+        sigma = self.threshold.get_threshold()
+        pose = self.registration.align_points_to_map(
+            points=source,
+            voxel_map=self.local_map,
+            initial_guess=guess,
+            max_correspondance_distance=3.0 * sigma,
+            kernel=sigma,
+        )
+        if not p.checks.enabled:
+            return CheckResult(True, "ok"), pose, guess, half, source
+        result = check_alignment(self.stats, source, pose, guess, odometry, self.voxel, p.checks)
+        return result, pose, guess, half, source
+
+    def _publish(
+        self, ctx: Any, m: Any, result: CheckResult, delta: np.ndarray, points: np.ndarray
+    ) -> None:
+        p = self.params
+        if result.information is not None:
+            scale = min(result.inliers, p.information_points) / p.information_sigma**2
+            information = result.information * scale
+        else:
+            information = self.fallback_information if self.dim else None
+        ctx.blackboard["tracking"] = {
+            "ok": result.ok,
+            "reason": result.reason,
+            "pose": self.pose.copy(),
+            "delta": delta,
+            "information": information,
+            "inlier_ratio": result.inlier_ratio,
+            "min_eigenvalue": result.min_eigenvalue,
+            "frame": ctx.frame,
+            "timestamp": m.timestamp if m is not None else None,
+            "points": points,
+            "frame_id": self.frame_id,
+            "frame_node": self.frame_node,
+        }
+
+    def reset(self, ctx: Any) -> Mapping[str, bool]:
+        """Forget the map and the motion; the next frame starts a new frame at the identity."""
+        if self.dim is not None:
+            self._build(self.dim)
+        self.frame_id += 1
+        self.frame_node = None
+        return {"able_to_track": False}
+
+    def load_local_map(self, ctx: Any) -> None:
+        """Re-seed the map and the pose from the blackboard (see the module docstring)."""
+        payload = ctx.blackboard.get("load_local_map") or ctx.blackboard.get("relocalization")
+        if not isinstance(payload, Mapping) or "points" not in payload or "pose" not in payload:
+            raise ComponentError(
+                "tracker.load_local_map needs ctx.blackboard['load_local_map'] (or "
+                "['relocalization']) = {'points': (N, 3) array, 'pose': 4x4 array}"
+            )
+        points = np.asarray(payload["points"], dtype=np.float64).reshape(-1, 3)
+        pose = np.asarray(payload["pose"], dtype=np.float64).reshape(4, 4)
+        if self.dim is None:
+            measurement = ctx.measurement
+            self._build(measurement.dimension if measurement is not None else 3)
+        self.local_map.clear()
+        self.stats.clear()
+        self.window.clear()
+        if len(points):
+            self.local_map.add_points(points)
+            self.window.append(points)
+            self.stats.update(points, pose[:3, 3])
+        self.pose = pose.copy()
+        self.frame_id += 1
+        self.frame_node = payload.get("node_id")
+        return None

@@ -1,0 +1,191 @@
+"""The built-in map merger: cuts the tracked stream into local maps and grows the pose graph.
+
+It reads ``ctx.blackboard["tracking"]`` (written by the tracker, see
+:mod:`slamrt_plugins.kiss_tracker`) after each tracked frame and, for frames that are ``ok``:
+
+* starts a local map (an atlas node with a :class:`~slamrt.atlas.LocalMap`) at the first frame
+  of a map and whenever the sensor is ``distance`` metres or ``rotation_deg`` degrees away from
+  the current anchor; the new node's pose is the old anchor's (possibly optimized) pose composed
+  with the tracked motion since that anchor;
+* links consecutive anchors with an odometry edge whose information comes from the
+  registrations between them: each frame's registration information ``H_k`` (body frame) is
+  taken as the inverse covariance of that frame's motion, and the covariances are chained to
+  the new anchor, ``S <- Ad(D^-1) S Ad(D^-1)^T + H_k^-1`` with ``D`` the frame's motion; the
+  edge information is ``S^-1`` (the tracker scales ``H_k``, see ``information_sigma``);
+* stores the frame's points in the anchor frame (voxel-downsampled every ``flush_every``
+  frames and when the local map is closed) and appends a
+  :class:`~slamrt.atlas.TrajectorySample` with the pose relative to the anchor.
+
+The tracker tracks in one continuous frame; the merger keeps each anchor's pose in that frame,
+so tracking needs no shift when a local map is cut. When the tracker's frame changes (``reset``
+or ``load_local_map``: ``frame_id`` changes), the next ok frame starts a new local map, or
+continues on the loaded node (``frame_node``) whose frame the tracker now tracks in.
+``new_map`` starts a new map of the atlas (``atlas.current_map += 1``), used after a loss.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from kiss_icp.voxelization import voxel_down_sample
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt.atlas import TrajectorySample
+from slamrt.posegraph.graph import Edge, EdgeKind
+from slamrt_plugins.tracking_checks import rotation_angle
+
+
+class MapMergerParams(BaseModel):
+    """Parameters of the ``local_maps`` map merger (None: a default by data dimension)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    distance: float | None = Field(
+        None, gt=0.0, description="Metres from the anchor that start a new local map (3 / 10)."
+    )
+    rotation_deg: float | None = Field(
+        None, gt=0.0, description="Degrees from the anchor that start a new local map (60 / 90)."
+    )
+    voxel_size: float | None = Field(
+        None, gt=0.0, description="Voxel of a local map's stored points, m (0.05 / 0.5)."
+    )
+    flush_every: int = Field(10, ge=1, description="Frames between refreshing the local map.")
+
+
+def adjoint(pose: np.ndarray, dim: int) -> np.ndarray:
+    """Adjoint of a pose on (x, y, yaw) in 2D or (x, y, z, rx, ry, rz) in 3D."""
+    rotation, t = pose[:3, :3], pose[:3, 3]
+    if dim == 2:
+        out = np.eye(3)
+        out[:2, :2] = rotation[:2, :2]
+        out[:2, 2] = (t[1], -t[0])
+        return out
+    skew = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    out = np.zeros((6, 6))
+    out[:3, :3] = rotation
+    out[:3, 3:] = skew @ rotation
+    out[3:, 3:] = rotation
+    return out
+
+
+class LocalMapMerger:
+    """Keeps local maps, anchor nodes, odometry edges and the trajectory in ``ctx.atlas``."""
+
+    role: ClassVar[str] = "map_merger"
+    operations: ClassVar[tuple[str, ...]] = ("merge", "new_map")
+    flags: ClassVar[Mapping[str, bool]] = {}
+    Params: ClassVar[type[BaseModel]] = MapMergerParams
+
+    def __init__(self, params: MapMergerParams, context: Any = None) -> None:
+        self.params = params
+        self._frame_id: int | None = None
+        self._dim = 2
+        self._forget()
+
+    def _forget(self) -> None:
+        self._local_map: Any = None
+        self._anchor_pose = np.eye(4)  # anchor in the tracker's frame
+        self._last_relative = np.eye(4)
+        self._covariance: np.ndarray | None = None
+        self._chunks: list[np.ndarray] = []
+        self._frames = 0
+
+    def merge(self, ctx: Any) -> None:
+        """Integrate the last tracked frame; start a new local map when far enough."""
+        result = ctx.blackboard.get("tracking")
+        if not result or not result["ok"]:
+            return None
+        atlas = ctx.atlas
+        dim = self._dim = 2 if atlas.dimension == 2 else 3
+        pose, timestamp = result["pose"], result["timestamp"] or 0.0
+        if result["frame_id"] != self._frame_id:
+            self._close()
+            self._forget()
+            self._frame_id = result["frame_id"]
+            node = result.get("frame_node")
+            if node is not None:
+                self._local_map = next(
+                    (lm for lm in atlas.local_maps.values() if lm.node_id == node), None
+                )
+        if self._local_map is None:
+            self._open(atlas, pose, pose, timestamp, dim)
+        relative = np.linalg.inv(self._anchor_pose) @ pose
+        self._propagate(relative, result["information"], dim)
+        if self._far(relative, dim):
+            relative = self._cut(atlas, pose, relative, timestamp, dim)
+        points = np.asarray(result["points"])
+        if len(points):
+            self._chunks.append(points @ relative[:3, :3].T + relative[:3, 3])
+        atlas.trajectory.append(
+            TrajectorySample(timestamp, self._local_map.node_id, relative.copy(), "tracking")
+        )
+        self._frames += 1
+        if self._frames % self.params.flush_every == 0:
+            self._flush()
+        return None
+
+    def new_map(self, ctx: Any) -> None:
+        """Close the current local map and start a new, unconnected map of the atlas."""
+        self._close()
+        self._forget()
+        ctx.atlas.current_map += 1
+        return None
+
+    def _open(
+        self,
+        atlas: Any,
+        anchor_global: np.ndarray,
+        anchor_tracked: np.ndarray,
+        timestamp: float,
+        dim: int,
+    ) -> None:
+        self._local_map = atlas.new_local_map(anchor_global, np.zeros((0, 3)), timestamp)
+        self._anchor_pose = np.asarray(anchor_tracked, dtype=float).copy()
+        self._last_relative = np.eye(4)
+        self._covariance = np.zeros((3, 3) if dim == 2 else (6, 6))
+        self._chunks = []
+
+    def _propagate(self, relative: np.ndarray, information, dim: int) -> None:
+        if self._covariance is None:  # continuing on a loaded node: no edge to build
+            self._covariance = np.zeros((3, 3) if dim == 2 else (6, 6))
+        step = np.linalg.inv(self._last_relative) @ relative
+        self._last_relative = relative
+        if np.allclose(step, np.eye(4)) or information is None:
+            return
+        back = adjoint(np.linalg.inv(step), dim)
+        noise = np.linalg.inv(information + 1e-9 * np.eye(len(information)))
+        self._covariance = back @ self._covariance @ back.T + noise
+
+    def _far(self, relative: np.ndarray, dim: int) -> bool:
+        distance = self.params.distance or (3.0 if dim == 2 else 10.0)
+        rotation = np.radians(self.params.rotation_deg or (60.0 if dim == 2 else 90.0))
+        moved = np.linalg.norm(relative[:3, 3])
+        return bool(moved >= distance or rotation_angle(relative) >= rotation)
+
+    def _cut(
+        self, atlas: Any, pose: np.ndarray, relative: np.ndarray, timestamp: float, dim: int
+    ) -> np.ndarray:
+        previous = self._local_map.node_id
+        covariance = self._covariance
+        self._close()
+        anchor_global = atlas.graph.nodes[previous].pose @ relative
+        self._open(atlas, anchor_global, pose, timestamp, dim)
+        information = np.linalg.inv(covariance + 1e-12 * np.eye(len(covariance)))
+        information = 0.5 * (information + information.T)
+        atlas.graph.add_edge(
+            Edge(previous, self._local_map.node_id, relative.copy(), information, EdgeKind.ODOMETRY)
+        )
+        return np.eye(4)
+
+    def _flush(self) -> None:
+        if self._local_map is None or not self._chunks:
+            return
+        voxel = self.params.voxel_size or (0.05 if self._dim == 2 else 0.5)
+        merged = np.concatenate([self._local_map.points.reshape(-1, 3), *self._chunks])
+        self._local_map.points = voxel_down_sample(merged, voxel)
+        self._chunks = []
+
+    def _close(self) -> None:
+        self._flush()

@@ -1,0 +1,152 @@
+"""The KISS-ICP tracker on synthetic scans: tracking, failure flags, reset and re-seeding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+from slamrt_plugins.kiss_tracker import KissIcpTracker, KissTrackerParams
+
+from slamrt.components.context import SlamContext
+from slamrt.errors import ComponentError
+from slamrt.measurement import Measurement
+
+
+def se2(x: float, y: float, yaw: float) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    pose[:2, 3] = x, y
+    return pose
+
+
+def walls(segments: list[tuple[float, float, float, float]], step: float = 0.02) -> np.ndarray:
+    chunks = []
+    for x0, y0, x1, y1 in segments:
+        n = max(2, int(np.hypot(x1 - x0, y1 - y0) / step))
+        t = np.linspace(0.0, 1.0, n)
+        chunks.append(np.c_[x0 + t * (x1 - x0), y0 + t * (y1 - y0), np.zeros(n)])
+    return np.concatenate(chunks)
+
+
+ROOM = walls(
+    [(-5, -4, 9, -4), (9, -4, 9, 4), (9, 4, -5, 4), (-5, 4, -5, -4), (1, -1, 2, -1), (2, -1, 2, 0)]
+    + [(4, 1.5, 4, 2.5), (4, 2.5, 5, 2.5), (-2, 2, -1, 3)]
+)
+CORRIDOR = walls([(-100, -1, 100, -1), (-100, 1, 100, 1)])
+
+
+def scan(world: np.ndarray, pose: np.ndarray, max_range: float = 8.0, seed: int = 0) -> np.ndarray:
+    """World points within range, in the sensor frame, with 1 cm noise (no occlusion)."""
+    local = (world - pose[:3, 3]) @ pose[:3, :3]
+    local = local[np.linalg.norm(local, axis=1) < max_range]
+    noise = np.random.default_rng(seed).normal(0.0, 0.01, local.shape)
+    noise[:, 2] = 0.0
+    return local + noise
+
+
+def measurements(world: np.ndarray, poses: list[np.ndarray], odometry: bool = True):
+    out = []
+    for k, pose in enumerate(poses):
+        odo = np.linalg.inv(poses[k - 1]) @ pose if (k and odometry) else None
+        out.append(Measurement(k, 0.1 * k, scan(world, pose, seed=k), odometry=odo, dimension=2))
+    return out
+
+
+def run(tracker: KissIcpTracker, ms: list[Measurement], ctx: SlamContext | None = None):
+    ctx = ctx or SlamContext()
+    results = []
+    for m in ms:
+        ctx.measurement, ctx.frame = m, m.index
+        flags = tracker.track(ctx)
+        results.append(dict(ctx.blackboard["tracking"], flag=flags["able_to_track"]))
+    return results
+
+
+PATH = [se2(0.25 * k, 0.05 * np.sin(0.3 * k), 0.03 * k) for k in range(25)]
+
+
+def test_tracks_a_room_and_reports_able_to_track() -> None:
+    results = run(KissIcpTracker(KissTrackerParams()), measurements(ROOM, PATH))
+    assert all(r["flag"] for r in results), [r["reason"] for r in results]
+    assert results[0]["reason"] == "first_frame"
+    errors = [
+        np.linalg.norm(r["pose"][:2, 3] - p[:2, 3]) for r, p in zip(results, PATH, strict=True)
+    ]
+    assert max(errors) < 0.05
+    info = results[-1]["information"]
+    assert info.shape == (3, 3) and np.all(np.linalg.eigvalsh(info) > 0)
+    assert results[-1]["inlier_ratio"] > 0.8
+    assert results[-1]["points"].shape[1] == 3
+
+
+def test_constant_velocity_without_odometry() -> None:
+    results = run(KissIcpTracker(KissTrackerParams()), measurements(ROOM, PATH, odometry=False))
+    assert sum(not r["flag"] for r in results) <= 1
+    assert np.linalg.norm(results[-1]["pose"][:2, 3] - PATH[-1][:2, 3]) < 0.1
+
+
+def test_a_blank_scan_is_flagged_and_leaves_the_map_alone() -> None:
+    tracker = KissIcpTracker(KissTrackerParams())
+    ms = measurements(ROOM, PATH[:12])
+    ms[6] = Measurement(6, 0.6, np.zeros((0, 3)), odometry=ms[6].odometry, dimension=2)
+    results = run(tracker, ms[:6])
+    map_before = len(tracker.local_map.point_cloud())
+    results += run(tracker, ms[6:7])
+    assert not results[6]["flag"] and results[6]["reason"] == "too_few_points"
+    assert len(tracker.local_map.point_cloud()) == map_before
+    np.testing.assert_allclose(results[6]["pose"], results[5]["pose"] @ ms[6].odometry)
+    results += run(tracker, ms[7:])
+    assert all(r["flag"] for r in results[7:])
+
+
+def test_a_corridor_is_degenerate() -> None:
+    poses = [se2(0.3 * k, 0.0, 0.0) for k in range(4)]
+    room = run(KissIcpTracker(KissTrackerParams()), measurements(ROOM, PATH[:4]))
+    corridor = run(KissIcpTracker(KissTrackerParams()), measurements(CORRIDOR, poses))
+    assert all(r["min_eigenvalue"] < 1e-3 for r in corridor[1:])
+    assert all(r["min_eigenvalue"] > 0.05 for r in room[1:])
+    # The default threshold is low enough for the corridor views of the Intel log, which the
+    # odometry prior carries; a stricter one flags this corridor.
+    strict = KissTrackerParams(checks={"min_eigenvalue": 2e-3})
+    results = run(KissIcpTracker(strict), measurements(CORRIDOR, poses))
+    assert results[0]["flag"]
+    assert [r["reason"] for r in results[1:]] == ["degenerate"] * 3
+
+
+def test_a_kidnapping_is_flagged() -> None:
+    tracker = KissIcpTracker(KissTrackerParams())
+    ms = measurements(ROOM, PATH[:10])
+    far = Measurement(10, 1.0, scan(CORRIDOR, se2(3, 0, 0.7)), odometry=np.eye(4), dimension=2)
+    results = run(tracker, ms + [far])
+    assert not results[-1]["flag"]
+    assert results[-1]["reason"] in {"low_inlier_ratio", "degenerate"}
+
+
+def test_reset_and_load_local_map() -> None:
+    tracker = KissIcpTracker(KissTrackerParams())
+    ctx = SlamContext()
+    run(tracker, measurements(ROOM, PATH[:8]), ctx)
+    assert tracker.reset(ctx) == {"able_to_track": False}
+    assert tracker.local_map.empty() and np.allclose(tracker.pose, np.eye(4))
+    start = se2(2.0, 0.5, 0.2)
+    ctx.blackboard["load_local_map"] = {"points": ROOM, "pose": start, "node_id": 7}
+    assert tracker.load_local_map(ctx) is None
+    follow = [start @ se2(0.2 * k, 0.0, 0.02 * k) for k in range(1, 6)]
+    ms = measurements(ROOM, [start] + follow)[1:]
+    results = run(tracker, ms, ctx)
+    assert all(r["flag"] for r in results)
+    assert results[-1]["frame_node"] == 7 and results[-1]["frame_id"] == 2
+    assert np.linalg.norm(results[-1]["pose"][:2, 3] - follow[-1][:2, 3]) < 0.05
+
+
+def test_load_local_map_needs_a_payload() -> None:
+    with pytest.raises(ComponentError, match="load_local_map"):
+        KissIcpTracker(KissTrackerParams()).load_local_map(SlamContext())
+
+
+def test_params_are_validated() -> None:
+    with pytest.raises(ValidationError):
+        KissTrackerParams(voxel_size=-1.0)
+    with pytest.raises(ValidationError):
+        KissTrackerParams(checks={"min_inlier_ratio": 2.0})
+    assert KissTrackerParams.model_fields["voxel_size"].description
