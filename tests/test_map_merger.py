@@ -1,0 +1,135 @@
+"""The local-map merger on synthetic tracking results and behind the real tracker."""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import numpy as np
+from slamrt_plugins.kiss_tracker import KissIcpTracker, KissTrackerParams
+from slamrt_plugins.map_merger import LocalMapMerger, MapMergerParams, adjoint
+
+from slamrt.atlas import Atlas
+from slamrt.components.context import SlamContext
+from slamrt.posegraph.graph import EdgeKind
+from tests.test_tracker import PATH, ROOM, measurements, se2
+
+FRAME_INFORMATION = np.diag([4e4, 4e4, 1e5])
+WORLD = np.array([[5.0, 0.0, 0.0], [5.0, 1.0, 0.0], [6.0, -1.0, 0.0]])
+
+
+def tracking(pose: np.ndarray, frame: int, ok: bool = True, frame_id: int = 0) -> dict:
+    points = (WORLD - pose[:3, 3]) @ pose[:3, :3]  # the same world points seen from ``pose``
+    return {
+        "ok": ok,
+        "reason": "ok" if ok else "low_inlier_ratio",
+        "pose": pose,
+        "information": FRAME_INFORMATION,
+        "timestamp": 0.1 * frame,
+        "frame": frame,
+        "points": points,
+        "frame_id": frame_id,
+        "frame_node": None,
+    }
+
+
+def feed(merger: LocalMapMerger, ctx: SlamContext, results: list[dict]) -> None:
+    for result in results:
+        ctx.blackboard["tracking"] = result
+        assert merger.merge(ctx) is None
+
+
+def straight_path(steps: int, step: float = 0.25) -> list[np.ndarray]:
+    return [se2(step * k, 0.1 * np.sin(0.2 * k), 0.01 * k) for k in range(steps)]
+
+
+def test_nodes_every_few_metres_with_informative_odometry_edges() -> None:
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    poses = straight_path(60)
+    feed(LocalMapMerger(MapMergerParams()), ctx, [tracking(p, k) for k, p in enumerate(poses)])
+    graph = ctx.atlas.graph
+    nodes = [graph.nodes[i] for i in sorted(graph.nodes)]
+    assert len(nodes) == 5  # 14.75 m of path, a node every 3 m
+    gaps = [np.linalg.norm(b.pose[:2, 3] - a.pose[:2, 3]) for a, b in pairwise(nodes)]
+    assert all(3.0 <= gap < 3.3 for gap in gaps), gaps
+    assert len(graph.edges) == len(nodes) - 1
+    for edge in graph.edges:
+        assert edge.kind is EdgeKind.ODOMETRY
+        expected = np.linalg.inv(graph.nodes[edge.source].pose) @ graph.nodes[edge.target].pose
+        np.testing.assert_allclose(edge.measurement, expected, atol=1e-9)
+        assert edge.information.shape == (3, 3)
+        assert not np.allclose(edge.information, np.eye(3))
+        np.testing.assert_allclose(edge.information, edge.information.T)
+        assert np.all(np.linalg.eigvalsh(edge.information) > 0)
+        # a dozen frames' uncertainty chained: less information than one frame's
+        assert edge.information[0, 0] < FRAME_INFORMATION[0, 0]
+        assert edge.information[2, 2] < FRAME_INFORMATION[2, 2]
+
+
+def test_trajectory_samples_compose_to_the_tracked_poses() -> None:
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    poses = straight_path(40)
+    results = [tracking(p, k, ok=(k % 7 != 3)) for k, p in enumerate(poses)]
+    merger = LocalMapMerger(MapMergerParams())
+    feed(merger, ctx, results)
+    atlas = ctx.atlas
+    kept = [r for r in results if r["ok"]]
+    assert len(atlas.trajectory) == len(kept)
+    for sample, result in zip(atlas.trajectory, kept, strict=True):
+        assert sample.timestamp == result["timestamp"]
+        np.testing.assert_allclose(atlas.global_pose(sample), result["pose"], atol=1e-9)
+    merger.new_map(ctx)  # closes the open local map
+    for local_map in atlas.local_maps.values():  # points kept in the anchor frame
+        node = atlas.graph.nodes[local_map.node_id]
+        world = local_map.points @ node.pose[:3, :3].T + node.pose[:3, 3]
+        assert np.min(np.linalg.norm(world[:, None] - WORLD[None], axis=2), axis=1).max() < 0.05
+
+
+def test_a_turn_starts_a_local_map() -> None:
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    poses = [se2(0.0, 0.0, np.radians(10.0 * k)) for k in range(8)]
+    feed(LocalMapMerger(MapMergerParams()), ctx, [tracking(p, k) for k, p in enumerate(poses)])
+    assert len(ctx.atlas.graph.nodes) == 2  # the 60 degree frame opens the second map
+
+
+def test_new_map_and_a_tracker_reset_start_new_maps() -> None:
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    merger = LocalMapMerger(MapMergerParams(distance=1.0))
+    feed(merger, ctx, [tracking(p, k) for k, p in enumerate(straight_path(10))])
+    nodes_before = len(ctx.atlas.graph.nodes)
+    merger.new_map(ctx)
+    assert ctx.atlas.current_map == 1
+    feed(merger, ctx, [tracking(p, k, frame_id=1) for k, p in enumerate(straight_path(3))])
+    new_nodes = [n for n in ctx.atlas.graph.nodes.values() if n.map_id == 1]
+    assert len(ctx.atlas.graph.nodes) == nodes_before + 1 and len(new_nodes) == 1
+    np.testing.assert_allclose(new_nodes[0].pose, np.eye(4))
+    assert all(e.target != new_nodes[0].id for e in ctx.atlas.graph.edges)
+
+
+def test_behind_the_real_tracker() -> None:
+    tracker = KissIcpTracker(KissTrackerParams())
+    merger = LocalMapMerger(MapMergerParams(distance=2.0))
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    tracked = []
+    for m in measurements(ROOM, PATH):
+        ctx.measurement, ctx.frame = m, m.index
+        tracker.track(ctx)
+        merger.merge(ctx)
+        tracked.append(ctx.blackboard["tracking"]["pose"])
+    atlas = ctx.atlas
+    assert len(atlas.graph.nodes) == 3 and len(atlas.trajectory) == len(PATH)
+    for sample, pose in zip(atlas.trajectory, tracked, strict=True):
+        np.testing.assert_allclose(atlas.global_pose(sample), pose, atol=1e-9)
+    for edge in atlas.graph.edges:
+        assert np.all(np.linalg.eigvalsh(edge.information) > 0)
+        assert not np.allclose(edge.information, np.eye(3))
+
+
+def test_adjoint_moves_a_perturbation_between_frames() -> None:
+    pose = se2(1.0, 2.0, 0.4)
+    xi = np.array([0.01, -0.02, 0.003])
+    twist = np.eye(4)  # first order exp of xi
+    twist[:2, :2] = [[1.0, -xi[2]], [xi[2], 1.0]]
+    twist[:2, 3] = xi[:2]
+    moved = pose @ twist @ np.linalg.inv(pose)
+    mapped = adjoint(pose, 2) @ xi
+    np.testing.assert_allclose([moved[0, 3], moved[1, 3], moved[1, 0]], mapped, atol=1e-4)
