@@ -176,3 +176,22 @@ def test_corrupt_message_reported_with_frame(tmp_path: Path) -> None:
     assert skip.where.endswith("bad:/scan#1") and "frame left out" in skip.reason
     assert ms[1].odometry is not None  # the increment spans the lost frame
     assert np.linalg.norm(ms[1].odometry[:3, 3]) == pytest.approx(0.2, abs=1e-6)
+
+
+def test_unreadable_bags(tmp_path: Path) -> None:
+    (tmp_path / "bad.bag").write_bytes(b"#ROSBAG V2.0\ngarbage")
+    with pytest.raises(DataError, match=r"bad\.bag: cannot open the bag"):
+        open_source(tmp_path / "bad.bag")
+    (tmp_path / "b2").mkdir()
+    (tmp_path / "b2" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    with pytest.raises(DataError, match="b2: cannot open the bag"):
+        open_source(tmp_path / "b2")
+
+
+def test_truncated_ros1_bag_is_a_clear_error(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "t.bag", True, scans_and_odom(True, n=40))
+    data = path.read_bytes()
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[: len(data) // 2])  # a ROS 1 bag's index is at its end
+    with pytest.raises(DataError, match=r"cut\.bag: cannot open the bag \(Bag index"):
+        RosBag(cut)

@@ -18,6 +18,7 @@ that cannot be decoded is reported in ``skipped`` as ``bag:topic#n``.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -172,14 +173,21 @@ class RosBag(DataSourceBase):
                 None if p.odom_topic == "" or not odoms else max(odoms, key=counts.get)
             )
 
-    def _reader(self) -> Any:
+    @contextmanager
+    def _reader(self) -> Iterator[Any]:
+        """An open ``AnyReader``; a bag rosbags cannot open is a DataError naming it."""
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
         try:
-            return AnyReader([self.bag], default_typestore=get_typestore(Stores.LATEST))
+            reader = AnyReader([self.bag], default_typestore=get_typestore(Stores.LATEST))
+            reader.open()
         except Exception as e:  # rosbags raises its own error types for unreadable bags
             raise DataError(f"cannot open the bag ({e})", path=self.path) from e
+        try:
+            yield reader
+        finally:
+            reader.close()
 
     def _missing(self, what: str) -> DataError:
         listed = ", ".join(f"{t} ({m})" for t, m in sorted(self.topics.items())) or "none"
@@ -214,9 +222,8 @@ class RosBag(DataSourceBase):
     def _odometry(self, reader: Any) -> OdometryTrack | None:
         if self.odom_topic is None:
             return None
-        conns = [c for c in reader.connections if c.topic == self.odom_topic]
         times, poses = [], []
-        for k, (conn, ns, raw) in enumerate(reader.messages(connections=conns)):
+        for k, conn, ns, raw in self._messages(reader, self.odom_topic):
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
             except Exception as e:  # a corrupt message must not stop the run
@@ -227,14 +234,23 @@ class RosBag(DataSourceBase):
             poses.append((np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w])))
         return OdometryTrack(times, poses)
 
+    def _messages(self, reader: Any, topic: str) -> Iterator[tuple[int, Any, int, bytes]]:
+        """(n, connection, bag time, raw) of ``topic``; a bag that breaks off ends with a note."""
+        conns = [c for c in reader.connections if c.topic == topic]
+        k = -1
+        try:
+            for k, (conn, ns, raw) in enumerate(reader.messages(connections=conns)):  # noqa: B007
+                yield k, conn, ns, raw
+        except Exception as e:  # rosbags' read errors: keep what was read, say where it broke
+            self._skip(f"bag cannot be read further ({e})", path=f"{self.path}:{topic}#{k + 1}")
+
     def __iter__(self) -> Iterator[Measurement]:
         self.skipped, self._last_time = [], None
         with self._reader() as reader:
             track = self._odometry(reader)
-            conns = [c for c in reader.connections if c.topic == self.scan_topic]
             convert = scan_points if self.scan_type == SCAN else cloud_points
             index, prev_pose = 0, None
-            for k, (conn, ns, raw) in enumerate(reader.messages(connections=conns)):
+            for k, conn, ns, raw in self._messages(reader, self.scan_topic):
                 where = f"{self.path}:{conn.topic}#{k}"
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
