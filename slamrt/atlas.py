@@ -61,7 +61,9 @@ class Atlas:
     def __post_init__(self) -> None:
         self.graph.dimension = self.dimension
 
-    def new_local_map(self, anchor_pose: np.ndarray, points: np.ndarray, timestamp: float = 0.0):
+    def new_local_map(
+        self, anchor_pose: np.ndarray, points: np.ndarray, timestamp: float = 0.0
+    ) -> LocalMap:
         """Add a graph node at ``anchor_pose`` (current map's frame) with a local map on it."""
         node = self.graph.add_node(anchor_pose, map_id=self.current_map, timestamp=timestamp)
         local_map = LocalMap(max(self.local_maps, default=-1) + 1, node.id, np.asarray(points))
@@ -103,6 +105,27 @@ class Atlas:
         """Make a fresh map (one id past every map so far) current and return its id."""
         self.current_map = max([*self.map_ids(), self.current_map], default=-1) + 1
         return self.current_map
+
+    def merge_maps(self, target: int, source: int, source_to_target: np.ndarray) -> None:
+        """Merge map ``source`` into map ``target`` (after a relocalization linked them).
+
+        Args:
+            target: the map that stays.
+            source: the map whose nodes move into ``target``'s frame and take its id.
+            source_to_target: 4x4 pose of ``source``'s frame in ``target``'s frame.
+
+        Local-map points and trajectory samples are relative to their anchor nodes, so moving
+        the nodes moves them too.
+        """
+        if target == source:
+            return
+        transform = np.asarray(source_to_target, dtype=float)
+        for node in self.graph.nodes.values():
+            if node.map_id == source:
+                node.pose = transform @ node.pose
+                node.map_id = target
+        if self.current_map == source:
+            self.current_map = target
 
     def local_maps_of(self, map_id: int) -> list[LocalMap]:
         """The local maps whose anchor node belongs to map ``map_id``, by id."""

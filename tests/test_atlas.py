@@ -57,3 +57,15 @@ def test_counts() -> None:
     assert counts["edges_by_kind"] == {"odometry": 1, "loop": 1, "relocalization": 1}
     assert (counts["closures"], counts["pools"], counts["points"]) == (2, 2, 12)
     assert (counts["maps"], counts["local_maps"], counts["nodes"]) == (1, 3, 3)
+
+
+def test_merge_maps_moves_the_source_map_into_the_target_frame() -> None:
+    atlas = Atlas(dimension=2)
+    atlas.new_local_map(_pose(1.0, 0.0), np.zeros((1, 3)))
+    atlas.start_new_map()
+    lm = atlas.new_local_map(_pose(0.0, 0.0), np.array([[1.0, 0.0, 0.0]]))
+    atlas.add_sample(0.0, lm.node_id, _pose(0.5, 0.0))
+    atlas.merge_maps(0, 1, _pose(10.0, 0.0, np.pi / 2))
+    assert atlas.map_ids() == [0] and atlas.current_map == 0
+    np.testing.assert_allclose(atlas.map_points(0)[1], [10.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(atlas.trajectory_poses()[1][0][:2, 3], [10.0, 0.5], atol=1e-12)
