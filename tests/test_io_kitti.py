@@ -96,3 +96,25 @@ def test_repeated_time_is_skipped(tmp_path: Path) -> None:
     assert [m.timestamp for m in src] == [0.0, 0.1]
     (skip,) = src.skipped
     assert skip.where.endswith("2.bin") and "repeats the previous frame's" in skip.reason
+
+
+@pytest.mark.slow
+def test_full_synthetic_sequence_is_fast_and_trackable(tmp_path: Path) -> None:
+    """200 frames in under 30 s, and bare KISS-ICP follows them (the scene is not degenerate)."""
+    kiss_icp = pytest.importorskip("kiss_icp.kiss_icp")
+    from kiss_icp.config import load_config
+
+    start = time.perf_counter()
+    generate_sequence(tmp_path / "syn", frames=200, seed=0)
+    assert time.perf_counter() - start < 30.0
+    config = load_config(None)
+    config.data.max_range, config.data.min_range, config.data.deskew = 50.0, 0.5, False
+    config.mapping.voxel_size = 0.5
+    odometry = kiss_icp.KissICP(config)
+    src = open_source(tmp_path / "syn")
+    estimate = []
+    for m in src:
+        odometry.register_frame(m.points, np.zeros(0))
+        estimate.append(odometry.last_pose[:3, 3].copy())
+    error = np.linalg.norm(np.array(estimate) - src.ground_truth().positions, axis=1)
+    assert error.max() < 0.5  # measured: mean 0.10 m, max 0.17 m over the 50 m loop
