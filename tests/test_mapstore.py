@@ -202,3 +202,23 @@ def test_dimension_and_sensor_checks(tmp_path: Path) -> None:
         load_atlas(folder, dimension=3)
     with pytest.raises(MapStoreError, match="built with sensor 'laser2d'"):
         load_atlas(folder, sensor="lidar3d")
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [({"format": "other-tool"}, "not a slamrt-atlas manifest"), ({"format_version": 9}, "newer")],
+)
+def test_save_refuses_to_overwrite_a_foreign_or_newer_store(
+    tmp_path: Path, changes: dict, message: str
+) -> None:
+    folder = _saved(tmp_path)
+    _edit_manifest(folder, **changes)
+    with pytest.raises(MapStoreError, match=f"will not overwrite manifest.json: .*{message}"):
+        save_atlas(random_atlas(), folder)
+
+
+def test_save_replaces_a_damaged_manifest(tmp_path: Path) -> None:
+    folder = _saved(tmp_path)
+    (folder / MANIFEST).write_text("{")
+    save_atlas(random_atlas(3), folder)
+    assert load_atlas(folder).counts()["local_maps"] == 3

@@ -32,8 +32,40 @@ AsJson = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
 def atlas_info(folder: Path) -> dict[str, Any]:
-    """What the atlas saved in ``folder`` holds (raises MapStoreError if it cannot be loaded)."""
-    return MapStore(folder).describe()
+    """What the atlas saved in ``folder`` holds, after a full verified load.
+
+    Raises:
+        MapStoreError: the store is missing, damaged or of a newer format.
+    """
+    store = MapStore(folder)
+    atlas = store.load()
+    manifest = store.manifest()
+    per_map = {
+        str(m): {
+            "local_maps": len(atlas.local_maps_of(m)),
+            "nodes": sum(1 for n in atlas.graph.nodes.values() if n.map_id == m),
+            "points": int(sum(len(lm.points) for lm in atlas.local_maps_of(m))),
+        }
+        for m in atlas.map_ids()
+    }
+    pools = {
+        str(pool): {"edges": len(edges), "kinds": sorted({str(e.kind) for e in edges})}
+        for pool, edges in sorted(atlas.graph.pools().items())
+    }
+    return {
+        "folder": str(store.folder),
+        "format": manifest["format"],
+        "format_version": manifest["format_version"],
+        "generation": manifest.get("generation"),
+        "saved_at": manifest.get("saved_at"),
+        "dimension": atlas.dimension,
+        "sensor": atlas.sensor,
+        "current_map": atlas.current_map,
+        **atlas.counts(),
+        "per_map": per_map,
+        "per_pool": pools,
+        "stored_files": sorted(k for k in manifest["files"] if k in ("config", "trace")),
+    }
 
 
 def _table(info: dict[str, Any]) -> Table:

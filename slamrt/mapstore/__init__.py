@@ -4,6 +4,7 @@ from slamrt.mapstore.manifest import (
     FORMAT_NAME,
     FORMAT_VERSION,
     MANIFEST,
+    UnreadableFormatError,
     check_compatible,
     read_manifest,
 )
@@ -14,6 +15,7 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST",
     "MapStore",
+    "UnreadableFormatError",
     "check_compatible",
     "load_atlas",
     "read_manifest",

@@ -18,6 +18,10 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 
 
+class UnreadableFormatError(MapStoreError):
+    """The manifest is another format's, or a newer version of ours: never read or overwrite."""
+
+
 def read_manifest(path: Path) -> dict[str, Any]:
     """Read and check a manifest (format, version, fields); file hashes are not checked.
 
@@ -40,12 +44,12 @@ def read_manifest(path: Path) -> dict[str, Any]:
             column=exc.colno,
         ) from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT_NAME:
-        raise MapStoreError(f"{MANIFEST} is not a {FORMAT_NAME} manifest", path=path)
+        raise UnreadableFormatError(f"{MANIFEST} is not a {FORMAT_NAME} manifest", path=path)
     version = data.get("format_version")
     if not isinstance(version, int) or version < 1:
         raise MapStoreError(f"{MANIFEST} has an invalid format_version {version!r}", path=path)
     if version > FORMAT_VERSION:
-        raise MapStoreError(
+        raise UnreadableFormatError(
             f"atlas format version {version} is newer than this slamrt reads ({FORMAT_VERSION})",
             path=path,
         )

@@ -44,6 +44,7 @@ from slamrt.mapstore.manifest import (
     FORMAT_NAME,
     FORMAT_VERSION,
     MANIFEST,
+    UnreadableFormatError,
     check_compatible,
     read_manifest,
 )
@@ -104,14 +105,11 @@ class MapStore:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise MapStoreError(f"cannot create the atlas folder: {exc}", path=self.folder) from exc
+        previous = self._previous_points()
         generation = max(self._generations(), default=0) + 1
         gen_dir = self.folder / _gen_name(generation)
         gen_dir.mkdir()
         arrays, points, meta = encode(atlas)
-        try:
-            previous = read_manifest(self.manifest_path).get("points", [])
-        except MapStoreError:
-            previous = []
         point_files = write_points(self.folder, points, previous, fsync=self.fsync)
         files: dict[str, dict[str, Any]] = {}
 
@@ -150,6 +148,20 @@ class MapStore:
         self._remove_stale(keep=gen_dir.name)
         remove_unreferenced(self.folder, point_files)
         return manifest
+
+    def _previous_points(self) -> list[Any]:
+        """The point files of the checkpoint being replaced; refuses to overwrite what is not
+        an atlas this slamrt wrote (another tool's manifest, a newer format)."""
+        try:
+            return list(read_manifest(self.manifest_path).get("points", []))
+        except MapStoreError as exc:
+            if not self.manifest_path.exists():
+                return []
+            if isinstance(exc, UnreadableFormatError):
+                raise MapStoreError(
+                    f"will not overwrite {MANIFEST}: {exc.message}", path=self.manifest_path
+                ) from exc
+            return []  # a damaged manifest of ours: the new checkpoint replaces it
 
     def _generations(self) -> list[int]:
         if not self.folder.is_dir():
@@ -237,37 +249,6 @@ class MapStore:
                 f"{MANIFEST} counts {recorded} but the files hold {actual}", path=self.manifest_path
             )
         return atlas
-
-    def describe(self) -> dict[str, Any]:
-        """What the store holds, after a full verified load (for ``slamrt map info``)."""
-        manifest = self.manifest()
-        atlas = self._load(manifest, None, None)
-        per_map = {
-            str(m): {
-                "local_maps": len(atlas.local_maps_of(m)),
-                "nodes": sum(1 for n in atlas.graph.nodes.values() if n.map_id == m),
-                "points": int(sum(len(lm.points) for lm in atlas.local_maps_of(m))),
-            }
-            for m in atlas.map_ids()
-        }
-        pools = {
-            str(pool): {"edges": len(edges), "kinds": sorted({str(e.kind) for e in edges})}
-            for pool, edges in sorted(atlas.graph.pools().items())
-        }
-        return {
-            "folder": str(self.folder),
-            "format": manifest["format"],
-            "format_version": manifest["format_version"],
-            "generation": manifest.get("generation"),
-            "saved_at": manifest.get("saved_at"),
-            "dimension": atlas.dimension,
-            "sensor": atlas.sensor,
-            "current_map": atlas.current_map,
-            **atlas.counts(),
-            "per_map": per_map,
-            "per_pool": pools,
-            "stored_files": sorted(k for k in manifest["files"] if k in ("config", "trace")),
-        }
 
     def read_text(self, key: str) -> str | None:
         """A stored text file (``"config"`` or ``"trace"``), hash-checked; None if not stored."""
