@@ -14,7 +14,7 @@ from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
 from slamrt.engine import Engine, Trace, read_trace
 from slamrt.engine.dryrun import fake_components, synthetic_measurement
-from slamrt.errors import ChartError, ComponentError
+from slamrt.errors import ChartError, ComponentError, SlamrtError
 
 CHART = Path(__file__).resolve().parents[1] / "statecharts" / "slam.scxml"
 STEP_KEYS = {
@@ -217,3 +217,9 @@ def test_an_eventless_loop_is_an_error_not_a_hang(tmp_path):
     with pytest.raises(ChartError, match="more than 1000 transitions in one step"):
         engine.step(synthetic_measurement(0))
     assert len(engine.records[-1].transitions) == 1001
+
+
+def test_events_before_start_are_refused():
+    engine, _ = make_engine()
+    with pytest.raises(SlamrtError, match="start"):
+        engine.step(synthetic_measurement(0))

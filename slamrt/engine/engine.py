@@ -24,7 +24,7 @@ from slamrt.chart.model import Chart
 from slamrt.components.context import SlamContext
 from slamrt.engine import fastpath
 from slamrt.engine.trace import ErrorRecord, StepRecord, Trace, TraceListener
-from slamrt.errors import ChartError, ComponentError
+from slamrt.errors import ChartError, ComponentError, SlamrtError
 from slamrt.measurement import Measurement
 
 PREPROCESS = "preprocessor.process"
@@ -38,6 +38,7 @@ class Engine:
         chart: the loaded chart (``slamrt.chart.load_chart``).
         components: a ``ComponentSet`` (anything with ``call(name, ctx)`` and ``bindings()``).
         context: the run's shared context; missing flags get their declared initial values.
+            Guards read ``context.flags``, which must stay the same mapping for the run.
         trace: where step records go (default: kept in memory).
         fast_path: take the measurement fast path where it applies.
         preprocess: call ``preprocessor.process`` before each measurement when the components
@@ -168,6 +169,8 @@ class Engine:
     # -- internals --------------------------------------------------------------------------
 
     def _begin(self, event: str) -> None:
+        if self.machine is None and event != "start":
+            raise SlamrtError(f"Engine.start() must run before the first event ({event!r})")
         self._event = event
         self._recorder.clear()
         self._actions = []
