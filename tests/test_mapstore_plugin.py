@@ -66,6 +66,8 @@ def test_load_replaces_the_atlas_and_starts_a_new_map(tmp_path: Path) -> None:
     store.load(ctx)
     assert len(ctx.atlas.local_maps) == 4 and ctx.atlas.current_map == 1
     _grow(ctx.atlas, 1)
+    store.load(ctx)  # Init entered again after a reset: the session's map stays
+    assert len(ctx.atlas.local_maps) == 5
     store.checkpoint(ctx)  # only one new local map since the load: no save yet
     assert not MapStore(tmp_path / "next").exists()
 

@@ -3,7 +3,8 @@
 Operations the chart calls:
 
 * ``load`` (in ``Init``): load the atlas saved in ``atlas_dir`` into ``ctx.atlas`` so that a new
-  session continues from an earlier one; nothing when ``atlas_dir`` is empty.
+  session continues from an earlier one; nothing when ``atlas_dir`` is empty. It loads once per
+  run: when a ``reset`` brings the chart back to ``Init``, the map built since is kept.
 * ``save`` (in ``Final``): save ``ctx.atlas`` (with the run's config and trace) to
   ``output_dir``; the run command sets it.
 * ``checkpoint`` (while mapping): save when the atlas gained ``checkpoint_every`` local maps
@@ -67,6 +68,7 @@ class FolderMapStore:
     def __init__(self, params: MapStoreParams, context: Any = None) -> None:
         self.params = params
         self._saved_local_maps = 0
+        self._loaded = False
 
     def load(self, ctx: Any) -> None:
         """Replace ``ctx.atlas`` by the atlas in ``atlas_dir`` (same dimension and sensor).
@@ -74,7 +76,7 @@ class FolderMapStore:
         Raises:
             MapStoreError: the saved atlas is missing, damaged, or of another dimension/sensor.
         """
-        if not self.params.atlas_dir:
+        if not self.params.atlas_dir or self._loaded:
             return None
         current = ctx.atlas if isinstance(ctx.atlas, Atlas) else None
         atlas = MapStore(self.params.atlas_dir).load(
@@ -84,6 +86,7 @@ class FolderMapStore:
         if self.params.start_new_map and atlas.graph.nodes:
             atlas.start_new_map()
         ctx.atlas = atlas
+        self._loaded = True
         self._saved_local_maps = len(atlas.local_maps)
         ctx.blackboard["map_store"] = {"loaded": str(self.params.atlas_dir)}
         return None
