@@ -13,6 +13,7 @@ import typer
 #: Bench modules under ``slamrt.bench``, in the order their subcommands appear in --help.
 BENCH_MODULES = [
     "engine",
+    "optimizer",
 ]
 
 bench_app = typer.Typer(

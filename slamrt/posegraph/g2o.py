@@ -46,26 +46,40 @@ def _pose(dim: int, v: list[float]) -> np.ndarray:
     return m
 
 
-def _check_information(edges: list[tuple[int, Edge]], path: Path) -> None:
+def _check_information(edges: list[tuple[int, Edge]], path: Path, repair: bool) -> list[str]:
+    """Raise on a non-positive-definite information matrix, or repair it and warn."""
     if not edges:
-        return
+        return []
     infos = np.stack([e.information for _, e in edges])
     finite = np.all(np.isfinite(infos), axis=(1, 2))
     smallest = np.full(len(edges), -1.0)
     smallest[finite] = np.linalg.eigvalsh(infos[finite])[:, 0]
     bad = np.flatnonzero(smallest <= 0)
-    if bad.size:
-        lineno, e = edges[bad[0]]
-        raise OptimizerError(
-            f"information matrix of edge {e.source}->{e.target} is not positive definite "
-            f"(smallest eigenvalue {smallest[bad[0]]:.3g}); {bad.size} such edge(s) in the file",
-            path=path,
-            line=lineno,
-        )
+    if not bad.size:
+        return []
+    lineno, e = edges[bad[0]]
+    what = (
+        f"information matrix of edge {e.source}->{e.target} is not positive definite "
+        f"(smallest eigenvalue {smallest[bad[0]]:.3g}); {bad.size} such edge(s) in the file"
+    )
+    if not repair or not np.all(finite[bad]):
+        raise OptimizerError(what, path=path, line=lineno)
+    w, v = np.linalg.eigh(infos[bad])
+    w = np.maximum(w, 1e-6 * np.abs(w).max(axis=1, keepdims=True))
+    fixed = np.einsum("mab,mb,mcb->mac", v, w, v)
+    for n, k in enumerate(bad):
+        edges[k][1].information = 0.5 * (fixed[n] + fixed[n].T)
+    return [f"{path}:{lineno}: {what}; replaced by the nearest positive definite matrices"]
 
 
-def read_g2o(path: str | Path) -> G2oData:
+def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
     """Read a g2o file into a :class:`PoseGraph`.
+
+    Args:
+        path: the file.
+        repair_information: replace information matrices that are not positive definite by
+            the nearest ones (eigenvalues clipped to 1e-6 of the largest) with a warning,
+            instead of raising. (cubicle.g2o has 5021 such edges.)
 
     Raises:
         OptimizerError: malformed lines, mixed 2D/3D, an edge naming a missing vertex, an
@@ -121,7 +135,7 @@ def read_g2o(path: str | Path) -> G2oData:
         edges.append((lineno, Edge(i, j, meas, info)))
     if dim is None:
         raise OptimizerError("no vertices or edges in g2o file", path=path)
-    _check_information(edges, path)
+    warnings += _check_information(edges, path, repair_information)
     graph = PoseGraph(dimension=dim)
     graph.nodes = {k: Node(k, v) for k, v in sorted(vertices.items())}
     has_vertices = bool(vertices)

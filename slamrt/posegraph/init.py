@@ -14,10 +14,10 @@ from collections import deque
 
 import numpy as np
 from scipy.sparse import coo_matrix, diags, identity
-from scipy.sparse.linalg import splu
 
 from slamrt.posegraph import se2, se3
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
+from slamrt.posegraph.linear import factorized_spd
 from slamrt.posegraph.problem import Problem, State, components
 
 
@@ -56,27 +56,32 @@ def odometry_poses(graph: PoseGraph) -> dict[int, np.ndarray]:
     return poses
 
 
-def _least_squares(p: Problem, rows, cols, vals, const, w, k: int, known: np.ndarray):
+def _least_squares(p: Problem, rows, cols, vals, consts, w, k: int, knowns):
     """Minimise sum_r w_r (sum_c A_rc x_c + const_r)^2 over the free nodes' ``k`` unknowns.
 
     ``cols`` index node * k + component; anchors' unknowns take their value from ``known``.
+    One factorisation serves every (const, known) pair; returns one solution per pair.
     """
     var = np.full(len(p.ids), -1)
     free = np.setdiff1d(np.arange(len(p.ids)), p.anchors)
     var[free] = np.arange(free.size)
     node, comp = cols // k, cols % k
     ok = var[node] >= 0
+    n_eq = consts[0].size
     a = coo_matrix(
-        (vals[ok], (rows[ok], var[node[ok]] * k + comp[ok])), shape=(const.size, free.size * k)
+        (vals[ok], (rows[ok], var[node[ok]] * k + comp[ok])), shape=(n_eq, free.size * k)
     ).tocsc()
-    moved = vals[~ok] * known[node[~ok], comp[~ok]]
-    c = const + np.bincount(rows[~ok], weights=moved, minlength=const.size)
     aw = (diags(w) @ a).tocsc()
     normal = (a.T @ aw).tocsc()
     normal = normal + identity(normal.shape[0], format="csc") * (1e-12 * normal.diagonal().max())
-    x = splu(normal.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(-(aw.T @ c))
-    out = known.copy()
-    out[free] = x.reshape(free.size, k)
+    solve = factorized_spd(normal.tocsc())
+    out = []
+    for const, known in zip(consts, knowns, strict=True):
+        moved = vals[~ok] * known[node[~ok], comp[~ok]]
+        c = const + np.bincount(rows[~ok], weights=moved, minlength=n_eq)
+        x = known.copy()
+        x[free] = solve(-(aw.T @ c)).reshape(free.size, k)
+        out.append(x)
     return out
 
 
@@ -93,7 +98,9 @@ def chordal_state(p: Problem, start: State) -> State:
         cols = np.concatenate([2 * p.j, 2 * p.j + 1, 2 * p.i, 2 * p.i + 1, 2 * p.i, 2 * p.i + 1])
         vals = np.concatenate([np.ones(m), np.ones(m), -c, s, -s, -c])
         known = np.stack([np.cos(start.rot), np.sin(start.rot)], axis=1)
-        cs = _least_squares(p, rows, cols, vals, np.zeros(2 * m), np.repeat(kappa, 2), 2, known)
+        (cs,) = _least_squares(
+            p, rows, cols, vals, [np.zeros(2 * m)], np.repeat(kappa, 2), 2, [known]
+        )
         theta = np.arctan2(cs[:, 1], cs[:, 0])
         rot_i = se2.rot(theta[p.i])
     else:
@@ -111,12 +118,11 @@ def chordal_state(p: Problem, start: State) -> State:
                 cols.append(3 * p.i + b)
                 vals.append(-zt[:, a, b])
         rows, cols, vals = (np.concatenate(x) for x in (rows, cols, vals))
-        cols_r = np.empty((len(p.ids), 3, 3))
-        for col in range(3):  # column `col` of R^T is row `col` of R
-            known = start.rot[:, col, :].copy()
-            cols_r[:, col, :] = _least_squares(
-                p, rows, cols, vals, np.zeros(3 * m), np.repeat(kappa, 3), 3, known
-            )
+        # Column `col` of R^T is row `col` of R.
+        knowns = [start.rot[:, col, :].copy() for col in range(3)]
+        consts = [np.zeros(3 * m)] * 3
+        sol = _least_squares(p, rows, cols, vals, consts, np.repeat(kappa, 3), 3, knowns)
+        cols_r = np.stack(sol, axis=1)
         rot = se3.project_to_so3(cols_r)
         rot[p.anchors] = start.rot[p.anchors]
         theta, rot_i = rot, rot[p.i]
@@ -129,7 +135,7 @@ def chordal_state(p: Problem, start: State) -> State:
     rows = np.concatenate([dim * eq + a for a in range(dim)] * 2)
     cols = np.concatenate([dim * p.j + a for a in range(dim)] + [dim * p.i + a for a in range(dim)])
     vals = np.concatenate([np.ones(dim * m), -np.ones(dim * m)])
-    t = _least_squares(p, rows, cols, vals, rhs, np.repeat(tau, dim), dim, start.t.copy())
+    (t,) = _least_squares(p, rows, cols, vals, [rhs], np.repeat(tau, dim), dim, [start.t.copy()])
     if dim == 2:
         theta = theta.copy()
         theta[p.anchors] = start.rot[p.anchors]

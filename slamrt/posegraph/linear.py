@@ -20,6 +20,14 @@ except Exception:  # noqa: BLE001 - any import failure means "not available"
 SOLVER = "cholmod" if _cholmod is not None else "superlu"
 
 
+def factorized_spd(h: csc_matrix):
+    """A solver ``b -> h^-1 b`` for a sparse symmetric positive definite matrix."""
+    if _cholmod is not None:
+        return _cholmod(h)
+    lu = splu(h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    return lu.solve
+
+
 class SingularSystem(Exception):
     """The damped normal equations could not be factored."""
 
@@ -74,31 +82,29 @@ class NormalEquations:
             b += np.bincount(rows[keep], weights=g[keep], minlength=self.n)
         return data, b
 
-    def solve(self, data: np.ndarray, b: np.ndarray, damping: float = 0.0) -> np.ndarray:
-        """Node increments (n_nodes, d) solving ``(H + damping * diag(H)) dx = -b``."""
+    def solve(
+        self, data: np.ndarray, b: np.ndarray, damping: float = 0.0
+    ) -> tuple[np.ndarray, float]:
+        """Solve ``(H + damping * diag(H)) dx = -b``.
+
+        Returns the node increments (n_nodes, d) and the decrease of chi2 that the linearised
+        model predicts for them (``-b.dx + damping * dx.D.dx``, for chi2 = sum e^T Omega e).
+        """
         out = np.zeros((self.var.size, self.d))
         if self.n == 0:
-            return out
+            return out, 0.0
         data = data.copy()
+        scale = np.maximum(data[self.diag_slot], 1e-9)
         if damping > 0:
-            diag = data[self.diag_slot]
-            data[self.diag_slot] = diag + damping * np.maximum(diag, 1e-9)
+            data[self.diag_slot] += damping * scale
         h = csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
         try:
-            if _cholmod is not None:
-                x = _cholmod(h)(-b)
-            else:
-                lu = splu(
-                    h,
-                    permc_spec="MMD_AT_PLUS_A",
-                    diag_pivot_thresh=0.0,
-                    options={"SymmetricMode": True},
-                )
-                x = lu.solve(-b)
+            x = factorized_spd(h)(-b)
         except Exception as exc:  # noqa: BLE001 - SuperLU/CHOLMOD raise various types
             raise SingularSystem(str(exc)) from exc
         if not np.all(np.isfinite(x)):
             raise SingularSystem("non-finite solution")
         free = self.var >= 0
         out[free] = x.reshape(-1, self.d)
-        return out
+        predicted = float(-(b @ x) + damping * np.sum(scale * x * x))
+        return out, predicted

@@ -10,6 +10,7 @@ never NaN: when a solve fails the last good estimate is kept and ``message`` say
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -66,10 +67,10 @@ class Settings:
     """Stopping rules and damping of the iterations."""
 
     max_iterations: int = 100
-    relative_tolerance: float = 1e-7  # stop when the cost falls by less than this fraction
+    relative_tolerance: float = 1e-6  # stop when the cost falls by less than this fraction
     absolute_tolerance: float = 1e-9  # ... or by less than this
     step_tolerance: float = 1e-10  # ... or the largest step component is below this
-    initial_lambda: float = 1e-6  # LM damping, relative to diag(H)
+    initial_lambda: float = 1e-5  # LM damping, relative to diag(H)
     max_lambda: float = 1e10
 
 
@@ -95,6 +96,7 @@ def optimize(
     init: str = "file",
     settings: Settings | None = None,
     update: bool = True,
+    callback: Callable[[int, float, float], None] | None = None,
 ) -> OptimizeResult:
     """Optimize the node poses of ``graph`` (in place unless ``update=False``).
 
@@ -106,6 +108,7 @@ def optimize(
         init: ``file`` (the graph's poses), ``odometry`` or ``chordal``.
         settings: stopping rules; defaults to :class:`Settings`.
         update: write the result back into ``graph``'s nodes.
+        callback: called after each accepted step with (iteration, cost, lambda).
 
     Raises:
         OptimizerError: unknown method, kernel or init, or a graph without edges.
@@ -133,45 +136,57 @@ def optimize(
 
     cost, chi = cost_of(state)
     initial_chi2 = float(np.sum(chi))
-    lam = cfg.initial_lambda if meth == Method.LEVENBERG_MARQUARDT else 0.0
+    lm = meth == Method.LEVENBERG_MARQUARDT
+    lam, nu = (cfg.initial_lambda if lm else 0.0), 2.0
+    best = (state, cost, chi)
     converged, message, it = False, "maximum iterations reached", 0
     while it < cfg.max_iterations:
         it += 1
         e, ji, jj = problem.linearize(state)
         omega = problem.omega * robust_weights(kern, chi, problem.loop)[:, None, None]
         data, b = normal.assemble(e, ji, jj, omega)
-        accepted = False
-        while True:
+        while True:  # LM: raise the damping until a step lowers the cost (Nielsen's rule)
+            why = ""
             try:
-                delta = normal.solve(data, b, lam)
+                delta, predicted = normal.solve(data, b, lam)
                 candidate = problem.retract(state, delta)
                 new_cost, new_chi = cost_of(candidate)
-                ok = candidate.is_finite() and np.isfinite(new_cost)
+                if not (candidate.is_finite() and np.isfinite(new_cost)):
+                    why = "step gave non-finite poses"
             except SingularSystem as exc:
-                ok, new_cost, why = False, np.inf, f"linear solve failed: {exc}"
-            else:
-                why = "step gave non-finite poses"
-            if ok and (meth == Method.GAUSS_NEWTON or new_cost <= cost):
-                accepted = True
+                why = f"linear solve failed: {exc}"
+            if not lm or (not why and new_cost <= cost):
                 break
-            if meth == Method.GAUSS_NEWTON or lam >= cfg.max_lambda:
+            if lam >= cfg.max_lambda:
                 break
-            lam = max(lam * 10.0, 1e-9)
-        if not accepted:
-            if meth == Method.LEVENBERG_MARQUARDT and np.isfinite(new_cost):
-                converged, message = True, "no damped step lowers the cost further"
-            else:
-                message = f"{why}; kept the last good estimate"
+            lam, nu = max(lam * nu, 1e-9), nu * 2.0
+        if why and not lm:
+            message = f"{why}; kept the last good estimate"
+            break
+        if lm and (why or new_cost > cost):
+            converged = not why
+            message = (
+                "no damped step lowers the cost"
+                if not why
+                else f"{why}; kept the last good estimate"
+            )
             break
         decrease = cost - new_cost
         step = float(np.max(np.abs(delta))) if delta.size else 0.0
         state, cost, chi = candidate, new_cost, new_chi
-        lam = max(lam / 10.0, 1e-12) if meth == Method.LEVENBERG_MARQUARDT else 0.0
+        if cost < best[1]:
+            best = (state, cost, chi)
+        if callback is not None:
+            callback(it, cost, lam)
+        if lm:
+            rho = decrease / predicted if predicted > 0 else 1.0
+            lam, nu = max(lam * (0.1 if rho > 0.25 else 1.0), 1e-12), 2.0
         if step < cfg.step_tolerance or abs(decrease) <= max(
             cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost)
         ):
             converged, message = True, "converged"
             break
+    state, cost, chi = best
     if update:
         for node_id, pose in problem.poses(state).items():
             graph.nodes[node_id].pose = pose
