@@ -153,9 +153,8 @@ def test_state_visits_from_trace() -> None:
          "entered": ["A"]},
     ]  # fmt: skip
     visits = state_visits(trace)
-    assert visits["A"]["visits"] == 2 and visits["B"] == {
-        "visits": 1, "duration_s": 3.0, "wall_s": 1.0
-    }  # fmt: skip
+    assert visits["A"] == {"visits": 2, "duration_s": 1.0, "wall_s": 1.0}  # data time from t = 1
+    assert visits["B"] == {"visits": 1, "duration_s": 3.0, "wall_s": 1.0}
     summary = run_summary(room_atlas(), trace=trace, skipped=[(4, "no points"), (9, "no points")])
     assert summary["frames"] == 3 and summary["fps"] == pytest.approx(1.5)
     assert summary["skipped_frames"]["by_reason"] == {"no points": 2}

@@ -111,12 +111,13 @@ def write_occupancy_grid(path: str | Path, grid: OccupancyGrid) -> tuple[Path, P
 def state_visits(trace: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
     """Per chart state: how often it was entered, and the data and wall time spent in it.
 
-    ``duration_s`` uses the measurement clock (``time``), ``wall_s`` the engine's (``wall``);
-    states still active at the end of the trace are closed at its last step.
+    ``duration_s`` uses the measurement clock (``time``; states entered before the first
+    measurement count from it), ``wall_s`` the engine's (``wall``); states still active at the
+    end of the trace are closed at its last step.
     """
     visits: dict[str, dict[str, float]] = {}
-    active: dict[str, tuple[float | None, float | None]] = {}
-    now: tuple[float | None, float | None] = (None, None)
+    active: dict[str, list[float | None]] = {}  # state -> [entry time, entry wall]
+    now: list[float | None] = [None, None]
 
     def close(state: str) -> None:
         (t0, w0), entry = active.pop(state), visits[state]
@@ -128,14 +129,18 @@ def state_visits(trace: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, floa
     for record in trace:
         if "step" not in record:
             continue
-        now = (record.get("time", now[0]), record.get("wall", now[1]))
+        now = [record.get("time", now[0]), record.get("wall", now[1])]
+        if now[0] is not None:
+            for started in active.values():
+                if started[0] is None:
+                    started[0] = now[0]
         for state in record.get("exited", []):
             if state in active:
                 close(state)
         for state in record.get("entered", []):
             entry = visits.setdefault(state, {"visits": 0, "duration_s": 0.0, "wall_s": 0.0})
             entry["visits"] += 1
-            active[state] = now
+            active[state] = list(now)
     for state in list(active):
         close(state)
     return visits
