@@ -43,7 +43,12 @@ from kiss_icp.voxelization import voxel_down_sample
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.errors import ComponentError
-from slamrt_plugins.tracking_checks import CheckParams, CheckResult, check_alignment
+from slamrt_plugins.tracking_checks import (
+    CheckParams,
+    CheckResult,
+    check_alignment,
+    rigid_inverse,
+)
 from slamrt_plugins.voxel_stats import VoxelStats
 
 
@@ -110,7 +115,7 @@ class KissIcpTracker:
         self.registration = get_registration(config)
         self.threshold = get_threshold_estimator(config)
         self.local_map = get_voxel_hash_map(config)
-        self.stats = VoxelStats(self.voxel * p.checks.voxel_scale, self.dim, config.data.max_range)
+        self.stats = VoxelStats(self.voxel * p.checks.voxel_scale, self.dim)
         self.window: deque[np.ndarray] = deque(maxlen=p.checks.window)
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
@@ -126,10 +131,10 @@ class KissIcpTracker:
             self._publish(ctx, None, CheckResult(False, "no_measurement"), self.pose, np.zeros(0))
             return {"able_to_track": False}
         result, pose, guess, half, source = self.register(m)
-        delta = np.linalg.inv(self.pose) @ pose
+        delta = rigid_inverse(self.pose) @ pose
         if result.ok:
             if result.reason == "ok":
-                self.threshold.update_model_deviation(np.linalg.inv(guess) @ pose)
+                self.threshold.update_model_deviation(rigid_inverse(guess) @ pose)
             self.local_map.update(half, pose)
             self.velocity = delta
         if self.params.checks.enabled and result.reason != "too_few_points":
@@ -137,8 +142,7 @@ class KissIcpTracker:
             # that one frame of new ground does not leave every following frame without a
             # reference; the KISS-ICP map and the motion model only ever get accepted frames.
             self.window.append(half @ pose[:3, :3].T + pose[:3, 3])
-            self.stats.clear()
-            self.stats.update(np.concatenate(self.window), pose[:3, 3])
+            self.stats.build(np.concatenate(self.window))
         self.pose = pose
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
@@ -227,12 +231,11 @@ class KissIcpTracker:
             measurement = ctx.measurement
             self._build(measurement.dimension if measurement is not None else 3)
         self.local_map.clear()
-        self.stats.clear()
         self.window.clear()
         if len(points):
             self.local_map.add_points(points)
             self.window.append(points)
-            self.stats.update(points, pose[:3, 3])
+        self.stats.build(points)
         self.pose = pose.copy()
         self.frame_id += 1
         self.frame_node = payload.get("node_id")

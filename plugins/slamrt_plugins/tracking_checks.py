@@ -16,6 +16,7 @@ map (:class:`~slamrt_plugins.voxel_stats.VoxelStats`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,9 +77,18 @@ class CheckResult:
     information: np.ndarray | None = None  # J^T J / n in the body frame (dof x dof)
 
 
+def rigid_inverse(pose: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid pose."""
+    out = np.eye(4)
+    out[:3, :3] = pose[:3, :3].T
+    out[:3, 3] = -(pose[:3, :3].T @ pose[:3, 3])
+    return out
+
+
 def rotation_angle(pose: np.ndarray) -> float:
     """Rotation angle of a 4x4 pose, radians in [0, pi]."""
-    return float(np.arccos(np.clip((np.trace(pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    cosine = (pose[0, 0] + pose[1, 1] + pose[2, 2] - 1.0) * 0.5
+    return math.acos(min(1.0, max(-1.0, float(cosine))))
 
 
 def point_to_plane_information(
@@ -114,12 +124,18 @@ def odometry_disagrees(
     pose: np.ndarray, guess: np.ndarray, odometry: np.ndarray, params: CheckParams
 ) -> bool:
     """Whether the registration moved the odometry prediction further than allowed."""
-    deviation = np.linalg.inv(guess) @ pose
-    moved = float(np.linalg.norm(odometry[:3, 3]))
-    turned = rotation_angle(odometry)
-    max_t = params.odometry_translation + params.odometry_translation_rate * moved
-    max_r = np.radians(params.odometry_rotation_deg) + params.odometry_rotation_rate * turned
-    return bool(np.linalg.norm(deviation[:3, 3]) > max_t or rotation_angle(deviation) > max_r)
+    rotation = guess[:3, :3].T
+    moved_by = rotation @ (pose[:3, 3] - guess[:3, 3])
+    turned_by = rotation @ pose[:3, :3]
+    cosine = (turned_by[0, 0] + turned_by[1, 1] + turned_by[2, 2] - 1.0) * 0.5
+    max_t = params.odometry_translation + params.odometry_translation_rate * math.sqrt(
+        float(odometry[:3, 3] @ odometry[:3, 3])
+    )
+    max_r = math.radians(params.odometry_rotation_deg)
+    max_r += params.odometry_rotation_rate * rotation_angle(odometry)
+    return bool(
+        float(moved_by @ moved_by) > max_t * max_t or math.cos(max_r) > cosine and max_r < math.pi
+    )
 
 
 def check_alignment(
