@@ -4,7 +4,10 @@
 KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registration, voxel
 map) so that it can check the registration (:mod:`slamrt_plugins.tracking_checks`) *before*
 the map, the threshold model and the velocity model are updated: a failed frame leaves them
-untouched and only moves the pose by the prior (odometry, else constant velocity).
+untouched and only moves the pose by the prior (odometry, else constant velocity). The checks'
+own window of recent scans does take a failed frame that could be registered, so that one
+frame of new ground does not leave the following ones without a reference; hence a kidnapping
+is flagged on its first frame, and the chart must react to that (reset, new map) at once.
 
 The tracker works in one continuous frame, the frame of the current map of the atlas, until
 ``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
@@ -228,8 +231,11 @@ class KissIcpTracker:
         points = np.asarray(payload["points"], dtype=np.float64).reshape(-1, 3)
         pose = np.asarray(payload["pose"], dtype=np.float64).reshape(4, 4)
         if self.dim is None:
-            measurement = ctx.measurement
-            self._build(measurement.dimension if measurement is not None else 3)
+            atlas, measurement = ctx.atlas, ctx.measurement
+            dimension = atlas.dimension if atlas is not None else None
+            if dimension is None and measurement is not None:
+                dimension = measurement.dimension
+            self._build(dimension or 3)
         self.local_map.clear()
         self.window.clear()
         if len(points):

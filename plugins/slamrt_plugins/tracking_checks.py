@@ -1,8 +1,10 @@
 """The tracker's self-checks: is this registration good enough to trust and to map with?
 
 KISS-ICP always returns a pose, even for an empty scan or after a kidnapping. These checks run
-on the registration result *before* the map is updated, against the voxel moments of the local
-map (:class:`~slamrt_plugins.voxel_stats.VoxelStats`):
+on the registration result *before* the map is updated, against the voxel moments of the last
+``window`` scans (:class:`~slamrt_plugins.voxel_stats.VoxelStats`). Not the whole local map: in
+a building the whole map is so dense that a scan from elsewhere, pulled by ICP, finds half its
+points near some wall (measured on Intel); the last few scans only explain the right scan.
 
 * enough points to register at all;
 * inlier ratio: the share of aligned points whose voxel is occupied and that lie within
@@ -12,6 +14,11 @@ map (:class:`~slamrt_plugins.voxel_stats.VoxelStats`):
   ``J^T J / n`` over ``(x, y, yaw)`` in 2D or ``(x, y, z, rx, ry, rz)`` in 3D, in the body frame
   (right perturbation), so that a corridor or one wall filling the view is caught;
 * agreement with the odometry increment, where there is one.
+
+Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): the defaults flag 8 clean
+frames (0.9%, scans that see mostly new ground) and 176 of 177 injected faults. A scan of a
+look-alike place (perceptual aliasing) fits as well as the right one: about a third of random
+scans from 5 m or more away do, and no per-frame check can flag those.
 """
 
 from __future__ import annotations
