@@ -71,6 +71,7 @@ def register(app: typer.Typer) -> None:
                 "edges": len(data.graph.edges),
                 "warnings": warnings,
                 "input_chi2": result.input_chi2,
+                "final_cost": result.final_cost,
                 "message": result.message,
                 "method": result.method,
                 "kernel": result.kernel,
