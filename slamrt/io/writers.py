@@ -22,6 +22,8 @@ import yaml
 from slamrt.atlas import Atlas
 from slamrt.errors import DataError
 from slamrt.io.occupancy import OccupancyGrid, main_map, occupancy_grid
+from slamrt.io.trajectory import write_kitti, write_tum
+from slamrt.posegraph.g2o import write_g2o
 
 #: map_server thresholds matching the trinary pixel values of ``slamrt.io.occupancy``.
 OCCUPIED_THRESH, FREE_THRESH = 0.65, 0.196
@@ -225,9 +227,6 @@ def write_results(
         resolution: occupancy grid cell size in metres.
         plot: draw ``map.png``.
     """
-    from slamrt.io.trajectory import write_kitti, write_tum
-    from slamrt.posegraph.g2o import write_g2o
-
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     written = {"map.ply": write_atlas_ply(out / "map.ply", atlas)}
@@ -254,7 +253,7 @@ def write_results(
     )
     written["summary.json"] = write_summary(out / "summary.json", summary)
     if plot:
-        from slamrt.io.plots import plot_map
+        from slamrt.io.plots import plot_map  # matplotlib loads only when a plot is drawn
 
         written["map.png"] = plot_map(atlas, out / "map.png")
     return written
