@@ -51,3 +51,17 @@ def test_info_of_a_missing_folder_exits_1(tmp_path: Path, capsys: pytest.Capture
         main(["map", "info", str(tmp_path / "none")])
     assert exit_info.value.code == 1
     assert "no saved atlas here" in capsys.readouterr().err
+
+
+def test_export_writes_the_map_outputs(tmp_path: Path) -> None:
+    trace = tmp_path / "trace.jsonl"
+    trace.write_text('{"step": 0, "time": null, "wall": 0.0, "event": "start", "entered": ["A"]}\n')
+    save_atlas(random_atlas(4), tmp_path / "atlas", trace_path=trace)
+    result = runner.invoke(
+        app, ["map", "export", str(tmp_path / "atlas"), "-o", str(tmp_path / "out"), "--no-plot"]
+    )
+    assert result.exit_code == 0, result.output
+    names = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"map.ply", "map.pgm", "map.yaml", "graph.g2o", "summary.json"} <= names
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["local_maps"] == 4 and summary["states"]["A"]["visits"] == 1

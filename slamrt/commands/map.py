@@ -1,8 +1,10 @@
-"""``slamrt map``: inspect a saved atlas (a map-store folder).
+"""``slamrt map``: inspect and export a saved atlas (a map-store folder).
 
 ``slamrt map info DIR`` verifies the whole store (every file against its sha256) and prints
 what it holds: maps, local maps, nodes, edges by kind, closures, pools, trajectory samples,
-dimension and format version. A store that cannot be loaded is an error (exit 1).
+dimension and format version. ``slamrt map export DIR -o OUT`` writes the map outputs of a run
+(PLY, occupancy grid, g2o, trajectories, summary, plot) from it, e.g. from the last checkpoint
+of a run that was killed. A store that cannot be loaded is an error (exit 1).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from slamrt.engine.trace import read_trace
+from slamrt.io.writers import write_results
 from slamrt.mapstore import MapStore
 
 map_app = typer.Typer(
@@ -22,7 +26,8 @@ map_app = typer.Typer(
         "Inspect saved atlases.\n\n"
         "Examples:\n\n"
         "  slamrt map info results/atlas\n\n"
-        "  slamrt map info results/atlas --json"
+        "  slamrt map info results/atlas --json\n\n"
+        "  slamrt map export results/atlas -o maps/"
     ),
     no_args_is_help=True,
 )
@@ -108,6 +113,26 @@ def info_command(folder: AtlasDir, as_json: AsJson = False) -> None:
         typer.echo(json.dumps(info))
     else:
         Console(highlight=False).print(_table(info))
+
+
+@map_app.command("export")
+def export_command(
+    folder: AtlasDir,
+    output: Annotated[Path, typer.Option("-o", "--output", help="Folder to write into.")],
+    resolution: Annotated[
+        float, typer.Option("--resolution", min=0.001, help="Occupancy grid cell size (m).")
+    ] = 0.05,
+    no_plot: Annotated[bool, typer.Option("--no-plot", help="Do not draw map.png.")] = False,
+) -> None:
+    """Write map.ply, map.pgm/.yaml (2D), graph.g2o, trajectories, summary and map.png."""
+    store = MapStore(folder)
+    atlas = store.load()
+    trace_text = store.read_text("trace")
+    trace = read_trace(trace_text.splitlines()) if trace_text else None
+    written = write_results(output, atlas, trace=trace, resolution=resolution, plot=not no_plot)
+    Console(stderr=True, highlight=False).print(
+        f"wrote {', '.join(sorted(written))} in {output}/", markup=False
+    )
 
 
 def register(app: typer.Typer) -> None:
