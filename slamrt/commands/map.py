@@ -23,7 +23,7 @@ from slamrt.mapstore import MapStore
 
 map_app = typer.Typer(
     help=(
-        "Inspect saved atlases.\n\n"
+        "Inspect and export saved atlases.\n\n"
         "Examples:\n\n"
         "  slamrt map info results/atlas\n\n"
         "  slamrt map info results/atlas --json\n\n"
