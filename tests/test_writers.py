@@ -15,6 +15,7 @@ from slamrt.io.occupancy import FREE, OCCUPIED, UNKNOWN, occupancy_grid
 from slamrt.io.writers import (
     run_summary,
     state_visits,
+    write_atlas_ply,
     write_occupancy_grid,
     write_ply,
     write_results,
@@ -75,6 +76,13 @@ def test_ply_round_trip(tmp_path: Path, binary: bool) -> None:
     assert "property int map" in header
     np.testing.assert_allclose(vertices["x"], points[:, 0], rtol=1e-6)
     np.testing.assert_array_equal(vertices["map"], np.arange(50) % 3)
+
+
+def test_atlas_ply_leaves_out_non_finite_points(tmp_path: Path) -> None:
+    atlas = Atlas(dimension=3)
+    atlas.new_local_map(np.eye(4), np.array([[np.nan, 0.0, 0.0], [1.0, 2.0, 3.0]]))
+    _, vertices = read_ply(write_atlas_ply(tmp_path / "m.ply", atlas))
+    assert len(vertices) == 1 and vertices["z"][0] == 3.0
 
 
 def test_ply_without_map_ids(tmp_path: Path) -> None:

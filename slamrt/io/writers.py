@@ -76,8 +76,9 @@ def write_ply(
 
 
 def write_atlas_ply(path: str | Path, atlas: Atlas, *, binary: bool = True) -> Path:
-    """Write every map's points (each in its own map's frame) with their map id."""
+    """Write every map's finite points (each in its own map's frame) with their map id."""
     chunks = [(m, atlas.map_points(m)) for m in atlas.map_ids()]
+    chunks = [(m, p[np.isfinite(p).all(axis=1)]) for m, p in chunks]
     points = np.concatenate([p for _, p in chunks]) if chunks else np.zeros((0, 3))
     ids = np.concatenate([np.full(len(p), m) for m, p in chunks]) if chunks else np.zeros(0)
     return write_ply(path, points, ids.astype(np.int32), binary=binary)
