@@ -119,7 +119,7 @@ class LocalMapMerger:
         if len(points):
             self._chunks.append(points @ relative[:3, :3].T + relative[:3, 3])
         atlas.trajectory.append(
-            TrajectorySample(timestamp, self._local_map.node_id, relative.copy(), "tracking")
+            TrajectorySample(timestamp, self._local_map.node_id, relative.copy(), "")
         )
         self._frames += 1
         if self._frames % self.params.flush_every == 0:
