@@ -173,7 +173,8 @@ def test_state_visits_from_trace() -> None:
 def test_write_results(tmp_path: Path) -> None:
     written = write_results(tmp_path / "out", room_atlas(), component_times={"tracker": 0.5})
     names = {p.name for p in (tmp_path / "out").iterdir()}
-    expected = {"map.ply", "map.pgm", "map.yaml", "map_0.pgm", "map_0.yaml", "graph.g2o"}
+    # map 0 (two local maps) is the largest: map.pgm; map 1 (the current one) is map_1.pgm.
+    expected = {"map.ply", "map.pgm", "map.yaml", "map_1.pgm", "map_1.yaml", "graph.g2o"}
     expected |= {"trajectory.tum", "trajectory.kitti", "trajectory.times", "summary.json"}
     assert expected | {"map.png"} == names == set(written)
     assert len((tmp_path / "out" / "trajectory.tum").read_text().splitlines()) == 7

@@ -162,10 +162,11 @@ def occupancy_grid(
 
 
 def main_map(atlas: Atlas) -> int:
-    """The map a single-map output shows: the current map, or the largest if it is empty."""
+    """The map a single-map output shows: the one with most nodes (ties: the current map, then
+    the lowest id)."""
     sizes: dict[int, int] = {}
     for node in atlas.graph.nodes.values():
         sizes[node.map_id] = sizes.get(node.map_id, 0) + 1
-    if sizes.get(atlas.current_map):
+    if not sizes:
         return atlas.current_map
-    return max(sizes, key=lambda m: (sizes[m], -m)) if sizes else atlas.current_map
+    return max(sizes, key=lambda m: (sizes[m], m == atlas.current_map, -m))
