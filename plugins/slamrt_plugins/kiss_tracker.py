@@ -118,8 +118,13 @@ class KissIcpTracker:
         self.registration = get_registration(config)
         self.threshold = get_threshold_estimator(config)
         self.local_map = get_voxel_hash_map(config)
-        self.stats = VoxelStats(self.voxel * p.checks.voxel_scale, self.dim)
-        self.window: deque[np.ndarray] = deque(maxlen=p.checks.window)
+        self.stats = VoxelStats(
+            self.voxel * p.checks.voxel_scale,
+            self.dim,
+            (p.checks.inlier_distance_scale * self.voxel) ** 2,
+            p.checks.max_planarity,
+        )
+        self.window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=p.checks.window)
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
         dof = 3 if self.dim == 2 else 6
@@ -144,8 +149,8 @@ class KissIcpTracker:
             # The checks compare with what the sensor saw lately, failed frames included, so
             # that one frame of new ground does not leave every following frame without a
             # reference; the KISS-ICP map and the motion model only ever get accepted frames.
-            self.window.append(half @ pose[:3, :3].T + pose[:3, 3])
-            self.stats.build(np.concatenate(self.window))
+            self.window.append(self.stats.summarize(half @ pose[:3, :3].T + pose[:3, 3]))
+            self.stats.merge(list(self.window))
         self.pose = pose
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
@@ -240,8 +245,8 @@ class KissIcpTracker:
         self.window.clear()
         if len(points):
             self.local_map.add_points(points)
-            self.window.append(points)
-        self.stats.build(points)
+        self.window.append(self.stats.summarize(points))
+        self.stats.merge(list(self.window))
         self.pose = pose.copy()
         self.frame_id += 1
         self.frame_node = payload.get("node_id")

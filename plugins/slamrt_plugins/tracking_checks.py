@@ -108,40 +108,47 @@ def point_to_plane_information(
         normals_body: (n, dim) unit normals of the matched planes, rotated into the body frame.
         dim: 2 for ``(x, y, yaw)``, 3 for ``(x, y, z, rx, ry, rz)``.
     """
+    jac = np.empty((len(points_body), 3 if dim == 2 else 6))
+    jac[:, :dim] = normals_body
     if dim == 2:
-        p, n = points_body[:, :2], normals_body
-        lever = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
-        jac = np.column_stack([n, lever])
+        p, n = points_body, normals_body
+        jac[:, 2] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
     else:
-        jac = np.hstack([normals_body, np.cross(points_body, normals_body)])
+        jac[:, 3:] = np.cross(points_body, normals_body)
     return jac.T @ jac
 
 
-def mahalanobis_squared(offset: np.ndarray, cov: np.ndarray, noise: float) -> np.ndarray:
-    """``d^T (C + noise I)^-1 d`` for each offset ``d`` (n, dim) and covariance (n, dim, dim)."""
-    if offset.shape[1] == 2:
-        a, b, c = cov[:, 0, 0] + noise, cov[:, 0, 1], cov[:, 1, 1] + noise
-        x, y = offset[:, 0], offset[:, 1]
-        return (c * x * x - 2.0 * b * x * y + a * y * y) / (a * c - b * b)
-    regular = cov + noise * np.eye(3)
-    return np.einsum("ni,ni->n", offset, np.linalg.solve(regular, offset[:, :, None])[:, :, 0])
+def smallest_eigenvalue(matrix: np.ndarray) -> float:
+    """Smallest eigenvalue of a symmetric matrix (closed form for 3x3, as LAPACK is slow here)."""
+    if matrix.shape != (3, 3):
+        return float(np.linalg.eigvalsh(matrix)[0])
+    (a, b, c), (_, d, e), (_, _, f) = matrix.tolist()
+    off = b * b + c * c + e * e
+    q = (a + d + f) / 3.0
+    p2 = (a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * off
+    if p2 <= 1e-30:
+        return q
+    p = math.sqrt(p2 / 6.0)
+    a, d, f = (a - q) / p, (d - q) / p, (f - q) / p
+    b, c, e = b / p, c / p, e / p
+    half_det = 0.5 * (a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c))
+    phi = math.acos(min(1.0, max(-1.0, half_det))) / 3.0
+    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
 def odometry_disagrees(
     pose: np.ndarray, guess: np.ndarray, odometry: np.ndarray, params: CheckParams
 ) -> bool:
     """Whether the registration moved the odometry prediction further than allowed."""
-    rotation = guess[:3, :3].T
-    moved_by = rotation @ (pose[:3, 3] - guess[:3, 3])
-    turned_by = rotation @ pose[:3, :3]
-    cosine = (turned_by[0, 0] + turned_by[1, 1] + turned_by[2, 2] - 1.0) * 0.5
+    moved = pose[:3, 3] - guess[:3, 3]  # as long in the prediction's frame
+    cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
     max_t = params.odometry_translation + params.odometry_translation_rate * math.sqrt(
         float(odometry[:3, 3] @ odometry[:3, 3])
     )
     max_r = math.radians(params.odometry_rotation_deg)
     max_r += params.odometry_rotation_rate * rotation_angle(odometry)
     return bool(
-        float(moved_by @ moved_by) > max_t * max_t or math.cos(max_r) > cosine and max_r < math.pi
+        float(moved @ moved) > max_t * max_t or (max_r < math.pi and math.cos(max_r) > cosine)
     )
 
 
@@ -159,24 +166,22 @@ def check_alignment(
         return CheckResult(False, "too_few_points")
     dim = stats.dim
     aligned = source @ pose[:3, :3].T + pose[:3, 3]
-    hit, moments = stats.lookup(aligned)
+    hit, rows = stats.lookup(aligned)
     if not hit.any():
         return CheckResult(False, "low_inlier_ratio")
-    mean, cov, normal, planarity = stats.planes(moments)
-    offset = aligned[hit, :dim] - mean
-    squared = mahalanobis_squared(offset, cov, (params.inlier_distance_scale * voxel_size) ** 2)
-    close = squared <= params.inlier_sigmas**2
-    planar = (moments[:, 0] >= dim) & (planarity <= params.max_planarity)
-    ratio = float(close.sum()) / len(source)
-    used = close & planar
+    close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
+    close = close <= params.inlier_sigmas**2
+    inliers = int(close.sum())
+    ratio = inliers / len(source)
+    used = close & (rows[:, -1] > 0.0)
     count = int(used.sum())
     information = None
     min_eig = 0.0
     if count >= dim + 1:
-        normals_body = normal[used] @ pose[:dim, :dim]
-        information = point_to_plane_information(source[hit][used], normals_body, dim) / count
-        min_eig = float(np.linalg.eigvalsh(information)[0])
-    result = CheckResult(True, "ok", ratio, min_eig, int(close.sum()), information)
+        normals = rows[used, -1 - dim : -1] @ pose[:dim, :dim]  # into the body frame
+        information = point_to_plane_information(source[hit][used], normals, dim) / count
+        min_eig = smallest_eigenvalue(information)
+    result = CheckResult(True, "ok", ratio, min_eig, inliers, information)
     if ratio < params.min_inlier_ratio:
         result.ok, result.reason = False, "low_inlier_ratio"
     elif min_eig < params.min_eigenvalue:
