@@ -133,3 +133,24 @@ def test_adjoint_moves_a_perturbation_between_frames() -> None:
     moved = pose @ twist @ np.linalg.inv(pose)
     mapped = adjoint(pose, 2) @ xi
     np.testing.assert_allclose([moved[0, 3], moved[1, 3], moved[1, 0]], mapped, atol=1e-4)
+
+
+def test_3d_local_maps_every_ten_metres() -> None:
+    ctx = SlamContext(atlas=Atlas(dimension=3))
+    information = np.diag([1e4, 1e4, 1e4, 1e5, 1e5, 1e5])
+    results = []
+    for k in range(45):
+        pose = se2(0.5 * k, 0.0, 0.005 * k)
+        pose[2, 3] = 0.01 * k
+        result = tracking(pose, k)
+        result["information"] = information
+        results.append(result)
+    feed(LocalMapMerger(MapMergerParams()), ctx, results)
+    graph = ctx.atlas.graph
+    assert len(graph.nodes) == 3  # 22 m of path
+    for edge in graph.edges:
+        assert edge.information.shape == (6, 6)
+        assert np.all(np.linalg.eigvalsh(edge.information) > 0)
+        assert edge.information[0, 0] < information[0, 0]
+    for sample, result in zip(ctx.atlas.trajectory, results, strict=True):
+        np.testing.assert_allclose(ctx.atlas.global_pose(sample), result["pose"], atol=1e-9)

@@ -150,3 +150,50 @@ def test_params_are_validated() -> None:
     with pytest.raises(ValidationError):
         KissTrackerParams(checks={"min_inlier_ratio": 2.0})
     assert KissTrackerParams.model_fields["voxel_size"].description
+
+
+def box_world(lx: float, ly: float, lz: float, step: float = 0.1) -> np.ndarray:
+    """Points on the six faces of a box room and three round pillars, centred on the origin."""
+    faces = []
+    for axes, (a, b), ends in (((0, 1, 2), (lx, ly), (0, lz)), ((0, 2, 1), (lx, lz), (0, ly))):
+        faces.append((axes, (a, b), ends))
+    faces.append(((1, 2, 0), (ly, lz), (0, lx)))
+    chunks = []
+    for (i, j, k), (a, b), ends in faces:
+        u, v = np.meshgrid(np.arange(0, a, step), np.arange(0, b, step))
+        for end in ends:
+            p = np.zeros((u.size, 3))
+            p[:, i], p[:, j], p[:, k] = u.ravel(), v.ravel(), end
+            chunks.append(p)
+    t, z = np.meshgrid(np.arange(0, 2 * np.pi, 0.05), np.arange(0, lz, step))
+    for cx, cy in ((3, 2), (6, 5), (8, 2)):
+        chunks.append(np.c_[cx + 0.3 * np.cos(t.ravel()), cy + 0.3 * np.sin(t.ravel()), z.ravel()])
+    return np.concatenate(chunks) - [lx / 2, ly / 2, lz / 2]
+
+
+def test_tracks_in_3d() -> None:
+    from scipy.spatial.transform import Rotation
+
+    world = box_world(12, 9, 3)
+    poses = []
+    for k in range(15):
+        pose = np.eye(4)
+        angles = [0.01 * np.sin(k), 0.02 * np.cos(k), 0.04 * k]
+        pose[:3, :3] = Rotation.from_euler("xyz", angles).as_matrix()
+        pose[:3, 3] = [0.2 * k - 2, 0.1 * np.sin(0.3 * k), 0.05 * np.cos(k)]
+        poses.append(pose)
+    rng = np.random.default_rng(0)
+    ms = []
+    for k, pose in enumerate(poses):
+        local = (world - pose[:3, 3]) @ pose[:3, :3]
+        local = local[rng.random(len(local)) < 0.3]
+        odo = np.linalg.inv(poses[k - 1]) @ pose if k else None
+        ms.append(Measurement(k, 0.1 * k, local, odometry=odo, dimension=3))
+    results = run(KissIcpTracker(KissTrackerParams(voxel_size=0.25)), ms)
+    assert all(r["flag"] for r in results), [r["reason"] for r in results]
+    for r, pose in zip(results, poses, strict=True):
+        truth = np.linalg.inv(poses[0]) @ pose
+        assert np.linalg.norm(r["pose"][:3, 3] - truth[:3, 3]) < 0.05
+    info = results[-1]["information"]
+    assert info.shape == (6, 6) and np.all(np.linalg.eigvalsh(info) > 0)
+    assert results[-1]["min_eigenvalue"] > 0.01
