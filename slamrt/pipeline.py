@@ -164,7 +164,8 @@ def run(
 
     source = open_source(data, data_format)
     dimension = int(getattr(source, "dimension", 3))
-    context = SlamContext(atlas=Atlas(dimension=dimension), config=config)
+    sensor = "laser2d" if dimension == 2 else "lidar3d"
+    context = SlamContext(atlas=Atlas(dimension=dimension, sensor=sensor), config=config)
     context.blackboard["trace_path"] = str(out / "trace.jsonl")
     components = TimedComponents(ComponentSet.from_config(config, context))
     chart_model = load_chart(config.chart_path(), bindings=components.bindings())
@@ -235,14 +236,12 @@ def _label_sample(engine: Engine, context: SlamContext, stamp: float) -> None:
         sample.state = "+".join(_active_leaves(engine))
 
 
-def _skipped_frames(source: Any) -> list[tuple[int, str]]:
-    """The reader's skipped parts as (frame-or-line, reason) pairs for the summary."""
-    out = []
-    for i, skipped in enumerate(getattr(source, "skipped", [])):
-        where = getattr(skipped, "where", str(i))
-        reason = getattr(skipped, "reason", str(skipped))
-        out.append((i, f"{where}: {reason}"))
-    return out
+def _skipped_frames(source: Any) -> list[tuple[str, str]]:
+    """The reader's skipped parts as (where, reason) pairs for the summary."""
+    return [
+        (str(getattr(s, "where", "")), str(getattr(s, "reason", s)))
+        for s in getattr(source, "skipped", [])
+    ]
 
 
 def _save_atlas_anyway(context: SlamContext, config: SlamrtConfig, out: Path) -> None:

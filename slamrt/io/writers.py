@@ -153,7 +153,7 @@ def run_summary(
     atlas: Atlas,
     *,
     trace: Sequence[Mapping[str, Any]] | None = None,
-    skipped: Iterable[tuple[int, str]] = (),
+    skipped: Iterable[tuple[int | str, str]] = (),
     component_times: Mapping[str, float] | None = None,
     wall_time: float | None = None,
 ) -> dict[str, Any]:
@@ -172,7 +172,7 @@ def run_summary(
         "skipped_frames": {
             "count": len(skipped),
             "by_reason": dict(Counter(reason for _, reason in skipped)),
-            "frames": [[int(frame), reason] for frame, reason in skipped],
+            "where": [[str(where), reason] for where, reason in skipped],
         },
         "component_errors": dict(
             Counter(f"{e.get('component')}.{e.get('operation')}" for e in errors)
@@ -206,7 +206,7 @@ def write_results(
     atlas: Atlas,
     *,
     trace: Sequence[Mapping[str, Any]] | None = None,
-    skipped: Iterable[tuple[int, str]] = (),
+    skipped: Iterable[tuple[int | str, str]] = (),
     component_times: Mapping[str, float] | None = None,
     wall_time: float | None = None,
     resolution: float = 0.05,
