@@ -2,13 +2,14 @@
 
 Each test is read by slamrt's lxml front end in trusted mode, built on python-statemachine
 and run until it terminates (invoked children and delayed sends included); it must end in a
-configuration containing ``pass``. Bare python-statemachine 3.2.2 passes 155 of 160; the five
-it fails are listed with the reason and marked ``xfail(strict=True)`` so that a fix shows.
+configuration containing ``pass``. The working directory is elsewhere: relative ``src``
+references must resolve against the chart's folder. Bare python-statemachine 3.2.2 passes 155
+of 160; the five it fails are listed with the reason and marked ``xfail(strict=True)`` so that
+a fix shows.
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -46,25 +47,53 @@ def _cases() -> list:
     return params
 
 
-def _run_to_completion(machine, timeout_s: float = 5.0) -> None:
-    """Invoked children and delayed sends run on other threads: poll until done."""
-    sm = machine.machine
-    deadline = time.monotonic() + timeout_s
-    while not sm.is_terminated and time.monotonic() < deadline:
-        time.sleep(0.02)
-        sm._engine.processing_loop()
-
-
 @pytest.mark.parametrize("path", _cases())
-def test_w3c_mandatory(path, shared_data, monkeypatch, capsys):
+def test_w3c_mandatory(path, shared_data, tmp_path, monkeypatch):
     if path is None:
         pytest.skip("W3C suite not found under ../shared/data/w3c-scxml")
-    monkeypatch.chdir(path.parent)  # <data src> and <invoke src> are relative to the test
+    monkeypatch.chdir(tmp_path)  # not the chart's folder: <data src>, <invoke src> are relative
     errors = [d for d in check_chart(path, trusted=True) if d.severity == "error"]
     assert errors == []
     machine = load_chart(path, trusted=True).build(guard=lambda _: False, call=lambda _: None)
-    _run_to_completion(machine)
+    machine.wait(5.0)  # invoked children run in threads and send to the parent's queue
     assert "pass" in machine.configuration, sorted(machine.configuration)
+
+
+PARENT = """<scxml xmlns="http://www.w3.org/2005/07/scxml" datamodel="python" initial="s0">
+  <datamodel><data id="x" src="file:value.txt"/><data id="child" expr="'file:' + 'b.scxml'"/>
+  </datamodel>
+  <state id="s0">
+    <invoke src="file:a.scxml"/>
+    <transition event="done.invoke" cond="x == 42" target="s1"/>
+    <transition event="*" target="fail"/>
+  </state>
+  <state id="s1">
+    <invoke srcexpr="child"/>
+    <transition event="done.invoke" target="pass"/>
+    <transition event="*" target="fail"/>
+  </state>
+  <final id="pass"/><final id="fail"/>
+</scxml>
+"""
+CHILD = """<scxml xmlns="http://www.w3.org/2005/07/scxml" datamodel="python"><final id="f"/></scxml>
+"""
+
+
+def test_relative_src_resolves_against_the_chart_folder(tmp_path, monkeypatch):
+    folder = tmp_path / "charts"
+    folder.mkdir()
+    (folder / "parent.scxml").write_text(PARENT)
+    (folder / "value.txt").write_text("42")
+    (folder / "a.scxml").write_text(CHILD)
+    (folder / "b.scxml").write_text(CHILD)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    chart = load_chart("../charts/parent.scxml", trusted=True)
+    assert chart.base_dir == str(folder.resolve())
+    machine = chart.build(guard=lambda _: False, call=lambda _: None)
+    assert machine.wait(5.0)
+    assert machine.configuration == {"pass"}
 
 
 def test_w3c_suite_is_complete(shared_data):

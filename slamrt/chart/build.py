@@ -130,7 +130,21 @@ class _Hooks:
 
 
 class TrustedInterpreter(Interpreter):
-    """The engine's interpreter (system variables, invoke) for trusted charts."""
+    """The engine's interpreter (system variables, invoke) for trusted charts.
+
+    Invoked children (``<invoke src>``, and a ``srcexpr`` known only at run time) resolve
+    relative paths against ``base_dir``, the parent chart's folder, not the working directory.
+    """
+
+    def __init__(self, *, reader: Any, evaluator: Any, base_dir: str | None = None) -> None:
+        super().__init__(reader=reader, evaluator=evaluator)
+        self.base_dir = base_dir
+
+    def make_invoker(self, invoke_def: ir.InvokeDefinition) -> Any:
+        invoker = super().make_invoker(invoke_def)
+        if self.base_dir is not None:
+            invoker._base_dir = self.base_dir
+        return invoker
 
     def definition_kwargs(self, definition: ir.StateMachineDefinition) -> dict[str, Any]:
         return {**super().definition_kwargs(definition), "catch_errors_as_events": True}
@@ -194,7 +208,8 @@ def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
     """The engine's StateChart class for ``chart`` (not yet started)."""
     if chart.trusted:
         evaluator: Any = PythonEvaluator()
-        runtime = TrustedInterpreter(reader=TrustedReader(), evaluator=evaluator)
+        reader = TrustedReader(evaluator, chart.base_dir)
+        runtime = TrustedInterpreter(reader=reader, evaluator=evaluator, base_dir=chart.base_dir)
         builder = runtime._builder
         hooks: Any = runtime
     else:
@@ -220,10 +235,19 @@ def build_machine(chart: Chart, *, guard, call, listener: Listener | None = None
 
 
 class TrustedReader:
-    """Reader port for invoked children of trusted charts: through our own loader."""
+    """Reader port for invoked children of trusted charts: through our own loader.
+
+    A child's relative ``src`` references resolve against ``base_dir`` (the parent's folder).
+    """
+
+    def __init__(self, evaluator: Any, base_dir: str | None = None) -> None:
+        self._evaluator = evaluator
+        self._base_dir = base_dir
 
     def read(self, text: str, *, source_name: str | None = None) -> ir.StateMachineDefinition:
         from slamrt.chart.loader import chart_from_text
 
-        chart = chart_from_text(text.encode(), source_name or "<invoked>", trusted=True)
-        return to_definition(chart, lambda b: Block(b, PythonEvaluator(), None, None))
+        chart = chart_from_text(
+            text.encode(), source_name or "<invoked>", trusted=True, base_dir=self._base_dir
+        )
+        return to_definition(chart, lambda b: Block(b, self._evaluator, None, None))

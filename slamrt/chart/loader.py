@@ -3,6 +3,9 @@
 Pipeline: read the bytes (size cap), parse safely (lxml, no DTD, no network), check the
 structure against the schema table, read the chart data, then check its meaning against the
 bindings. Every step after parsing appends diagnostics instead of stopping at the first.
+
+In a trusted chart, relative ``src`` references (``<data src>``, ``<invoke src>`` and, at run
+time, ``<invoke srcexpr>``) resolve against the chart file's folder, not the working directory.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from slamrt.errors import ChartError
 
 
 def _analyse(
-    data: bytes, path: str, bindings: Bindings | None, trusted: bool
+    data: bytes, path: str, bindings: Bindings | None, trusted: bool, base_dir: str | None
 ) -> tuple[Chart | None, Report]:
     report = Report(path)
     try:
@@ -31,7 +34,7 @@ def _analyse(
     smap = SourceMap(root, text)
     if not check_structure(root, smap, report, trusted):
         return None, report
-    chart = ChartReader(smap, report, trusted).read(root, path)
+    chart = ChartReader(smap, report, trusted, base_dir).read(root, path)
     check_meaning(chart, report, bindings)
     return chart, report
 
@@ -47,15 +50,29 @@ def check_chart(
         data = read_bytes(path)
     except ChartError as exc:
         return [Diagnostic(str(path), exc.line or 0, exc.column or 0, "error", exc.message)]
-    _chart, report = _analyse(data, str(path), bindings, trusted)
+    _chart, report = _analyse(data, str(path), bindings, trusted, _folder(path))
     return report.items
 
 
+def _folder(path: str | Path) -> str:
+    """The absolute folder of a chart file: where its relative ``src`` references point."""
+    return str(Path(path).resolve().parent)
+
+
 def chart_from_text(
-    data: bytes, path: str, *, bindings: Bindings | None = None, trusted: bool = False
+    data: bytes,
+    path: str,
+    *,
+    bindings: Bindings | None = None,
+    trusted: bool = False,
+    base_dir: str | None = None,
 ) -> Chart:
-    """Like :func:`load_chart` for bytes already in memory; ``path`` names them in messages."""
-    chart, report = _analyse(data, path, bindings, trusted)
+    """Like :func:`load_chart` for bytes already in memory; ``path`` names them in messages.
+
+    ``base_dir`` is the folder relative ``src`` references resolve against (trusted charts);
+    None leaves them relative (to the working directory when they are read).
+    """
+    chart, report = _analyse(data, path, bindings, trusted, base_dir)
     report.raise_if_errors()
     assert chart is not None
     return chart
@@ -70,10 +87,13 @@ def load_chart(
         path: the ``.scxml`` file.
         bindings: known flags and actions; None checks guards against the standard flags
             and skips the action check.
-        trusted: allow ``<script>``, datamodel and Python expressions (W3C tests only).
+        trusted: allow ``<script>``, datamodel and Python expressions (W3C tests only);
+            relative ``src`` references then resolve against the folder of ``path``.
 
     Example:
         >>> chart = load_chart("tests/charts/valid/minimal.scxml")  # doctest: +SKIP
         >>> machine = chart.build(guard=flags.__getitem__, call=run_op)  # doctest: +SKIP
     """
-    return chart_from_text(read_bytes(path), str(path), bindings=bindings, trusted=trusted)
+    return chart_from_text(
+        read_bytes(path), str(path), bindings=bindings, trusted=trusted, base_dir=_folder(path)
+    )

@@ -7,6 +7,7 @@ with plain arguments (state ids and event names, never engine objects).
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
@@ -78,6 +79,32 @@ class ChartMachine:
         ``error.*`` itself (then the engine turns it into ``error.execution``).
         """
         self._sm.send(event)
+
+    @property
+    def busy(self) -> bool:
+        """Whether work from other threads is pending: an external event is queued (e.g. one
+        an invoked child sent), or an invoked child chart is still running in its thread."""
+        engine = self._sm._engine
+        if not engine.external_queue.is_empty():
+            return True
+        active = getattr(engine._invoke_manager, "_active", {})
+        return any(inv.thread is not None and inv.thread.is_alive() for inv in active.values())
+
+    def wait(self, timeout: float = 5.0, poll: float = 0.005) -> bool:
+        """Process the events other threads queue until the chart terminates, nothing is
+        pending (:attr:`busy` is false) or ``timeout`` seconds pass; True unless timed out.
+
+        Invoked child charts run in threads and send their events to this machine's queue;
+        :meth:`send` processes them only when it is called. A chart that runs on its own (the
+        W3C tests) is finished by calling this after it starts.
+        """
+        deadline = time.monotonic() + timeout
+        while not self.is_terminated and self.busy:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(poll)
+            self._sm._engine.processing_loop()
+        return True
 
     @property
     def configuration(self) -> frozenset[str]:

@@ -145,7 +145,8 @@ class Chart:
     """A checked chart: pure data with file positions, ready to :meth:`build`.
 
     ``states`` keeps document order; ``top`` lists the children of ``<scxml>``; ``initial``
-    the root's default entry; ``datamodel`` the engine IR of a trusted chart's datamodel.
+    the root's default entry; ``datamodel`` the engine IR of a trusted chart's datamodel;
+    ``base_dir`` the folder relative ``src`` references resolve against (None: working dir).
     """
 
     path: str
@@ -156,6 +157,7 @@ class Chart:
     trusted: bool = False
     datamodel: Any = None
     where: Where = Where()
+    base_dir: str | None = None
 
     @property
     def transitions(self) -> list[Transition]:

@@ -33,10 +33,13 @@ _STATE_TAGS = ("state", "parallel", "final", "history")
 class ChartReader:
     """Reads one ``<scxml>`` element; problems go to ``report``."""
 
-    def __init__(self, smap: SourceMap, report: Report, trusted: bool) -> None:
+    def __init__(
+        self, smap: SourceMap, report: Report, trusted: bool, base_dir: str | None = None
+    ) -> None:
         self.smap = smap
         self.report = report
         self.trusted = trusted
+        self.base_dir = base_dir  # folder that relative src references resolve against
         self.states: dict[str, StateNode] = {}
         self._auto = 0
         self._index = 0
@@ -57,9 +60,10 @@ class ChartReader:
             initial=initial,
             trusted=self.trusted,
             where=self.smap.where(root),
+            base_dir=self.base_dir,
         )
         if self.trusted:
-            chart.datamodel = trusted_ir.datamodel(root)
+            chart.datamodel = trusted_ir.datamodel(root, self.base_dir)
         return chart
 
     def _new_id(self, element: etree._Element) -> str:
@@ -104,7 +108,7 @@ class ChartReader:
             elif name == "donedata" and self.trusted:
                 node.extra["donedata"] = trusted_ir.donedata(child)
             elif name == "invoke" and self.trusted:
-                node.extra.setdefault("invoke", []).append(trusted_ir.invoke(child))
+                node.extra.setdefault("invoke", []).append(trusted_ir.invoke(child, self.base_dir))
         attr = element.get("initial")
         if attr is not None and node.initial_transition is not None:
             self.report.error(

@@ -3,11 +3,15 @@
 Only a chart loaded with ``trusted=True`` (the W3C conformance suite) reaches this module:
 ``<datamodel>``, ``<script>``, ``<assign>``, ``<if>``, ``<foreach>``, ``<cancel>``, full
 ``<send>``, ``<invoke>`` and ``<donedata>`` are handed to the engine's own evaluator.
+A relative ``src`` is made absolute against the chart's folder (:func:`resolve_src`), so a
+chart behaves the same whatever the working directory.
 """
 
 from __future__ import annotations
 
 import re
+from pathlib import Path
+from urllib.parse import urlparse
 
 from lxml import etree
 from statemachine.io import model as ir
@@ -19,6 +23,31 @@ _SPACES = re.compile(r"\s+")
 
 def _squash(text: str | None) -> str | None:
     return _SPACES.sub(" ", text).strip() or None if text else None
+
+
+def resolve_src(src: str | None, base_dir: str | None) -> str | None:
+    """``src`` with a relative file reference made absolute against ``base_dir``.
+
+    ``file:name.scxml`` and a bare relative path are resolved (keeping the ``file:`` prefix if
+    there was one); absolute paths, other URL schemes and a None ``base_dir`` are left alone.
+
+    >>> resolve_src("file:child.scxml", "/charts")
+    'file:/charts/child.scxml'
+    >>> resolve_src("http://example.org/c.scxml", "/charts")
+    'http://example.org/c.scxml'
+    """
+    if not src or base_dir is None:
+        return src
+    scheme = urlparse(src).scheme
+    if scheme == "file":
+        prefix, rest = "file:", src.removeprefix("file:")
+    elif scheme == "":
+        prefix, rest = "", src
+    else:
+        return src
+    if rest.startswith("/") or Path(rest).is_absolute():
+        return src
+    return prefix + str(Path(base_dir) / rest)
 
 
 def _children(element: etree._Element, name: str) -> list[etree._Element]:
@@ -99,8 +128,11 @@ def action(element: etree._Element) -> ir.Action | None:  # noqa: C901 - one cas
     return None
 
 
-def datamodel(root: etree._Element) -> ir.DataModel | None:
-    """All ``<data>`` of the document (early binding) and the top-level ``<script>``s."""
+def datamodel(root: etree._Element, base_dir: str | None = None) -> ir.DataModel | None:
+    """All ``<data>`` of the document (early binding) and the top-level ``<script>``s.
+
+    A relative ``<data src>`` is resolved against ``base_dir`` (see :func:`resolve_src`).
+    """
     model = ir.DataModel()
     stack = list(root)
     while stack:
@@ -112,7 +144,7 @@ def datamodel(root: etree._Element) -> ir.DataModel | None:
                 model.data.append(
                     ir.DataItem(
                         id=data.get("id", ""),
-                        src=data.get("src"),
+                        src=resolve_src(data.get("src"), base_dir),
                         expr=data.get("expr"),
                         content=_squash(data.text),
                     )
@@ -131,7 +163,8 @@ def donedata(element: etree._Element) -> ir.DoneData:
     return ir.DoneData(params=_params(element), content_expr=expr)
 
 
-def invoke(element: etree._Element) -> ir.InvokeDefinition:
+def invoke(element: etree._Element, base_dir: str | None = None) -> ir.InvokeDefinition:
+    """An ``<invoke>``; a relative ``src`` is resolved against ``base_dir``."""
     get = element.get
     content: str | None = None
     finalize = None
@@ -150,7 +183,7 @@ def invoke(element: etree._Element) -> ir.InvokeDefinition:
     return ir.InvokeDefinition(
         type=get("type"),
         typeexpr=get("typeexpr"),
-        src=get("src"),
+        src=resolve_src(get("src"), base_dir),
         srcexpr=get("srcexpr"),
         id=get("id"),
         idlocation=get("idlocation"),

@@ -4,8 +4,9 @@
 (:mod:`slamrt.engine.script`), each step first sets its flags on the context, then sends its
 events (``measurement`` delivers a synthetic, empty measurement through :meth:`Engine.step`;
 other names go through :meth:`Engine.send`), and the active states after the step are recorded.
-Without a script the chart is only started and runs to completion on its own, which is how the
-W3C conformance charts test themselves (their final configuration is ``pass`` or ``fail``).
+Without a script the chart is only started and runs to completion on its own (the engine waits,
+up to ``wait_s`` seconds, for what its invoked child charts send), which is how the W3C
+conformance charts test themselves (their final configuration is ``pass`` or ``fail``).
 """
 
 from __future__ import annotations
@@ -93,6 +94,7 @@ def dry_run(
     trusted: bool = False,
     fast_path: bool = True,
     trace: Trace | None = None,
+    wait_s: float = 5.0,
 ) -> DryRunResult:
     """Run ``chart_path`` with the fake components, driven by ``script`` (or self-running).
 
@@ -108,6 +110,8 @@ def dry_run(
         check_flags(script, components.initial_flags())
     engine = Engine(chart, components, context, trace=trace, fast_path=fast_path)
     start = engine.start()
+    if script is None:
+        engine.wait(wait_s)
     steps: list[DryRunStep] = []
     frame = 0
     for step in script.steps if script is not None else ():

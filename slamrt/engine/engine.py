@@ -123,6 +123,22 @@ class Engine:
             raise
         return self._finish()
 
+    def wait(self, timeout: float = 5.0) -> StepRecord | None:
+        """Let a chart that runs on its own finish: process what its invoked child charts send
+        (they run in threads) until it terminates, goes idle or ``timeout`` seconds pass.
+
+        Returns the record of that step (event ``wait``), or None when nothing was pending.
+        """
+        if self.machine is None or self.is_terminated or not self.machine.busy:
+            return None
+        self._begin("wait")
+        try:
+            self.machine.wait(timeout)
+        except (ComponentError, ChartError):
+            self._abort()
+            raise
+        return self._finish()
+
     def interrupt(self) -> StepRecord:
         """The user or the end of data stops the run: the chart's ``interrupt`` event."""
         self.context.measurement = None
