@@ -156,3 +156,13 @@ def test_intel_optimizes_well_under_a_second(shared_data: Path) -> None:
     assert res.converged and elapsed < 1.0
     # gtsam 4.3 Levenberg-Marquardt from the same start: 45.0042330890 (2 * graph error)
     assert res.final_chi2 <= 45.0042330890 * 1.001
+
+
+def test_g2o_convention_is_close_to_gtsam_in_2d_near_the_optimum() -> None:
+    from slamrt.posegraph.problem import graph_chi2
+
+    g, _ = grid_walk_2d(200, seed=7)
+    optimize(g)
+    assert graph_chi2(g, "g2o") == pytest.approx(graph_chi2(g, "gtsam"), rel=0.01)
+    with pytest.raises(ValueError, match="unknown convention"):
+        graph_chi2(g, "ceres")

@@ -1,21 +1,26 @@
 """Sparse normal equations of a pose graph: fixed sparsity pattern, fast refill, sparse solve.
 
 The block pattern of ``H = J^T Omega J`` is computed once per problem; each iteration only refills
-the CSC data array with ``np.bincount``. Anchor (gauge) nodes have no variables. The solve uses
-CHOLMOD when scikit-sparse is importable, otherwise SuperLU with a symmetric minimum-degree
-ordering (``MMD_AT_PLUS_A``) and diagonal pivoting (H is symmetric positive definite).
+the CSC data array with ``np.bincount``. Anchor (gauge) nodes have no variables. With CHOLMOD
+(scikit-sparse importable) the symbolic analysis and its ordering are computed once and reused.
+Otherwise a fill-reducing ordering of the node graph (SuperLU's symmetric minimum degree, at block
+level, which beats the scalar ordering) is built into the variable numbering and SuperLU factors
+in natural order with diagonal pivots (H is symmetric positive definite).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csc_matrix
+from scipy.sparse import coo_matrix, csc_matrix
 from scipy.sparse.linalg import splu
 
 try:  # optional: scikit-sparse builds against SuiteSparse, which pip cannot always provide
+    from sksparse.cholmod import analyze as _analyze
     from sksparse.cholmod import cholesky as _cholmod
 except Exception:  # noqa: BLE001 - any import failure means "not available"
-    _cholmod = None
+    _cholmod = _analyze = None
+
+_SUPERLU = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
 
 SOLVER = "cholmod" if _cholmod is not None else "superlu"
 
@@ -24,8 +29,24 @@ def factorized_spd(h: csc_matrix):
     """A solver ``b -> h^-1 b`` for a sparse symmetric positive definite matrix."""
     if _cholmod is not None:
         return _cholmod(h)
-    lu = splu(h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    return lu.solve
+    return splu(h, permc_spec="MMD_AT_PLUS_A", **_SUPERLU).solve
+
+
+def node_order(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A fill-reducing rank (n,) of each of ``n`` nodes joined by edges ``a``-``b``."""
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    deg = np.bincount(np.r_[a, b], minlength=n).astype(float)
+    m = coo_matrix(
+        (
+            np.r_[-np.ones(2 * a.size), deg + 1.0],
+            (np.r_[a, b, np.arange(n)], np.r_[b, a, np.arange(n)]),
+        ),
+        shape=(n, n),
+    ).tocsc()
+    rank = np.empty(n, dtype=np.int64)
+    rank[:] = splu(m, permc_spec="MMD_AT_PLUS_A", **_SUPERLU).perm_c
+    return rank
 
 
 class SingularSystem(Exception):
@@ -40,8 +61,13 @@ class NormalEquations:
         var = np.full(n_nodes, -1, dtype=np.int64)
         free = np.setdiff1d(np.arange(n_nodes), anchors)
         var[free] = np.arange(free.size)
+        vi, vj = var[i], var[j]
+        both = (vi >= 0) & (vj >= 0)
+        if _cholmod is None:  # CHOLMOD orders (and keeps) the scalar pattern itself
+            var[free] = node_order(free.size, vi[both], vj[both])
         self.var = var
         self.n = free.size * d
+        self._symbolic = None
         vi, vj = var[i], var[j]
         a, b = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
         a, b = a.ravel(), b.ravel()
@@ -99,12 +125,17 @@ class NormalEquations:
             data[self.diag_slot] += damping * scale
         h = csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
         try:
-            x = factorized_spd(h)(-b)
+            if _cholmod is not None:
+                if self._symbolic is None:
+                    self._symbolic = _analyze(h)
+                x = self._symbolic.cholesky(h)(-b)
+            else:
+                x = splu(h, permc_spec="NATURAL", **_SUPERLU).solve(-b)
         except Exception as exc:  # noqa: BLE001 - SuperLU/CHOLMOD raise various types
             raise SingularSystem(str(exc)) from exc
         if not np.all(np.isfinite(x)):
             raise SingularSystem("non-finite solution")
         free = self.var >= 0
-        out[free] = x.reshape(-1, self.d)
+        out[free] = x.reshape(-1, self.d)[self.var[free]]
         predicted = float(-(b @ x) + damping * np.sum(scale * x * x))
         return out, predicted

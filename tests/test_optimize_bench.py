@@ -1,0 +1,44 @@
+"""The optimizer bench: one fast file here, every shared file behind ``-m slow``."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from slamrt.bench.optimizer import OptimizerBench, bench_file, format_table, run_bench
+from slamrt.cli import app
+from slamrt.posegraph.gtsam_bridge import gtsam_available
+
+HAVE_GTSAM, WHY = gtsam_available()
+
+
+def test_bench_on_intel_matches_gtsam(shared_data: Path) -> None:
+    row = bench_file(shared_data / "pose-graph-g2o" / "intel.g2o", ("chordal",), HAVE_GTSAM)
+    assert row.nodes == 1728 and row.ours[0].converged
+    if not HAVE_GTSAM:
+        pytest.skip(WHY)
+    assert row.ratio() <= 1.001
+    # our chi2 function and gtsam's own graph error agree on both estimates
+    assert row.gtsam_error_chi2 == pytest.approx(row.gtsam_chi2, rel=1e-9)
+    assert row.ours[0].gtsam_error_chi2 == pytest.approx(row.ours[0].chi2, rel=1e-9)
+
+
+def test_bench_command_on_a_small_folder(shared_data: Path, tmp_path: Path) -> None:
+    shutil.copy(shared_data / "pose-graph-g2o" / "MIT.g2o", tmp_path)
+    result = CliRunner().invoke(app, ["bench", "optimizer", "--folder", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "MIT.g2o" in result.stdout and "chordal" in result.stdout
+
+
+@pytest.mark.slow
+def test_bench_every_shared_file_within_a_thousandth_of_gtsam(shared_data: Path) -> None:
+    rows, notes = run_bench(shared_data / "pose-graph-g2o", ("chordal",))
+    print(format_table(OptimizerBench(rows, notes)))
+    assert len(rows) == 10 and all(r.ours[0].converged for r in rows)
+    if not HAVE_GTSAM:
+        pytest.skip(WHY)
+    worse = [(r.file, r.ratio()) for r in rows if r.ratio() > 1.001]
+    assert not worse, worse
