@@ -1,13 +1,15 @@
-"""Running charts: configuration, guards, actions, listeners, errors, history, fast-path data."""
+"""Running charts: configuration, guards, actions, listeners, errors, history, fast-path data,
+and the work one send does (counted, not timed)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
+from statemachine.io import interpreter
 
 from slamrt.chart import default_bindings, load_chart
+from slamrt.chart.loader import chart_from_text
 
 VALID = Path(__file__).parent / "charts" / "valid"
 
@@ -133,22 +135,55 @@ def test_fast_path_data_lists_transitions_by_state_and_event():
     assert chart.states["Final"].kind == "final"
 
 
-def _per_send(send, event: str, n: int = 400) -> float:
-    for _ in range(50):
-        send(event)
-    best = float("inf")
-    for _ in range(5):
-        start = time.perf_counter()
-        for _ in range(n):
-            send(event)
-        best = min(best, (time.perf_counter() - start) / n)
-    return best
+TRUSTED = b"""<scxml xmlns="http://www.w3.org/2005/07/scxml" datamodel="python">
+  <state id="A"><transition event="measurement"/></state>
+</scxml>"""
 
 
-def test_send_overhead_over_the_bare_engine_is_small():
+class Counter:
+    """Wraps a callable and counts its calls."""
+
+    def __init__(self, fn) -> None:
+        self.fn = fn
+        self.n = 0
+
+    def __call__(self, *args, **kwargs):
+        self.n += 1
+        return self.fn(*args, **kwargs)
+
+
+def test_send_adds_no_per_event_work_over_the_bare_engine(monkeypatch):
+    # speed is measured by `slamrt bench engine`; here: what one send costs, counted
+    system_vars = Counter(interpreter.build_system_variables)
+    monkeypatch.setattr(interpreter, "build_system_variables", system_vars)
     flags = {"able_to_track": True, "able_to_localize": False}
-    machine = _load("parallel").build(guard=flags.__getitem__, call=lambda op: None)
+    asked: list[str] = []
+    calls: list[str] = []
+
+    def guard(name: str) -> bool:
+        asked.append(name)
+        return flags[name]
+
+    machine = _load("parallel").build(guard=guard, call=calls.append)
     machine.send("tick")
-    ours = _per_send(machine.send, "measurement")
-    bare = _per_send(machine.machine.send, "measurement")
-    assert ours < bare * 1.5 + 20e-6, (ours, bare)
+    bare = Counter(machine.machine.send)
+    monkeypatch.setattr(machine.machine, "send", bare)
+    asked.clear()
+    for _ in range(10):
+        machine.send("measurement")
+    ours = (bare.n, len(asked), len(calls))
+    assert ours[0] == 10 and ours[2] == 20  # one engine send and the two region calls each
+    assert set(asked) == {"able_to_track", "able_to_localize"}
+    asked.clear()
+    calls.clear()
+    for _ in range(10):
+        bare.fn("measurement")  # the bare engine, around our wrapper
+    assert (10, len(asked), len(calls)) == ours  # our send looks up no guard of its own
+    assert system_vars.n == 0  # untrusted charts build no _event/_name/_sessionid per event
+
+    # the probe is real: a trusted chart does build the system variables on every event
+    trusted = chart_from_text(TRUSTED, "<trusted>", trusted=True)
+    built = trusted.build(guard=lambda _: False, call=lambda _: None)
+    before = system_vars.n
+    built.send("measurement")
+    assert system_vars.n > before
