@@ -6,6 +6,10 @@ this test only, to pick a scan taken at least 300 frames later, more than 5 m aw
 different place: placed at the true pose, under 10% of its points lie within 0.2 m of the three
 scans before it. (A scan of a look-alike place is perceptual aliasing, which no per-frame check
 can see; about a third of random scans from 5 m or more away are such look-alikes here.)
+
+This placement (a fault every 5 frames from frame 20) flags 176 of 177 faults; four other
+placements (from frames 21 to 24) flag 175, 174, 174 and 175: 98.8% over the five, so the 99%
+bar holds here with one fault to spare, not on every placement.
 """
 
 from __future__ import annotations

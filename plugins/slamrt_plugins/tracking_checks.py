@@ -16,7 +16,9 @@ points near some wall (measured on Intel); the last few scans only explain the r
 * agreement with the odometry increment, where there is one.
 
 Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): the defaults flag 8 clean
-frames (0.9%, scans that see mostly new ground) and 176 of 177 injected faults. A scan of a
+frames (0.9%, scans that see mostly new ground) and, over five placements of 177 injected
+faults each (a third each: a scan of a different place, blank, 95% of points removed), 874 of
+885 faults (98.8%; every blank and sparse one, 284 of 295 different-place scans). A scan of a
 look-alike place (perceptual aliasing) fits as well as the right one: about a third of random
 scans from 5 m or more away do, and no per-frame check can flag those.
 """
