@@ -3,6 +3,7 @@ and the work one send does (counted, not timed)."""
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import pytest
@@ -187,3 +188,112 @@ def test_send_adds_no_per_event_work_over_the_bare_engine(monkeypatch):
     before = system_vars.n
     built.send("measurement")
     assert system_vars.n > before
+
+
+def test_each_transition_is_reported_once():
+    flags = {"able_to_track": False, "able_to_localize": False}
+    rec = Recorder()
+    machine = _load("parallel").build(guard=flags.__getitem__, call=lambda op: None, listener=rec)
+    assert [e for e in rec.log if e[0] == "transition"] == []  # the start is no transition
+    rec.log.clear()
+    flags["able_to_track"] = True
+    machine.send("tick")  # Idle -> Core enters Core, Region1 and Region2 by default entry
+    assert [e for e in rec.log if e[0] == "transition"] == [("transition", "Idle", None, ("Core",))]
+    assert [e[1] for e in rec.log if e[0] == "enter"] == [
+        "Core",
+        "Region1",
+        "Mapping",
+        "Region2",
+        "Relocalize",
+    ]
+
+
+SELF_TRANSITION = b"""<scxml xmlns="http://www.w3.org/2005/07/scxml" initial="A">
+  <state id="A">
+    <transition event="again" target="A"/>
+    <initial><transition target="A1"/></initial>
+    <state id="A1"><transition event="next" target="A2"/></state>
+    <state id="A2"/>
+  </state>
+</scxml>"""
+
+
+def test_a_self_transition_of_a_compound_state_is_reported_once_each_time():
+    rec = Recorder()
+    machine = chart_from_text(SELF_TRANSITION, "<self>").build(
+        guard=lambda _: False, call=lambda _: None, listener=rec
+    )
+    machine.send("next")
+    rec.log.clear()
+    machine.send("again")
+    machine.send("again")
+    assert [e for e in rec.log if e[0] == "transition"] == [
+        ("transition", "A", "again", ("A",))
+    ] * 2
+    assert machine.configuration == {"A", "A1"}
+
+
+class EntriesOnly:
+    def __init__(self) -> None:
+        self.entered: list[str] = []
+
+    def on_enter(self, state_id):
+        self.entered.append(state_id)
+
+
+class TransitionsOnly:
+    def __init__(self) -> None:
+        self.transitions: list[tuple] = []
+
+    def on_transition(self, source, event, targets):
+        self.transitions.append((source, event, targets))
+
+
+@pytest.mark.parametrize("listener", [EntriesOnly(), TransitionsOnly(), object()])
+def test_every_listener_method_is_optional(listener):
+    flags = {"initialized": False, "able_to_track": True}
+    calls: list[str] = []
+
+    def call(op: str) -> None:
+        calls.append(op)
+        flags["initialized"] = flags["initialized"] or op == "initializer.initialize"
+
+    machine = _load("minimal").build(guard=flags.__getitem__, call=call, listener=listener)
+    machine.send("measurement")
+    assert machine.configuration == {"Tracking"}
+    assert calls == ["initializer.initialize", "tracker.reset"]
+    if isinstance(listener, EntriesOnly):
+        assert listener.entered == ["Init", "Tracking"]
+    if isinstance(listener, TransitionsOnly):
+        assert listener.transitions == [
+            ("Init", "measurement", ()),
+            ("Init", None, ("Tracking",)),
+        ]
+
+
+LOGS = b"""<scxml xmlns="http://www.w3.org/2005/07/scxml" datamodel="python" initial="A">
+  <datamodel><data id="x" expr="41"/></datamodel>
+  <state id="A">
+    <onentry>
+      <log label="plain"/>
+      <log label="value" expr="x + 1"/>
+      <if cond="x == 41"><log label="nested" expr="x"/></if>
+    </onentry>
+  </state>
+</scxml>"""
+
+
+def test_log_goes_to_the_slamrt_chart_logger_not_stdout(capsys, caplog):
+    caplog.set_level(logging.INFO, logger="slamrt.chart")
+    chart_from_text(LOGS, "<logs>", trusted=True).build(guard=lambda _: False, call=print)
+    untrusted = b"""<scxml xmlns="http://www.w3.org/2005/07/scxml">
+      <state id="A"><onentry><log label="untrusted"/></onentry></state></scxml>"""
+    chart_from_text(untrusted, "<log>").build(guard=lambda _: False, call=print)
+    assert capsys.readouterr().out == ""
+    logged = [(r.name, r.levelno, r.getMessage()) for r in caplog.records]
+    assert logged == [
+        ("slamrt.chart", logging.INFO, "plain"),
+        ("slamrt.chart", logging.INFO, "value: 42"),
+        ("slamrt.chart", logging.INFO, "nested: 41"),
+        ("slamrt.chart", logging.INFO, "untrusted"),
+    ]

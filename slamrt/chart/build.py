@@ -8,7 +8,9 @@ What we supply:
 - an evaluator that turns a guard's text into a closure over our guard AST and the caller's
   ``guard(flag) -> bool`` (never ``eval``); trusted charts get the engine's Python evaluator;
 - each ``onentry``/``onexit``/transition block as one callable that runs its actions in
-  document order, ``<slam:call op>`` becoming ``call("role.operation")``.
+  document order, ``<slam:call op>`` becoming ``call("role.operation")``
+  (:mod:`slamrt.chart.actions`), preceded, for a listener with ``on_transition``, by a
+  callable that reports that transition (once per transition taken).
 """
 
 from __future__ import annotations
@@ -18,15 +20,14 @@ from typing import Any
 
 from statemachine.exceptions import InvalidDefinition
 from statemachine.io import model as ir
-from statemachine.io.actions import CallableAction, create_action_callable
 from statemachine.io.builder import DefinitionBuilder
 from statemachine.io.class_factory import create_machine_class_from_definition
-from statemachine.io.evaluators import PythonEvaluator
 from statemachine.io.interpreter import Interpreter
 
+from slamrt.chart.actions import Block, Report, TrustedEvaluator
 from slamrt.chart.guards import compile_guard, parse_guard
 from slamrt.chart.machine import ChartMachine, Listener
-from slamrt.chart.model import Action, Call, Chart, Log, Raise, Send, StateNode, Transition
+from slamrt.chart.model import Action, Chart, StateNode, Transition
 from slamrt.errors import ChartError
 
 
@@ -55,55 +56,6 @@ class FlagEvaluator:
 
     def ensure_external_src_allowed(self, descriptor: str) -> None:
         raise InvalidDefinition(f"{descriptor} needs a trusted chart")
-
-
-def _action_name(action: Action) -> str:
-    if isinstance(action, Call):
-        return action.op
-    if isinstance(action, Raise | Send):
-        return f"^{action.event}"
-    if isinstance(action, Log):
-        return f"log {action.label or ''}".strip()
-    return type(action.ir).__name__
-
-
-class Block(CallableAction):
-    """One block of actions (``onentry``, ``onexit`` or a transition's body)."""
-
-    def __init__(self, actions: tuple[Action, ...], evaluator: Any, call, listener) -> None:
-        super().__init__()
-        self.action = actions
-        self._steps = [self._step(a, evaluator, call, listener) for a in actions]
-
-    @staticmethod
-    def _step(action: Action, evaluator: Any, call, listener) -> Callable[..., Any]:
-        if isinstance(action, Call):
-            op = action.op
-            notify = getattr(listener, "on_action", None)
-            if notify is None:
-                return lambda *a, **k: call(op)
-
-            def notify_and_call(*args: Any, **kwargs: Any) -> None:
-                notify(op)
-                call(op)
-
-            return notify_and_call
-        if isinstance(action, Raise):
-            return create_action_callable(ir.RaiseAction(event=action.event), evaluator)
-        if isinstance(action, Send):
-            send = ir.SendAction(event=action.event, delay=action.delay)
-            return create_action_callable(send, evaluator)
-        if isinstance(action, Log):
-            log = ir.LogAction(label=action.label, expr=action.expr)
-            return create_action_callable(log, evaluator)
-        return create_action_callable(action.ir, evaluator)
-
-    def __str__(self) -> str:  # how diagrams and logs name the block
-        return ", ".join(_action_name(a) for a in self.action)
-
-    def __call__(self, *args: Any, **kwargs: Any) -> None:
-        for step in self._steps:
-            step(*args, **kwargs)
 
 
 class _Hooks:
@@ -150,14 +102,21 @@ class TrustedInterpreter(Interpreter):
         return {**super().definition_kwargs(definition), "catch_errors_as_events": True}
 
 
-def to_definition(chart: Chart, make_block: Callable[[tuple[Action, ...]], Any]):
-    """The chart as the engine's IR; actions become ``make_block`` callables (refs)."""
+def to_definition(
+    chart: Chart,
+    make_block: Callable[[tuple[Action, ...]], Any],
+    report: Callable[[Transition], Any] | None = None,
+):
+    """The chart as the engine's IR; actions become ``make_block`` callables (refs), and each
+    transition but the ``<initial>`` ones starts with ``report(t)`` when given."""
     marked = set(chart.initial)
     for node in chart.states.values():
         marked.update(node.initial)
 
     def transition(t: Transition, initial: bool = False) -> ir.Transition:
-        refs = [make_block(t.actions)] if t.actions else []
+        refs = [report(t)] if report is not None and not initial else []
+        if t.actions:
+            refs.append(make_block(t.actions))
         return ir.Transition(
             # a targetless transition exits nothing, internal or not (the engine refuses the pair)
             target=" ".join(t.targets) or None,
@@ -207,7 +166,7 @@ def to_definition(chart: Chart, make_block: Callable[[tuple[Action, ...]], Any])
 def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
     """The engine's StateChart class for ``chart`` (not yet started)."""
     if chart.trusted:
-        evaluator: Any = PythonEvaluator()
+        evaluator: Any = TrustedEvaluator()
         reader = TrustedReader(evaluator, chart.base_dir)
         runtime = TrustedInterpreter(reader=reader, evaluator=evaluator, base_dir=chart.base_dir)
         builder = runtime._builder
@@ -216,7 +175,12 @@ def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
         evaluator = FlagEvaluator(guard)
         hooks = _Hooks(chart, catch_errors=chart.handles_errors())
         builder = DefinitionBuilder(evaluator=evaluator, hooks=hooks)
-    definition = to_definition(chart, lambda b: Block(b, evaluator, call, listener))
+    notify = getattr(listener, "on_transition", None)
+    definition = to_definition(
+        chart,
+        lambda b: Block(b, evaluator, call, listener),
+        (lambda t: Report(t, notify)) if notify is not None else None,
+    )
     try:
         kwargs = builder.build_class_kwargs(definition, is_invoked=False)
         name = chart.name or "chart"

@@ -15,7 +15,12 @@ if TYPE_CHECKING:
 
 
 class Listener(Protocol):
-    """What a chart listener may implement (all optional; missing methods are skipped)."""
+    """What a chart listener may implement (all optional; missing methods are skipped).
+
+    ``on_transition`` hears each transition taken once (targetless and eventless ones too;
+    ``event`` is None for an eventless one); entering the initial configuration is not a
+    transition (``on_enter`` hears it).
+    """
 
     def on_enter(self, state_id: str) -> None: ...
     def on_exit(self, state_id: str) -> None: ...
@@ -24,7 +29,12 @@ class Listener(Protocol):
 
 
 class _Relay:
-    """Translates the engine's listener convention into our plain callbacks."""
+    """Translates the engine's entry/exit listener convention into our plain callbacks.
+
+    Transitions are not relayed from here: the engine's generic ``on_transition`` also fires
+    once per compound state a transition enters; :class:`slamrt.chart.actions.Report`, built
+    into each transition, reports it exactly once instead.
+    """
 
     def __init__(self, listener: Any) -> None:
         self._listener = listener
@@ -32,19 +42,12 @@ class _Relay:
             self.on_enter_state = self._enter
         if hasattr(listener, "on_exit"):
             self.on_exit_state = self._exit
-        if hasattr(listener, "on_transition"):
-            self.on_transition = self._transition
 
     def _enter(self, state: Any) -> None:
         self._listener.on_enter(state.id)
 
     def _exit(self, state: Any) -> None:
         self._listener.on_exit(state.id)
-
-    def _transition(self, transition: Any, event: Any = None) -> None:
-        name = getattr(event, "id", None) or (str(event) if event else None)
-        targets = tuple(t.id for t in (transition.targets or ()))
-        self._listener.on_transition(transition.source.id, name, targets)
 
 
 class ChartMachine:
@@ -64,7 +67,10 @@ class ChartMachine:
 
     def __init__(self, cls: type, chart: Chart, listener: Any = None) -> None:
         self.chart = chart
-        listeners = [_Relay(listener)] if listener is not None else []
+        relay = listener is not None and (
+            hasattr(listener, "on_enter") or hasattr(listener, "on_exit")
+        )
+        listeners = [_Relay(listener)] if relay else []
         self._sm = cls(listeners=listeners)
 
     @property

@@ -165,8 +165,9 @@ class ChartReader:
                 out.append(Call(child.get("op", ""), where))
             elif name == "raise":
                 out.append(Raise(child.get("event", ""), where))
-            elif name == "log" and (child.get("expr") is None or not self.trusted):
-                out.append(Log(child.get("label"), None, where))
+            elif name == "log":
+                expr = child.get("expr") if self.trusted else None
+                out.append(Log(child.get("label"), expr, where))
             elif name == "send" and set(child.attrib) <= {"event", "delay"} and len(child) == 0:
                 out.append(Send(child.get("event", ""), child.get("delay"), where))
             elif self.trusted and name not in _STATE_TAGS:

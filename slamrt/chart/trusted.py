@@ -9,6 +9,7 @@ chart behaves the same whatever the working directory.
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from urllib.parse import urlparse
@@ -16,6 +17,7 @@ from urllib.parse import urlparse
 from lxml import etree
 from statemachine.io import model as ir
 
+from slamrt.chart.actions import LOG_SCRIPT
 from slamrt.chart.structure import element_name
 
 _SPACES = re.compile(r"\s+")
@@ -73,8 +75,8 @@ def action(element: etree._Element) -> ir.Action | None:  # noqa: C901 - one cas
     get = element.get
     if name == "raise":
         return ir.RaiseAction(event=get("event", ""))
-    if name == "log":
-        return ir.LogAction(label=get("label"), expr=get("expr"))
+    if name == "log":  # nested in <if>/<foreach>/<finalize>: see slamrt.chart.actions
+        return ir.ScriptAction(content=LOG_SCRIPT + json.dumps([get("label"), get("expr")]))
     if name == "script":
         return ir.ScriptAction(content=(element.text or "").strip())
     if name == "cancel":

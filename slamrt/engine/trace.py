@@ -138,12 +138,8 @@ class StepRecord:
 class TraceListener:
     """Listener of the chart machine: collects the current step's entries, exits and transitions.
 
-    python-statemachine runs the default-entry (``initial``) content of each compound or
-    parallel state entered by a transition with that transition's arguments, so the listener
-    hears the same transition again once per such state. Such an echo is recognised as a
-    record equal to the previous one with only entries (no exit) since: it is dropped. A real
-    repeat always exits something first (a self-transition) or enters nothing (a targetless
-    transition taken twice).
+    The chart reports each transition taken once (:mod:`slamrt.chart.actions`), so the
+    records are kept as heard.
 
     A chart whose eventless transitions chase each other forever (``A -> B`` and ``B -> A``
     under the same flags) would never return from a step: beyond ``limit`` transitions in one
@@ -155,11 +151,9 @@ class TraceListener:
         self.exited: list[str] = []
         self.entered: list[str] = []
         self.transitions: list[TransitionRecord] = []
-        self._mark = (0, 0)  # (len(exited), len(entered)) at the last transition record
 
     def clear(self) -> None:
         self.exited, self.entered, self.transitions = [], [], []
-        self._mark = (0, 0)
 
     def on_enter(self, state_id: str) -> None:
         self.entered.append(state_id)
@@ -168,26 +162,16 @@ class TraceListener:
         self.exited.append(state_id)
 
     def on_transition(self, source: str, event: str | None, targets: tuple[str, ...]) -> None:
-        record = TransitionRecord(source, event, targets)
-        mark = (len(self.exited), len(self.entered))
-        echo = (
-            self.transitions
-            and self.transitions[-1] == record
-            and mark[0] == self._mark[0]
-            and mark[1] > self._mark[1]
-        )
-        self._mark = mark
-        if not echo:
-            self.transitions.append(record)
-            if len(self.transitions) > self.limit:
-                last = ", ".join(
-                    f"{t.source} -> {' '.join(t.targets) or '(targetless)'}"
-                    for t in self.transitions[-4:]
-                )
-                raise ChartError(
-                    f"more than {self.limit} transitions in one step: the chart loops "
-                    f"(eventless transitions enabled by the same flags?); last: {last}"
-                )
+        self.transitions.append(TransitionRecord(source, event, targets))
+        if len(self.transitions) > self.limit:
+            last = ", ".join(
+                f"{t.source} -> {' '.join(t.targets) or '(targetless)'}"
+                for t in self.transitions[-4:]
+            )
+            raise ChartError(
+                f"more than {self.limit} transitions in one step: the chart loops "
+                f"(eventless transitions enabled by the same flags?); last: {last}"
+            )
 
     def on_action(self, name: str) -> None:
         """Actions are recorded by the engine's call wrapper (the fast path calls it too)."""
