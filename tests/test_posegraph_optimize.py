@@ -166,3 +166,15 @@ def test_g2o_convention_is_close_to_gtsam_in_2d_near_the_optimum() -> None:
     assert graph_chi2(g, "g2o") == pytest.approx(graph_chi2(g, "gtsam"), rel=0.01)
     with pytest.raises(ValueError, match="unknown convention"):
         graph_chi2(g, "ceres")
+
+
+def test_superlu_path_gives_the_same_optimum(monkeypatch: pytest.MonkeyPatch) -> None:
+    from slamrt.posegraph import linear
+
+    g, _ = grid_walk_2d(200, seed=8)
+    a, b = copy.deepcopy(g), copy.deepcopy(g)
+    ra = optimize(a)
+    monkeypatch.setattr(linear, "_cholmod", None)
+    monkeypatch.setattr(linear, "_analyze", None)
+    rb = optimize(b)
+    assert rb.final_chi2 == pytest.approx(ra.final_chi2, rel=1e-9) and rb.solver == "superlu"

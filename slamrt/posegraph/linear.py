@@ -22,7 +22,10 @@ except Exception:  # noqa: BLE001 - any import failure means "not available"
 
 _SUPERLU = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
 
-SOLVER = "cholmod" if _cholmod is not None else "superlu"
+
+def solver_name() -> str:
+    """The sparse factorisation in use: ``cholmod`` or ``superlu``."""
+    return "cholmod" if _cholmod is not None else "superlu"
 
 
 def factorized_spd(h: csc_matrix):
@@ -69,28 +72,45 @@ class NormalEquations:
         self.n = free.size * d
         self._symbolic = None
         vi, vj = var[i], var[j]
-        a, b = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
-        a, b = a.ravel(), b.ravel()
-        rows, cols, keep = [], [], []
-        for bi, bj in ((vi, vi), (vi, vj), (vj, vi), (vj, vj)):
-            ok = (bi >= 0) & (bj >= 0)
-            rows.append((bi[:, None] * d + a[None, :]).ravel())
-            cols.append((bj[:, None] * d + b[None, :]).ravel())
-            keep.append(np.repeat(ok, d * d))
-        self.keep = np.concatenate(keep)
-        rows = np.concatenate(rows)[self.keep]
-        cols = np.concatenate(cols)[self.keep]
-        keys, self.slot = np.unique(cols * max(self.n, 1) + rows, return_inverse=True)
-        self.indices = (keys % max(self.n, 1)).astype(np.int32)
-        col_of = keys // max(self.n, 1)
-        self.indptr = np.searchsorted(col_of, np.arange(self.n + 1)).astype(np.int32)
-        self.nnz = keys.size
-        self.diag_slot = np.flatnonzero(self.indices == col_of)
+        self._pattern(vi, vj)
         self.grad_rows = [
             (vi[:, None] * d + np.arange(d)).ravel(),
             (vj[:, None] * d + np.arange(d)).ravel(),
         ]
         self.grad_keep = [np.repeat(vi >= 0, d), np.repeat(vj >= 0, d)]
+
+    def _pattern(self, vi: np.ndarray, vj: np.ndarray) -> None:
+        """CSC structure of H and the data slot of every Jacobian-product entry.
+
+        Unique (row, column) node blocks are found once (4 per edge); inside a block column the
+        blocks are sorted by row, so scalar entry (a, b) of block k of block column c sits at
+        ``colptr[c * d + b] + k * d + a``.
+        """
+        d, nb = self.d, self.n // self.d
+        bi = np.concatenate([vi, vi, vj, vj])
+        bj = np.concatenate([vi, vj, vi, vj])
+        ok = (bi >= 0) & (bj >= 0)
+        self.keep = np.repeat(ok, d * d)
+        keys, inv = np.unique(bj[ok] * max(nb, 1) + bi[ok], return_inverse=True)
+        brow, bcol = keys % max(nb, 1), keys // max(nb, 1)
+        count = np.bincount(bcol, minlength=nb)
+        bstart = np.concatenate([[0], np.cumsum(count)])
+        k_in_col = np.arange(keys.size) - bstart[bcol]
+        col_len = np.repeat(count * d, d)  # entries per scalar column
+        self.indptr = np.concatenate([[0], np.cumsum(col_len)]).astype(np.int32)
+        # slots of every unique block's (a, b) entries, shape (blocks, d, d)
+        aa, bb = np.arange(d)[:, None], np.arange(d)[None, :]
+        base = self.indptr[:-1][bcol[:, None, None] * d + bb] + k_in_col[:, None, None] * d
+        block_slots = base + aa
+        self.nnz = int(self.indptr[-1])
+        self.indices = np.empty(self.nnz, dtype=np.int32)
+        self.indices[block_slots.ravel()] = np.broadcast_to(
+            brow[:, None, None] * d + aa, block_slots.shape
+        ).ravel()
+        self.slot = block_slots[inv].ravel()
+        diag = np.flatnonzero(brow == bcol)
+        order = np.argsort(bcol[diag])
+        self.diag_slot = block_slots[diag[order]][:, np.arange(d), np.arange(d)].ravel()
 
     def assemble(self, e: np.ndarray, ji: np.ndarray, jj: np.ndarray, omega: np.ndarray):
         """H data (CSC order) and gradient b = J^T Omega e over the free variables."""

@@ -20,7 +20,7 @@ from slamrt.errors import OptimizerError
 from slamrt.posegraph.graph import PoseGraph
 from slamrt.posegraph.init import chordal_state, odometry_poses
 from slamrt.posegraph.kernels import Kernel, robust_costs, robust_weights
-from slamrt.posegraph.linear import SOLVER, NormalEquations, SingularSystem
+from slamrt.posegraph.linear import NormalEquations, SingularSystem, solver_name
 from slamrt.posegraph.problem import Problem, State
 
 
@@ -58,7 +58,7 @@ class OptimizeResult:
     method: str
     kernel: str
     init: str
-    solver: str = SOLVER
+    solver: str = ""
     warnings: list[str] = field(default_factory=list)
 
 
@@ -202,5 +202,6 @@ def optimize(
         method=meth.value,
         kernel=kern.name.value,
         init=ini.value,
+        solver=solver_name(),
         warnings=warnings,
     )
