@@ -13,7 +13,7 @@ from slamrt.components import ComponentSet, Flags, SlamContext
 from slamrt.components.componentset import bindings_for_plugins
 from slamrt.components.flags import STANDARD_FLAGS, is_valid_flag_name
 from slamrt.components.roles import ROLE_OPERATIONS, ROLES
-from slamrt.config import default_config
+from slamrt.config import default_config, parse_config
 from slamrt.errors import ComponentError, ConfigError, MapStoreError, PluginError
 
 
@@ -59,9 +59,16 @@ def test_default_config_gives_every_role_and_all_bindings() -> None:
     components = ComponentSet.from_config(default_config(), ctx)
     assert set(components.roles) == set(ROLES)
     bindings = components.bindings()
-    assert dict(bindings.flags) == dict(STANDARD_FLAGS)
+    assert set(STANDARD_FLAGS) <= set(bindings.flags)
     expected = {f"{role}.{op}" for role in ROLES for op in ROLE_OPERATIONS[role]}
     assert expected <= bindings.actions
+
+
+def test_fake_config_gives_standard_flags_and_counts_calls() -> None:
+    text = "\n".join(f'[components.{role}]\nplugin = "fake"' for role in ROLES)
+    ctx = SlamContext()
+    components = ComponentSet.from_config(parse_config(text, path="fakes.toml"), ctx)
+    assert dict(components.bindings().flags) == dict(STANDARD_FLAGS)
     assert components.call("tracker.track", ctx) == {}
     assert components.component("tracker").calls["track"] == 1
 

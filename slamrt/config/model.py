@@ -26,8 +26,8 @@ from slamrt.errors import ConfigError
 DEFAULT_PLUGINS: dict[str, str] = {
     "preprocessor": "default",
     "initializer": "points",
-    "tracker": "fake",
-    "map_merger": "fake",
+    "tracker": "kiss_icp",
+    "map_merger": "local_maps",
     "loop_detector": "fake",
     "loop_validator": "fake",
     "relocalizer": "fake",
