@@ -178,3 +178,13 @@ def test_superlu_path_gives_the_same_optimum(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(linear, "_analyze", None)
     rb = optimize(b)
     assert rb.final_chi2 == pytest.approx(ra.final_chi2, rel=1e-9) and rb.solver == "superlu"
+
+
+def test_fixed_nodes_are_the_gauge() -> None:
+    g, _ = grid_walk_2d(100, seed=9)
+    g.fixed = {40}
+    pinned = g.nodes[40].pose.copy()
+    start0 = g.nodes[0].pose.copy()
+    optimize(g)
+    np.testing.assert_allclose(g.nodes[40].pose, pinned, atol=1e-12)
+    assert not np.allclose(g.nodes[0].pose, start0)
