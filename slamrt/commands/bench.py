@@ -14,6 +14,7 @@ import typer
 BENCH_MODULES = [
     "engine",
     "optimizer",
+    "tracker",
 ]
 
 bench_app = typer.Typer(
