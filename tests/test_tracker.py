@@ -103,10 +103,11 @@ def test_a_corridor_is_degenerate() -> None:
     poses = [se2(0.3 * k, 0.0, 0.0) for k in range(4)]
     room = run(KissIcpTracker(KissTrackerParams()), measurements(ROOM, PATH[:4]))
     corridor = run(KissIcpTracker(KissTrackerParams()), measurements(CORRIDOR, poses))
-    assert all(r["min_eigenvalue"] < 1e-3 for r in corridor[1:])
     assert all(r["min_eigenvalue"] > 0.05 for r in room[1:])
-    # The default threshold is low enough for the corridor views of the Intel log, which the
-    # odometry prior carries; a stricter one flags this corridor.
+    # Along the corridor only the noise of the wall normals informs x: 1 cm of noise on 0.3 m
+    # voxels leaves about 1e-3 after one scan and 4e-4 after three.
+    assert all(r["min_eigenvalue"] < 1e-3 for r in corridor[1:])
+    assert [r["reason"] for r in corridor[2:]] == ["degenerate"] * 2
     strict = KissTrackerParams(checks={"min_eigenvalue": 2e-3})
     results = run(KissIcpTracker(strict), measurements(CORRIDOR, poses))
     assert results[0]["flag"]

@@ -56,7 +56,7 @@ class CheckParams(BaseModel):
     )
     min_inlier_ratio: float = Field(0.2, ge=0.0, le=1.0, description="Share of inliers needed.")
     min_eigenvalue: float = Field(
-        2e-4,
+        5e-4,
         ge=0.0,
         description="Smallest eigenvalue of the count-normalised information J^T J / n needed.",
     )
