@@ -86,7 +86,7 @@ def test_file_without_vertices_starts_from_chained_odometry(tmp_path: Path) -> N
         f"EDGE_SE2 2 0 5 5 0 {SE2_INFO}\n",
     )
     data = read_g2o(src)
-    assert not data.has_vertices
+    assert not data.has_vertices and "chained odometry" in data.warnings[0]
     np.testing.assert_allclose(data.graph.nodes[2].pose[:2, 3], [1.0, 1.0], atol=1e-12)
 
 
@@ -124,3 +124,12 @@ def test_reads_the_intel_benchmark(shared_data: Path) -> None:
     assert len(data.graph.nodes) == 1728 and len(data.graph.edges) == 2512
     # gtsam 4.3's 2 * NonlinearFactorGraph.error at the file's vertices: 553.995795564201
     assert graph_chi2(data.graph) == pytest.approx(553.995795564201, rel=1e-12)
+
+
+def test_duplicate_vertex_warns_and_self_loop_is_an_error(tmp_path: Path) -> None:
+    data = read_g2o(_write(tmp_path, "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 0 1 0 0\n"))
+    assert ":2: vertex 0 defined again" in data.warnings[0]
+    assert data.graph.nodes[0].pose[0, 3] == 1.0
+    with pytest.raises(OptimizerError, match="to itself") as info:
+        read_g2o(_write(tmp_path, f"VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 0 1 0 0 {SE2_INFO}\n"))
+    assert info.value.line == 2

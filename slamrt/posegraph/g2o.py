@@ -17,6 +17,8 @@ import numpy as np
 from slamrt.errors import OptimizerError
 from slamrt.posegraph import se2, se3
 from slamrt.posegraph.graph import Edge, EdgeKind, Node, PoseGraph
+from slamrt.posegraph.init import odometry_poses
+from slamrt.posegraph.problem import components
 
 _VERTEX = {"VERTEX_SE2": (2, 3), "VERTEX_SE3:QUAT": (3, 7)}
 _EDGE = {"EDGE_SE2": (2, 3, 6), "EDGE_SE3:QUAT": (3, 7, 21)}
@@ -119,7 +121,10 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
                 n = kind[1]
                 if len(tok) < 2 + n:
                     raise ValueError
-                vertices[int(tok[1])] = _pose(dim, [float(x) for x in tok[2 : 2 + n]])
+                vid = int(tok[1])
+                if vid in vertices:
+                    warnings.append(f"{path}:{lineno}: vertex {vid} defined again; last one kept")
+                vertices[vid] = _pose(dim, [float(x) for x in tok[2 : 2 + n]])
                 continue
             n, ni = kind[1], kind[2]
             if len(tok) < 3 + n + ni:
@@ -132,6 +137,8 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
             raise OptimizerError(
                 f"malformed line: expected '{need}'", path=path, line=lineno
             ) from exc
+        if i == j:
+            raise OptimizerError(f"edge from vertex {i} to itself", path=path, line=lineno)
         edges.append((lineno, Edge(i, j, meas, info)))
     if dim is None:
         raise OptimizerError("no vertices or edges in g2o file", path=path)
@@ -159,12 +166,9 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
         graph.edges.append(edge)
     graph.fixed = fixed & set(graph.nodes)
     if not has_vertices:
-        from slamrt.posegraph.init import odometry_poses
-
+        warnings.append(f"{path}: no VERTEX lines; poses start from chained odometry")
         for node_id, pose in odometry_poses(graph).items():
             graph.nodes[node_id].pose = pose
-    from slamrt.posegraph.problem import components
-
     n_comp = len(components(graph))
     if n_comp > 1:
         warnings.append(
