@@ -1,0 +1,53 @@
+# Table II (Colosi et al. 2019, section VI-A), LDSO column, as a dry run of
+# statecharts/baselines/ldso.scxml with the fake components. Steps 0-13; step 14 (power on
+# again) is a new run: poweron.yaml.
+#
+# The flags are exactly those of tests/scripts/table2.yaml: the same world, the same
+# components. From step 4 on the chart has stopped and reads nothing; the later flags only keep
+# the script comparable with the other charts'. (The fake components never change a flag
+# themselves; see orbslam2.yaml for where a chart's own actions change what its components
+# would report - not the case here.)
+#
+# `expect` is this chart's configuration after the step; `note` gives Table II's cell.
+- note: "0 user turns robot on - Table II: Init"
+  flags: {initialized: true}
+  expect: [Running, Init]
+- note: "1 robot explores room 1 - Table II: Mapping"
+  flags: {able_to_track: true}
+  expect: [Running, Mapping, Tracking]
+- note: "2 robot drives to corridor (known area) - Table II: Mapping (the closure is optimized)"
+  flags: {able_to_localize: true}
+  expect: [Running, Mapping, LoopClosed]
+- note: "3 robot explores corridor - Table II: Mapping"
+  flags: {able_to_localize: false}
+  expect: [Running, Mapping, Tracking]
+- note: "4 robot enters dark area, the visual odometry fails - Table II: N/A (stopped)"
+  flags: {able_to_track: false}
+  expect: [Stopped]
+- note: "5 robot exits dark area - Table II: N/A"
+  flags: {able_to_track: true}
+  expect: [Stopped]
+- note: "6 keeps moving by door C - Table II: N/A"
+  flags: {able_to_relocalize: true}
+  expect: [Stopped]
+- note: "7 robot enters room 2 - Table II: N/A"
+  flags: {able_to_relocalize: false, consistent_map: false}
+  expect: [Stopped]
+- note: "8 robot explores room 2 - Table II: N/A"
+  flags: {repaired: true, consistent_map: true}
+  expect: [Stopped]
+- note: "9 robot re-enters room 1 - Table II: N/A"
+  flags: {able_to_localize: true}
+  expect: [Stopped]
+- note: "10 user kidnaps robot to room 3 - Table II: N/A"
+  flags: {able_to_track: false, able_to_localize: false}
+  expect: [Stopped]
+- note: "11 robot explores room 3 - Table II: N/A"
+  flags: {able_to_track: true}
+  expect: [Stopped]
+- note: "12 robot re-enters room 2 - Table II: N/A"
+  flags: {able_to_relocalize: true}
+  expect: [Stopped]
+- note: "13 user turns robot off - Table II: N/A"
+  events: [interrupt]
+  expect: [Stopped]
