@@ -1,0 +1,239 @@
+"""Is the map consistent? Two tests behind ``consistent_map``: graph residuals and the sensor.
+
+**Residuals** (:func:`assess_residuals`, the paper's "uneven distribution of the residual errors
+in the graph after optimization"), on an optimized graph, with each edge's chi2 (gtsam
+convention, divided by ``chi2_scale``) against chi-square quantiles of ``dof`` = 3 (2D) or 6 (3D)
+degrees of freedom, tail probabilities Bonferroni-corrected by the number of tests:
+
+* every closure edge against the quantile at ``edge_p``, every pool's summed chi2 against the
+  quantile at ``pool_p`` for ``dof x edges`` (``slamrt.posegraph.consistency``);
+* DCS weight: a pool whose mean weight ``min(1, 2 phi / (phi + chi2))^2`` is below
+  ``min_pool_weight`` is one the robust kernel rejected: an outlier pool;
+* spread across pools: with at least ``min_pools_for_spread`` pools, a pool whose chi2 per dof
+  exceeds ``spread_factor`` times the median of the others' and ``spread_floor``;
+* odometry edges against the quantile at ``odometry_p`` (a wrong pool the kernel *accepted*
+  shows as bent odometry instead).
+
+**Sensor** (:class:`MapAgreement`, the paper's "the local map in which the system is tracking
+does not correspond to the measurements"): while localized, the tracked scan placed in the map
+frame is compared with the map's points, left out the ``exclude_recent_nodes`` newest local
+maps (built from the very scans being checked). Among scan points within ``known_radius`` of the
+map (known ground; farther ones are new ground and no evidence either way), the share within
+``inlier_radius`` is the agreement. A frame disagrees when the agreement is below
+``min_agreement`` while the tracker still follows the scan in its own local map (its reason is
+``ok``) or only its inlier ratio against the loaded map dropped (``low_inlier_ratio``, the
+prediction is then odometry); ``frames`` disagreeing frames in a row make the map inconsistent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial import cKDTree
+from scipy.stats import chi2 as chi2_dist
+
+from slamrt.posegraph.consistency import check_consistency
+from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
+from slamrt.posegraph.problem import Problem
+
+
+class ResidualParams(BaseModel):
+    """Thresholds of the residual test (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    edge_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-closure chi-square quantile.")
+    pool_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-pool chi-square quantile.")
+    bonferroni: bool = Field(True, description="Divide tail probabilities by the test count.")
+    chi2_scale: float = Field(
+        5.0, gt=0.0, description="Closure chi2 is divided by this first (front-end confidence)."
+    )
+    min_pool_weight: float = Field(
+        0.3, ge=0.0, le=1.0, description="Mean DCS weight below which a pool is an outlier."
+    )
+    dcs_phi: float = Field(10.0, gt=0.0, description="phi of the DCS weight test.")
+    spread_factor: float = Field(
+        20.0, gt=1.0, description="Pool chi2/dof over the others' median that is an outlier."
+    )
+    spread_floor: float = Field(3.0, ge=0.0, description="chi2/dof a spread outlier exceeds.")
+    min_pools_for_spread: int = Field(3, ge=2, description="Pools needed for the spread test.")
+    odometry_p: float = Field(
+        0.999, gt=0.0, lt=1.0, description="Per-odometry-edge chi-square quantile."
+    )
+    odometry_scale: float = Field(
+        15.0, gt=0.0, description="Odometry chi2 is divided by this first (front-end confidence)."
+    )
+
+
+@dataclass
+class ResidualVerdict:
+    """The residual test's verdict; ``pools`` maps pool id -> its figures."""
+
+    consistent: bool
+    reasons: list[str] = field(default_factory=list)
+    pools: dict[int, dict[str, Any]] = field(default_factory=dict)
+    closure_chi2: float = 0.0
+    odometry_chi2: float = 0.0
+    worst_odometry_ratio: float = 0.0
+
+    def suspects(self) -> list[int]:
+        """Pool ids, the most suspicious first (failed tests, low weight, high chi2/dof)."""
+
+        def key(pid: int) -> tuple[bool, float, float]:
+            p = self.pools[pid]
+            return (not p["outlier"], p["weight"], -p["chi2_per_dof"])
+
+        return sorted(self.pools, key=key)
+
+
+def assess_residuals(graph: PoseGraph, params: ResidualParams) -> ResidualVerdict:
+    """Test the closures and odometry of an optimized ``graph`` (see the module docstring)."""
+    closures = [n for n, e in enumerate(graph.edges) if e.kind != EdgeKind.ODOMETRY]
+    if not closures:
+        return ResidualVerdict(True)
+    problem = Problem(graph)
+    chi = problem.edge_chi2(problem.state_of(graph)) / params.chi2_scale
+    scaled = graph
+    if params.chi2_scale != 1.0:  # the library test reads information: scale a shallow copy
+        scaled = PoseGraph(graph.dimension, graph.nodes, [], graph.fixed)
+        scaled.edges = [_scaled(e, params.chi2_scale) for e in graph.edges]
+    report = check_consistency(
+        scaled, edge_p=params.edge_p, pool_p=params.pool_p, bonferroni=params.bonferroni
+    )
+    dof = graph.dof
+    verdict = ResidualVerdict(True, closure_chi2=float(chi[closures].sum()) * params.chi2_scale)
+    members: dict[int, list[int]] = {}
+    for n in closures:
+        pool = graph.edges[n].pool
+        members.setdefault(pool if pool is not None else -1 - n, []).append(n)
+    for pid, rows in members.items():
+        s = chi[rows]
+        stats = report.per_pool[pid]
+        weight = float(np.mean(np.minimum(1.0, 2 * params.dcs_phi / (params.dcs_phi + s)) ** 2))
+        verdict.pools[pid] = {
+            "edges": len(rows),
+            "chi2": float(s.sum()),
+            "chi2_per_dof": float(s.sum()) / (dof * len(rows)),
+            "ratio": max(stats.ratio, stats.worst_edge_ratio),
+            "weight": weight,
+            "outlier": not stats.consistent or weight < params.min_pool_weight,
+        }
+    per_dof = {pid: p["chi2_per_dof"] for pid, p in verdict.pools.items()}
+    if len(per_dof) >= params.min_pools_for_spread:
+        for pid, value in per_dof.items():
+            others = float(np.median([v for k, v in per_dof.items() if k != pid]))
+            if value > params.spread_floor and value > params.spread_factor * max(others, 1e-12):
+                verdict.pools[pid]["outlier"] = True
+                verdict.reasons.append(f"pool {pid}: chi2/dof {value:.3g} vs median {others:.3g}")
+    for pid, p in verdict.pools.items():
+        if p["outlier"] and not any(r.startswith(f"pool {pid}:") for r in verdict.reasons):
+            verdict.reasons.append(
+                f"pool {pid}: chi2 ratio {p['ratio']:.3g}, mean DCS weight {p['weight']:.3g}"
+            )
+    odometry = [n for n, e in enumerate(graph.edges) if e.kind == EdgeKind.ODOMETRY]
+    if odometry:
+        tail = (1.0 - params.odometry_p) / (len(odometry) if params.bonferroni else 1)
+        odo = chi[odometry] * params.chi2_scale / params.odometry_scale
+        worst = float(odo.max()) / float(chi2_dist.isf(tail, dof))
+        verdict.odometry_chi2 = float(chi[odometry].sum()) * params.chi2_scale
+        verdict.worst_odometry_ratio = worst
+        if worst > 1.0:
+            verdict.reasons.append(f"odometry edge chi2 ratio {worst:.3g}")
+    verdict.consistent = not verdict.reasons
+    return verdict
+
+
+def _scaled(edge: Edge, scale: float) -> Edge:
+    return Edge(
+        edge.source, edge.target, edge.measurement, edge.information / scale, edge.kind, edge.pool
+    )
+
+
+class AgreementParams(BaseModel):
+    """Thresholds of the sensor test (see the module docstring); None: by data dimension."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(True, description="Run the sensor test while localized.")
+    inlier_radius: float | None = Field(
+        None, gt=0.0, description="A scan point this close to the map agrees, m (0.3 / 1.0)."
+    )
+    known_radius: float | None = Field(
+        None, gt=0.0, description="A scan point this close to the map is on known ground (1 / 3)."
+    )
+    min_known_points: int = Field(30, ge=1, description="Known-ground points a frame needs.")
+    min_agreement: float = Field(0.5, ge=0.0, le=1.0, description="Agreement a frame needs.")
+    frames: int = Field(3, ge=1, description="Disagreeing frames in a row that are evidence.")
+    exclude_recent_nodes: int = Field(
+        5, ge=0, description="Newest local maps left out of the comparison."
+    )
+
+
+class MapAgreement:
+    """Counts frames whose scan disagrees with the map the robot is localized in."""
+
+    COUNTED = ("ok", "low_inlier_ratio")
+
+    def __init__(self, params: AgreementParams) -> None:
+        self.params = params
+        self.streak = 0
+        self.last: float | None = None
+        self._key: Any = None
+        self._tree: cKDTree | None = None
+
+    def reset(self) -> None:
+        """Forget the evidence (after a repair or on leaving the loaded map)."""
+        self.streak, self.last = 0, None
+
+    def update(self, atlas: Any, tracking: dict[str, Any] | None, version: int) -> bool:
+        """Look at one tracking result; True when ``frames`` disagreeing frames came in a row."""
+        node = None if not tracking else tracking.get("frame_node")
+        if not self.params.enabled or node is None or node not in atlas.graph.nodes:
+            self.reset()
+            return False
+        if tracking.get("reason") not in self.COUNTED:
+            return self.streak >= self.params.frames
+        dim = 2 if atlas.dimension == 2 else 3
+        agreement = self.agreement(atlas, node, tracking, version, dim)
+        self.last = agreement
+        if agreement is not None:
+            self.streak = self.streak + 1 if agreement < self.params.min_agreement else 0
+        return self.streak >= self.params.frames
+
+    def agreement(
+        self, atlas: Any, node: int, tracking: dict[str, Any], version: int, dim: int
+    ) -> float | None:
+        """Share of the scan's known-ground points that lie on the map (None: too few known)."""
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        if len(points) == 0:
+            return None
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        world = points @ pose[:3, :3].T + pose[:3, 3]
+        tree = self._map_tree(atlas, atlas.graph.nodes[node].map_id, version, dim)
+        if tree is None:
+            return None
+        known_r = self.params.known_radius or (1.0 if dim == 2 else 3.0)
+        inlier_r = self.params.inlier_radius or (0.3 if dim == 2 else 1.0)
+        distance, _ = tree.query(world[:, :dim], distance_upper_bound=known_r)
+        known = distance < known_r
+        if int(known.sum()) < self.params.min_known_points:
+            return None
+        return float(np.mean(distance[known] < inlier_r))
+
+    def _map_tree(self, atlas: Any, map_id: int, version: int, dim: int) -> cKDTree | None:
+        key = (map_id, version, len(atlas.local_maps))
+        if key != self._key:
+            newest = sorted(atlas.graph.nodes)[-self.params.exclude_recent_nodes :]
+            skip = set(newest) if self.params.exclude_recent_nodes else set()
+            chunks = []
+            for lm in atlas.local_maps.values():
+                anchor = atlas.graph.nodes[lm.node_id]
+                if anchor.map_id != map_id or lm.node_id in skip or not len(lm.points):
+                    continue
+                chunks.append(lm.points @ anchor.pose[:3, :3].T + anchor.pose[:3, 3])
+            self._tree = cKDTree(np.concatenate(chunks)[:, :dim]) if chunks else None
+            self._key = key
+        return self._tree
