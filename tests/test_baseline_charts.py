@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from lxml import etree
 from typer.testing import CliRunner
 
 from slamrt.chart import check_chart, default_bindings, load_chart
@@ -147,6 +148,18 @@ def test_uses_only_the_operations_and_flags_of_slam_chart(name):
 
 
 @pytest.mark.parametrize("name", CHARTS)
+def test_every_transition_is_commented(name):
+    """Each transition is preceded by the comment giving its sentence of the paper (or why)."""
+    tree = etree.parse(str(chart_path(name)))
+    bare = [
+        t.sourceline
+        for t in tree.iter("{http://www.w3.org/2005/07/scxml}transition")
+        if not isinstance(t.getprevious(), etree._Comment)
+    ]
+    assert bare == []
+
+
+@pytest.mark.parametrize("name", CHARTS)
 def test_table2_state_names(name):
     chart = load_chart(chart_path(name), bindings=default_bindings())
     assert {"Init", "Mapping"} <= set(chart.states)
@@ -159,6 +172,17 @@ def test_scripts_expectations_hold(name):
     for script_name in (f"{name}.yaml", "poweron.yaml"):
         script = load_script(SCRIPTS / "baselines" / script_name)
         check_expectations(dry_run(chart_path(name), script), script)
+
+
+@pytest.mark.parametrize("name", CHARTS)
+def test_fast_path_changes_nothing(name):
+    script = load_script(SCRIPTS / "baselines" / f"{name}.yaml")
+    runs = [dry_run(chart_path(name), script, fast_path=fast) for fast in (True, False)]
+
+    def seen(run):
+        return [(s.active, [(r.entered, r.actions) for r in s.records]) for s in run.steps]
+
+    assert seen(runs[0]) == seen(runs[1])
 
 
 @pytest.mark.parametrize("name", CHARTS)
