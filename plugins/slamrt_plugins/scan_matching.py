@@ -100,13 +100,20 @@ class LikelihoodGrid:
         return np.floor((xy - self.origin) / self.resolution).astype(np.int64)
 
     def lookup(self, cells: np.ndarray, level: int = 0) -> np.ndarray:
-        """Values at integer cells (..., 2) of a pyramid level; 0 outside the grid."""
+        """Values at integer cells (..., 2) of a pyramid level (indices clipped to the grid)."""
+        return self.lookup_xy(cells[..., 0], cells[..., 1], level)
+
+    def lookup_xy(self, ix: np.ndarray, iy: np.ndarray, level: int = 0) -> np.ndarray:
+        """Values at integer cells ``(ix, iy)`` of a pyramid level, clipped to the grid.
+
+        Clipping keeps level-k values upper bounds (a window starting before the grid holds no
+        more than the one starting at its edge); the grid's empty ``margin`` keeps clipped
+        full-resolution values near zero.
+        """
         grid = self.pyramid[level]
-        ix, iy = cells[..., 0], cells[..., 1]
-        inside = (ix >= 0) & (iy >= 0) & (ix < grid.shape[0]) & (iy < grid.shape[1])
-        out = np.zeros(ix.shape, dtype=np.float32)
-        out[inside] = grid[ix[inside], iy[inside]]
-        return out
+        nx, ny = grid.shape
+        flat = np.clip(ix, 0, nx - 1) * ny + np.clip(iy, 0, ny - 1)
+        return np.take(grid.reshape(-1), flat)
 
     def score(self, pose: np.ndarray, points: np.ndarray) -> float:
         """Mean likelihood of ``points`` (source frame) placed at ``pose`` in the grid."""
@@ -166,8 +173,8 @@ def correlative_match(
     c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
     rx = c * xy[:, 0] - s * xy[:, 1] + x0  # (R, N)
     ry = s * xy[:, 0] + c * xy[:, 1] + y0
-    base = np.stack([rx, ry], axis=-1)
-    base = np.floor((base - grid.origin) / grid.resolution).astype(np.int64)  # (R, N, 2)
+    bx = np.floor((rx - grid.origin[0]) / grid.resolution).astype(np.int64)  # (R, N)
+    by = np.floor((ry - grid.origin[1]) / grid.resolution).astype(np.int64)
     half = int(math.ceil(linear_window / grid.resolution))
     top = min(len(grid.pyramid) - 1, max(0, int(math.ceil(math.log2(2 * half + 1)))))
     starts = -half + (1 << top) * np.arange(int(math.ceil((2 * half + 1) / (1 << top))))
@@ -181,8 +188,9 @@ def correlative_match(
         out = np.empty(len(cands), dtype=np.float32)
         for lo in range(0, len(cands), 2048):
             chunk = cands[lo : lo + 2048]
-            cells = base[chunk[:, 0]] + chunk[:, None, 1:]
-            out[lo : lo + 2048] = grid.lookup(cells, level).mean(axis=1)
+            ix = bx[chunk[:, 0]] + chunk[:, 1:2]
+            iy = by[chunk[:, 0]] + chunk[:, 2:3]
+            out[lo : lo + 2048] = grid.lookup_xy(ix, iy, level).mean(axis=1)
         return out
 
     def children(cands: np.ndarray, level: int) -> np.ndarray:

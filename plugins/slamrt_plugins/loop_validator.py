@@ -1,0 +1,268 @@
+"""The loop validator: ICP verification, then a delayed decision by consensus of a pool.
+
+``validate`` runs on every measurement in Mapping and Localized.
+
+*Mapping.* Each new candidate of ``ctx.blackboard["closure_candidates"]`` (see
+:mod:`slamrt_plugins.loop_detector_2d`) is verified by point-to-line ICP from its pose
+(:mod:`slamrt_plugins.loops_icp`): it must overlap (``min_overlap``), fit (``max_rmse``), stay
+near the matcher's pose (``max_icp_shift``) and agree with the graph within the odometry
+uncertainty of its travel (:mod:`slamrt_plugins.loops_consistency`). Verified candidates join
+the pool, where they stay ``pool_frames`` frames. The pool is accepted when its largest set of
+pairwise consistent candidates has ``min_consistent`` members from ``min_sources`` distinct
+query nodes and no disjoint consistent set as large exists (aliasing); a pool that leaves
+this undecided until its candidates age out is rejected.
+
+On acceptance the validator writes
+
+* ``ctx.blackboard["accepted_closures"] = {"pool": [candidate dicts], "kind": "loop"}``, each
+  dict with ``source_node``, ``target_node``, ``measurement`` (4x4, target in source frame,
+  ICP-refined), ``information`` (3x3, x y theta), ``score``, ``overlap``, ``rmse``; the global
+  optimizer inserts them as one pool (it assigns the pool id) and removes the key;
+* ``ctx.blackboard["load_local_map"] = {"points", "pose", "node_id", "node"}`` for
+  ``tracker.load_local_map``: the best target's local map with its neighbours (points in
+  the target node's frame), the current sensor pose in that frame, the target node id;
+
+and returns ``{"able_to_localize": True}``.
+
+*Localized* (after an acceptance, while the tracker tracks in the loaded node's frame): the
+map merger is not called there, so the validator records each tracked frame as a trajectory
+sample relative to the loaded node. It keeps ``able_to_localize`` while the scan overlaps the
+known local maps near the loaded node (share of points within ``inlier_distance``) and
+returns False after ``leave_after`` frames below ``min_localized_overlap``, when tracking
+fails, or beyond ``max_localized_distance`` from the loaded node, so that Mapping resumes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial import cKDTree
+
+from slamrt_plugins.loops_common import neighbours, points_in_frame, relative, travel
+from slamrt_plugins.loops_consistency import ChainNoise, chi2, max_clique
+from slamrt_plugins.loops_icp import LineTarget, icp_point_to_line, pose_difference
+from slamrt_plugins.scan_matching import thin_points, transform_xy
+
+
+class LoopValidatorParams(BaseModel):
+    """Parameters of the ``consensus`` loop validator."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    min_score: float = Field(0.45, ge=0.0, le=1.0, description="Candidates below are dropped.")
+    icp_max_distance: float = Field(0.5, gt=0.0, description="ICP's first pairing distance, m.")
+    inlier_distance: float = Field(0.1, gt=0.0, description="Overlap pairing distance, m.")
+    min_overlap: float = Field(0.5, ge=0.0, le=1.0, description="Least ICP overlap ratio.")
+    max_rmse: float = Field(0.05, gt=0.0, description="Largest point-to-line RMS residual, m.")
+    max_icp_shift: float = Field(0.3, gt=0.0, description="Largest ICP move from the match, m.")
+    icp_sigma: float = Field(0.05, gt=0.0, description="Point noise of the ICP information, m.")
+    information_points: int = Field(50, ge=1, description="Points the information counts.")
+    chi2_threshold: float = Field(11.34, gt=0.0, description="Cycle chi2 bound (3 dof, 99%).")
+    odometry_sigma: float = Field(
+        0.05, gt=0.0, description="Odometry translational std per sqrt(metre) of travel."
+    )
+    odometry_sigma_deg: float = Field(
+        0.5, gt=0.0, description="Odometry rotational std per sqrt(metre) of travel, deg."
+    )
+    closure_sigma: float = Field(0.05, gt=0.0, description="Noise floor of a closure, m.")
+    closure_sigma_deg: float = Field(1.0, gt=0.0, description="Noise floor of a closure, deg.")
+    min_consistent: int = Field(3, ge=1, description="Consistent candidates a pool needs.")
+    min_sources: int = Field(2, ge=1, description="Distinct query nodes a pool needs.")
+    pool_frames: int = Field(150, ge=1, description="Frames a candidate stays in the pool.")
+    closure_length: float = Field(1.0, ge=0.0, description="Travel of a closure edge, m.")
+    load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    known_radius: float = Field(15.0, gt=0.0, description="Known-area radius when localized, m.")
+    min_localized_overlap: float = Field(
+        0.5, ge=0.0, le=1.0, description="Scan overlap with the known area that keeps Localized."
+    )
+    leave_after: int = Field(3, ge=1, description="Frames below the overlap that end Localized.")
+    max_localized_distance: float = Field(
+        10.0, gt=0.0, description="Distance from the loaded node that ends Localized, m."
+    )
+
+
+class ConsensusLoopValidator:
+    """Accepts pools of mutually consistent, ICP-verified closures (see the module docstring)."""
+
+    role: ClassVar[str] = "loop_validator"
+    operations: ClassVar[tuple[str, ...]] = ("validate", "reset")
+    flags: ClassVar[Mapping[str, bool]] = {"able_to_localize": False}
+    Params: ClassVar[type[BaseModel]] = LoopValidatorParams
+
+    def __init__(self, params: LoopValidatorParams, context: Any = None) -> None:
+        self.params = params
+        p = params
+        self.noise = ChainNoise(
+            p.odometry_sigma**2,
+            np.radians(p.odometry_sigma_deg) ** 2,
+            p.closure_sigma,
+            np.radians(p.closure_sigma_deg),
+        )
+        self.stats = {"candidates": 0, "verified": 0, "accepted_pools": 0, "rejected_pools": 0}
+        self.accepted: list[dict[str, Any]] = []
+        self.reset(context)
+
+    def reset(self, ctx: Any) -> Mapping[str, bool]:
+        """Forget the pool and the localized state."""
+        self.pool: list[dict[str, Any]] = []
+        self._loaded: int | None = None
+        self._frame_id: int | None = None
+        self._known: cKDTree | None = None
+        self._low = 0
+        return {"able_to_localize": False}
+
+    def validate(self, ctx: Any) -> Mapping[str, bool]:
+        """Verify new candidates and decide on the pool; or check Localized (module docstring)."""
+        if self._loaded is not None:
+            return {"able_to_localize": self._still_localized(ctx)}
+        atlas, frame = ctx.atlas, ctx.frame
+        for candidate in ctx.blackboard.get("closure_candidates") or []:
+            self.stats["candidates"] += 1
+            verified = self.verify(atlas.graph, candidate)
+            if verified is not None:
+                self.stats["verified"] += 1
+                self.pool.append(dict(verified, frame=frame))
+        aged = [c for c in self.pool if frame - c.get("frame", frame) > self.params.pool_frames]
+        if aged:
+            self.pool = [c for c in self.pool if c not in aged]
+            if not self.pool:
+                self.stats["rejected_pools"] += 1
+        accepted = self.decide(atlas.graph)
+        if accepted is None:
+            return {"able_to_localize": False}
+        self.stats["accepted_pools"] += 1
+        self.accepted.append({"pool": accepted, "frame": frame})
+        ctx.blackboard["accepted_closures"] = {"pool": accepted, "kind": "loop"}
+        self._load(ctx, accepted)
+        return {"able_to_localize": True}
+
+    def verify(self, graph: Any, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
+        """ICP from the candidate's pose and the odometry gate; the refined candidate or None."""
+        p = self.params
+        if candidate["score"] < p.min_score:
+            return None
+        source = thin_points(candidate["source_points"], 0.05)
+        target = LineTarget(thin_points(candidate["target_points"], 0.03))
+        start = np.linalg.inv(candidate["measurement"])  # source in target frame
+        fit = icp_point_to_line(
+            source,
+            target,
+            start,
+            p.icp_max_distance,
+            p.inlier_distance,
+            sigma=p.icp_sigma,
+            information_points=p.information_points,
+        )
+        shift, _ = pose_difference(start, fit.pose)
+        if fit.overlap < p.min_overlap or fit.rmse > p.max_rmse or shift > p.max_icp_shift:
+            return None
+        out = {k: v for k, v in candidate.items() if k not in ("source_points", "target_points")}
+        out.update(measurement=np.linalg.inv(fit.pose), information=fit.information)
+        out.update(overlap=fit.overlap, rmse=fit.rmse, points=candidate["target_points"])
+        s, t = out["source_node"], out["target_node"]
+        moved = travel(graph, s, p.closure_length).get(t, 1e6)
+        lever = 0.0
+        error = out["measurement"] @ relative(graph, t, s)
+        if chi2(error, self.noise.covariance(moved, lever, 1)) > p.chi2_threshold:
+            return None
+        return out
+
+    def consistent(self, graph: Any, a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+        """Whether closures ``a`` and ``b`` close their cycle through the graph."""
+        sa, ta, sb, tb = a["source_node"], a["target_node"], b["source_node"], b["target_node"]
+        error = (
+            a["measurement"]
+            @ relative(graph, ta, tb)
+            @ np.linalg.inv(b["measurement"])
+            @ relative(graph, sb, sa)
+        )
+        length = self.params.closure_length
+        moved = travel(graph, ta, length).get(tb, 1e6) + travel(graph, sb, length).get(sa, 1e6)
+        nodes = graph.nodes
+        lever = np.linalg.norm(nodes[ta].pose[:2, 3] - nodes[tb].pose[:2, 3]) + np.linalg.norm(
+            nodes[sa].pose[:2, 3] - nodes[sb].pose[:2, 3]
+        )
+        return (
+            chi2(error, self.noise.covariance(moved, float(lever), 2)) <= self.params.chi2_threshold
+        )
+
+    def decide(self, graph: Any) -> list[dict[str, Any]] | None:
+        """The accepted pool (a consistent set) or None; clears the pool when it decides."""
+        p, pool = self.params, self.pool
+        if len(pool) < p.min_consistent:
+            return None
+        n = len(pool)
+        adjacent = np.eye(n, dtype=bool)
+        for i in range(n):
+            for j in range(i + 1, n):
+                adjacent[i, j] = adjacent[j, i] = self.consistent(graph, pool[i], pool[j])
+        best = max_clique(adjacent)
+        sources = {pool[i]["source_node"] for i in best}
+        if len(best) < p.min_consistent or len(sources) < p.min_sources:
+            return None
+        rest = [i for i in range(n) if i not in best]
+        if rest:
+            other = max_clique(adjacent[np.ix_(rest, rest)])
+            if len(other) >= len(best):  # two disjoint, equally supported hypotheses: aliasing
+                self.pool = []
+                self.stats["rejected_pools"] += 1
+                return None
+        self.pool = []
+        return [pool[i] for i in best]
+
+    def _load(self, ctx: Any, accepted: list[dict[str, Any]]) -> None:
+        atlas, p = ctx.atlas, self.params
+        best = max(accepted, key=lambda c: (c["source_node"], c["overlap"]))
+        source, target = best["source_node"], best["target_node"]
+        sample = atlas.trajectory[-1] if atlas.trajectory else None
+        here = (
+            relative(atlas.graph, source, sample.node_id) @ sample.relative_pose
+            if sample
+            else np.eye(4)
+        )
+        pose = np.linalg.inv(best["measurement"]) @ here
+        ids = neighbours(atlas.graph, target, p.load_neighbours)
+        points = points_in_frame(atlas, ids, target)
+        ctx.blackboard["load_local_map"] = {
+            "points": points,
+            "pose": pose,
+            "node_id": target,
+            "node": target,
+        }
+        graph, origin = atlas.graph, atlas.graph.nodes[target].pose[:2, 3]
+        known = [
+            n.id
+            for n in graph.nodes.values()
+            if n.map_id == graph.nodes[target].map_id
+            and np.linalg.norm(n.pose[:2, 3] - origin) < p.known_radius
+        ]
+        cloud = points_in_frame(atlas, known, target)
+        self._known = cKDTree(thin_points(cloud, 0.05)) if len(cloud) else None
+        self._loaded, self._frame_id, self._low = target, None, 0
+
+    def _still_localized(self, ctx: Any) -> bool:
+        p, tracking = self.params, ctx.blackboard.get("tracking") or {}
+        if self._frame_id is None and tracking.get("frame_node") == self._loaded:
+            self._frame_id = tracking.get("frame_id")
+        inside = self._frame_id is not None and tracking.get("frame_id") == self._frame_id
+        if not tracking.get("ok") or not inside or self._known is None:
+            return self._leave()
+        pose = np.asarray(tracking["pose"])
+        ctx.atlas.add_sample(tracking.get("timestamp") or 0.0, self._loaded, pose)
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))))
+        if len(points):
+            d, _ = self._known.query(transform_xy(pose, points), distance_upper_bound=0.15)
+            overlap = float(np.mean(np.isfinite(d)))
+        else:
+            overlap = 0.0
+        self._low = self._low + 1 if overlap < p.min_localized_overlap else 0
+        if self._low >= p.leave_after or np.linalg.norm(pose[:2, 3]) > p.max_localized_distance:
+            return self._leave()
+        return True
+
+    def _leave(self) -> bool:
+        self._loaded, self._frame_id, self._known, self._low = None, None, None, 0
+        return False
