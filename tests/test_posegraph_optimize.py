@@ -188,3 +188,11 @@ def test_fixed_nodes_are_the_gauge() -> None:
     optimize(g)
     np.testing.assert_allclose(g.nodes[40].pose, pinned, atol=1e-12)
     assert not np.allclose(g.nodes[0].pose, start0)
+
+
+def test_non_finite_input_poses_restart_from_odometry() -> None:
+    g, truth = grid_walk_2d(60, seed=3)
+    g.nodes[10].pose = np.full((4, 4), np.nan)
+    res = optimize(g)
+    assert res.converged and res.init == "odometry" and "non-finite" in res.warnings[-1]
+    assert all(np.all(np.isfinite(n.pose)) for n in g.nodes.values())

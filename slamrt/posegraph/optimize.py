@@ -125,9 +125,16 @@ def optimize(
     input_chi2 = problem.chi2(problem.state_of(graph))
     state = _start(problem, graph, ini)
     warnings: list[str] = []
-    if not state.is_finite():
-        warnings.append(f"{ini.value} initialisation gave non-finite poses; using the graph's")
-        state = problem.state_of(graph)
+    for fallback in (Init.FILE, Init.ODOMETRY):
+        if state.is_finite() and np.isfinite(problem.chi2(state)):
+            break
+        if fallback == ini:
+            continue
+        warnings.append(f"{ini.value} start gave non-finite poses or chi2; trying {fallback}")
+        ini = fallback
+        state = _start(problem, graph, fallback)
+    if not (state.is_finite() and np.isfinite(problem.chi2(state))):
+        raise OptimizerError("no finite start: node poses and odometry give non-finite chi2")
     normal = NormalEquations(len(problem.ids), problem.d, problem.i, problem.j, problem.anchors)
 
     def cost_of(s: State) -> tuple[float, np.ndarray]:
