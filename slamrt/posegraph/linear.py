@@ -6,9 +6,12 @@ the CSC data array with ``np.bincount``. Anchor (gauge) nodes have no variables.
 Otherwise a fill-reducing ordering of the node graph (SuperLU's symmetric minimum degree, at block
 level, which beats the scalar ordering) is built into the variable numbering and SuperLU factors
 in natural order with diagonal pivots (H is symmetric positive definite).
+``SLAMRT_SPARSE_SOLVER=superlu`` in the environment forces SuperLU.
 """
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 from scipy.sparse import coo_matrix, csc_matrix
@@ -18,6 +21,8 @@ try:  # optional: scikit-sparse builds against SuiteSparse, which pip cannot alw
     from sksparse.cholmod import analyze as _analyze
     from sksparse.cholmod import cholesky as _cholmod
 except Exception:  # noqa: BLE001 - any import failure means "not available"
+    _cholmod = _analyze = None
+if os.environ.get("SLAMRT_SPARSE_SOLVER", "").lower() == "superlu":  # force the fallback
     _cholmod = _analyze = None
 
 _SUPERLU = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
