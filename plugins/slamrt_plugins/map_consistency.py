@@ -21,8 +21,10 @@ maps (built from the very scans being checked). Among scan points within ``known
 map (known ground; farther ones are new ground and no evidence either way), the share within
 ``inlier_radius`` is the agreement. A frame disagrees when the agreement is below
 ``min_agreement`` while the tracker still follows the scan in its own local map (its reason is
-``ok``) or only its inlier ratio against the loaded map dropped (``low_inlier_ratio``, the
-prediction is then odometry); ``frames`` disagreeing frames in a row make the map inconsistent.
+``ok``); ``frames`` such frames in a row make the map inconsistent. When, in addition, the
+tracker's own inlier ratio against the loaded local map dropped (``low_inlier_ratio``: its pose
+is then the odometry prediction, so odometry-consistent), one frame is enough: the chart would
+otherwise leave for ``Idle`` on the lost tracking and keep the wrong closure.
 """
 
 from __future__ import annotations
@@ -201,6 +203,8 @@ class MapAgreement:
         self.last = agreement
         if agreement is not None:
             self.streak = self.streak + 1 if agreement < self.params.min_agreement else 0
+            if self.streak and tracking.get("reason") == "low_inlier_ratio":
+                self.streak = max(self.streak, self.params.frames)  # the tracker agrees: now
         return self.streak >= self.params.frames
 
     def agreement(
