@@ -93,17 +93,22 @@ def beam_hits(
     span = np.arctan2(wb[:, 1], wb[:, 0]) - ang_a
     span = (span + np.pi) % (2 * np.pi) - np.pi
     start = np.where(span >= 0, ang_a, ang_a + span)
-    k0 = np.ceil((start - first) / step - 1e-9).astype(np.int64)
-    k1 = np.floor((start + np.abs(span) - first) / step + 1e-9).astype(np.int64)
-    counts = np.maximum(k1 - k0 + 1, 0)
-    seg = np.repeat(np.arange(len(a)), counts)
-    offsets = np.cumsum(counts) - counts
-    k = k0[seg] + np.arange(int(counts.sum())) - offsets[seg]
-    if abs(beams * step - 2 * np.pi) < 1e-6:
+    rel = (start - first) % (2 * np.pi)  # where each segment's interval starts in the fan
+    full = abs(beams * step - 2 * np.pi) < 1e-6
+    ks, segs = [], []
+    for shift in (0.0,) if full else (0.0, -2 * np.pi):  # a partial fan: both branches
+        k0 = np.ceil((rel + shift) / step - 1e-9).astype(np.int64)
+        k1 = np.floor((rel + shift + np.abs(span)) / step + 1e-9).astype(np.int64)
+        if not full:
+            k0, k1 = np.maximum(k0, 0), np.minimum(k1, beams - 1)
+        counts = np.maximum(k1 - k0 + 1, 0)
+        seg = np.repeat(np.arange(len(a)), counts)
+        offsets = np.cumsum(counts) - counts
+        ks.append(k0[seg] + np.arange(int(counts.sum())) - offsets[seg])
+        segs.append(seg)
+    k, seg = np.concatenate(ks), np.concatenate(segs)
+    if full:
         k %= beams
-    else:
-        inside = (k >= 0) & (k < beams)
-        k, seg = k[inside], seg[inside]
     phi = first + k * step
     dx, dy = np.cos(phi), np.sin(phi)
     e = b[seg] - a[seg]

@@ -59,8 +59,13 @@ class Region:
     line: int | None = None
 
     def contains(self, x: float, y: float) -> bool:
-        """Whether the point lies inside the polygon."""
-        return bool(geometry.in_polygon(np.array([[x, y]]), self.polygon)[0])
+        """Whether the point lies inside the polygon (even-odd rule; plain Python: one point)."""
+        inside = False
+        pts = self.polygon.tolist()
+        for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+            if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+                inside = not inside
+        return inside
 
 
 @dataclass

@@ -15,7 +15,7 @@ steps:
   - label: "Robot explores Room 1"                     # 1
     path: [[6.5, 8.5], [6.5, 4.2], [10.0, 5.0], [14.0, 7.5], [12.0, 8.8], [6.5, 9.3], door_a]
   - label: "Robot drives to corridor"                  # 2: back through room 1 to door B
-    path: [[10.5, 8.3], [10.5, 5.0], [14.0, 4.4], [14.0, 3.0], door_b_inside]
+    path: [[10.5, 8.3], [10.5, 5.0], [14.2, 4.4], [14.2, 2.8], door_b_inside]
   - label: "Robot explores corridor"                   # 3
     path: [door_b, [9.0, 1.2], [13.0, 0.7], [18.5, 0.7]]
   - label: "Robot enters dark area"                    # 4: the dark stretch (world region)
@@ -25,12 +25,12 @@ steps:
   - label: "Robot keeps on moving"                     # 6: the stretch that looks like B's
     path: [door_c]
   - label: "Robot enters Room 2"                       # 7
-    path: [door_c_inside, [34.0, 3.0], [34.0, 5.0]]
+    path: [door_c_inside, [34.2, 2.8], [34.2, 5.0]]
   - label: "Robot explores Room 2"                     # 8
     path: [[32.5, 5.0], [28.0, 4.5], [28.0, 7.5], [32.0, 8.0], [33.5, 6.0], [32.5, 5.0]]
   - label: "Robot reenters Room 1"                     # 9: corridor's north half, not dark
-    path: [[30.0, 4.5], [30.0, 3.0], door_c_inside, [32.0, 1.8], [12.0, 1.8], door_b_inside,
-           [14.0, 3.0], [14.0, 5.0], [11.0, 8.0]]
+    path: [[29.8, 4.5], [29.8, 2.8], door_c_inside, [32.0, 1.8], [12.0, 1.8], door_b_inside,
+           [14.2, 2.8], [14.2, 5.0], [11.0, 8.0]]
   - label: "User kidnaps robot to Room 3"              # 10
     kidnap: room3_drop
     wait: 1.0

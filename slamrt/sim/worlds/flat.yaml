@@ -3,12 +3,13 @@
 # D (room 2 to room 3) and a dark stretch in the corridor's south half.
 #
 # Perceptual aliasing, by construction: every wall feature of the corridor (pillars, the niche,
-# the doors, and the identical entry cabinet just behind doors B and C) repeats with a period of
+# the doors, and the identical tall wardrobe just behind doors B and C) repeats with a period of
 # 20 m, and door C is 20 m east of door B. From corridor poses near C (x in [27.5, 34]) every beam
-# within the 8 m laser range sees the same walls as at the pose 20 m west, near B, except the
-# few beams that pass beside a cabinet through a door opening into the room. The corridor's end
-# walls (x = -1 and 46) are beyond the range of those poses. Rooms 1 and 2 differ everywhere
-# else (size, furniture), so seeing into room 2 disagrees with room 1.
+# within the 8 m laser range sees the same walls as at the pose 20 m west, near B, except the few
+# beams that pass beside the wardrobe through the door opening into the room (at most 4 of 360
+# on the outbound path, y <= 1.2; at most 7 at y = 1.8). The corridor's end walls (x = -1 and
+# 46) are beyond the range of those poses. Rooms 1 and 2 differ everywhere else (size,
+# furniture), so seeing into room 2 disagrees with room 1.
 name: flat
 wall_height: 2.5
 walls:
@@ -32,8 +33,8 @@ walls:
   - {box: [4.8, 2.1, 5.4, 2.4], repeat: 3, step: [20, 0]}
   - {box: [8.0, 2.15, 8.3, 2.4], repeat: 2, step: [20, 0]}
   - {box: [16.4, 2.1, 16.8, 2.4], repeat: 2, step: [20, 0]}
-  # the entry cabinet 1.2 m behind doors B and C (identical, part of the aliased stretch)
-  - {box: [10.8, 3.6, 13.2, 4.0], height: 1.0, repeat: 2, step: [20, 0]}
+  # the tall entry wardrobe 0.8 m behind doors B and C (identical, part of the aliased stretch)
+  - {box: [10.2, 3.2, 13.8, 3.6], height: 2.2, repeat: 2, step: [20, 0]}
   # room 1: x in [4, 16], y in [2.4, 10]; door A at x = 6 .. 7 in its north wall
   - polyline: [[6, 10], [4, 10], [4, 2.4]]
   - polyline: [[7, 10], [16, 10], [16, 2.4]]
@@ -61,10 +62,10 @@ walls:
 places:
   room1_start: {at: [10.5, 8.0], heading: 180}
   door_a: [6.5, 9.6]
-  door_b_inside: [12.0, 3.0]
+  door_b_inside: [12.0, 2.8]
   door_b: [12.0, 1.2]
   door_c: [32.0, 0.7]
-  door_c_inside: [32.0, 3.0]
+  door_c_inside: [32.0, 2.8]
   room3_drop: {at: [42.0, 6.0], heading: 90}
   door_d_room3: [39.2, 5.65]
   room2_corner: {at: [26.5, 2.9], heading: 45}

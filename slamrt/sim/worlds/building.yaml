@@ -1,0 +1,70 @@
+# The simulated map of the paper's Fig. 10: a 30 x 20 m building, an east-west hallway
+# (y in [9, 11]) and six rooms off it (west, middle, east; south and north of the hallway),
+# each furnished differently so that a scan matcher can tell them apart. Place p0 is the
+# paper's position (0), p1 its (1), p2 its (2) (in the east wing, never seen before).
+name: building
+wall_height: 2.5
+walls:
+  - rect: [0, 0, 30, 20]
+  # hallway south wall (y = 9) with doors to the south rooms at x = 4..5, 14..15, 24..25
+  - polyline: [[0, 9], [4, 9]]
+  - polyline: [[5, 9], [14, 9]]
+  - polyline: [[15, 9], [24, 9]]
+  - polyline: [[25, 9], [30, 9]]
+  # hallway north wall (y = 11) with doors at x = 6..7, 15.5..16.5, 26..27
+  - polyline: [[0, 11], [6, 11]]
+  - polyline: [[7, 11], [15.5, 11]]
+  - polyline: [[16.5, 11], [26, 11]]
+  - polyline: [[27, 11], [30, 11]]
+  # walls between the rooms
+  - polyline: [[10, 0], [10, 9]]
+  - polyline: [[20, 0], [20, 9]]
+  - polyline: [[10, 11], [10, 20]]
+  - polyline: [[20, 11], [20, 20]]
+  # hallway pillars, irregular
+  - {box: [2.0, 8.7, 2.3, 9.0]}
+  - {box: [8.5, 11.0, 9.0, 11.3]}
+  - {box: [11.5, 8.75, 11.8, 9.0]}
+  - {box: [18.0, 11.0, 18.4, 11.25]}
+  - {box: [21.3, 8.7, 21.8, 9.0]}
+  - {box: [28.5, 11.0, 28.8, 11.3]}
+  # west south room (W1)
+  - {box: [1, 1, 3, 2]}
+  - {box: [7, 2, 8, 5]}
+  - {box: [1.0, 6.5, 2.0, 8.0]}
+  - {polyline: [[5, 0], [5, 2.5]]}
+  # west north room (W2)
+  - {box: [2, 17, 5, 18]}
+  - {box: [7.5, 13, 8.5, 14]}
+  - {box: [1, 12, 1.6, 15]}
+  # middle south room (M1)
+  - {box: [12, 2, 13, 3]}
+  - {box: [16, 5, 18, 6]}
+  - {polyline: [[18, 0], [18, 2], [19, 2]]}
+  # middle north room (M2)
+  - {box: [11, 18, 14, 19.5]}
+  - {box: [17, 13, 18.5, 14.5]}
+  - {box: [12.5, 14, 13, 16]}
+  # east south room (E1)
+  - {box: [22, 1, 23, 4]}
+  - {box: [27, 6, 29, 7]}
+  - {box: [26, 1, 28, 1.6]}
+  # east north room (E2)
+  - {box: [21, 16, 24, 17]}
+  - {box: [27, 12, 28, 15]}
+  - {box: [25, 19, 26, 20]}
+places:
+  p0: {at: [5.5, 5.0], heading: 90}
+  p1: [15.0, 15.5]
+  p2: {at: [25.0, 5.0], heading: 180}
+  w1_door: [4.5, 8.6]
+  m2_door: [16.0, 12.0]
+  e1_door: [24.5, 8.6]
+regions:
+  hallway: {kind: area, rect: [0, 9, 30, 11]}
+  w1: {kind: room, rect: [0, 0, 10, 9]}
+  w2: {kind: room, rect: [0, 11, 10, 20]}
+  m1: {kind: room, rect: [10, 0, 20, 9]}
+  m2: {kind: room, rect: [10, 11, 20, 20]}
+  e1: {kind: room, rect: [20, 0, 30, 9]}
+  e2: {kind: room, rect: [20, 11, 30, 20]}
