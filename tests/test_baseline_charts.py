@@ -6,6 +6,12 @@ scripts in tests/scripts/baselines/ (table2.yaml's flags, with the deviations li
 FLAG_DEVIATIONS), must give the chart's Table II column at 13 or more of the 15 steps; the
 rows where a chart differs are listed with their reasons in MISMATCHES, exactly, so that a
 change in a chart or a script is noticed.
+
+Limitation: the fake components compute nothing and change no flag, so what a chart's own
+actions would change in the flags (a relocalizer never called, a map never built while lost,
+a reset that clears a flag) is not computed here: it is written into the scripts, each case
+with its reason, and FLAG_DEVIATIONS pins them. The case-study experiment, with the real
+components on the simulated flat, is what shows whether those flags arise.
 """
 
 from __future__ import annotations
