@@ -27,6 +27,7 @@ COMMAND_MODULES = [
     "render",
     "map",
     "bench",
+    "simulate",
 ]
 
 app = typer.Typer(
