@@ -126,4 +126,8 @@ def register(app: typer.Typer) -> None:
         if result.interrupted:
             console.print("[yellow]stopped by the user; the map was finished and saved[/]")
         console.print(_summary_line(result))
-        console.print(f"outputs in {result.output_dir}/ (atlas in {result.output_dir}/atlas)")
+        atlas_dir = result.output_dir / "atlas"
+        if (atlas_dir / "manifest.json").is_file():
+            console.print(f"outputs in {result.output_dir}/ (atlas in {atlas_dir})")
+        else:
+            console.print(f"outputs in {result.output_dir}/ (the chart saved no atlas)")
