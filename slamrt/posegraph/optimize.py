@@ -185,12 +185,14 @@ def optimize(
             best = (state, cost, chi)
         if callback is not None:
             callback(it, cost, lam)
+        rho = decrease / predicted if predicted > 0 else 0.0
         if lm:
-            rho = decrease / predicted if predicted > 0 else 1.0
             lam, nu = max(lam * (0.1 if rho > 0.25 else 1.0), 1e-12), 2.0
-        if step < cfg.step_tolerance or abs(decrease) <= max(
-            cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost)
-        ):
+        small = max(cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost))
+        # A nearly undamped step that the quadratic model predicted well, and that gained
+        # little, leaves even less for the next one: stop at 10x the tolerance then.
+        trusted = rho > 0.9 and lam < 1e-3 and decrease <= 10 * small
+        if step < cfg.step_tolerance or abs(decrease) <= small or trusted:
             converged, message = True, "converged"
             break
     state, cost, chi = best
