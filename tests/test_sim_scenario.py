@@ -145,7 +145,15 @@ def test_lidar3d_session(small: Scenario) -> None:
 
 def test_randomize_is_deterministic_and_valid(case_study: Scenario) -> None:
     a, b, c = randomize(case_study, 7), randomize(case_study, 7), randomize(case_study, 8)
-    assert a == b and a != c
+
+    def key(v: Scenario) -> tuple:
+        dark = v.world.regions["dark_stretch"].polygon.tolist()
+        return (v.start, v.steps, v.laser2d, v.lidar3d, v.odometry, dark)
+
+    assert key(a) == key(b) and key(a) != key(c)
+    dark, orig = a.world.regions["dark_stretch"].polygon, case_study.world.regions["dark_stretch"]
+    assert 0.7 * 6 <= np.ptp(dark[:, 0]) <= 6.0 and np.ptp(dark[:, 1]) == pytest.approx(1.2)
+    assert orig.polygon[:, 0].min() <= dark[:, 0].min()
     assert a.seed == 7
     w, r = case_study.world, case_study.robot.radius
     moved = 0

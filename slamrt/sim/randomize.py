@@ -2,8 +2,10 @@
 
 A variant keeps the story (steps, labels, paths) and changes what a sweep should not depend on:
 the start place and kidnap drop points move by up to ``JITTER`` metres (the robot is put down
-at a random heading), scripted sensor failures last 0.5 to 1.5 times as long, and the range,
-dropout and odometry noise are scaled by 0.5 to 2. A moved point is only used when it is free
+at a random heading), scripted sensor failures last 0.5 to 1.5 times as long, the world's
+dark regions shrink along their longer side to 0.7 to 1 times their length (about their centre,
+so the steps that enter and leave them keep their meaning), and the range, dropout and
+odometry noise are scaled by 0.5 to 2. A moved point is only used when it is free
 and the path from it stays clear of the walls; otherwise the original point stays. The same
 seed gives the same variant, and the variant's simulation uses that seed too.
 """
@@ -16,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from slamrt.sim.scenario import Scenario, Step, Target
+from slamrt.sim.world import Region
 
 JITTER = 0.5  # metres
 TRIES = 20
@@ -49,6 +52,20 @@ def _first_target(steps: tuple[Step, ...], i: int) -> Target | None:
     return None
 
 
+def _shrunk_dark(sc: Scenario, rng: np.random.Generator) -> dict[str, Region]:
+    """The world's regions with each dark one shrunk along its longer side."""
+    out = {}
+    for name, region in sc.world.regions.items():
+        if region.kind == "dark":
+            poly = region.polygon
+            centre = (poly.min(axis=0) + poly.max(axis=0)) / 2
+            factor = np.ones(2)
+            factor[int(np.ptp(poly[:, 1]) > np.ptp(poly[:, 0]))] = rng.uniform(0.7, 1.0)
+            region = replace(region, polygon=centre + (poly - centre) * factor)
+        out[name] = region
+    return out
+
+
 def _scale(rng: np.random.Generator, lo: float = 0.5, hi: float = 2.0) -> float:
     return float(rng.uniform(lo, hi))
 
@@ -79,8 +96,10 @@ def randomize(scenario: Scenario, seed: int) -> Scenario:
     k = _scale(rng)
     odo = sc.odometry
     odometry = replace(odo, trans=odo.trans * k, rot=odo.rot * k)
+    world = replace(sc.world, regions=_shrunk_dark(sc, rng))
     return replace(
         sc,
+        world=world,
         start=start,
         steps=tuple(steps),
         seed=seed,

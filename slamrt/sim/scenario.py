@@ -276,6 +276,8 @@ def load_scenario(source: str | Path) -> Scenario:
         step, here = parser.step(steps_yaml, i, here)
         steps.append(step)
     seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise w.error(f"seed must be a whole number >= 0, not {seed!r}", data, "seed")
     rate = w.number(data, "rate", "rate", positive=True) if "rate" in data else 10.0
     return Scenario(str(data.get("name", path.stem)), path, world, start, tuple(steps),
                     int(seed), rate, robot, laser, lidar, odometry)  # fmt: skip

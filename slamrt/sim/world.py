@@ -49,7 +49,7 @@ class Place:
     line: int | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Region:
     """A named polygon with a kind (room, door, area, dark)."""
 
@@ -68,7 +68,7 @@ class Region:
         return inside
 
 
-@dataclass
+@dataclass(eq=False)
 class World:
     """Walls as segments ``a -> b`` with heights, solid boxes, places and regions."""
 

@@ -14,12 +14,14 @@ steps:
   - label: "Robot starts at (0)"
     wait: 2.0
   - label: "Robot explores from (0) to (1)"
-    path: [[3.5, 4.5], [4.5, 7.5], w1_door, [4.5, 10.0], [16.0, 10.0], m2_door, p1]
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0], [4.5, 7.5], w1_door, [4.5, 10.0],
+           [16.0, 10.0], m2_door, p1]
   - label: "Robot is kidnapped back to (0), inside the mapped area"
     kidnap: p0
     wait: 1.0
   - label: "Robot drives to (1) again, through the mapped area"
-    path: [[3.5, 4.5], [4.5, 7.5], w1_door, [4.5, 10.0], [16.0, 10.0], m2_door, p1]
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0], [4.5, 7.5], w1_door, [4.5, 10.0],
+           [16.0, 10.0], m2_door, p1]
   - label: "Robot is kidnapped to (2), outside the mapped area"
     kidnap: p2
     wait: 1.0
