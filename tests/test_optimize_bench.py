@@ -42,3 +42,28 @@ def test_bench_every_shared_file_within_a_thousandth_of_gtsam(shared_data: Path)
         pytest.skip(WHY)
     worse = [(r.file, r.ratio()) for r in rows if r.ratio() > 1.001]
     assert not worse, worse
+
+
+def test_3d_chi2_matches_gtsams_own_error_on_its_own_reading(tmp_path: Path) -> None:
+    """Our (rot, trans) permutation of g2o's information is the one gtsam's readG2o makes."""
+    if not HAVE_GTSAM:
+        pytest.skip(WHY)
+    import numpy as np
+    from test_posegraph_optimize import _helix_3d
+
+    from slamrt.posegraph.g2o import read_g2o, write_g2o
+    from slamrt.posegraph.gtsam_bridge import gtsam_chi2, gtsam_factors
+    from slamrt.posegraph.problem import Problem
+
+    graph, _ = _helix_3d(60, seed=4)
+    rng = np.random.default_rng(0)
+    for e in graph.edges:  # full, correlated information with distinct blocks
+        a = rng.normal(size=(6, 6))
+        e.information = a @ a.T + np.diag([50, 60, 70, 300, 400, 500.0])
+    path = tmp_path / "helix.g2o"
+    write_g2o(graph, path)
+    problem = Problem(read_g2o(path).graph)
+    mats = np.stack([graph.nodes[k].pose for k in problem.ids])
+    ours = problem.chi2(problem.state_of(read_g2o(path).graph))
+    theirs = gtsam_chi2(gtsam_factors(path, 3, problem, True), problem, mats)
+    assert ours == pytest.approx(theirs, rel=1e-9)
