@@ -48,6 +48,7 @@ class State:
 
     rot: np.ndarray
     t: np.ndarray
+    errors: np.ndarray | None = None  # gtsam-convention errors, cached by Problem.residuals
 
     def copy(self) -> State:
         return State(self.rot.copy(), self.t.copy())
@@ -122,20 +123,21 @@ class Problem:
         return (r_e, t_e), (r_ij, t_ij)
 
     def residuals(self, s: State) -> np.ndarray:
-        """gtsam-convention errors (m, d)."""
-        (re, te), _ = self._relative(s)
-        return se2.log(re, te) if self.dim == 2 else se3.se3_log(re, te)
+        """gtsam-convention errors (m, d); cached on ``s`` (states are not mutated)."""
+        if s.errors is None:
+            (re, te), _ = self._relative(s)
+            s.errors = se2.log(re, te) if self.dim == 2 else se3.se3_log(re, te)
+        return s.errors
 
     def linearize(self, s: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Errors (m, d) and their Jacobians (m, d, d) w.r.t. right perturbations of Xi, Xj."""
-        (re, te), (rij, tij) = self._relative(s)
+        _, (rij, tij) = self._relative(s)
+        e = self.residuals(s)
         if self.dim == 2:
-            e = se2.log(re, te)
             jinv = se2.right_jacobian_inv(e)
             inv_th = -rij
             adj = se2.adjoint(inv_th, -se2.rotate(inv_th, tij))
         else:
-            e = se3.se3_log(re, te)
             jinv = se3.se3_right_jacobian_inv(e)
             rinv = np.swapaxes(rij, 1, 2)
             adj = se3.se3_adjoint(rinv, -np.einsum("mab,mb->ma", rinv, tij))
