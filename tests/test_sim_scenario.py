@@ -125,6 +125,11 @@ def test_case_study_steps_and_dark_stretch(case_study: Scenario, case_sessions) 
     dark = s0.steps[4]
     assert failed.sum() > 150
     assert failed.sum() == failed[dark.first_frame : dark.last_frame + 1].sum()  # only step 4
+    assert failed[dark.first_frame : dark.last_frame + 1].all()  # step 4 is the dark stretch
+    off = s0.steps[13]  # power off: no scan, the time of the last one
+    assert off.first_frame == off.last_frame + 1 == len(s0.frames)
+    assert off.start == off.end == s0.frames[-1].time
+    assert s0.steps[10].first_frame == s0.steps[10].last_frame  # one scan after the teleport
     assert all(np.isnan(s0.frames[i].ranges).all() for i in np.flatnonzero(failed))
     kidnap = s0.steps[10]
     assert kidnap.events[0]["kidnap"]["to"] == [42.0, 6.0]

@@ -10,8 +10,9 @@
 and, for evaluation only (the reader never opens them for a Measurement):
 
 - ``ground_truth.tum``: the true sensor pose per scan (TUM: ``t x y z qx qy qz qw``);
-- ``steps.json``: the labelled steps with their time and frame spans and world events, and the
-  frames in which the sensor had failed.
+- ``steps.json``: the labelled steps with their time and frame spans (inclusive; a step
+  without scans, such as a power-off, has an empty frame span ``[n, n - 1]`` and the time of
+  the last scan) and world events, and the frames in which the sensor had failed.
 
 ``DIR/world.json`` (evaluation only) has the world's wall segments and regions, and
 ``DIR/scenario.json`` lists the sessions.

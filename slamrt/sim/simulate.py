@@ -33,7 +33,11 @@ class Frame:
 
 @dataclass
 class StepSpan:
-    """Which frames and times of a session belong to a labelled step, and its world events."""
+    """Which frames and times of a session belong to a labelled step, and its world events.
+
+    A step without scans (a power-off step) has ``first_frame == last_frame + 1`` and
+    ``start == end ==`` the time of the session's last scan: the run's end follows it.
+    """
 
     index: int
     label: str
@@ -160,8 +164,10 @@ class _Run:
             for target in step.path:
                 self.drive(target)
             last = len(session.frames) - 1
-            t0 = session.frames[first].time if first <= last else self.time
-            t1 = session.frames[last].time if first <= last else self.time
+            if first <= last:
+                t0, t1 = session.frames[first].time, session.frames[last].time
+            else:  # no scan (e.g. power off): the moment of the session's last scan
+                t0 = t1 = session.frames[-1].time if session.frames else self.time
             if step.power_off:
                 events.append({"power_off": True})
             if step.stop:

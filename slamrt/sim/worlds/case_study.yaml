@@ -17,9 +17,9 @@ steps:
   - label: "Robot drives to corridor"                  # 2: back through room 1 to door B
     path: [[10.5, 8.3], [10.5, 5.0], [14.2, 4.4], [14.2, 2.8], door_b_inside]
   - label: "Robot explores corridor"                   # 3
-    path: [door_b, [9.0, 1.2], [13.0, 0.7], [18.5, 0.7]]
-  - label: "Robot enters dark area"                    # 4: the dark stretch (world region)
-    path: [[25.2, 0.7]]
+    path: [door_b, [9.0, 1.2], [13.0, 0.7], [18.99, 0.7]]   # ends just before the dark
+  - label: "Robot enters dark area"                    # 4: every frame in the dark stretch
+    path: [[24.98, 0.7]]
   - label: "Robot exits dark area"                     # 5
     path: [[27.0, 0.7]]
   - label: "Robot keeps on moving"                     # 6: the stretch that looks like B's
@@ -31,15 +31,14 @@ steps:
   - label: "Robot reenters Room 1"                     # 9: corridor's north half, not dark
     path: [[29.8, 4.5], [29.8, 2.8], door_c_inside, [32.0, 1.8], [12.0, 1.8], door_b_inside,
            [14.2, 2.8], [14.2, 5.0], [11.0, 8.0]]
-  - label: "User kidnaps robot to Room 3"              # 10
+  - label: "User kidnaps robot to Room 3"              # 10: the first scan after the teleport
     kidnap: room3_drop
-    wait: 1.0
+    wait: 0.1
   - label: "Robot explores Room 3"                     # 11
     path: [[44.5, 5.5], [44.5, 8.5], [42.5, 8.5], [42.0, 6.5], [40.0, 6.5], door_d_room3]
   - label: "Robot re-enters Room 2"                    # 12
     path: [[36.8, 5.65], [33.0, 5.5]]
-  - label: "User turns robot off"                      # 13
-    wait: 1.0
+  - label: "User turns robot off"                      # 13: no scan; the run's end (interrupt)
     power_off: true
   - label: "User turns robot on"                       # 14: a corner of room 2, next session
     power_on: room2_corner
