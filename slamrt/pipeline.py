@@ -86,6 +86,7 @@ class RunResult:
     outputs: dict[str, Path] = field(default_factory=dict)
     interrupted: bool = False
     error: SlamrtError | None = None
+    atlas: Atlas | None = None  # the atlas at the end of the run (saved or not)
 
     @property
     def fps(self) -> float:
@@ -213,7 +214,7 @@ def run(
     outputs["trace.jsonl"] = out / "trace.jsonl"
     outputs["config.toml"] = out / "config.toml"
     outputs["atlas"] = out / "atlas"
-    result = RunResult(out, frames, wall, states_seen, outputs, interrupted, failure)
+    result = RunResult(out, frames, wall, states_seen, outputs, interrupted, failure, context.atlas)
     if failure is not None:
         raise failure
     return result
