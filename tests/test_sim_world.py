@@ -144,6 +144,11 @@ def test_kidnap_into_a_wall(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as e:
         load_scenario(path)
     assert "kidnap target (4.5, 2.5) is inside a wall" in _error(e, path, 5)
+    path = _scenario(tmp_path, "- label: k\n  kidnap: [6.9, 3]\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(path)
+    msg = _error(e, path, 5)
+    assert "(6.9, 3) is too close to a wall (0.10 m from one; the robot's radius is 0.17 m)" in msg
 
 
 def test_scenario_other_errors(tmp_path: Path) -> None:

@@ -148,10 +148,13 @@ def _numbers(w: Where, data: YDict, key: str, allowed: set[str]) -> dict[str, fl
 
 
 class _Parser:
-    def __init__(self, path: Path, data: YDict, world: World, radius: float) -> None:
-        self.w, self.data, self.world, self.radius = Where(path), data, world, radius
+    """Resolves places and checks targets and path legs against the world."""
+
+    def __init__(self, path: Path, world: World, radius: float) -> None:
+        self.w, self.world, self.radius = Where(path), world, radius
 
     def target(self, container: object, key: object, what: str) -> Target:
+        """A place name, ``[x, y]`` or ``{at, heading}`` as a Target with its line."""
         value = container[key]  # type: ignore[index]
         line = self.w.line_of(container, key)
         if isinstance(value, str):
@@ -171,17 +174,20 @@ class _Parser:
         return Target(x, y, None, None, line)
 
     def free(self, t: Target, what: str) -> Target:
-        if self.world.inside_solid(t.x, t.y) or self.world.clearance(t.x, t.y) < self.radius:
-            gap = self.world.clearance(t.x, t.y)
+        """``t`` if the robot fits there, else ConfigError at its line."""
+        gap = self.world.clearance(t.x, t.y)
+        if gap < self.radius:
+            how = "inside a wall" if gap < 1e-9 else f"too close to a wall ({gap:.2f} m from one"
             raise ConfigError(
-                f"{what} ({t.x:g}, {t.y:g}) is inside a wall ({gap:.2f} m from one; the robot's "
-                f"radius is {self.radius:g} m)",
+                f"{what} ({t.x:g}, {t.y:g}) is {how}"
+                + ("" if gap < 1e-9 else f"; the robot's radius is {self.radius:g} m)"),
                 path=self.w.path,
                 line=t.line,
             )
         return t
 
     def leg(self, p: Target, q: Target) -> None:
+        """ConfigError at ``q``'s line when the straight drive ``p -> q`` hits a wall."""
         gap = self.world.path_clearance((p.x, p.y), (q.x, q.y))
         if gap < self.radius:
             how = "crosses a wall" if gap == 0 else f"passes {gap:.2f} m from a wall"
@@ -194,6 +200,7 @@ class _Parser:
             )
 
     def step(self, steps: list, i: int, here: Target) -> tuple[Step, Target]:
+        """Step ``i`` parsed and checked from where the robot is; and where it ends."""
         w = self.w
         spec = steps[i]
         if not isinstance(spec, YDict):
@@ -262,7 +269,7 @@ def load_scenario(source: str | Path) -> Scenario:
     dropout = l3.pop("dropout", 0.01)
     lidar = Lidar3D(LidarModel(**{**LIDAR_DEFAULTS, **l3}), dropout)
     odometry = Odometry(**_numbers(w, data, "odometry", set(Odometry.__dataclass_fields__)))
-    parser = _Parser(path, data, world, robot.radius)
+    parser = _Parser(path, world, robot.radius)
     if "start" not in data:
         raise w.error("a scenario needs start: a place or [x, y]", data)
     start = parser.free(parser.target(data, "start", "start"), "start")
