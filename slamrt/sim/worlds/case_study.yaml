@@ -12,12 +12,12 @@ start: room1_start
 steps:
   - label: "User turns robot on"                       # 0
     wait: 2.0
-  - label: "Robot explores Room 1"                     # 1
-    path: [[6.5, 8.5], [6.5, 4.2], [10.0, 5.0], [14.0, 7.5], [12.0, 8.8], [6.5, 9.3], door_a]
+  - label: "Robot explores Room 1"                     # 1: east part, then the west part
+    path: [[12.5, 8.9], [8.0, 8.9], [5.5, 8.0], [5.5, 3.5], [8.0, 3.5], [8.2, 7.5], door_a]
   - label: "Robot drives to corridor"                  # 2: back through room 1 to door B
-    path: [[10.5, 8.3], [10.5, 5.0], [14.2, 4.4], [14.2, 2.8], door_b_inside]
+    path: [[8.0, 8.9], [10.0, 8.9], [10.0, 5.0], [14.2, 4.4], [14.2, 2.8], door_b_inside]
   - label: "Robot explores corridor"                   # 3
-    path: [door_b, [9.0, 1.2], [13.0, 0.7], [18.99, 0.7]]   # ends just before the dark
+    path: [door_b, [13.0, 0.7], [18.99, 0.7]]   # straight on; ends just before the dark
   - label: "Robot enters dark area"                    # 4: every frame in the dark stretch
     path: [[24.98, 0.7]]
   - label: "Robot exits dark area"                     # 5
@@ -27,15 +27,15 @@ steps:
   - label: "Robot enters Room 2"                       # 7
     path: [door_c_inside, [34.2, 2.8], [34.2, 5.0]]
   - label: "Robot explores Room 2"                     # 8
-    path: [[32.5, 5.0], [28.0, 4.5], [28.0, 7.5], [32.0, 8.0], [33.5, 6.0], [32.5, 5.0]]
+    path: [[32.0, 5.2], [28.0, 4.6], [28.0, 7.5], [32.0, 8.0]]
   - label: "Robot reenters Room 1"                     # 9: corridor's north half, not dark
     path: [[29.8, 4.5], [29.8, 2.8], door_c_inside, [32.0, 1.8], [12.0, 1.8], door_b_inside,
-           [14.2, 2.8], [14.2, 5.0], [11.0, 8.0]]
+           [14.2, 2.8], [14.2, 5.0], [13.0, 8.5]]
   - label: "User kidnaps robot to Room 3"              # 10: the first scan after the teleport
     kidnap: room3_drop
     wait: 0.1
   - label: "Robot explores Room 3"                     # 11
-    path: [[44.5, 5.5], [44.5, 8.5], [42.5, 8.5], [42.0, 6.5], [40.0, 6.5], door_d_room3]
+    path: [[44.5, 5.5], [44.5, 8.5], [42.5, 8.5], [40.0, 6.5], door_d_room3]
   - label: "Robot re-enters Room 2"                    # 12
     path: [[36.8, 5.65], [33.0, 5.5]]
   - label: "User turns robot off"                      # 13: no scan; the run's end (interrupt)

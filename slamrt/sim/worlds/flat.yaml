@@ -35,15 +35,20 @@ walls:
   - {box: [16.4, 2.1, 16.8, 2.4], repeat: 2, step: [20, 0]}
   # the tall entry wardrobe 0.8 m behind doors B and C (identical, part of the aliased stretch)
   - {box: [10.2, 3.2, 13.8, 3.6], height: 2.2, repeat: 2, step: [20, 0]}
-  # room 1: x in [4, 16], y in [2.4, 10]; door A at x = 6 .. 7 in its north wall
+  # room 1: x in [4, 16], y in [2.4, 10], split by a partition at x = 9 with an opening at
+  # y = 8.3 .. 9.5: the west part (with door A in its north wall) is new ground when the robot
+  # first goes there, so exploring it adds to the map.
   - polyline: [[6, 10], [4, 10], [4, 2.4]]
   - polyline: [[7, 10], [16, 10], [16, 2.4]]
   - polyline: [[4, 10], [4, 12.5], [9, 12.5], [9, 10], [7, 10]]
     note: the hall behind door A (the frontier, never entered)
+  - {polyline: [[9, 2.4], [9, 8.3]], note: partition}
+  - {polyline: [[9, 9.5], [9, 10]], note: partition}
   - {box: [4.0, 4.5, 4.9, 7.0], height: 0.8, note: sofa}
-  - {box: [8.0, 6.0, 9.5, 7.2], height: 0.75, note: table}
+  - {box: [6.0, 5.5, 7.5, 6.7], height: 0.75, note: table}
   - {box: [13.5, 9.4, 15.6, 10.0], height: 1.8, note: shelf}
   - {box: [14.6, 5.0, 15.6, 6.0], height: 0.9, note: armchair}
+  - {box: [10.8, 6.2, 12.0, 7.4], height: 0.5, note: coffee table}
   - {box: [4.0, 9.0, 4.6, 10.0], note: column}
   # room 2: x in [26, 38], y in [2.4, 9.5]; door D to room 3 at y = 5.2 .. 6.1
   - polyline: [[26, 2.4], [26, 9.5], [38, 9.5], [38, 6.1]]
@@ -60,7 +65,7 @@ walls:
   - {box: [43.0, 7.0, 43.5, 7.5], note: pillar}
   - {polyline: [[39.0, 4.0], [40.5, 3.0]], note: slanted screen}
 places:
-  room1_start: {at: [10.5, 8.0], heading: 180}
+  room1_start: {at: [13.5, 7.5], heading: 180}
   door_a: [6.5, 9.6]
   door_b_inside: [12.0, 2.8]
   door_b: [12.0, 1.2]
