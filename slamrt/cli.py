@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "map",
     "bench",
     "simulate",
+    "experiment",
 ]
 
 app = typer.Typer(

@@ -1,0 +1,194 @@
+"""``slamrt experiment``: the paper's experiments (Table II, Fig. 10) and a robustness sweep.
+
+Every subcommand simulates its scenario, runs the charts on the same scans with the same
+components (the default config), and judges the maps against the ground truth (evaluation
+only, after the runs). The work is in :mod:`slamrt.experiments`; this module only prints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from slamrt.errors import ConfigError
+from slamrt.experiments.table2 import CHARTS, HEADINGS
+
+exp_app = typer.Typer(
+    help=(
+        "Reproduce the paper's experiments.\n\nExamples:\n\n"
+        "  slamrt experiment case-study -o out/case-study\n\n"
+        "  slamrt experiment kidnap -o out/kidnap\n\n"
+        "  slamrt experiment sweep --seeds 50 --jobs 4 --json"
+    ),
+    no_args_is_help=True,
+)
+
+
+def _charts(value: str | None) -> list[str]:
+    if not value:
+        return list(CHARTS)
+    names = [n.strip() for n in value.split(",") if n.strip()]
+    if not names:
+        raise ConfigError("--charts: give chart names separated by commas")
+    from slamrt.experiments.runner import chart_file
+
+    for name in names:
+        chart_file(name)
+    return names
+
+
+@exp_app.command("case-study")
+def case_study_command(
+    charts: Annotated[
+        str | None, typer.Option("--charts", help="Comma-separated charts (default: all six).")
+    ] = None,
+    output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
+        "out/case-study"
+    ),
+    as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON.")] = False,
+    seed: Annotated[int | None, typer.Option("--seed", help="Simulation seed.")] = None,
+) -> None:
+    """Table II: the case study's 15 steps under every chart, with the paper's cells."""
+    from slamrt.experiments.case_study import markdown, run_case_study, table_rows
+
+    names = _charts(charts)
+    console = Console(stderr=True, highlight=False)
+    started = time.perf_counter()
+    study = run_case_study(
+        output,
+        charts=names,
+        seed=seed,
+        on_chart=lambda c: None if as_json else console.print(f"running {c} ..."),
+    )
+    (output / "table2.md").write_text(markdown(study), encoding="utf-8")
+    (output / "table2.json").write_text(json.dumps(study.to_json(), indent=1), encoding="utf-8")
+    if as_json:
+        doc = study.to_json()
+        typer.echo(json.dumps(doc))
+        return
+    out = Console(highlight=False)
+    table = Table("step", "event", *[HEADINGS.get(n, n) for n in names], show_lines=True)
+    for row in table_rows(study):
+        table.add_row(*row)
+    out.print(table)
+    for name, col in study.columns.items():
+        verdict = "yes" if col.run.topologically_correct else "no"
+        reasons = "; ".join(r for s in col.run.sessions for r in s.topology.reasons)
+        out.print(
+            f"{name}: {col.matched}/{len(col.run.cells)} rows as in the paper; "
+            f"final map topologically correct: {verdict}" + (f" ({reasons})" if reasons else "")
+        )
+    out.print(
+        f"{time.perf_counter() - started:.0f} s; table in {output / 'table2.md'}, "
+        f"maps in {output}/<chart>.png, runs in {output}/<chart>/"
+    )
+
+
+@exp_app.command("kidnap")
+def kidnap_command(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
+        "out/kidnap"
+    ),
+    as_json: Annotated[bool, typer.Option("--json", help="Print the verdicts as JSON.")] = False,
+    seed: Annotated[int | None, typer.Option("--seed", help="Simulation seed.")] = None,
+) -> None:
+    """Fig. 10: ground truth and the maps of slam, cartographer, srrg_mapper2d side by side."""
+    from slamrt.experiments.kidnap import run_kidnap
+
+    console = Console(stderr=True, highlight=False)
+    study = run_kidnap(
+        output,
+        seed=seed,
+        on_chart=lambda c: None if as_json else console.print(f"running {c} ..."),
+    )
+    doc = study.to_json()
+    (output / "kidnap.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps(doc))
+        return
+    out = Console(highlight=False)
+    for name, info in doc["charts"].items():
+        verdict = "topologically correct" if info["topologically_correct"] else "NOT correct"
+        why = f" ({'; '.join(info['reasons'])})" if info["reasons"] else ""
+        out.print(f"{name}: {verdict}, {info['maps']} map(s), {info['nodes']} nodes{why}")
+    out.print(f"figure: {study.figure}")
+
+
+@exp_app.command("sweep")
+def sweep_command(
+    seeds: Annotated[int, typer.Option("--seeds", help="Random variants per scenario.")],
+    jobs: Annotated[
+        int | None, typer.Option("--jobs", "-j", help="Local worker processes (default: cores).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the shares as JSON.")] = False,
+    dask: Annotated[
+        str | None, typer.Option("--dask", help="Submit the runs to this Dask scheduler.")
+    ] = None,
+    charts: Annotated[
+        str | None, typer.Option("--charts", help="Comma-separated charts (default: all six).")
+    ] = None,
+    scenarios: Annotated[
+        str, typer.Option("--scenarios", help="Comma-separated scenarios.")
+    ] = "case_study,kidnap",
+    first_seed: Annotated[int, typer.Option("--first-seed", help="The first seed.")] = 0,
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Keep every run's files here.")
+    ] = None,
+) -> None:
+    """Random variants of the scenarios, every chart on each: share of correct maps per chart."""
+    from slamrt.experiments.sweep import run_sweep
+
+    names = _charts(charts)
+    scenario_names = [s.strip() for s in scenarios.split(",") if s.strip()]
+    console = Console(stderr=True, highlight=False)
+    total = seeds * len(names) * len(scenario_names)
+    count = [0]
+
+    def done(result: dict) -> None:
+        count[0] += 1
+        if not as_json:
+            mark = "ok" if result["correct"] else "wrong"
+            console.print(
+                f"[{count[0]}/{total}] {result['scenario']} seed {result['seed']} "
+                f"{result['chart']}: {mark} ({result['seconds']:.0f} s)"
+            )
+
+    summary = run_sweep(
+        seeds,
+        jobs=jobs or os.cpu_count() or 1,
+        dask=dask,
+        charts=names,
+        scenarios=scenario_names,
+        first_seed=first_seed,
+        keep_dir=output,
+        done=done,
+    )
+    if output is not None:
+        output.mkdir(parents=True, exist_ok=True)
+        (output / "sweep.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    out = Console(highlight=False)
+    table = Table("chart", *scenario_names, "all", "share")
+    for name in names:
+        info = summary["charts"].get(name, {"runs": 0, "correct": 0, "share": 0.0})
+        cells = []
+        for sc in scenario_names:
+            s = summary["scenarios"].get(sc, {}).get(name, {"runs": 0, "correct": 0})
+            cells.append(f"{s['correct']}/{s['runs']}")
+        table.add_row(name, *cells, f"{info['correct']}/{info['runs']}", f"{info['share']:.0%}")
+    out.print(table)
+    out.print(f"{seeds} seeds, {summary['seconds']:.0f} s")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``experiment`` group."""
+    app.add_typer(exp_app, name="experiment")

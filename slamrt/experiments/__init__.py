@@ -1,0 +1,1 @@
+"""The paper's experiments: Table II (case study), Fig. 10 (kidnapping), a robustness sweep."""

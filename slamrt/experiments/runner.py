@@ -1,0 +1,178 @@
+"""One chart on one simulated dataset: every session in turn, then the verdicts.
+
+``simulate_into`` writes a scenario's sensor data once (``DIR/session-K/``, ``world.json``), so
+that every chart reads the same scans. ``run_chart`` runs a chart on all sessions with the same
+components (the default config unless one is given): session K+1 starts from the atlas session K
+saved, when the chart saved one (``atlas/manifest.json``), else from nothing. It reads each
+session's trace back into Table II cells and judges the final atlas of every session with
+:func:`~slamrt.experiments.topology.topological_check`. Ground truth (``ground_truth.tum``,
+``world.json``) is read here, after the runs, never by the run.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamrt.atlas import Atlas
+from slamrt.chart import load_chart
+from slamrt.chart.model import Chart
+from slamrt.config import SlamrtConfig, load_config
+from slamrt.config.model import shipped_charts
+from slamrt.errors import ConfigError, SlamrtError
+from slamrt.experiments.timeline import StepCell, step_cells
+from slamrt.experiments.topology import GroundTruth, TopologyResult, topological_check
+from slamrt.io.trajectory import read_tum
+from slamrt.mapstore import load_atlas
+from slamrt.pipeline import ProgressFn, run
+from slamrt.sim.scenario import Scenario
+
+
+@dataclass
+class SessionRun:
+    """One session of one chart: its cells, final atlas and verdict."""
+
+    index: int
+    cells: list[StepCell]
+    atlas: Atlas | None
+    topology: TopologyResult
+    frames: int = 0
+    seconds: float = 0.0
+    loaded_atlas: bool = False
+    saved_atlas: bool = False
+    error: str | None = None
+    output_dir: Path | None = None
+
+
+@dataclass
+class ChartRun:
+    """A chart over all sessions of a dataset."""
+
+    chart: str
+    sessions: list[SessionRun] = field(default_factory=list)
+
+    @property
+    def cells(self) -> list[StepCell]:
+        return [c for s in self.sessions for c in s.cells]
+
+    @property
+    def topologically_correct(self) -> bool:
+        """Every session's final atlas is topologically correct."""
+        return bool(self.sessions) and all(s.topology.correct for s in self.sessions)
+
+
+def chart_file(name: str) -> Path:
+    """A shipped chart's file by name (``slam``, ``orbslam2``, ...) or a path."""
+    shipped = shipped_charts()
+    if name in shipped:
+        return shipped[name]
+    path = Path(name)
+    if path.is_file():
+        return path
+    raise ConfigError(f"unknown chart {name!r}; shipped: {', '.join(sorted(shipped))}")
+
+
+def simulate_into(scenario: Scenario, folder: Path, sensor: str = "laser2d") -> list[Path]:
+    """Write the scenario's sessions into ``folder`` (see :mod:`slamrt.sim.dataset`)."""
+    from slamrt.sim.dataset import write_dataset
+
+    return write_dataset(scenario, folder, sensor)
+
+
+def sessions_of(data: Path) -> list[Path]:
+    """The session folders of a simulated dataset, in order."""
+    index = json.loads((data / "scenario.json").read_text(encoding="utf-8"))
+    return [data / name for name in index["sessions"]]
+
+
+def load_truth(data: Path) -> GroundTruth:
+    """All sessions' true poses (their times never overlap) and the world's walls."""
+    times, poses, heights = [], [], []
+    for folder in sessions_of(data):
+        traj = read_tum(folder / "ground_truth.tum")
+        times.append(traj.timestamps)
+        p = traj.poses
+        poses.append(np.column_stack([p[:, 0, 3], p[:, 1, 3], np.arctan2(p[:, 1, 0], p[:, 0, 0])]))
+        heights.append(p[:, 2, 3])
+    t, xyh = np.concatenate(times), np.concatenate(poses)
+    order = np.argsort(t, kind="stable")
+    world = json.loads((data / "world.json").read_text(encoding="utf-8"))
+    segments = np.array([s[:4] for s in world["segments"]], dtype=float).reshape(-1, 4)
+    height = float(np.concatenate(heights).mean()) if heights else 0.0
+    return GroundTruth(t[order], xyh[order], segments, height)
+
+
+def _trace_records(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+
+
+def run_chart(
+    data: Path,
+    chart: str,
+    output_dir: Path,
+    *,
+    config: SlamrtConfig | str | Path | None = None,
+    plot: bool = False,
+    progress: ProgressFn | None = None,
+) -> ChartRun:
+    """Run ``chart`` on every session of the simulated dataset ``data``.
+
+    Args:
+        data: a folder written by :func:`simulate_into` (or ``slamrt simulate``).
+        chart: a shipped chart name or a chart file.
+        output_dir: where ``session-K/`` results go.
+        config: the components (default: the default config), the same for every chart.
+        plot: let each session's run draw its ``map.png``.
+        progress: per-measurement callback handed to the pipeline.
+    """
+    path = chart_file(chart)
+    resolved = config if isinstance(config, SlamrtConfig) else load_config(config)
+    model: Chart = load_chart(path)
+    truth = load_truth(data)
+    result = ChartRun(chart)
+    atlas_dir: Path | None = None
+    for k, folder in enumerate(sessions_of(data)):
+        steps = json.loads((folder / "steps.json").read_text(encoding="utf-8"))["steps"]
+        out = output_dir / f"session-{k}"
+        started = time.perf_counter()
+        atlas: Atlas | None = None
+        error = None
+        frames = 0
+        try:
+            run_result = run(folder, output_dir=out, config=resolved, chart=str(path),
+                             atlas_dir=atlas_dir, plot=plot, progress=progress)  # fmt: skip
+            atlas, frames = run_result.atlas, run_result.frames
+        except SlamrtError as exc:  # the run saved what it had: judge that
+            error = str(exc)
+            if (out / "atlas" / "manifest.json").is_file():
+                atlas = load_atlas(out / "atlas")
+        cells = step_cells(model, _trace_records(out / "trace.jsonl"), steps)
+        topology = (
+            topological_check(atlas, truth)
+            if atlas is not None
+            else TopologyResult(False, [], [f"the run failed: {error}"])
+        )
+        saved = (out / "atlas" / "manifest.json").is_file()
+        result.sessions.append(
+            SessionRun(
+                k,
+                cells,
+                atlas,
+                topology,
+                frames,
+                time.perf_counter() - started,
+                atlas_dir is not None,
+                saved,
+                error,
+                out,
+            )  # fmt: skip
+        )
+        atlas_dir = out / "atlas" if saved else None
+    return result

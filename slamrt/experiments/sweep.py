@@ -1,0 +1,173 @@
+"""Robustness sweep: random variants of the scenarios, every chart on every variant.
+
+A variant is ``randomize(scenario, seed)`` (kidnap points, failure lengths, noise, start
+places; see :mod:`slamrt.sim.randomize`). One task is one chart on one variant: it simulates
+the variant into a scratch folder, runs the chart on all its sessions with the default
+components and reports whether every session's final atlas is topologically correct. Tasks run
+on local cores (``concurrent.futures.ProcessPoolExecutor``) or on a Dask scheduler
+(``dask.distributed``, the optional extra ``slamrt[dask]``, imported only when asked for).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from slamrt.errors import ConfigError, SlamrtError
+from slamrt.experiments.table2 import CHARTS
+from slamrt.sim.randomize import randomize
+from slamrt.sim.scenario import Scenario, load_scenario
+
+SCENARIOS = ("case_study", "kidnap")
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One chart on one random variant of one scenario."""
+
+    scenario: Scenario
+    seed: int
+    chart: str
+    keep_dir: str | None = None  # keep the run's files here (default: a scratch folder)
+
+
+def run_task(task: SweepTask) -> dict[str, Any]:
+    """Simulate the variant, run the chart, judge the maps (top level: picklable for workers)."""
+    from slamrt.experiments.runner import run_chart, simulate_into
+
+    started = time.perf_counter()
+    folder = Path(task.keep_dir) if task.keep_dir else Path(tempfile.mkdtemp(prefix="slamrt-"))
+    out: dict[str, Any] = {"scenario": task.scenario.name, "seed": task.seed, "chart": task.chart}
+    try:
+        variant = randomize(task.scenario, task.seed)
+        simulate_into(variant, folder / "data")
+        run = run_chart(folder / "data", task.chart, folder / task.chart)
+        out["correct"] = run.topologically_correct
+        out["reasons"] = [r for s in run.sessions for r in s.topology.reasons]
+        out["error"] = next((s.error for s in run.sessions if s.error), None)
+    except SlamrtError as exc:
+        out.update(correct=False, reasons=[], error=str(exc))
+    finally:
+        if not task.keep_dir:
+            shutil.rmtree(folder, ignore_errors=True)
+    out["seconds"] = round(time.perf_counter() - started, 2)
+    return out
+
+
+def make_tasks(
+    seeds: int,
+    *,
+    charts: Sequence[str] = CHARTS,
+    scenarios: Sequence[Scenario | str] = SCENARIOS,
+    first_seed: int = 0,
+    keep_dir: str | Path | None = None,
+) -> list[SweepTask]:
+    """Every chart on seeds ``first_seed .. first_seed + seeds - 1`` of every scenario."""
+    loaded = [load_scenario(s) if isinstance(s, str | Path) else s for s in scenarios]
+    tasks = []
+    for sc in loaded:
+        for seed in range(first_seed, first_seed + seeds):
+            for chart in charts:
+                keep = None
+                if keep_dir is not None:
+                    keep = str(Path(keep_dir) / f"{sc.name}-{seed}-{chart}")
+                tasks.append(SweepTask(sc, seed, chart, keep))
+    return tasks
+
+
+def _local(tasks: list[SweepTask], jobs: int, done: Callable[[dict], None] | None) -> list[dict]:
+    if jobs <= 1:
+        results = []
+        for task in tasks:
+            results.append(run_task(task))
+            if done is not None:
+                done(results[-1])
+        return results
+    results = []
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_task, t) for t in tasks]
+        for future in as_completed(futures):
+            results.append(future.result())
+            if done is not None:
+                done(results[-1])
+    return results
+
+
+def _dask(address: str, tasks: list[SweepTask], done: Callable[[dict], None] | None) -> list[dict]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError as exc:
+        raise ConfigError(
+            "--dask needs dask.distributed: pip install 'slamrt[dask]' (dask and distributed)"
+        ) from exc
+    results = []
+    try:
+        client = Client(address, timeout=30)
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
+    with client:
+        futures = client.map(run_task, tasks, pure=False)
+        for future in dask_completed(futures):
+            results.append(future.result())
+            if done is not None:
+                done(results[-1])
+    return results
+
+
+def summarize(seeds: int, results: Iterable[dict[str, Any]]) -> dict[str, Any]:
+    """``{"seeds": N, "charts": {name: {"runs": n, "correct": k}}, ...}``."""
+    charts: dict[str, dict[str, Any]] = {}
+    per_scenario: dict[str, dict[str, dict[str, int]]] = {}
+    failures = []
+    for r in sorted(results, key=lambda r: (r["chart"], r["scenario"], r["seed"])):
+        c = charts.setdefault(r["chart"], {"runs": 0, "correct": 0})
+        c["runs"] += 1
+        c["correct"] += int(bool(r["correct"]))
+        s = per_scenario.setdefault(r["scenario"], {}).setdefault(
+            r["chart"], {"runs": 0, "correct": 0}
+        )
+        s["runs"] += 1
+        s["correct"] += int(bool(r["correct"]))
+        if r.get("error"):
+            failures.append({k: r[k] for k in ("scenario", "seed", "chart", "error")})
+    for c in charts.values():
+        c["share"] = round(c["correct"] / c["runs"], 4) if c["runs"] else 0.0
+    return {"seeds": seeds, "charts": charts, "scenarios": per_scenario, "errors": failures}
+
+
+def run_sweep(
+    seeds: int,
+    *,
+    jobs: int = 1,
+    dask: str | None = None,
+    charts: Sequence[str] = CHARTS,
+    scenarios: Sequence[Scenario | str] = SCENARIOS,
+    first_seed: int = 0,
+    keep_dir: str | Path | None = None,
+    done: Callable[[dict], None] | None = None,
+) -> dict[str, Any]:
+    """Run every task of the sweep (locally on ``jobs`` processes, or on ``dask``)."""
+    if seeds < 1:
+        raise ConfigError(f"--seeds must be at least 1, got {seeds}")
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be at least 1, got {jobs}")
+    from slamrt.experiments.runner import chart_file
+
+    for chart in charts:
+        chart_file(chart)  # unknown names fail before any run
+    tasks = make_tasks(
+        seeds, charts=charts, scenarios=scenarios, first_seed=first_seed, keep_dir=keep_dir
+    )
+    started = time.perf_counter()
+    results = _dask(dask, tasks, done) if dask else _local(tasks, jobs, done)
+    summary = summarize(seeds, results)
+    summary["seconds"] = round(time.perf_counter() - started, 1)
+    summary["runs"] = sorted(results, key=lambda r: (r["scenario"], r["seed"], r["chart"]))
+    return summary
