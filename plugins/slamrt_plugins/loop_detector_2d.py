@@ -6,7 +6,7 @@ anchor is the candidate's ``source_node``), merged with ``query_maps - 1`` local
 along the odometry chain, in the source node's frame. Candidate targets are the nodes of the
 same map whose optimized position lies within ``search_radius + radius_growth * travel`` of
 the source (``travel``: graph distance, see :mod:`slamrt_plugins.loops_common`), except the
-nodes within ``exclude_recent`` odometry hops of the source (either side); the nearest
+nodes within ``exclude_recent`` odometry hops or ``min_travel`` metres of it; the nearest
 ``max_candidates`` (at least ``min_separation`` odometry hops apart) are matched. Each target is
 its local map merged with ``target_neighbours`` local maps on each side, rasterised as a
 likelihood grid; the query is
@@ -51,6 +51,9 @@ class LoopDetector2DParams(BaseModel):
     max_radius: float = Field(12.0, gt=0.0, description="Largest candidate radius, metres.")
     exclude_recent: int = Field(
         3, ge=0, description="Odometry hops around the query node whose nodes are never candidates."
+    )
+    min_travel: float = Field(
+        8.0, ge=0.0, description="Least graph distance (m) from the query node to a target."
     )
     max_candidates: int = Field(3, ge=1, description="Targets matched per query, nearest first.")
     min_separation: int = Field(
@@ -132,6 +135,8 @@ class GridLoopDetector2D:
                 continue
             gap = float(np.linalg.norm(node.pose[:2, 3] - here.pose[:2, 3]))
             moved = distance.get(node.id, math.inf)
+            if moved < p.min_travel:
+                continue
             radius = min(p.max_radius, p.search_radius + p.radius_growth * min(moved, 1e6))
             if gap <= radius:
                 near.append((gap, node.id))

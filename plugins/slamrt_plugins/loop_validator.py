@@ -5,8 +5,10 @@
 *Mapping.* Each new candidate of ``ctx.blackboard["closure_candidates"]`` (see
 :mod:`slamrt_plugins.loop_detector_2d`) is verified by point-to-line ICP from its pose
 (:mod:`slamrt_plugins.loops_icp`): it must overlap (``min_overlap``), fit (``max_rmse``), stay
-near the matcher's pose (``max_icp_shift``) and agree with the graph within the odometry
-uncertainty of its travel (:mod:`slamrt_plugins.loops_consistency`). Verified candidates join
+near the matcher's pose (``max_icp_shift``) and agree with the graph within a generous
+odometry uncertainty of its travel (``gate_sigma``; :mod:`slamrt_plugins.loops_consistency`).
+Pairs are then checked with the tighter ``odometry_sigma`` over their cycles, whose chains
+are short when both closures link the same two stretches of the path. Verified candidates join
 the pool, where they stay ``pool_frames`` frames. The pool is accepted when its largest set of
 pairwise consistent candidates has ``min_consistent`` members from ``min_sources`` distinct
 query nodes and no disjoint consistent set as large exists (aliasing); a pool that leaves
@@ -67,6 +69,12 @@ class LoopValidatorParams(BaseModel):
     odometry_sigma_deg: float = Field(
         0.5, gt=0.0, description="Odometry rotational std per sqrt(metre) of travel, deg."
     )
+    gate_sigma: float = Field(
+        0.3, gt=0.0, description="Odometry std per sqrt(metre) of the single-closure gate, m."
+    )
+    gate_sigma_deg: float = Field(
+        5.0, gt=0.0, description="Odometry std per sqrt(metre) of the single-closure gate, deg."
+    )
     closure_sigma: float = Field(0.05, gt=0.0, description="Noise floor of a closure, m.")
     closure_sigma_deg: float = Field(1.0, gt=0.0, description="Noise floor of a closure, deg.")
     min_consistent: int = Field(3, ge=1, description="Consistent candidates a pool needs.")
@@ -98,6 +106,12 @@ class ConsensusLoopValidator:
         self.noise = ChainNoise(
             p.odometry_sigma**2,
             np.radians(p.odometry_sigma_deg) ** 2,
+            p.closure_sigma,
+            np.radians(p.closure_sigma_deg),
+        )
+        self.gate = ChainNoise(
+            p.gate_sigma**2,
+            np.radians(p.gate_sigma_deg) ** 2,
             p.closure_sigma,
             np.radians(p.closure_sigma_deg),
         )
@@ -164,9 +178,8 @@ class ConsensusLoopValidator:
         out.update(overlap=fit.overlap, rmse=fit.rmse, points=candidate["target_points"])
         s, t = out["source_node"], out["target_node"]
         moved = travel(graph, s, p.closure_length).get(t, 1e6)
-        lever = 0.0
         error = out["measurement"] @ relative(graph, t, s)
-        if chi2(error, self.noise.covariance(moved, lever, 1)) > p.chi2_threshold:
+        if chi2(error, self.gate.covariance(moved, 0.0, 1)) > p.chi2_threshold:
             return None
         return out
 

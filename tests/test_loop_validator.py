@@ -1,0 +1,136 @@
+"""The consensus loop validator on synthetic closures: consistent pools pass, aliasing does not.
+
+The world holds two identical rooms 20 m apart (A, and B = A shifted): a scan taken in one looks
+exactly like a scan from the same spot of the other, which is perceptual aliasing. The robot
+visits A (nodes 0-2), then B (3-5), comes back (6-7) and revisits A (8-10); the odometry of
+the graph is right. Candidates are built from the scans: right ones link the revisit to the
+first visit of A, aliased ones link it to B with the relative pose the scans suggest.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
+
+from slamrt.atlas import Atlas
+from slamrt.components.context import SlamContext
+from slamrt.posegraph.graph import Edge
+from tests.test_loop_world import ROOM, scans_merged, se2
+
+SHIFT = se2(20.0, 0.0, 0.0)
+WORLD = np.concatenate([ROOM, ROOM + np.array([20.0, 0.0])])
+FIRST = [se2(2.0, 1.5, 0.1), se2(4.5, 1.6, 0.2), se2(7.0, 1.8, 0.1)]
+REVISIT = [se2(2.3, 1.3, 0.3), se2(4.8, 1.4, 0.1), se2(7.2, 1.5, -0.1)]
+TRANSIT = [se2(13.0, -3.0, 3.0), se2(8.0, -3.0, 3.1)]
+
+
+def build() -> SlamContext:
+    poses = [*FIRST, *[SHIFT @ p for p in FIRST], *TRANSIT, *REVISIT]
+    atlas = Atlas(dimension=2)
+    for pose in poses:
+        atlas.new_local_map(pose, scans_merged([pose, pose @ se2(0.3, 0.0, 0.05)], pose, WORLD))
+    for k in range(len(poses) - 1):
+        rel = np.linalg.inv(poses[k]) @ poses[k + 1]
+        atlas.graph.add_edge(Edge(k, k + 1, rel, np.diag([400.0, 400.0, 2000.0])))
+    atlas.add_sample(1.0, 10, se2(0.5, 0.0, 0.0))
+    return SlamContext(atlas=atlas)
+
+
+def candidate(ctx: SlamContext, source: int, target: int, aliased: bool) -> dict:
+    nodes = ctx.atlas.graph.nodes
+    seen_from = SHIFT @ nodes[source].pose if aliased else nodes[source].pose
+    truth = np.linalg.inv(seen_from) @ nodes[target].pose
+    return {
+        "source_node": source,
+        "target_node": target,
+        "measurement": truth @ se2(0.04, -0.03, 0.01),  # a matcher's few-cm error
+        "score": 0.8,
+        "information": np.eye(3),
+        "source_points": ctx.atlas.local_maps[source].points,
+        "target_points": ctx.atlas.local_maps[target].points,
+    }
+
+
+def feed(validator: ConsensusLoopValidator, ctx: SlamContext, batches: list[list[dict]]):
+    flags = []
+    for frame, batch in enumerate(batches):
+        ctx.frame = frame
+        ctx.blackboard["closure_candidates"] = batch
+        flags.append(validator.validate(ctx)["able_to_localize"])
+    return flags
+
+
+def test_a_consistent_pool_is_accepted_and_loads_the_best_local_map() -> None:
+    ctx = build()
+    validator = ConsensusLoopValidator(LoopValidatorParams())
+    batches = [[candidate(ctx, s, t, False)] for s, t in ((8, 0), (9, 1), (10, 2))]
+    assert feed(validator, ctx, batches) == [False, False, True]
+    pool = ctx.blackboard["accepted_closures"]
+    assert pool["kind"] == "loop" and len(pool["pool"]) == 3
+    nodes = ctx.atlas.graph.nodes
+    for c in pool["pool"]:
+        truth = np.linalg.inv(nodes[c["source_node"]].pose) @ nodes[c["target_node"]].pose
+        np.testing.assert_allclose(c["measurement"], truth, atol=0.02)
+        assert c["information"].shape == (3, 3) and c["overlap"] > 0.8
+    load = ctx.blackboard["load_local_map"]
+    assert load["node_id"] == 2 and len(load["points"]) > 100
+    sensor = nodes[10].pose @ se2(0.5, 0.0, 0.0)  # the current frame's pose
+    np.testing.assert_allclose(nodes[2].pose @ load["pose"], sensor, atol=0.03)
+    assert validator.stats["accepted_pools"] == 1
+
+
+def test_two_disagreeing_hypotheses_are_rejected() -> None:
+    ctx = build()
+    params = LoopValidatorParams(gate_sigma=5.0, gate_sigma_deg=20.0)  # a weak odometry gate
+    validator = ConsensusLoopValidator(params)
+    batches = [
+        [candidate(ctx, s, t, False), candidate(ctx, s, t + 3, True)]
+        for s, t in ((8, 0), (9, 1), (10, 2))
+    ]
+    assert validator.stats["verified"] == 0
+    assert not any(feed(validator, ctx, batches))
+    assert validator.stats["verified"] == 6  # every candidate fits its scans
+    assert validator.stats["rejected_pools"] == 1
+    assert "accepted_closures" not in ctx.blackboard
+
+
+def test_aliased_candidates_that_disagree_with_odometry_never_enter_the_pool() -> None:
+    ctx = build()
+    validator = ConsensusLoopValidator(LoopValidatorParams())
+    batches = [[candidate(ctx, s, t + 3, True)] for s, t in ((8, 0), (9, 1), (10, 2))]
+    assert not any(feed(validator, ctx, batches))
+    assert validator.stats == {
+        "candidates": 3,
+        "verified": 0,
+        "accepted_pools": 0,
+        "rejected_pools": 0,
+    }
+
+
+def test_the_inconsistent_member_is_left_out_of_an_accepted_pool() -> None:
+    ctx = build()
+    params = LoopValidatorParams(gate_sigma=5.0, gate_sigma_deg=20.0, min_consistent=2)
+    validator = ConsensusLoopValidator(params)
+    batches = [[candidate(ctx, 8, 0, False)], [candidate(ctx, 9, 4, True)]]
+    batches.append([candidate(ctx, 10, 2, False)])
+    assert feed(validator, ctx, batches) == [False, False, True]
+    accepted = ctx.blackboard["accepted_closures"]["pool"]
+    assert sorted((c["source_node"], c["target_node"]) for c in accepted) == [(8, 0), (10, 2)]
+
+
+def test_a_wrong_fit_fails_verification() -> None:
+    ctx = build()
+    validator = ConsensusLoopValidator(LoopValidatorParams())
+    bad = candidate(ctx, 8, 0, False)
+    bad["measurement"] = bad["measurement"] @ se2(1.5, 1.0, 0.6)
+    assert validator.verify(ctx.atlas.graph, bad) is None
+
+
+@pytest.mark.parametrize("flag", [True])
+def test_reset_forgets_the_pool(flag: bool) -> None:
+    ctx = build()
+    validator = ConsensusLoopValidator(LoopValidatorParams())
+    feed(validator, ctx, [[candidate(ctx, 8, 0, False)]])
+    assert len(validator.pool) == 1
+    assert validator.reset(ctx) == {"able_to_localize": False} and validator.pool == []
