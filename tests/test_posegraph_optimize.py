@@ -196,3 +196,16 @@ def test_non_finite_input_poses_restart_from_odometry() -> None:
     res = optimize(g)
     assert res.converged and res.init == "odometry" and "non-finite" in res.warnings[-1]
     assert all(np.all(np.isfinite(n.pose)) for n in g.nodes.values())
+
+
+def test_annealed_dcs_keeps_good_closures_from_a_poor_start(shared_data: Path) -> None:
+    from slamrt.posegraph.optimize import Settings
+
+    graph = read_g2o(shared_data / "pose-graph-g2o" / "manhattan.g2o").graph
+    plain = optimize(copy.deepcopy(graph), init="chordal")
+    dcs = optimize(copy.deepcopy(graph), init="chordal", kernel="dcs")
+    assert dcs.converged and dcs.final_chi2 < 1.01 * plain.final_chi2
+    direct = optimize(
+        copy.deepcopy(graph), init="chordal", kernel="dcs", settings=Settings(anneal_dcs=False)
+    )
+    assert direct.final_chi2 > 5 * plain.final_chi2  # why the annealing is on by default

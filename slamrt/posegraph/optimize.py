@@ -2,7 +2,8 @@
 
 The objective is the gtsam-convention chi2 (see :mod:`slamrt.posegraph.problem`); with a kernel,
 loop-closure edges contribute ``rho(chi2)`` instead (IRLS: the weights are refreshed at every
-linearisation). Gauge: each connected component keeps its FIX'd nodes, or its first node, fixed.
+linearisation); DCS is annealed from a large phi down to the requested one (see
+:class:`Settings`). Gauge: each connected component keeps its FIX'd nodes, or its first node, fixed.
 A step is accepted only if it is finite and (for LM) lowers the cost, so the returned poses are
 never NaN: when a solve fails the last good estimate is kept and ``message`` says why.
 """
@@ -19,8 +20,9 @@ import numpy as np
 from slamrt.errors import OptimizerError
 from slamrt.posegraph.graph import PoseGraph
 from slamrt.posegraph.init import chordal_state, odometry_poses
-from slamrt.posegraph.kernels import Kernel, robust_costs, robust_weights
-from slamrt.posegraph.linear import NormalEquations, SingularSystem, solver_name
+from slamrt.posegraph.iterate import iterate
+from slamrt.posegraph.kernels import Kernel, KernelName
+from slamrt.posegraph.linear import NormalEquations, solver_name
 from slamrt.posegraph.problem import Problem, State
 
 
@@ -72,6 +74,21 @@ class Settings:
     step_tolerance: float = 1e-10  # ... or the largest step component is below this
     initial_lambda: float = 1e-5  # LM damping, relative to diag(H)
     max_lambda: float = 1e10
+    # DCS: begin with phi above every loop edge's starting chi2 and divide it by 10 per stage
+    # down to the requested phi (graduated non-convexity), so that a poor start does not
+    # switch good closures off.
+    anneal_dcs: bool = True
+    max_stages: int = 6
+
+
+def _kernel_stages(kern: Kernel, loop_chi2: np.ndarray, cfg: Settings) -> list[Kernel]:
+    if kern.name != KernelName.DCS or not cfg.anneal_dcs or loop_chi2.size == 0:
+        return [kern]
+    top = float(np.max(loop_chi2))
+    stages = [kern]
+    while top > stages[-1].parameter and len(stages) < cfg.max_stages:
+        stages.append(Kernel(kern.name, stages[-1].parameter * 10.0))
+    return stages[::-1]
 
 
 def _start(problem: Problem, graph: PoseGraph, init: Init) -> State:
@@ -137,65 +154,14 @@ def optimize(
         raise OptimizerError("no finite start: node poses and odometry give non-finite chi2")
     normal = NormalEquations(len(problem.ids), problem.d, problem.i, problem.j, problem.anchors)
 
-    def cost_of(s: State) -> tuple[float, np.ndarray]:
-        chi = problem.edge_chi2(s)
-        return float(np.sum(robust_costs(kern, chi, problem.loop))), chi
-
-    cost, chi = cost_of(state)
-    initial_chi2 = float(np.sum(chi))
+    cost_chi = problem.edge_chi2(state)
+    initial_chi2 = float(np.sum(cost_chi))
     lm = meth == Method.LEVENBERG_MARQUARDT
-    lam, nu = (cfg.initial_lambda if lm else 0.0), 2.0
-    best = (state, cost, chi)
-    converged, message, it = False, "maximum iterations reached", 0
-    while it < cfg.max_iterations:
-        it += 1
-        e, ji, jj = problem.linearize(state)
-        omega = problem.omega * robust_weights(kern, chi, problem.loop)[:, None, None]
-        data, b = normal.assemble(e, ji, jj, omega)
-        while True:  # LM: raise the damping until a step lowers the cost (Nielsen's rule)
-            why = ""
-            try:
-                delta, predicted = normal.solve(data, b, lam)
-                candidate = problem.retract(state, delta)
-                new_cost, new_chi = cost_of(candidate)
-                if not (candidate.is_finite() and np.isfinite(new_cost)):
-                    why = "step gave non-finite poses"
-            except SingularSystem as exc:
-                why = f"linear solve failed: {exc}"
-            if not lm or (not why and new_cost <= cost):
-                break
-            if lam >= cfg.max_lambda:
-                break
-            lam, nu = max(lam * nu, 1e-9), nu * 2.0
-        if why and not lm:
-            message = f"{why}; kept the last good estimate"
-            break
-        if lm and (why or new_cost > cost):
-            converged = not why
-            message = (
-                "no damped step lowers the cost"
-                if not why
-                else f"{why}; kept the last good estimate"
-            )
-            break
-        decrease = cost - new_cost
-        step = float(np.max(np.abs(delta))) if delta.size else 0.0
-        state, cost, chi = candidate, new_cost, new_chi
-        if cost < best[1]:
-            best = (state, cost, chi)
-        if callback is not None:
-            callback(it, cost, lam)
-        rho = decrease / predicted if predicted > 0 else 0.0
-        if lm:
-            lam, nu = max(lam * (0.1 if rho > 0.25 else 1.0), 1e-12), 2.0
-        small = max(cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost))
-        # A nearly undamped step that the quadratic model predicted well, and that gained
-        # little, leaves even less for the next one: stop at 10x the tolerance then.
-        trusted = rho > 0.9 and lam < 1e-3 and decrease <= 10 * small
-        if step < cfg.step_tolerance or abs(decrease) <= small or trusted:
-            converged, message = True, "converged"
-            break
-    state, cost, chi = best
+    it, out = 0, None
+    for stage in _kernel_stages(kern, cost_chi[problem.loop], cfg):
+        out = iterate(problem, normal, state, stage, lm, cfg, callback, it)
+        state, it = out.state, out.iterations
+    state, cost, chi = out.state, out.cost, out.chi
     if update:
         for node_id, pose in problem.poses(state).items():
             graph.nodes[node_id].pose = pose
@@ -206,8 +172,8 @@ def optimize(
         final_cost=cost,
         iterations=it,
         time_s=time.perf_counter() - t0,
-        converged=converged,
-        message=message,
+        converged=out.converged,
+        message=out.message,
         method=meth.value,
         kernel=kern.name.value,
         init=ini.value,
