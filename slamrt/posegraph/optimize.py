@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -74,9 +74,9 @@ class Settings:
     step_tolerance: float = 1e-10  # ... or the largest step component is below this
     initial_lambda: float = 1e-5  # LM damping, relative to diag(H)
     max_lambda: float = 1e10
-    # DCS: begin with phi above every loop edge's starting chi2 and divide it by 10 per stage
-    # down to the requested phi (graduated non-convexity), so that a poor start does not
-    # switch good closures off.
+    # DCS: begin with phi above 90% of the loop edges' starting chi2 and divide it by 10 per
+    # stage down to the requested phi (graduated non-convexity), so that a poor start does not
+    # switch good closures off; stages before the last stop at a relative decrease of 1e-3.
     anneal_dcs: bool = True
     max_stages: int = 6
 
@@ -84,7 +84,7 @@ class Settings:
 def _kernel_stages(kern: Kernel, loop_chi2: np.ndarray, cfg: Settings) -> list[Kernel]:
     if kern.name != KernelName.DCS or not cfg.anneal_dcs or loop_chi2.size == 0:
         return [kern]
-    top = float(np.max(loop_chi2))
+    top = float(np.quantile(loop_chi2, 0.9))  # outliers (the top 10%) need no stage
     stages = [kern]
     while top > stages[-1].parameter and len(stages) < cfg.max_stages:
         stages.append(Kernel(kern.name, stages[-1].parameter * 10.0))
@@ -158,8 +158,12 @@ def optimize(
     initial_chi2 = float(np.sum(cost_chi))
     lm = meth == Method.LEVENBERG_MARQUARDT
     it, out = 0, None
-    for stage in _kernel_stages(kern, cost_chi[problem.loop], cfg):
-        out = iterate(problem, normal, state, stage, lm, cfg, callback, it)
+    stages = _kernel_stages(kern, cost_chi[problem.loop], cfg)
+    rough = replace(cfg, relative_tolerance=max(cfg.relative_tolerance, 1e-3))
+    for n, stage in enumerate(stages):  # earlier stages only warm-start the next
+        out = iterate(
+            problem, normal, state, stage, lm, cfg if n == len(stages) - 1 else rough, callback, it
+        )
         state, it = out.state, out.iterations
     state, cost, chi = out.state, out.cost, out.chi
     if update:
