@@ -48,6 +48,9 @@ def test_simulate_writes_sessions(scenario_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "sim"
     summary = _simulate(str(scenario_file), "-o", str(out), "--seed", "3")
     assert summary["sessions"] == ["session-0", "session-1"] and summary["seed"] == 3
+    assert summary["randomized"] is False
+    variant = _simulate(str(scenario_file), "-o", str(tmp_path / "v"), "--randomize", "--seed", "2")
+    assert variant["randomized"] is True and variant["seed"] == 2
     s0 = out / "session-0"
     names = sorted(p.name for p in s0.iterdir())
     assert names == ["ground_truth.tum", "odometry.txt", "scans.npy", "sim.json", "steps.json"]

@@ -58,7 +58,10 @@ def register(app: typer.Typer) -> None:
         started = time.perf_counter()
         folders = write_dataset(sc, output, sensor)
         wall = time.perf_counter() - started
-        index = json.loads((output / "scenario.json").read_text(encoding="utf-8"))
+        index_path = output / "scenario.json"
+        index = json.loads(index_path.read_text(encoding="utf-8"))
+        index["randomized"] = randomize
+        index_path.write_text(json.dumps(index, indent=1) + "\n", encoding="utf-8")
         if as_json:
             typer.echo(json.dumps({**index, "output": str(output), "seconds": round(wall, 3)}))
             return
