@@ -49,8 +49,11 @@ def test_simulate_writes_sessions(scenario_file: Path, tmp_path: Path) -> None:
     summary = _simulate(str(scenario_file), "-o", str(out), "--seed", "3")
     assert summary["sessions"] == ["session-0", "session-1"] and summary["seed"] == 3
     assert summary["randomized"] is False
-    variant = _simulate(str(scenario_file), "-o", str(tmp_path / "v"), "--randomize", "--seed", "2")
+    variant = _simulate(
+        str(scenario_file), "-o", str(tmp_path / "v"), "--randomize", "--seed", "2", "--plot"
+    )
     assert variant["randomized"] is True and variant["seed"] == 2
+    assert (tmp_path / "v" / "world.png").read_bytes()[:4] == b"\x89PNG"
     s0 = out / "session-0"
     names = sorted(p.name for p in s0.iterdir())
     assert names == ["ground_truth.tum", "odometry.txt", "scans.npy", "sim.json", "steps.json"]

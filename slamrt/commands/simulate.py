@@ -34,6 +34,9 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option("--randomize", help="Randomize kidnap points, failures, noise, start."),
         ] = False,
+        plot: Annotated[
+            bool, typer.Option("--plot", help="Also draw DIR/world.png (world and true path).")
+        ] = False,
         as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary.")] = False,
     ) -> None:
         """Simulate a scenario and write one dataset per session.
@@ -56,7 +59,7 @@ def register(app: typer.Typer) -> None:
         elif seed is not None:
             sc = sc.with_seed(seed)
         started = time.perf_counter()
-        folders = write_dataset(sc, output, sensor)
+        folders = write_dataset(sc, output, sensor, plot=plot)
         wall = time.perf_counter() - started
         index_path = output / "scenario.json"
         index = json.loads(index_path.read_text(encoding="utf-8"))

@@ -104,11 +104,20 @@ def write_world(path: Path, scenario: Scenario) -> None:
     path.write_text(json.dumps(data) + "\n", encoding="utf-8")
 
 
-def write_dataset(scenario: Scenario, out_dir: str | Path, sensor: str = "laser2d") -> list[Path]:
-    """Simulate ``scenario`` and write ``out_dir/session-K/`` per session; their folders."""
+def write_dataset(
+    scenario: Scenario, out_dir: str | Path, sensor: str = "laser2d", plot: bool = False
+) -> list[Path]:
+    """Simulate ``scenario`` and write ``out_dir/session-K/`` per session; their folders.
+
+    With ``plot``, ``out_dir/world.png`` shows the world and the true paths (evaluation only).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sessions = simulate(scenario, sensor)
+    if plot:
+        from slamrt.sim.plot import plot_world
+
+        plot_world(scenario.world, sessions, out / "world.png", title=scenario.name)
     model = scenario.laser2d if sensor == "laser2d" else scenario.lidar3d
     desc = model.describe()
     folders = []
