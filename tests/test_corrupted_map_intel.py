@@ -124,8 +124,10 @@ def test_wrong_pool_on_intel_is_found_and_removed(intel) -> None:
         assert optimizer.optimize(ctx) == {"consistent_map": True}
     clean = relations_error(atlas, relations)
     assert clean < 0.5 * odometry_only
-    a, b = 30, 110
-    assert atlas.graph.nodes[a].map_id == atlas.graph.nodes[b].map_id
+    biggest = max(atlas.map_ids(), key=lambda m: len(atlas.local_maps_of(m)))
+    ids = sorted(k for k, n in atlas.graph.nodes.items() if n.map_id == biggest)
+    assert len(ids) >= 100
+    a, b = ids[len(ids) // 6], ids[len(ids) * 2 // 3]  # far apart along the path
     ctx.blackboard["accepted_closures"] = {"pool": wrong_pool(atlas.graph, a, b), "kind": "loop"}
     assert optimizer.optimize(ctx) == {"consistent_map": False}
     wrong = max(atlas.graph.pools())
@@ -160,9 +162,14 @@ class WrongPoolValidator:
         if ctx.frame < self.AT or len(graph.nodes) < 80:
             return {"able_to_localize": False}
         b = max(graph.nodes) - 2
-        a = b - 60
-        if graph.nodes[a].map_id != graph.nodes[b].map_id:
+        same = [
+            k
+            for k in range(b - 60, b - 19)
+            if k >= 0 and graph.nodes[k].map_id == graph.nodes[b].map_id
+        ]
+        if not same:  # the current map is young (tracking was lost lately): wait
             return {"able_to_localize": False}
+        a = same[0]
         pool = wrong_pool(graph, a, b)
         self.injected = {"a": a, "b": b, "pool": graph.next_pool_id(), "frame": ctx.frame}
         tracked = ctx.blackboard["tracking"]["pose"]

@@ -183,21 +183,26 @@ def test_scans_that_disagree_with_the_map_make_it_inconsistent() -> None:
     right = np.linalg.inv(node.pose) @ se2.to_matrix(0.0, 3.0, 2.0)  # sensor in node 0's frame
     scan = walls[::3] - np.array([3.0, 2.0, 0.0])  # what the sensor sees there (no rotation)
 
-    def frame(pose):
+    def frame(pose, inliers=0.9, frame_id=1):
         ctx.blackboard["tracking"] = {
             "ok": True,
             "reason": "ok",
             "pose": pose,
             "points": scan,
             "frame_node": 0,
+            "inlier_ratio": inliers,
+            "frame_id": frame_id,
         }
         return optimizer.optimize(ctx)["consistent_map"]
 
     assert all(frame(right) for _ in range(5))
     assert ctx.blackboard["consistency"]["agreement"] > 0.9
     wrong = right @ se2.to_matrix(0.25, 0.6, -0.4)
-    flags = [frame(wrong) for _ in range(4)]
+    assert all(frame(wrong) for _ in range(5))  # the tracker still matches its local map
+    flags = [frame(wrong, inliers=0.3) for _ in range(4)]
     assert flags == [True, True, False, False]
+    assert not frame(wrong, inliers=0.3)
+    assert frame(wrong, inliers=0.3, frame_id=2)  # a new load starts the count afresh
     assert ctx.blackboard["consistency"]["agreement"] < 0.5
     ctx.blackboard["tracking"] = None  # not localized any more: the evidence is dropped
     assert optimizer.optimize(ctx) == {"consistent_map": True}

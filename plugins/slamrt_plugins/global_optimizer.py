@@ -118,7 +118,7 @@ class PoseGraphOptimizer:
         repair = ctx.blackboard.get("repair")
         if repair is not None and repair.get("serial") != self._repair_seen:
             self._repair_seen = repair.get("serial")
-            self.agreement.reset()
+            self.agreement.reset(ctx.blackboard.get("tracking"))  # until the tracker reloads
         graph = atlas.graph
         if graph_signature(graph) != self._signature:
             if any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
@@ -126,7 +126,10 @@ class PoseGraphOptimizer:
                 self._version += 1
             self._verdict = assess_residuals(graph, self.params.residuals)
             self._signature = graph_signature(graph)
-        sensor_bad = self.agreement.update(atlas, ctx.blackboard.get("tracking"), self._version)
+        tracking = ctx.blackboard.get("tracking")
+        if inserted is not None:  # entry of Localized: the tracking result predates the load
+            self.agreement.reset(tracking)
+        sensor_bad = self.agreement.update(atlas, tracking, self._version)
         consistent = self._verdict.consistent and not sensor_bad
         self._publish(ctx, consistent, sensor_bad, inserted)
         return {"consistent_map": consistent}

@@ -16,15 +16,20 @@ degrees of freedom, tail probabilities Bonferroni-corrected by the number of tes
 
 **Sensor** (:class:`MapAgreement`, the paper's "the local map in which the system is tracking
 does not correspond to the measurements"): while localized, the tracked scan placed in the map
-frame is compared with the map's points, left out the ``exclude_recent_nodes`` newest local
-maps (built from the very scans being checked). Among scan points within ``known_radius`` of the
+frame is compared with the local maps within ``hops`` odometry edges of the loaded node (the
+local maps the robot is tracking in: farther ones may be off by drift that no closure has
+removed yet), left out the ``exclude_recent_nodes`` newest (built from the very scans being
+checked). Among scan points within ``known_radius`` of the
 map (known ground; farther ones are new ground and no evidence either way), the share within
 ``inlier_radius`` is the agreement. A frame disagrees when the agreement is below
-``min_agreement`` while the tracker still follows the scan in its own local map (its reason is
-``ok``); ``frames`` such frames in a row make the map inconsistent. When, in addition, the
-tracker's own inlier ratio against the loaded local map dropped (``low_inlier_ratio``: its pose
-is then the odometry prediction, so odometry-consistent), one frame is enough: the chart would
-otherwise leave for ``Idle`` on the lost tracking and keep the wrong closure.
+``min_agreement`` *and* the tracker's own inlier ratio against its (loaded) local map is below
+``max_inlier_ratio``, while it still tracks (reason ``ok``) or only that ratio failed
+(``low_inlier_ratio``: its pose is then the odometry prediction); ``frames`` such frames in a
+row make the map inconsistent. Measured on Intel with the ``consensus`` validator: every
+accepted pool was right (within 0.35 m of the GMapping reference), yet after about 10 frames
+in Localized the tracker drifted from the loaded map (up to 0.2 m, 8 degrees), which brought the
+agreement alone down to 0.3-0.46 while the tracker's inlier ratio mostly stayed above 0.5: both
+must drop. A wrong load pose makes the tracker fail at once; the chart then goes to ``Idle``.
 """
 
 from __future__ import annotations
@@ -167,15 +172,21 @@ class AgreementParams(BaseModel):
         None, gt=0.0, description="A scan point this close to the map is on known ground (1 / 3)."
     )
     min_known_points: int = Field(30, ge=1, description="Known-ground points a frame needs.")
-    min_agreement: float = Field(0.5, ge=0.0, le=1.0, description="Agreement a frame needs.")
+    min_agreement: float = Field(0.4, ge=0.0, le=1.0, description="Agreement a frame needs.")
+    max_inlier_ratio: float = Field(
+        0.5, ge=0.0, le=1.0, description="Tracker inlier ratio below which it sees the mismatch."
+    )
     frames: int = Field(3, ge=1, description="Disagreeing frames in a row that are evidence.")
     exclude_recent_nodes: int = Field(
         5, ge=0, description="Newest local maps left out of the comparison."
     )
+    hops: int = Field(
+        3, ge=0, description="Local maps within this many odometry edges of the loaded node."
+    )
 
 
 class MapAgreement:
-    """Counts frames whose scan disagrees with the map the robot is localized in."""
+    """Counts frames whose scan disagrees with the local maps the robot is localized in."""
 
     COUNTED = ("ok", "low_inlier_ratio")
 
@@ -183,28 +194,37 @@ class MapAgreement:
         self.params = params
         self.streak = 0
         self.last: float | None = None
+        self._frame_id: Any = None
+        self._ignored: Any = None
         self._key: Any = None
         self._tree: cKDTree | None = None
 
-    def reset(self) -> None:
-        """Forget the evidence (after a repair or on leaving the loaded map)."""
+    def reset(self, tracking: dict[str, Any] | None = None) -> None:
+        """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
         self.streak, self.last = 0, None
+        if tracking:
+            self._ignored = tracking.get("frame_id")
 
     def update(self, atlas: Any, tracking: dict[str, Any] | None, version: int) -> bool:
-        """Look at one tracking result; True when ``frames`` disagreeing frames came in a row."""
+        """Look at one tracking result; True when the scans contradict the loaded local maps."""
         node = None if not tracking else tracking.get("frame_node")
         if not self.params.enabled or node is None or node not in atlas.graph.nodes:
             self.reset()
             return False
+        frame_id = tracking.get("frame_id")
+        if frame_id == self._ignored:
+            return False
+        if frame_id != self._frame_id:  # a new load: new evidence
+            self.streak, self._frame_id = 0, frame_id
         if tracking.get("reason") not in self.COUNTED:
             return self.streak >= self.params.frames
         dim = 2 if atlas.dimension == 2 else 3
         agreement = self.agreement(atlas, node, tracking, version, dim)
         self.last = agreement
         if agreement is not None:
-            self.streak = self.streak + 1 if agreement < self.params.min_agreement else 0
-            if self.streak and tracking.get("reason") == "low_inlier_ratio":
-                self.streak = max(self.streak, self.params.frames)  # the tracker agrees: now
+            tracker = float(tracking.get("inlier_ratio") or 0.0)
+            low = agreement < self.params.min_agreement and tracker < self.params.max_inlier_ratio
+            self.streak = self.streak + 1 if low else 0
         return self.streak >= self.params.frames
 
     def agreement(
@@ -216,7 +236,7 @@ class MapAgreement:
             return None
         pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
         world = points @ pose[:3, :3].T + pose[:3, 3]
-        tree = self._map_tree(atlas, atlas.graph.nodes[node].map_id, version, dim)
+        tree = self._map_tree(atlas, node, version, dim)
         if tree is None:
             return None
         known_r = self.params.known_radius or (1.0 if dim == 2 else 3.0)
@@ -227,17 +247,33 @@ class MapAgreement:
             return None
         return float(np.mean(distance[known] < inlier_r))
 
-    def _map_tree(self, atlas: Any, map_id: int, version: int, dim: int) -> cKDTree | None:
-        key = (map_id, version, len(atlas.local_maps))
+    def _map_tree(self, atlas: Any, node: int, version: int, dim: int) -> cKDTree | None:
+        key = (node, version, len(atlas.local_maps), len(atlas.graph.edges))
         if key != self._key:
-            newest = sorted(atlas.graph.nodes)[-self.params.exclude_recent_nodes :]
-            skip = set(newest) if self.params.exclude_recent_nodes else set()
-            chunks = []
-            for lm in atlas.local_maps.values():
-                anchor = atlas.graph.nodes[lm.node_id]
-                if anchor.map_id != map_id or lm.node_id in skip or not len(lm.points):
-                    continue
-                chunks.append(lm.points @ anchor.pose[:3, :3].T + anchor.pose[:3, 3])
+            nodes = atlas.graph.nodes
+            keep = odometry_neighbourhood(atlas.graph, node, self.params.hops)
+            if self.params.exclude_recent_nodes:
+                keep -= set(sorted(nodes)[-self.params.exclude_recent_nodes :])
+            chunks = [
+                lm.points @ nodes[lm.node_id].pose[:3, :3].T + nodes[lm.node_id].pose[:3, 3]
+                for lm in atlas.local_maps.values()
+                if lm.node_id in keep and len(lm.points)
+            ]
             self._tree = cKDTree(np.concatenate(chunks)[:, :dim]) if chunks else None
             self._key = key
         return self._tree
+
+
+def odometry_neighbourhood(graph: PoseGraph, node: int, hops: int) -> set[int]:
+    """Nodes within ``hops`` odometry edges of ``node`` (the local maps it was built among)."""
+    near = {node}
+    frontier = {node}
+    for _ in range(hops):
+        frontier = {
+            other
+            for e in graph.edges
+            if e.kind == EdgeKind.ODOMETRY and (e.source in frontier or e.target in frontier)
+            for other in (e.source, e.target)
+        } - near
+        near |= frontier
+    return near

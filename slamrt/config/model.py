@@ -31,8 +31,8 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "loop_detector": "fake",
     "loop_validator": "fake",
     "relocalizer": "fake",
-    "global_optimizer": "fake",
-    "map_repair": "fake",
+    "global_optimizer": "posegraph",
+    "map_repair": "pool_removal",
     "map_store": "folder",
 }
 
