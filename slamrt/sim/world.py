@@ -17,9 +17,11 @@ Format (lengths in metres, headings in degrees)::
     regions:
       dark_stretch: {kind: dark, rect: [19, 0, 25, 1.2]}   # or polygon: [[x, y], ...]
 
-Region kinds: ``room``, ``door``, ``area`` (labels for people and evaluation) and ``dark``
-(the sensor fails while the robot is inside). YAML anchors and merge keys repeat geometry
-exactly. Every error names ``file:line``.
+Any item may carry ``note:`` (a comment kept with it). Region kinds: ``room``, ``door``,
+``area`` (labels for people and evaluation) and ``dark`` (the sensor fails while the robot is
+inside). YAML anchors and merge keys repeat geometry exactly. Every error names ``file:line``:
+no walls, an unknown key, a malformed point or rectangle, a zero-length segment, an unknown
+region kind, a place inside (or within 5 cm of) a wall.
 """
 
 from __future__ import annotations
