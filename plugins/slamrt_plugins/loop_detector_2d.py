@@ -46,16 +46,16 @@ class LoopDetector2DParams(BaseModel):
 
     search_radius: float = Field(4.0, gt=0.0, description="Base candidate radius, metres.")
     radius_growth: float = Field(
-        0.05, ge=0.0, description="Extra radius per metre of travel since the target, m/m."
+        0.1, ge=0.0, description="Extra radius per metre of travel since the target, m/m."
     )
-    max_radius: float = Field(12.0, gt=0.0, description="Largest candidate radius, metres.")
+    max_radius: float = Field(15.0, gt=0.0, description="Largest candidate radius, metres.")
     exclude_recent: int = Field(
         3, ge=0, description="Odometry hops around the query node whose nodes are never candidates."
     )
     min_travel: float = Field(
         8.0, ge=0.0, description="Least graph distance (m) from the query node to a target."
     )
-    max_candidates: int = Field(3, ge=1, description="Targets matched per query, nearest first.")
+    max_candidates: int = Field(4, ge=1, description="Targets matched per query, nearest first.")
     min_separation: int = Field(
         2, ge=1, description="Odometry hops between two targets matched for one query."
     )
@@ -65,14 +65,14 @@ class LoopDetector2DParams(BaseModel):
     )
     linear_window: float = Field(1.0, gt=0.0, description="Base half-width of x, y search, m.")
     window_growth: float = Field(
-        0.02, ge=0.0, description="Extra linear half-width per metre of travel, m/m."
+        0.1, ge=0.0, description="Extra linear half-width per metre of travel, m/m."
     )
-    max_linear_window: float = Field(3.0, gt=0.0, description="Largest x, y half-width, m.")
+    max_linear_window: float = Field(8.0, gt=0.0, description="Largest x, y half-width, m.")
     angular_window_deg: float = Field(20.0, gt=0.0, description="Base rotation half-width, deg.")
     angular_growth_deg: float = Field(
-        0.1, ge=0.0, description="Extra rotation half-width per metre of travel, deg/m."
+        1.0, ge=0.0, description="Extra rotation half-width per metre of travel, deg/m."
     )
-    max_angular_window_deg: float = Field(45.0, gt=0.0, description="Largest rotation, deg.")
+    max_angular_window_deg: float = Field(70.0, gt=0.0, description="Largest rotation, deg.")
     angular_step_deg: float = Field(0.5, gt=0.0, description="Rotation step of the search.")
     resolution: float = Field(0.05, gt=0.0, description="Likelihood grid cell, metres.")
     sigma: float = Field(0.1, gt=0.0, description="Likelihood fall-off, metres.")
