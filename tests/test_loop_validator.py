@@ -16,7 +16,7 @@ from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorP
 from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import Edge
-from tests.test_loop_world import ROOM, scans_merged, se2
+from tests.test_loop_world import ROOM, scan, scans_merged, se2
 
 SHIFT = se2(20.0, 0.0, 0.0)
 WORLD = np.concatenate([ROOM, ROOM + np.array([20.0, 0.0])])
@@ -134,3 +134,36 @@ def test_reset_forgets_the_pool(flag: bool) -> None:
     feed(validator, ctx, [[candidate(ctx, 8, 0, False)]])
     assert len(validator.pool) == 1
     assert validator.reset(ctx) == {"able_to_localize": False} and validator.pool == []
+
+
+def test_localized_records_the_trajectory_and_ends_outside_the_known_area() -> None:
+    ctx = build()
+    validator = ConsensusLoopValidator(LoopValidatorParams())
+    batches = [[candidate(ctx, s, t, False)] for s, t in ((8, 0), (9, 1), (10, 2))]
+    assert feed(validator, ctx, batches)[-1]
+    node = ctx.blackboard["load_local_map"]["node_id"]
+    origin = ctx.atlas.graph.nodes[node].pose
+    samples = len(ctx.atlas.trajectory)
+
+    def tracked(pose_in_node: np.ndarray, world: np.ndarray, k: int) -> dict:
+        points = scan(origin @ pose_in_node, world, seed=k)
+        return {
+            "ok": True,
+            "pose": pose_in_node,
+            "points": points,
+            "timestamp": 10.0 + k,
+            "frame_id": 7,
+            "frame_node": node,
+        }
+
+    inside = [tracked(se2(0.2 * k, 0.0, 0.0), WORLD, k) for k in range(3)]
+    empty = np.array([[50.0, 50.0], [50.0, 51.0]])  # a world the map has never seen
+    outside = [tracked(se2(0.6 + 0.2 * k, 0.0, 0.0), np.array([empty]), k) for k in range(3, 6)]
+    flags = []
+    for result in [*inside, *outside]:
+        ctx.blackboard["tracking"] = result
+        ctx.blackboard["closure_candidates"] = []
+        flags.append(validator.validate(ctx)["able_to_localize"])
+    assert flags == [True, True, True, True, True, False]
+    assert len(ctx.atlas.trajectory) == samples + 6
+    assert all(s.node_id == node for s in ctx.atlas.trajectory[samples:])

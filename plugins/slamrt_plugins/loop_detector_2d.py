@@ -9,9 +9,10 @@ the source (``travel``: graph distance, see :mod:`slamrt_plugins.loops_common`),
 nodes within ``exclude_recent`` odometry hops or ``min_travel`` metres of it; the nearest
 ``max_candidates`` (at least ``min_separation`` odometry hops apart) are matched. Each target is
 its local map merged with ``target_neighbours`` local maps on each side, rasterised as a
-likelihood grid; the query is
-placed on it by branch-and-bound search (:mod:`slamrt_plugins.scan_matching`) over a window
-around the graph's current relative pose, widened with ``travel``.
+likelihood grid; the query is placed on it by branch-and-bound search
+(:mod:`slamrt_plugins.scan_matching`) over a window around the graph's current relative pose,
+widened with ``travel`` (on Intel, KISS-ICP alone is about 6 m and 50 degrees off when it first
+comes back to its start after 71 m, hence the fast growth).
 
 Blackboard contract (written every call; an empty list when nothing was found):
 ``ctx.blackboard["closure_candidates"]``: list of dicts with
