@@ -54,6 +54,12 @@ def case_study_command(
     ),
     as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON.")] = False,
     seed: Annotated[int | None, typer.Option("--seed", help="Simulation seed.")] = None,
+    scenario: Annotated[
+        str, typer.Option("--scenario", help="Shipped scenario name or YAML path.")
+    ] = "case_study",
+    config: Annotated[
+        Path | None, typer.Option("--config", help="Components for every chart (TOML).")
+    ] = None,
 ) -> None:
     """Table II: the case study's 15 steps under every chart, with the paper's cells."""
     from slamrt.experiments.case_study import markdown, run_case_study, table_rows
@@ -65,6 +71,8 @@ def case_study_command(
         output,
         charts=names,
         seed=seed,
+        scenario=scenario,
+        config=config,
         on_chart=lambda c: None if as_json else console.print(f"running {c} ..."),
     )
     (output / "table2.md").write_text(markdown(study), encoding="utf-8")
@@ -73,17 +81,17 @@ def case_study_command(
         doc = study.to_json()
         typer.echo(json.dumps(doc))
         return
-    out = Console(highlight=False)
+    out = Console(highlight=False, width=max(Console().width, 200))
     table = Table("step", "event", *[HEADINGS.get(n, n) for n in names], show_lines=True)
-    for row in table_rows(study):
+    for row in table_rows(study, compact=True):
         table.add_row(*row)
     out.print(table)
     for name, col in study.columns.items():
         verdict = "yes" if col.run.topologically_correct else "no"
-        reasons = "; ".join(r for s in col.run.sessions for r in s.topology.reasons)
+        reasons = [f"session {s.index}: {r}" for s in col.run.sessions for r in s.topology.reasons]
         out.print(
-            f"{name}: {col.matched}/{len(col.run.cells)} rows as in the paper; "
-            f"final map topologically correct: {verdict}" + (f" ({reasons})" if reasons else "")
+            f"{name}: {col.matched}/{len(col.run.cells)} rows as in the paper; final map "
+            f"topologically correct: {verdict}" + (f" ({'; '.join(reasons)})" if reasons else "")
         )
     out.print(
         f"{time.perf_counter() - started:.0f} s; table in {output / 'table2.md'}, "
@@ -98,6 +106,15 @@ def kidnap_command(
     ),
     as_json: Annotated[bool, typer.Option("--json", help="Print the verdicts as JSON.")] = False,
     seed: Annotated[int | None, typer.Option("--seed", help="Simulation seed.")] = None,
+    charts: Annotated[
+        str | None, typer.Option("--charts", help="Comma-separated charts.")
+    ] = "slam,cartographer,srrg_mapper2d",
+    scenario: Annotated[
+        str, typer.Option("--scenario", help="Shipped scenario name or YAML path.")
+    ] = "kidnap",
+    config: Annotated[
+        Path | None, typer.Option("--config", help="Components for every chart (TOML).")
+    ] = None,
 ) -> None:
     """Fig. 10: ground truth and the maps of slam, cartographer, srrg_mapper2d side by side."""
     from slamrt.experiments.kidnap import run_kidnap
@@ -105,6 +122,9 @@ def kidnap_command(
     console = Console(stderr=True, highlight=False)
     study = run_kidnap(
         output,
+        charts=_charts(charts),
+        scenario=scenario,
+        config=config,
         seed=seed,
         on_chart=lambda c: None if as_json else console.print(f"running {c} ..."),
     )
@@ -141,6 +161,9 @@ def sweep_command(
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Keep every run's files here.")
     ] = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="Components for every chart (TOML).")
+    ] = None,
 ) -> None:
     """Random variants of the scenarios, every chart on each: share of correct maps per chart."""
     from slamrt.experiments.sweep import run_sweep
@@ -152,13 +175,12 @@ def sweep_command(
     count = [0]
 
     def done(result: dict) -> None:
-        count[0] += 1
-        if not as_json:
-            mark = "ok" if result["correct"] else "wrong"
-            console.print(
-                f"[{count[0]}/{total}] {result['scenario']} seed {result['seed']} "
-                f"{result['chart']}: {mark} ({result['seconds']:.0f} s)"
-            )
+        count[0] += 1  # progress on stderr, also with --json (stdout stays one document)
+        mark = "ok" if result["correct"] else "wrong"
+        console.print(
+            f"[{count[0]}/{total}] {result['scenario']} seed {result['seed']} "
+            f"{result['chart']}: {mark} ({result['seconds']:.0f} s)"
+        )
 
     summary = run_sweep(
         seeds,
@@ -168,6 +190,7 @@ def sweep_command(
         scenarios=scenario_names,
         first_seed=first_seed,
         keep_dir=output,
+        config=str(config) if config else None,
         done=done,
     )
     if output is not None:

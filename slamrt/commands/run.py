@@ -50,15 +50,21 @@ def _summary_line(result: RunResult) -> str:
     )
 
 
-def _demo_data(output: Path, console: Console) -> Path:
-    """The built-in default: a synthetic 3D LiDAR lap of a corridor loop (made once)."""
-    from slamrt.io.lidar3d import generate_sequence
+def _demo(output: Path, console: Console, run_one: Any, chart: str | None) -> None:
+    """The built-in default: the case study (Table II) under the chart, both sessions."""
+    from slamrt.experiments.demo import run_demo
 
-    folder = output / "demo-data"
-    if not (folder / "times.txt").is_file():
-        console.print(f"no data given: generating the demo sequence in {folder}/")
-        generate_sequence(folder, frames=200, seed=0)
-    return folder
+    def log(text: str) -> None:
+        console.print(text, soft_wrap=True, markup=False, highlight=False)
+
+    results = run_demo(output, run_one, log, chart)
+    for k, result in enumerate(results):
+        log(f"session {k}: {_summary_line(result)}")
+    log(
+        f"outputs in {output}/: session-K/ per session (map.png, trajectory, trace.jsonl, "
+        f"atlas/), simulated data in {output / 'demo-data'}/; the table of every chart: "
+        "slamrt experiment case-study"
+    )
 
 
 def register(app: typer.Typer) -> None:
@@ -68,7 +74,10 @@ def register(app: typer.Typer) -> None:
     def run_command(
         data: Annotated[
             Path | None,
-            typer.Argument(help="A CARMEN log, KITTI/PLY/PCD folder or bag (default: a demo)."),
+            typer.Argument(
+                help="A CARMEN log, KITTI/PLY/PCD folder or bag (default: the simulated "
+                "case study, both sessions)."
+            ),
         ] = None,
         output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
             "out"
@@ -87,44 +96,50 @@ def register(app: typer.Typer) -> None:
         """Map (and localize) with the chart's modal logic; writes trajectory, trace, map."""
         console = Console(stderr=True)
         stop = StopRequest()
-        progress = Progress(
-            TextColumn("[bold]{task.fields[state]}"),
-            BarColumn(),
-            TextColumn("{task.completed} frames"),
-            TextColumn("{task.fields[fps]:.0f} fps"),
-            TimeElapsedColumn(),
-            console=console,
-            disable=quiet,
-            transient=False,
-        )
-        if data is None:
-            data = _demo_data(output, console)
-        started = time.perf_counter()
-        with progress, _stop_on_signals(stop, console):
-            task = progress.add_task("run", total=None, state="Init", fps=0.0)
 
-            def on_step(record: Any, frames: int) -> None:
-                if frames % 10 == 0:
-                    elapsed = time.perf_counter() - started
-                    leaves = record.entered[-1:] if record.entered else None
-                    fields = {"fps": frames / elapsed if elapsed > 0 else 0.0}
-                    if leaves:
-                        fields["state"] = leaves[0]
-                    progress.update(task, completed=frames, **fields)
-
-            result = run(
-                data,
-                output_dir=output,
-                config=config,
-                chart=chart,
-                data_format=data_format,
-                atlas_dir=atlas,
-                stop=stop,
-                progress=on_step,
-                plot=not no_plot,
+        def run_one(source: Path, out: Path, start_atlas: Path | None) -> RunResult:
+            progress = Progress(
+                TextColumn("[bold]{task.fields[state]}"),
+                BarColumn(),
+                TextColumn("{task.completed} frames"),
+                TextColumn("{task.fields[fps]:.0f} fps"),
+                TimeElapsedColumn(),
+                console=console,
+                disable=quiet,
+                transient=False,
             )
-        if result.interrupted:
-            console.print("[yellow]stopped by the user; the map was finished and saved[/]")
+            started = time.perf_counter()
+            with progress, _stop_on_signals(stop, console):
+                task = progress.add_task("run", total=None, state="Init", fps=0.0)
+                state = ["Init"]
+
+                def on_step(record: Any, frames: int) -> None:
+                    if record.entered:  # the state entered last, even between updates
+                        state[0] = record.entered[-1]
+                    if frames % 10 == 0:
+                        elapsed = time.perf_counter() - started
+                        fps = frames / elapsed if elapsed > 0 else 0.0
+                        progress.update(task, completed=frames, fps=fps, state=state[0])
+
+                result = run(
+                    source,
+                    output_dir=out,
+                    config=config,
+                    chart=chart,
+                    data_format=data_format,
+                    atlas_dir=start_atlas,
+                    stop=stop,
+                    progress=on_step,
+                    plot=not no_plot,
+                )
+            if result.interrupted:
+                console.print("[yellow]stopped by the user; the map was finished and saved[/]")
+            return result
+
+        if data is None:
+            _demo(output, console, run_one, chart)
+            return
+        result = run_one(data, output, atlas)
         console.print(_summary_line(result))
         atlas_dir = result.output_dir / "atlas"
         if (atlas_dir / "manifest.json").is_file():

@@ -144,8 +144,11 @@ def _cell_text(names: Sequence[str]) -> str:
     return ", ".join(names) if names else "-"
 
 
-def table_rows(study: CaseStudy) -> list[list[str]]:
-    """Rows of the printed table: step, event, then per chart ``observed [paper: x] (mark)``."""
+def table_rows(study: CaseStudy, *, compact: bool = False) -> list[list[str]]:
+    """Rows of the table: step, event, then per chart the observed cell and the paper's.
+
+    ``compact``: the paper's cell only where it differs (``✗ paper: ...``).
+    """
     rows = []
     for i, label in enumerate(study.steps):
         row = [str(i), label]
@@ -153,9 +156,10 @@ def table_rows(study: CaseStudy) -> list[list[str]]:
             cell = col.run.cells[i]
             expected = col.expected(i)
             text = _cell_text(cell.names)
-            if expected is not None:
-                mark = "" if col.matches[i] else " ✗"
-                text += f" [paper: {_cell_text(expected)}]{mark}"
+            if expected is not None and not col.matches[i]:
+                text += f" ✗ paper: {_cell_text(expected)}"
+            elif expected is not None and not compact:
+                text += f" (paper: {_cell_text(expected)})"
             row.append(text)
         rows.append(row)
     return rows
@@ -180,7 +184,7 @@ def markdown(study: CaseStudy) -> str:
     )
     note = (
         "\nCells: the states each chart was in during the step (from its trace), in order; "
-        "[paper: ...] is Table II's cell, ✗ marks a difference (matching rule: "
+        "(paper: ...) is Table II's cell, ✗ marks a difference (matching rule: "
         "slamrt/experiments/table2.py)."
     )
     if len(study.steps) != len(STEPS):

@@ -40,7 +40,12 @@ def _frame(ax: Axes, truth: GroundTruth, title: str) -> None:
 def draw_truth(ax: Axes, truth: GroundTruth, title: str = "ground truth") -> None:
     """The world's walls and the true path."""
     _walls(ax, truth, "k", 1.2)
-    ax.plot(truth.poses[:, 0], truth.poses[:, 1], lw=0.6, color="tab:blue")
+    xy = truth.poses[:, :2]
+    jumps = np.flatnonzero(np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1.0) + 1
+    for part in np.split(xy, jumps):  # a kidnapping or a new session is no drive
+        ax.plot(part[:, 0], part[:, 1], lw=0.6, color="tab:blue")
+    for k in jumps:
+        ax.annotate("", xy[k], xy[k - 1], arrowprops={"arrowstyle": "->", "ls": ":", "lw": 0.8})
     if len(truth.poses):
         ax.plot(*truth.poses[0, :2], marker="o", ms=5, mfc="none", mec="k")
     _frame(ax, truth, title)

@@ -35,6 +35,7 @@ class SweepTask:
     seed: int
     chart: str
     keep_dir: str | None = None  # keep the run's files here (default: a scratch folder)
+    config: str | None = None  # a TOML config of the components (default: the default config)
 
 
 def run_task(task: SweepTask) -> dict[str, Any]:
@@ -47,7 +48,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     try:
         variant = randomize(task.scenario, task.seed)
         simulate_into(variant, folder / "data")
-        run = run_chart(folder / "data", task.chart, folder / task.chart)
+        run = run_chart(folder / "data", task.chart, folder / task.chart, config=task.config)
         out["correct"] = run.topologically_correct
         out["reasons"] = [r for s in run.sessions for r in s.topology.reasons]
         out["error"] = next((s.error for s in run.sessions if s.error), None)
@@ -67,6 +68,7 @@ def make_tasks(
     scenarios: Sequence[Scenario | str] = SCENARIOS,
     first_seed: int = 0,
     keep_dir: str | Path | None = None,
+    config: str | None = None,
 ) -> list[SweepTask]:
     """Every chart on seeds ``first_seed .. first_seed + seeds - 1`` of every scenario."""
     loaded = [load_scenario(s) if isinstance(s, str | Path) else s for s in scenarios]
@@ -77,7 +79,7 @@ def make_tasks(
                 keep = None
                 if keep_dir is not None:
                     keep = str(Path(keep_dir) / f"{sc.name}-{seed}-{chart}")
-                tasks.append(SweepTask(sc, seed, chart, keep))
+                tasks.append(SweepTask(sc, seed, chart, keep, config))
     return tasks
 
 
@@ -151,6 +153,7 @@ def run_sweep(
     scenarios: Sequence[Scenario | str] = SCENARIOS,
     first_seed: int = 0,
     keep_dir: str | Path | None = None,
+    config: str | None = None,
     done: Callable[[dict], None] | None = None,
 ) -> dict[str, Any]:
     """Run every task of the sweep (locally on ``jobs`` processes, or on ``dask``)."""
@@ -163,7 +166,12 @@ def run_sweep(
     for chart in charts:
         chart_file(chart)  # unknown names fail before any run
     tasks = make_tasks(
-        seeds, charts=charts, scenarios=scenarios, first_seed=first_seed, keep_dir=keep_dir
+        seeds,
+        charts=charts,
+        scenarios=scenarios,
+        first_seed=first_seed,
+        keep_dir=keep_dir,
+        config=config,
     )
     started = time.perf_counter()
     results = _dask(dask, tasks, done) if dask else _local(tasks, jobs, done)

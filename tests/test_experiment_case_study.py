@@ -1,0 +1,99 @@
+"""The case-study harness on a shortened case study: all six charts, shared data, JSON shape.
+
+The shortened scenario keeps the story's frame (power on, a pause in room 1, power off, power on
+in room 2), so that both sessions run and session 2 starts from the atlas session 1 saved when
+the chart saved one. The full case study (Table II's 15 rows) is the slow test at the end.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from slamrt.chart import load_chart
+from slamrt.config.model import shipped_charts
+from slamrt.experiments.case_study import markdown, run_case_study
+from slamrt.experiments.table2 import CHARTS
+from slamrt.sim.scenario import load_scenario
+
+
+def short_case_study():
+    sc = load_scenario("case_study")
+    on, explore, off, again = sc.steps[0], sc.steps[1], sc.steps[13], sc.steps[14]
+    steps = (
+        replace(on, wait=1.0),
+        replace(explore, path=(), wait=1.5),  # the robot turns nothing and stays: cheap
+        off,
+        replace(again, wait=1.0, path=()),
+    )
+    return replace(sc, steps=steps)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("case-study")
+    return run_case_study(out, scenario=short_case_study())
+
+
+def test_every_chart_ran_on_the_same_data(study):
+    doc = study.to_json()
+    assert set(doc) >= {"steps", "charts"}
+    assert doc["steps"] == [
+        "User turns robot on",
+        "Robot explores Room 1",
+        "User turns robot off",
+        "User turns robot on",
+    ]
+    assert list(doc["charts"]) == list(CHARTS)
+    for name, info in doc["charts"].items():
+        assert isinstance(info["topologically_correct"], bool), name
+        assert len(info["cells"]) == len(doc["steps"]), name
+        assert all(
+            isinstance(c, list) and all(isinstance(s, str) for s in c) for c in info["cells"]
+        )
+        assert len(info["matches"]) == len(doc["steps"])
+        assert len(info["sessions"]) == 2
+    assert (study.output_dir / "data" / "session-0" / "scans.npy").is_file()
+    assert not (study.output_dir / "slam" / "data").exists()  # one simulation for all charts
+    json.dumps(doc)
+
+
+def test_cells_are_the_atomic_states_of_each_chart_read_from_its_trace(study):
+    doc = study.to_json()
+    for name, info in doc["charts"].items():
+        chart = load_chart(shipped_charts()[name])
+        for cell in info["cells"]:
+            assert cell, name
+            for state in cell:
+                assert state in chart.states and chart.states[state].is_atomic, (name, state)
+        trace = study.output_dir / name / "session-0" / "trace.jsonl"
+        first = json.loads(trace.read_text(encoding="utf-8").splitlines()[0])
+        entered = [s for s in first["entered"] if chart.states[s].is_atomic]
+        assert info["cells"][0][: len(entered)] == entered, name
+        assert info["cells"][0][0] == "Init", name  # every chart starts in Init
+    slam = doc["charts"]["slam"]
+    assert "Final" in slam["cells"][2]  # power off: our chart's Final (refine, save)
+    assert slam["sessions"][0]["saved_atlas"] and slam["sessions"][1]["loaded_atlas"]
+    orb = doc["charts"]["orbslam2"]
+    assert "Stopped" in orb["cells"][2] and orb["names"][2][-1] == "N/A"
+    assert not orb["sessions"][0]["saved_atlas"] and not orb["sessions"][1]["loaded_atlas"]
+
+
+def test_pictures_and_markdown(study):
+    for name in CHARTS:
+        assert (study.output_dir / f"{name}.png").stat().st_size > 1000
+    text = markdown(study)
+    assert text.count("\n|") >= 6 and "Our State Machine" in text and "[paper:" in text
+
+
+@pytest.mark.slow
+def test_full_case_study_table2(tmp_path: Path):
+    study = run_case_study(tmp_path)
+    doc = study.to_json()
+    assert len(doc["steps"]) == 15
+    print(markdown(study))
+    for name, info in doc["charts"].items():
+        print(name, info["matched"], info["topologically_correct"])
