@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pydantic import ValidationError
+from slamrt_plugins.free_space import RangeImage, conflict
 from slamrt_plugins.kiss_tracker import KissIcpTracker, KissTrackerParams
 
 from slamrt.components.context import SlamContext
@@ -120,7 +121,31 @@ def test_a_kidnapping_is_flagged() -> None:
     far = Measurement(10, 1.0, scan(CORRIDOR, se2(3, 0, 0.7)), odometry=np.eye(4), dimension=2)
     results = run(tracker, ms + [far])
     assert not results[-1]["flag"]
-    assert results[-1]["reason"] in {"low_inlier_ratio", "degenerate"}
+    assert results[-1]["reason"] in {"low_inlier_ratio", "degenerate", "free_space_conflict"}
+
+
+def test_free_space_conflict_of_two_scans() -> None:
+    pose = se2(0.5, 0.0, 0.1)
+    first, second = scan(ROOM, np.eye(4)), scan(ROOM, pose, seed=1)
+    before, after = RangeImage(first), RangeImage(second)
+    assert conflict(before, after, pose, 0.3, 0.05) < 0.02  # the same room from nearby
+    elsewhere = RangeImage(scan(CORRIDOR, se2(3, 0, 0.7)))
+    assert conflict(before, elsewhere, pose, 0.3, 0.05) > 0.3  # walls where the room is open
+    assert conflict(before, RangeImage(np.zeros((0, 3))), pose, 0.3, 0.05) == 0.0
+
+
+def test_a_weak_overlap_needs_the_odometry_to_agree() -> None:
+    tracker = KissIcpTracker(KissTrackerParams())
+    results = run(tracker, measurements(ROOM, PATH[:10]))
+    assert all(r["conflict"] is not None for r in results[1:])
+    assert max(r["conflict"] for r in results[1:]) < 0.05
+    params = KissTrackerParams(checks={"strong_inlier_ratio": 1.0, "weak_max_conflict": 0.0})
+    strict = run(KissIcpTracker(params), measurements(ROOM, PATH[:10]))
+    assert {r["reason"] for r in strict[1:]} <= {"ok", "free_space_conflict"}
+    blind = run(KissIcpTracker(params), measurements(ROOM, PATH[:10], odometry=False))
+    uncorroborated = [r for r in blind[1:] if r["inlier_ratio"] < 1.0]  # below "strong"
+    assert len(uncorroborated) >= 7
+    assert all(r["reason"] == "low_inlier_ratio" for r in uncorroborated)
 
 
 def test_reset_and_load_local_map() -> None:

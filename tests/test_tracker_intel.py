@@ -7,9 +7,9 @@ different place: placed at the true pose, under 10% of its points lie within 0.2
 scans before it. (A scan of a look-alike place is perceptual aliasing, which no per-frame check
 can see; about a third of random scans from 5 m or more away are such look-alikes here.)
 
-This placement (a fault every 5 frames from frame 20) flags 176 of 177 faults; four other
-placements (from frames 21 to 24) flag 175, 174, 174 and 175: 98.8% over the five, so the 99%
-bar holds here with one fault to spare, not on every placement.
+A fault every 5 frames from frame 20 (177 faults) is the default test; the slow one places
+them from frames 20 to 24: at least 176 of 177 flagged in each (883 of 885), with one clean
+frame of the log flagged (frame 283).
 """
 
 from __future__ import annotations
@@ -71,10 +71,10 @@ def far_scan(measurements, poses, k: int) -> np.ndarray:
     raise AssertionError(f"no far scan for frame {k}")
 
 
-def inject(measurements, poses) -> tuple[list, dict[int, str]]:
+def inject(measurements, poses, start: int = FAULT_START) -> tuple[list, dict[int, str]]:
     rng = np.random.default_rng(0)
     out, faults = list(measurements), {}
-    for n, k in enumerate(range(FAULT_START, len(measurements) - 1, FAULT_EVERY)):
+    for n, k in enumerate(range(start, len(measurements) - 1, FAULT_EVERY)):
         m = measurements[k]
         kind = ("far", "blank", "sparse")[n % 3]
         if kind == "far":
@@ -92,13 +92,12 @@ def test_clean_intel_is_tracked(intel) -> None:
     measurements, _ = intel
     results = track(measurements)
     lost = [(r["frame"], r["reason"]) for r in results if not r["flag"]]
-    assert len(lost) < 0.01 * len(results), lost
+    assert len(lost) <= 1, lost  # frame 283 (measured); under 1% is the bar
     assert results[0]["reason"] == "first_frame"
 
 
-def test_faults_in_intel_are_flagged(intel) -> None:
-    measurements, poses = intel
-    faulty, faults = inject(measurements, poses)
+def check_faults(measurements, poses, start: int) -> None:
+    faulty, faults = inject(measurements, poses, start)
     assert len(faults) >= 100
     results = track(faulty)
     missed = [(k, faults[k], results[k]["reason"]) for k in faults if results[k]["flag"]]
@@ -109,3 +108,13 @@ def test_faults_in_intel_are_flagged(intel) -> None:
     clean = [k for k in range(len(results)) if k not in faults]
     lost = [k for k in clean if not results[k]["flag"]]
     assert len(lost) < 0.05 * len(clean), lost
+
+
+def test_faults_in_intel_are_flagged(intel) -> None:
+    check_faults(*intel, FAULT_START)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start", [21, 22, 23, 24])
+def test_faults_in_intel_are_flagged_wherever_placed(intel, start: int) -> None:
+    check_faults(*intel, start)

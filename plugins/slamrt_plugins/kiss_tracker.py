@@ -20,7 +20,8 @@ points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
 * ``information``: dof x dof information of the pose (body frame, right perturbation; x, y,
   yaw in 2D; x, y, z, rx, ry, rz in 3D): ``J^T J / n * min(n, information_points) / sigma^2``
   with ``sigma = information_sigma``; a diagonal fallback when there is no registration;
-* ``inlier_ratio``, ``min_eigenvalue`` (of ``J^T J / n``), ``frame``, ``timestamp``;
+* ``inlier_ratio``, ``min_eigenvalue`` (of ``J^T J / n``), ``conflict`` (free-space conflict,
+  None when not measured), ``frame``, ``timestamp``;
 * ``points``: the frame's downsampled points in the sensor frame (for the map merger);
 * ``frame_id``: increases on every ``reset`` and ``load_local_map``; ``frame_node``: the graph
   node whose frame ``load_local_map`` was given, else None.
@@ -32,6 +33,7 @@ dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) 
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -46,6 +48,7 @@ from kiss_icp.voxelization import voxel_down_sample
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.errors import ComponentError
+from slamrt_plugins.free_space import RangeImage, conflict
 from slamrt_plugins.tracking_checks import (
     CheckParams,
     CheckResult,
@@ -53,6 +56,9 @@ from slamrt_plugins.tracking_checks import (
     rigid_inverse,
 )
 from slamrt_plugins.voxel_stats import VoxelStats
+
+_ONES = np.ones(3)
+_RETRIED = ("low_inlier_ratio", "free_space_conflict", "odometry_disagreement")
 
 
 class KissTrackerParams(BaseModel):
@@ -127,6 +133,9 @@ class KissIcpTracker:
         self.window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=p.checks.window)
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
+        self.reference: tuple[RangeImage, np.ndarray] | None = None  # last accepted 2D scan
+        self.latest: tuple[RangeImage, np.ndarray] | None = None  # last registered 2D scan
+        self._image: RangeImage | None = None
         dof = 3 if self.dim == 2 else 6
         fallback = np.full(dof, 1.0 / p.information_sigma**2)
         fallback[dof // 2 if dof == 6 else 2 :] = 1.0 / np.radians(1.0) ** 2
@@ -145,6 +154,10 @@ class KissIcpTracker:
                 self.threshold.update_model_deviation(rigid_inverse(guess) @ pose)
             self.local_map.update(half, pose)
             self.velocity = delta
+        if self._image is not None and result.reason != "too_few_points":
+            self.latest = (self._image, pose)
+            if result.ok:
+                self.reference = self.latest
         if self.params.checks.enabled and result.reason != "too_few_points":
             # The checks compare with what the sensor saw lately, failed frames included, so
             # that one frame of new ground does not leave every following frame without a
@@ -172,26 +185,73 @@ class KissIcpTracker:
         times = np.asarray(m.point_times) if p.deskew else np.zeros(0)
         odometry = m.odometry if p.use_odometry else None
         prior = odometry if odometry is not None else self.velocity
-        frame = self.preprocessor.preprocess(points, times, prior) if len(points) else points
+        if p.deskew and len(points):
+            frame = self.preprocessor.preprocess(points, times, prior)
+        else:  # what KISS-ICP's preprocessor does without deskew, in a third of its time
+            frame = self._within_range(points)
         half = voxel_down_sample(frame, self.voxel * 0.5) if len(frame) else frame
         source = voxel_down_sample(half, self.voxel * 1.5) if len(half) else half
         guess = self.pose @ prior
+        self._image = None
+        if self.dim == 2 and p.checks.enabled and p.checks.free_space and len(frame):
+            self._image = RangeImage(frame)
         if len(source) < p.checks.min_points:
             return CheckResult(False, "too_few_points"), guess, guess, half, source
         if self.local_map.empty():
             return CheckResult(True, "first_frame"), guess, guess, half, source
         sigma = self.threshold.get_threshold()
-        pose = self.registration.align_points_to_map(
-            points=source,
-            voxel_map=self.local_map,
-            initial_guess=guess,
-            max_correspondance_distance=3.0 * sigma,
-            kernel=sigma,
-        )
+        pose = self._align(source, guess, sigma)
         if not p.checks.enabled:
             return CheckResult(True, "ok"), pose, guess, half, source
-        result = check_alignment(self.stats, source, pose, guess, odometry, self.voxel, p.checks)
+        result = self._check(source, pose, guess, odometry)
+        if not result.ok and result.reason in _RETRIED and self._image is not None:
+            # Little overlap lets ICP slide off a right prediction, or miss a heading the
+            # odometry got wrong by more than it pulls in: try again from the prediction with
+            # a tighter reach, then from the prediction turned a little either way.
+            for yaw, reach in [(0.0, 1.0)] + [(y, 3.0) for y in p.checks.retry_yaw_deg]:
+                turn = np.eye(4)
+                cos, sin = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+                turn[:2, :2] = [[cos, -sin], [sin, cos]]
+                candidate = self._align(source, guess @ turn, sigma, reach)
+                retried = self._check(source, candidate, guess, odometry)
+                if retried.ok:
+                    result, pose = retried, candidate
+                    break
         return result, pose, guess, half, source
+
+    def _within_range(self, points: np.ndarray) -> np.ndarray:
+        """The points with ``min_range < |p| < max_range``, in order."""
+        squared = (points * points) @ _ONES  # twice as fast as einsum here
+        low, high = self.config.data.min_range, self.config.data.max_range
+        keep = (squared < high * high) & (squared > low * low)  # drops (0, 0, 0) too
+        return points if keep.all() else np.compress(keep, points, axis=0)
+
+    def _align(
+        self, source: np.ndarray, start: np.ndarray, sigma: float, reach: float = 3.0
+    ) -> np.ndarray:
+        return self.registration.align_points_to_map(
+            points=source,
+            voxel_map=self.local_map,
+            initial_guess=start,
+            max_correspondance_distance=reach * sigma,
+            kernel=sigma * reach / 3.0,
+        )
+
+    def _check(
+        self, source: np.ndarray, pose: np.ndarray, guess: np.ndarray, odometry: Any
+    ) -> CheckResult:
+        checks = self.params.checks
+        share = None
+        if self._image is not None and self.reference is not None:
+            margins = checks.free_space_margin, checks.free_space_margin_rate
+            scans = [self.reference]
+            if self.latest is not None and self.latest is not self.reference:
+                scans.append(self.latest)
+            for image, reference_pose in scans:
+                relative = rigid_inverse(reference_pose) @ pose
+                value = conflict(image, self._image, relative, *margins)
+                share = value if share is None else min(share, value)
+        return check_alignment(self.stats, source, pose, guess, odometry, self.voxel, checks, share)
 
     def _publish(
         self, ctx: Any, m: Any, result: CheckResult, delta: np.ndarray, points: np.ndarray
@@ -210,6 +270,7 @@ class KissIcpTracker:
             "information": information,
             "inlier_ratio": result.inlier_ratio,
             "min_eigenvalue": result.min_eigenvalue,
+            "conflict": result.conflict,
             "frame": ctx.frame,
             "timestamp": m.timestamp if m is not None else None,
             "points": points,
@@ -243,6 +304,7 @@ class KissIcpTracker:
             self._build(dimension or 3)
         self.local_map.clear()
         self.window.clear()
+        self.reference = self.latest = None
         if len(points):
             self.local_map.add_points(points)
         self.window.append(self.stats.summarize(points))

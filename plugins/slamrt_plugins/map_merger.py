@@ -20,11 +20,13 @@ The tracker tracks in one continuous frame; the merger keeps each anchor's pose 
 so tracking needs no shift when a local map is cut. When the tracker's frame changes (``reset``
 or ``load_local_map``: ``frame_id`` changes), the next ok frame starts a new local map, or
 continues on the loaded node (``frame_node``) whose frame the tracker now tracks in.
-``new_map`` starts a new map of the atlas (``atlas.current_map += 1``), used after a loss.
+``new_map`` starts a new map of the atlas (``atlas.start_new_map()``) unless the current one has
+no node yet (a map the map store just started for a loaded session, or the very first one).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -34,7 +36,15 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.atlas import TrajectorySample
 from slamrt.posegraph.graph import Edge, EdgeKind
-from slamrt_plugins.tracking_checks import rotation_angle
+from slamrt_plugins.tracking_checks import rigid_inverse, rotation_angle
+
+_IDENTITY = np.eye(4)[:3]
+
+
+def _voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One int64 per voxel of edge ``voxel`` (21 bits per axis)."""
+    cells = np.floor(points * (1.0 / voxel)).astype(np.int64) + (1 << 20)
+    return (cells[:, 0] << 42) | ((cells[:, 1] & 0x1FFFFF) << 21) | (cells[:, 2] & 0x1FFFFF)
 
 
 class MapMergerParams(BaseModel):
@@ -87,6 +97,8 @@ class LocalMapMerger:
     def _forget(self) -> None:
         self._local_map: Any = None
         self._anchor_pose = np.eye(4)  # anchor in the tracker's frame
+        self._anchor_inverse = np.eye(4)
+        self._keys = np.zeros(0, dtype=np.int64)  # sorted voxel keys of the stored points
         self._last_relative = np.eye(4)
         self._covariance: np.ndarray | None = None
         self._chunks: list[np.ndarray] = []
@@ -111,7 +123,7 @@ class LocalMapMerger:
                 )
         if self._local_map is None:
             self._open(atlas, pose, pose, timestamp, dim)
-        relative = np.linalg.inv(self._anchor_pose) @ pose
+        relative = self._anchor_inverse @ pose
         self._propagate(relative, result["information"], dim)
         if self._far(relative, dim):
             relative = self._cut(atlas, pose, relative, timestamp, dim)
@@ -127,10 +139,12 @@ class LocalMapMerger:
         return None
 
     def new_map(self, ctx: Any) -> None:
-        """Close the current local map and start a new, unconnected map of the atlas."""
+        """Close the current local map; the next nodes go to a new, unconnected map."""
         self._close()
         self._forget()
-        ctx.atlas.current_map += 1
+        atlas = ctx.atlas
+        if atlas.current_map in atlas.map_ids():  # an empty current map is new already
+            atlas.start_new_map()
         return None
 
     def _open(
@@ -143,6 +157,8 @@ class LocalMapMerger:
     ) -> None:
         self._local_map = atlas.new_local_map(anchor_global, np.zeros((0, 3)), timestamp)
         self._anchor_pose = np.asarray(anchor_tracked, dtype=float).copy()
+        self._anchor_inverse = rigid_inverse(self._anchor_pose)
+        self._keys = np.zeros(0, dtype=np.int64)
         self._last_relative = np.eye(4)
         self._covariance = np.zeros((3, 3) if dim == 2 else (6, 6))
         self._chunks = []
@@ -150,18 +166,18 @@ class LocalMapMerger:
     def _propagate(self, relative: np.ndarray, information, dim: int) -> None:
         if self._covariance is None:  # continuing on a loaded node: no edge to build
             self._covariance = np.zeros((3, 3) if dim == 2 else (6, 6))
-        step = np.linalg.inv(self._last_relative) @ relative
+        step = rigid_inverse(self._last_relative) @ relative
         self._last_relative = relative
-        if np.allclose(step, np.eye(4)) or information is None:
+        if information is None or not np.any(np.abs(step[:3] - _IDENTITY) > 1e-8):
             return
-        back = adjoint(np.linalg.inv(step), dim)
+        back = adjoint(rigid_inverse(step), dim)
         noise = np.linalg.inv(information + 1e-9 * np.eye(len(information)))
         self._covariance = back @ self._covariance @ back.T + noise
 
     def _far(self, relative: np.ndarray, dim: int) -> bool:
         distance = self.params.distance or (3.0 if dim == 2 else 10.0)
         rotation = np.radians(self.params.rotation_deg or (60.0 if dim == 2 else 90.0))
-        moved = np.linalg.norm(relative[:3, 3])
+        moved = math.sqrt(float(relative[:3, 3] @ relative[:3, 3]))
         return bool(moved >= distance or rotation_angle(relative) >= rotation)
 
     def _cut(
@@ -180,12 +196,29 @@ class LocalMapMerger:
         return np.eye(4)
 
     def _flush(self) -> None:
+        """Add the pending points to the local map, one per voxel not yet occupied.
+
+        The same points as downsampling the stored and the pending points together (KISS-ICP's
+        voxel filter keeps a voxel's first point), without going over the stored ones again.
+        """
         if self._local_map is None or not self._chunks:
             return
         voxel = self.params.voxel_size or (0.05 if self._dim == 2 else 0.5)
-        merged = np.concatenate([self._local_map.points.reshape(-1, 3), *self._chunks])
-        self._local_map.points = voxel_down_sample(merged, voxel)
+        pending = self._chunks[0] if len(self._chunks) == 1 else np.concatenate(self._chunks)
         self._chunks = []
+        stored = self._local_map.points.reshape(-1, 3)
+        if len(stored) and not len(self._keys):  # points given from elsewhere (a loaded map)
+            self._keys = np.unique(_voxel_keys(stored, voxel))
+        fresh = voxel_down_sample(pending, voxel)
+        keys = _voxel_keys(fresh, voxel)
+        if len(self._keys):
+            at = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+            new = self._keys[at] != keys
+            fresh, keys = fresh[new], keys[new]
+        if not len(fresh):
+            return
+        self._local_map.points = np.concatenate([stored, fresh]) if len(stored) else fresh
+        self._keys = np.union1d(self._keys, keys)
 
     def _close(self) -> None:
         self._flush()

@@ -18,6 +18,7 @@ voxelizes by itself and the run's frame rate counts every millisecond spent here
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
@@ -140,20 +141,23 @@ class Preprocessor:
         points = np.asarray(m.points, dtype=np.float64)
         times = m.point_times if len(m.point_times) == len(points) else None
         removed = {"non_finite": 0, "range": 0, "voxel": 0}
-        # one pass: squared ranges are NaN/inf exactly where a point is not finite
-        r2 = np.einsum("ij,ij->i", points, points)
-        keep = np.isfinite(r2)
-        finite = int(np.count_nonzero(keep))
-        removed["non_finite"] = len(points) - finite
-        if p.min_range > 0:
-            keep &= r2 >= p.min_range**2
-        if p.max_range > 0:
-            keep &= r2 <= p.max_range**2
-        kept = int(np.count_nonzero(keep))
-        removed["range"] = finite - kept
-        if kept < len(points):
-            points = np.compress(keep, points, axis=0)  # much faster than points[keep]
-            times = np.compress(keep, times) if times is not None else None
+        if p.min_range == 0 and p.max_range == 0 and math.isfinite(float(points.sum())):
+            pass  # every point finite (a sum is NaN/inf if any point is) and no range limits
+        else:
+            # one pass: squared ranges are NaN/inf exactly where a point is not finite
+            r2 = np.einsum("ij,ij->i", points, points)
+            keep = np.isfinite(r2)
+            finite = int(np.count_nonzero(keep))
+            removed["non_finite"] = len(points) - finite
+            if p.min_range > 0:
+                keep &= r2 >= p.min_range**2
+            if p.max_range > 0:
+                keep &= r2 <= p.max_range**2
+            kept = int(np.count_nonzero(keep))
+            removed["range"] = finite - kept
+            if kept < len(points):
+                points = np.compress(keep, points, axis=0)  # much faster than points[keep]
+                times = np.compress(keep, times) if times is not None else None
         deskewed = False
         motion = _previous_motion(ctx)
         if p.deskew and times is not None and motion is not None and len(points):

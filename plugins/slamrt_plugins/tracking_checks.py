@@ -13,14 +13,36 @@ points near some wall (measured on Intel); the last few scans only explain the r
 * degeneracy: the smallest eigenvalue of the point-to-plane information of the inliers,
   ``J^T J / n`` over ``(x, y, yaw)`` in 2D or ``(x, y, z, rx, ry, rz)`` in 3D, in the body frame
   (right perturbation), so that a corridor or one wall filling the view is caught;
-* agreement with the odometry increment, where there is one.
+* free-space conflict (2D): the share of points one scan puts where the other saw through
+  (:mod:`slamrt_plugins.free_space`), against the last accepted scan and the last registered
+  one (the smaller of the two, so that one bad frame does not condemn the next good one);
+* agreement with the odometry increment, where there is one: the registration's correction of
+  the odometry prediction, against a bound that grows with the motion.
 
-Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): the defaults flag 8 clean
-frames (0.9%, scans that see mostly new ground) and, over five placements of 177 injected
-faults each (a third each: a scan of a different place, blank, 95% of points removed), 874 of
-885 faults (98.8%; every blank and sparse one, 284 of 295 different-place scans). A scan of a
-look-alike place (perceptual aliasing) fits as well as the right one: about a third of random
-scans from 5 m or more away do, and no per-frame check can flag those.
+The rule (:func:`decide`), thresholds in :class:`CheckParams`:
+
+1. ``inlier_ratio < min_inlier_ratio`` (0.11), or degenerate: fail;
+2. conflict above ``max_conflict`` (0.25): fail, whatever the overlap;
+3. a correction above ``odometry_translation`` + ``odometry_translation_rate`` x distance
+   (0.2 m + 0.1 m/m) or ``odometry_rotation_deg`` + rate x angle (10 deg + 0.3): fail;
+4. overlap ``>= strong_inlier_ratio`` (0.2): ok;
+5. weak overlap (0.11 to 0.2: a scan that sees mostly new ground) is ok only when corroborated:
+   odometry present, a free-space conflict measured and at most ``weak_max_conflict`` (0.15),
+   and a correction of the odometry of at most ``weak_odometry_translation`` (0.15 m) and
+   ``weak_odometry_rotation_deg`` (3 deg); without odometry or in 3D it fails.
+
+Odometry on Intel agrees with GMapping to 5.3 cm / 2.6 deg (median), 9.9 cm / 5.6 deg (90th
+percentile), 17 cm / 9.5 deg (99th). A frame that fails (1-3) is registered again, from the
+prediction with a third of the reach (ICP with little overlap can slide off a right
+prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's heading is off
+by up to 10 deg now and then); the first result that passes is taken (see the tracker).
+
+Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): 1 clean frame flagged (283, a
+9 deg odometry heading error that no retry recovers) and, over five placements of 177 injected
+faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a different
+place, blank, 95% of points removed), 883 of 885 faults flagged (99.8%; every placement at
+least 176 of 177; every blank and sparse one, 293 of 295 different-place scans). Before the
+free-space and combined rule: 8 clean frames flagged, 874 of 885 faults.
 """
 
 from __future__ import annotations
@@ -32,6 +54,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt_plugins.voxel_stats import VoxelStats
+
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 class CheckParams(BaseModel):
@@ -54,23 +78,66 @@ class CheckParams(BaseModel):
     max_planarity: float = Field(
         0.2, gt=0.0, description="Smallest/largest covariance eigenvalue for a voxel to be planar."
     )
-    min_inlier_ratio: float = Field(0.2, ge=0.0, le=1.0, description="Share of inliers needed.")
+    min_inlier_ratio: float = Field(
+        0.11, ge=0.0, le=1.0, description="Share of inliers below which a frame always fails."
+    )
+    strong_inlier_ratio: float = Field(
+        0.2,
+        ge=0.0,
+        le=1.0,
+        description="Share of inliers below which a frame needs corroboration (odometry, 2D).",
+    )
     min_eigenvalue: float = Field(
         5e-4,
         ge=0.0,
         description="Smallest eigenvalue of the count-normalised information J^T J / n needed.",
     )
     odometry_translation: float = Field(
-        0.5, ge=0.0, description="Allowed ICP-odometry disagreement, metres (constant part)."
+        0.2, ge=0.0, description="Allowed ICP-odometry disagreement, metres (constant part)."
     )
     odometry_translation_rate: float = Field(
-        0.3, ge=0.0, description="Allowed disagreement per metre of odometry motion."
+        0.1, ge=0.0, description="Allowed disagreement per metre of odometry motion."
     )
     odometry_rotation_deg: float = Field(
         10.0, ge=0.0, description="Allowed ICP-odometry disagreement, degrees (constant part)."
     )
     odometry_rotation_rate: float = Field(
         0.3, ge=0.0, description="Allowed rotational disagreement per unit of odometry rotation."
+    )
+    confident_inlier_ratio: float = Field(
+        0.5, ge=0.0, le=1.0, description="Share of inliers of a confident registration."
+    )
+    confident_max_conflict: float = Field(
+        0.1, ge=0.0, le=1.0, description="Free-space conflict a confident registration may have."
+    )
+    confident_odometry_translation: float = Field(
+        0.5, ge=0.0, description="Allowed disagreement when confident, metres (constant part)."
+    )
+    confident_odometry_rotation_deg: float = Field(
+        15.0, ge=0.0, description="Allowed disagreement when confident, degrees (constant part)."
+    )
+    weak_odometry_translation: float = Field(
+        0.15, ge=0.0, description="Correction of the odometry allowed at a weak overlap, metres."
+    )
+    weak_odometry_rotation_deg: float = Field(
+        3.0, ge=0.0, description="Correction of the odometry allowed at a weak overlap, degrees."
+    )
+    free_space: bool = Field(True, description="Check free-space conflicts with the last scan, 2D.")
+    free_space_margin: float = Field(
+        0.3, ge=0.0, description="A point this much (m) before a return is in free space."
+    )
+    free_space_margin_rate: float = Field(
+        0.05, ge=0.0, description="Free-space margin added per metre of range."
+    )
+    max_conflict: float = Field(
+        0.25, ge=0.0, le=1.0, description="Share of points in the other scan's free space allowed."
+    )
+    weak_max_conflict: float = Field(
+        0.15, ge=0.0, le=1.0, description="Free-space conflict allowed at a weak overlap."
+    )
+    retry_yaw_deg: list[float] = Field(
+        default_factory=lambda: [-6.0, 6.0, -12.0, 12.0],
+        description="Yaw offsets (deg) of the initial guess re-tried when a 2D frame fails.",
     )
 
 
@@ -84,13 +151,15 @@ class CheckResult:
     min_eigenvalue: float = 0.0
     inliers: int = 0
     information: np.ndarray | None = None  # J^T J / n in the body frame (dof x dof)
+    conflict: float | None = None  # free-space conflict with the last accepted scan (2D)
 
 
 def rigid_inverse(pose: np.ndarray) -> np.ndarray:
     """Inverse of a 4x4 rigid pose."""
-    out = np.eye(4)
-    out[:3, :3] = pose[:3, :3].T
-    out[:3, 3] = -(pose[:3, :3].T @ pose[:3, 3])
+    out = np.empty((4, 4))
+    rotation = out[:3, :3] = pose[:3, :3].T
+    out[:3, 3] = rotation @ -pose[:3, 3]
+    out[3] = _LAST_ROW
     return out
 
 
@@ -139,16 +208,24 @@ def smallest_eigenvalue(matrix: np.ndarray) -> float:
 
 
 def odometry_disagrees(
-    pose: np.ndarray, guess: np.ndarray, odometry: np.ndarray, params: CheckParams
+    pose: np.ndarray,
+    guess: np.ndarray,
+    odometry: np.ndarray,
+    params: CheckParams,
+    confident: bool = False,
 ) -> bool:
-    """Whether the registration moved the odometry prediction further than allowed."""
+    """Whether the registration moved the odometry prediction further than allowed.
+
+    ``confident``: the scan evidence is strong (see :func:`decide`), the wider bounds apply.
+    """
     moved = pose[:3, 3] - guess[:3, 3]  # as long in the prediction's frame
     cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
-    max_t = params.odometry_translation + params.odometry_translation_rate * math.sqrt(
+    base_t = params.confident_odometry_translation if confident else params.odometry_translation
+    base_r = params.confident_odometry_rotation_deg if confident else params.odometry_rotation_deg
+    max_t = base_t + params.odometry_translation_rate * math.sqrt(
         float(odometry[:3, 3] @ odometry[:3, 3])
     )
-    max_r = math.radians(params.odometry_rotation_deg)
-    max_r += params.odometry_rotation_rate * rotation_angle(odometry)
+    max_r = math.radians(base_r) + params.odometry_rotation_rate * rotation_angle(odometry)
     return bool(
         float(moved @ moved) > max_t * max_t or (max_r < math.pi and math.cos(max_r) > cosine)
     )
@@ -162,15 +239,20 @@ def check_alignment(
     odometry: np.ndarray | None,
     voxel_size: float,
     params: CheckParams,
+    conflict: float | None = None,
 ) -> CheckResult:
-    """Run every check on ``source`` (body frame) registered at ``pose`` (map frame)."""
+    """Run every check on ``source`` (body frame) registered at ``pose`` (map frame).
+
+    ``conflict`` is the free-space conflict of the frame at ``pose`` with the last accepted
+    scan (:mod:`slamrt_plugins.free_space`), None where it is not measured (3D, first frame).
+    """
     if len(source) < params.min_points:
         return CheckResult(False, "too_few_points")
     dim = stats.dim
     aligned = source @ pose[:3, :3].T + pose[:3, 3]
     hit, rows = stats.lookup(aligned)
     if not hit.any():
-        return CheckResult(False, "low_inlier_ratio")
+        return CheckResult(False, "low_inlier_ratio", conflict=conflict)
     close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
     close = close <= params.inlier_sigmas**2
     inliers = int(close.sum())
@@ -183,11 +265,44 @@ def check_alignment(
         normals = rows[used, -1 - dim : -1] @ pose[:dim, :dim]  # into the body frame
         information = point_to_plane_information(source[hit][used], normals, dim) / count
         min_eig = smallest_eigenvalue(information)
-    result = CheckResult(True, "ok", ratio, min_eig, inliers, information)
-    if ratio < params.min_inlier_ratio:
-        result.ok, result.reason = False, "low_inlier_ratio"
-    elif min_eig < params.min_eigenvalue:
-        result.ok, result.reason = False, "degenerate"
-    elif odometry is not None and odometry_disagrees(pose, guess, odometry, params):
-        result.ok, result.reason = False, "odometry_disagreement"
+    result = CheckResult(True, "ok", ratio, min_eig, inliers, information, conflict)
+    result.reason = decide(result, pose, guess, odometry, params)
+    result.ok = result.reason == "ok"
     return result
+
+
+def decide(
+    result: CheckResult,
+    pose: np.ndarray,
+    guess: np.ndarray,
+    odometry: np.ndarray | None,
+    params: CheckParams,
+) -> str:
+    """The reason a measured registration fails, or ``ok`` (the rule of the module docstring)."""
+    ratio, conflict = result.inlier_ratio, result.conflict
+    if ratio < params.min_inlier_ratio:
+        return "low_inlier_ratio"
+    if result.min_eigenvalue < params.min_eigenvalue:
+        return "degenerate"
+    if conflict is not None and conflict > params.max_conflict:
+        return "free_space_conflict"
+    confident = ratio >= params.confident_inlier_ratio and (
+        conflict is None or conflict <= params.confident_max_conflict
+    )
+    if odometry is not None and odometry_disagrees(pose, guess, odometry, params, confident):
+        return "odometry_disagreement"
+    if ratio >= params.strong_inlier_ratio:
+        return "ok"
+    # Weak overlap (mostly new ground): ok only if the scan is consistent with what the last
+    # scan saw and the registration barely moved the odometry prediction.
+    if conflict is None or odometry is None:
+        return "low_inlier_ratio"
+    if conflict > params.weak_max_conflict:
+        return "free_space_conflict"
+    correction = rigid_inverse(guess) @ pose
+    moved = float(np.linalg.norm(correction[:3, 3]))
+    if moved > params.weak_odometry_translation or rotation_angle(correction) > math.radians(
+        params.weak_odometry_rotation_deg
+    ):
+        return "odometry_disagreement"
+    return "ok"

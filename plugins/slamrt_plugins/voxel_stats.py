@@ -16,6 +16,13 @@ import numpy as np
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
 _MASK = (1 << _BITS) - 1
+# 3D: the upper triangle (xx, xy, xz, yy, yz, zz) as index pairs, its place in a flat 3x3, the
+# flat 3x3 built from it, and the weights of a quadratic form over it
+_I = np.array([0, 0, 0, 1, 1, 2])
+_J = np.array([0, 1, 2, 1, 2, 2])
+_UPPER = np.array([0, 1, 2, 4, 5, 8])
+_FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0, 2.0, 1.0])
 
 
 class VoxelStats:
@@ -127,14 +134,14 @@ class VoxelStats:
             table[:, 6] = np.sin(angle)
             small, large = mid - half, mid + half
         else:
-            cov = np.empty((len(sums), 3, 3))
-            for column, (i, j) in enumerate(self._pairs, start=4):
-                cov[:, i, j] = sums[:, column] / count - mean[:, i] * mean[:, j]
-                cov[:, j, i] = cov[:, i, j]
-            values, vectors = np.linalg.eigh(cov)
+            # second moments about the mean, upper triangle (xx, xy, xz, yy, yz, zz)
+            upper_moments = sums[:, 4:10] / count[:, None] - mean[:, _I] * mean[:, _J]
+            values, vectors = np.linalg.eigh(upper_moments[:, _FULL].reshape(-1, 3, 3))
             small, large = values[:, 0], values[:, -1]
-            inverse = np.linalg.inv(cov + self.noise * np.eye(3))
-            table[:, upper] = inverse[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
+            # (C + noise I)^-1 = V diag(1 / (values + noise)) V^T
+            scaled = vectors / (values + self.noise)[:, None, :]
+            inverse = scaled @ vectors.transpose(0, 2, 1)
+            table[:, upper] = inverse.reshape(-1, 9)[:, _UPPER]
             table[:, 9:12] = vectors[:, :, 0]
         planarity = np.maximum(small, 0.0) / np.maximum(large, 1e-12)
         table[:, -1] = (count >= dim) & (planarity <= self.max_planarity)
@@ -155,7 +162,6 @@ class VoxelStats:
         if self.dim == 2:
             x, y = offset[:, 0], offset[:, 1]
             return rows[:, 2] * x * x + 2.0 * rows[:, 3] * x * y + rows[:, 4] * y * y
-        inverse = np.empty((len(rows), 3, 3))
-        for column, (i, j) in enumerate(self._pairs, start=3):
-            inverse[:, i, j] = inverse[:, j, i] = rows[:, column]
-        return np.einsum("ni,nij,nj->n", offset, inverse, offset)
+        products = offset[:, _I] * offset[:, _J]
+        products *= rows[:, 3:9]
+        return products @ _WEIGHTS
