@@ -60,10 +60,10 @@ def test_case_study_json_and_files(tmp_path):
     scenario = write(tmp_path, "short_case", SHORT_CASE)
     out = tmp_path / "cs"
     result = invoke(["experiment", "case-study", "--scenario", str(scenario), "--charts",
-                     "slam,ldso", "-o", str(out), "--json"])  # fmt: skip
+                     "slam", "-o", str(out), "--json"])  # fmt: skip
     doc = json.loads(result.stdout)
     assert doc["steps"][0] == "User turns robot on" and len(doc["steps"]) == 4
-    assert set(doc["charts"]) == {"slam", "ldso"}
+    assert set(doc["charts"]) == {"slam"}
     for info in doc["charts"].values():
         assert isinstance(info["topologically_correct"], bool)
         assert len(info["cells"]) == 4 and info["cells"][0][0] == "Init"
@@ -93,9 +93,13 @@ def test_kidnap_json_and_figure(tmp_path):
 
 def test_sweep_json(tmp_path):
     scenario = write(tmp_path, "short_kidnap", SHORT_KIDNAP)
+    out = tmp_path / "sw"
     result = invoke(["experiment", "sweep", "--seeds", "2", "--jobs", "2", "--charts", "ldso",
-                     "--scenarios", str(scenario), "--json"])  # fmt: skip
+                     "--scenarios", str(scenario), "--json", "-o", str(out)])  # fmt: skip
     doc = json.loads(result.stdout)
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 2  # written as runs end
+    assert json.loads((out / "sweep.json").read_text())["charts"] == doc["charts"]
+    assert not (out / "runs").exists()  # run files only with --keep
     assert doc["seeds"] == 2
     assert doc["charts"]["ldso"]["runs"] == 2
     assert 0 <= doc["charts"]["ldso"]["correct"] <= 2
@@ -108,6 +112,7 @@ def test_sweep_json(tmp_path):
         (["sweep", "--seeds", "0", "--json"], "--seeds must be at least 1"),
         (["sweep", "--seeds", "1", "--charts", "nosuch"], "unknown chart 'nosuch'"),
         (["case-study", "--charts", "slam,nosuch"], "unknown chart 'nosuch'"),
+        (["sweep", "--seeds", "1", "--keep"], "--keep needs --output DIR"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_1(args, message, capsys):

@@ -159,8 +159,12 @@ def sweep_command(
     ] = "case_study,kidnap",
     first_seed: Annotated[int, typer.Option("--first-seed", help="The first seed.")] = 0,
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Keep every run's files here.")
+        Path | None,
+        typer.Option("-o", "--output", help="Write sweep.json and runs.jsonl (as runs end) here."),
     ] = None,
+    keep: Annotated[
+        bool, typer.Option("--keep", help="Keep every run's files under --output.")
+    ] = False,
     config: Annotated[
         Path | None, typer.Option("--config", help="Components for every chart (TOML).")
     ] = None,
@@ -173,8 +177,16 @@ def sweep_command(
     console = Console(stderr=True, highlight=False)
     total = seeds * len(names) * len(scenario_names)
     count = [0]
+    if keep and output is None:
+        raise ConfigError("--keep needs --output DIR")
+    if output is not None:
+        output.mkdir(parents=True, exist_ok=True)
+        (output / "runs.jsonl").write_text("", encoding="utf-8")
 
     def done(result: dict) -> None:
+        if output is not None:
+            with open(output / "runs.jsonl", "a", encoding="utf-8") as stream:
+                stream.write(json.dumps(result) + "\n")
         count[0] += 1  # progress on stderr, also with --json (stdout stays one document)
         mark = "ok" if result["correct"] else "wrong"
         console.print(
@@ -189,12 +201,11 @@ def sweep_command(
         charts=names,
         scenarios=scenario_names,
         first_seed=first_seed,
-        keep_dir=output,
+        keep_dir=output / "runs" if keep and output is not None else None,
         config=str(config) if config else None,
         done=done,
     )
     if output is not None:
-        output.mkdir(parents=True, exist_ok=True)
         (output / "sweep.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
     if as_json:
         typer.echo(json.dumps(summary))

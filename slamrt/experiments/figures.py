@@ -86,8 +86,17 @@ def panels_png(
 ) -> Path:
     """One PNG: the ground truth (optional) and one panel per (title, atlas, verdict)."""
     n = len(panels) + int(with_truth)
-    fig = Figure(figsize=(4.2 * n, 4.4), layout="constrained")
-    axes = fig.subplots(1, n, squeeze=False)[0]
+    seg = truth.segments
+    span = np.maximum(seg[:, :2].max(0), seg[:, 2:4].max(0)) - np.minimum(
+        seg[:, :2].min(0), seg[:, 2:4].min(0)
+    )
+    aspect = float((span[1] + 2) / max(span[0] + 2, 1e-9))
+    if aspect < 0.6:  # a long world (the flat): panels one above the other
+        fig = Figure(figsize=(10, n * (10 * aspect + 0.9)), layout="constrained")
+        axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    else:
+        fig = Figure(figsize=(4.2 * n, 4.2 * aspect + 0.9), layout="constrained")
+        axes = fig.subplots(1, n, squeeze=False)[0]
     k = 0
     if with_truth:
         draw_truth(axes[0], truth)

@@ -73,8 +73,8 @@ def make_tasks(
     """Every chart on seeds ``first_seed .. first_seed + seeds - 1`` of every scenario."""
     loaded = [load_scenario(s) if isinstance(s, str | Path) else s for s in scenarios]
     tasks = []
-    for sc in loaded:
-        for seed in range(first_seed, first_seed + seeds):
+    for seed in range(first_seed, first_seed + seeds):  # seed by seed: a partial sweep is even
+        for sc in loaded:
             for chart in charts:
                 keep = None
                 if keep_dir is not None:
