@@ -1,0 +1,274 @@
+"""The 2D relocalizer: the current map localized globally in every earlier, unmerged map.
+
+``relocalize`` runs on every measurement in the ``Relocalize`` region. Without an earlier map
+it returns at once. Otherwise, within a compute budget (:class:`~slamrt_plugins.reloc_common.
+TimeBudget`: ``budget_ms`` per frame on average, ``burst_ms`` at most at once):
+
+1. *Query.* When the current map has a new newest node (a local map was started), or every
+   ``query_every`` frames, the query is that node's local map with ``query_maps - 1`` before it
+   (its frame). Its polar image (:mod:`slamrt_plugins.reloc_descriptor`) is compared with the
+   stored image of every node of every earlier map, over all rotations (one FFT correlation
+   for all); the ``candidates`` best places, with their rotation, become match jobs.
+2. *Match.* A job places the query on its map's likelihood grid (one grid per earlier map, the
+   whole map, rebuilt when the map changes) by the branch-and-bound correlative search of
+   :mod:`slamrt_plugins.scan_matching` in a window around the place and its rotation.
+3. *Validate.* The match is handed, as a closure candidate between the query node and the
+   place, to a :class:`~slamrt_plugins.loop_validator.ConsensusLoopValidator` kept per target
+   map: ICP verification, then a pool over time accepted only when enough candidates from
+   different query nodes agree with each other through the odometry of both maps, and no
+   disjoint set agrees as well (perceptual aliasing).
+
+On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
+"relocalization"}`` (the global optimizer merges the maps through them) and
+``ctx.blackboard["load_local_map"]`` (the tracker continues in the place's frame), and returns
+``able_to_relocalize`` True for that frame. A search that fails or runs past ``timeout_ms``
+returns False and leaves a note in ``ctx.blackboard["relocalization"]`` (also written on every
+call: state, jobs, spent time, last error); the run goes on mapping.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
+from slamrt_plugins.loops_common import neighbours, points_in_frame
+from slamrt_plugins.reloc_common import TimeBudget, earlier_maps, hand_over, newest_node
+from slamrt_plugins.reloc_common import query_points as query_cloud
+from slamrt_plugins.reloc_descriptor import DescriptorParams, polar_image
+from slamrt_plugins.scan_matching import LikelihoodGrid, correlative_match, se2, thin_points
+
+
+def _consensus_defaults() -> LoopValidatorParams:
+    return LoopValidatorParams(min_score=0.5, min_consistent=3, min_sources=2)
+
+
+class Relocalizer2DParams(BaseModel):
+    """Parameters of the ``global2d`` relocalizer."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    budget_ms: float = Field(20.0, gt=0.0, description="Average search time per frame, ms.")
+    burst_ms: float = Field(400.0, gt=0.0, description="Most search time in one frame, ms.")
+    timeout_ms: float = Field(
+        2000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
+    )
+    query_maps: int = Field(2, ge=1, description="Local maps merged into the query.")
+    query_every: int = Field(4, ge=1, description="Frames between queries from one node.")
+    min_query_points: int = Field(80, ge=10, description="Fewer query points: no search.")
+    candidates: int = Field(3, ge=1, description="Places matched per query, best first.")
+    descriptor_radius: float = Field(12.0, gt=0.0, description="Polar image radius, m.")
+    descriptor_rings: int = Field(24, ge=2, description="Polar image rings.")
+    descriptor_sectors: int = Field(72, ge=8, description="Polar image sectors.")
+    place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
+    resolution: float = Field(0.1, gt=0.0, description="Likelihood grid cell, metres.")
+    sigma: float = Field(0.15, gt=0.0, description="Likelihood fall-off, metres.")
+    linear_window: float = Field(2.0, gt=0.0, description="Half-width of x, y search, m.")
+    angular_window_deg: float = Field(10.0, gt=0.0, description="Rotation half-width, deg.")
+    angular_step_deg: float = Field(1.0, gt=0.0, description="Rotation step, deg.")
+    match_points: int = Field(150, ge=10, description="Query points matched at most.")
+    min_score: float = Field(0.5, ge=0.0, le=1.0, description="Matches below are dropped.")
+    load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    consensus: LoopValidatorParams = Field(
+        default_factory=_consensus_defaults, description="The loop validator's consensus."
+    )
+
+
+class _MapIndex:
+    """Places (node images, as FFTs over sectors) and the likelihood grid of one earlier map."""
+
+    def __init__(self, atlas: Any, map_id: int, p: Relocalizer2DParams, key: Any) -> None:
+        self.key = key
+        graph = atlas.graph
+        self.nodes = sorted(k for k, n in graph.nodes.items() if n.map_id == map_id)
+        d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
+        images = [
+            polar_image(points_in_frame(atlas, neighbours(graph, k, p.place_neighbours), k), d)
+            for k in self.nodes
+        ]
+        stack = np.stack(images) if images else np.zeros((0, d.rings, d.sectors))
+        self.spectra = np.fft.rfft(stack, axis=2)
+        self.norms = np.sqrt((stack**2).sum(axis=(1, 2))) + 1e-9
+        self.grid = LikelihoodGrid(atlas.map_points(map_id), p.resolution, p.sigma, margin=1.0)
+
+    def rank(self, image: np.ndarray, count: int) -> list[tuple[float, int, float]]:
+        """The ``count`` best places as (similarity, node, rotation of the query in it)."""
+        if not self.nodes:
+            return []
+        sectors = image.shape[1]
+        spectrum = np.conj(np.fft.rfft(image, axis=1))[None]
+        correlation = np.fft.irfft(self.spectra * spectrum, n=sectors, axis=2).sum(axis=1)
+        shift = correlation.argmax(axis=1)
+        score = correlation.max(axis=1) / (self.norms * (math.sqrt(float((image**2).sum())) + 1e-9))
+        order = np.argsort(-score)[:count]
+        return [
+            (float(score[i]), self.nodes[i], 2 * math.pi * int(shift[i]) / sectors) for i in order
+        ]
+
+
+def map_key(atlas: Any, map_id: int) -> tuple[int, float]:
+    """What changes when a map changes: its node count and the sum of its node positions."""
+    poses = [n.pose[:2, 3] for n in atlas.graph.nodes.values() if n.map_id == map_id]
+    return len(poses), round(float(np.sum(poses)) if poses else 0.0, 3)
+
+
+class GlobalRelocalizer2D:
+    """Global localization of the current map in the earlier ones (see the module docstring)."""
+
+    role: ClassVar[str] = "relocalizer"
+    operations: ClassVar[tuple[str, ...]] = ("relocalize", "reset")
+    flags: ClassVar[Mapping[str, bool]] = {"able_to_relocalize": False}
+    Params: ClassVar[type[BaseModel]] = Relocalizer2DParams
+
+    def __init__(self, params: Relocalizer2DParams, context: Any = None) -> None:
+        self.params = params
+        self.indexes: dict[int, _MapIndex] = {}
+        self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
+        self.stats["errors"] = 0
+        self.accepted: list[dict[str, Any]] = []
+        self.reset(context)
+
+    def reset(self, ctx: Any) -> Mapping[str, bool]:
+        """Forget the jobs and the pools (a new session of the Relocalize state)."""
+        p = self.params
+        self.budget = TimeBudget(p.budget_ms / 1e3, p.burst_ms / 1e3)
+        self.jobs: list[tuple[int, int, float, int]] = []  # (source, target, angle, map)
+        self.validators: dict[int, ConsensusLoopValidator] = {}
+        self._source: int | None = None
+        self._queried_at = -(10**9)
+        self._query: np.ndarray | None = None
+        return {"able_to_relocalize": False}
+
+    def relocalize(self, ctx: Any) -> Mapping[str, bool]:
+        """Spend this frame's budget on the search; True on the frame a pool is accepted."""
+        atlas = ctx.atlas
+        note: dict[str, Any] = {"searching": False, "jobs": len(self.jobs)}
+        ctx.blackboard["relocalization"] = note
+        others = earlier_maps(atlas) if atlas is not None else []
+        if not others or atlas.dimension != 2:
+            self.jobs = []
+            return {"able_to_relocalize": False}
+        note["searching"] = True
+        self.budget.earn()
+        started = time.perf_counter()
+        try:
+            accepted = self._work(ctx, others, started)
+        except Exception as exc:  # a failing search must not stop the mapping
+            self.stats["errors"] += 1
+            note["error"] = f"{type(exc).__name__}: {exc}"
+            self.jobs = []
+            return {"able_to_relocalize": False}
+        finally:
+            note["spent_ms"] = 1e3 * (time.perf_counter() - started)
+            note["jobs"] = len(self.jobs)
+        if 1e3 * (time.perf_counter() - started) > self.params.timeout_ms:
+            self.stats["timeouts"] += 1
+            note["timeout"] = True
+            return {"able_to_relocalize": False}
+        if accepted is None:
+            return {"able_to_relocalize": False}
+        if "accepted_closures" in ctx.blackboard:  # a loop pool is pending: hand over next time
+            self._pending = accepted
+            return {"able_to_relocalize": False}
+        best = hand_over(ctx, accepted, self.params.load_neighbours)
+        self.stats["accepted"] += 1
+        self.accepted.append({"pool": accepted, "frame": ctx.frame})
+        note.update(
+            accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
+        )
+        self.jobs, self.validators = [], {}
+        return {"able_to_relocalize": True}
+
+    def _work(self, ctx: Any, others: list[int], started: float) -> list[dict[str, Any]] | None:
+        pending = getattr(self, "_pending", None)
+        if pending is not None:
+            self._pending = None
+            return pending
+        atlas, p = ctx.atlas, self.params
+        source = newest_node(atlas)
+        if source is None:
+            return None
+        if source != self._source or ctx.frame - self._queried_at >= p.query_every:
+            if self.budget.available():
+                self._plan(atlas, others, source, ctx.frame)
+                self.budget.charge(started)
+        accepted = None
+        while self.jobs and self.budget.available() and accepted is None:
+            begin = time.perf_counter()
+            accepted = self._match(atlas, self.jobs.pop(0), ctx.frame)
+            self.budget.charge(begin)
+        return accepted
+
+    def _plan(self, atlas: Any, others: list[int], source: int, frame: int) -> None:
+        p = self.params
+        query = query_cloud(atlas, source, p.query_maps - 1)
+        self._source, self._queried_at = source, frame
+        if len(query) < p.min_query_points:
+            return
+        self._query = query
+        self.stats["queries"] += 1
+        d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
+        image = polar_image(query, d)
+        ranked = []
+        for map_id in others:
+            key = map_key(atlas, map_id)
+            index = self.indexes.get(map_id)
+            if index is None or index.key != key:
+                index = self.indexes[map_id] = _MapIndex(atlas, map_id, p, key)
+            ranked += [
+                (s, node, angle, map_id) for s, node, angle in index.rank(image, p.candidates)
+            ]
+        ranked.sort(key=lambda r: -r[0])
+        self.jobs = [(source, node, angle, m) for _, node, angle, m in ranked[: p.candidates]]
+
+    def _match(self, atlas: Any, job: tuple[int, int, float, int], frame: int) -> Any:
+        p, graph = self.params, atlas.graph
+        source, target, angle, map_id = job
+        if source not in graph.nodes or target not in graph.nodes or self._query is None:
+            return None
+        index = self.indexes[map_id]
+        guess = graph.nodes[target].pose @ se2(0.0, 0.0, angle)
+        found = correlative_match(
+            index.grid,
+            thin_points(self._query, 0.1, p.match_points),
+            guess,
+            p.linear_window,
+            math.radians(p.angular_window_deg),
+            math.radians(p.angular_step_deg),
+            p.min_score,
+        )
+        self.stats["matches"] += 1
+        if found is None:
+            return None
+        in_target = np.linalg.inv(graph.nodes[target].pose) @ found.pose  # source in target
+        step = math.radians(p.angular_step_deg)
+        candidate = {
+            "source_node": source,
+            "target_node": target,
+            "measurement": np.linalg.inv(in_target),
+            "score": found.score,
+            "information": np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2]),
+            "source_points": self._query,
+            "target_points": points_in_frame(atlas, neighbours(graph, target, 1), target),
+            "travel": 1e6,
+            "frame": frame,
+        }
+        validator = self.validators.get(map_id)
+        if validator is None:
+            validator = self.validators[map_id] = ConsensusLoopValidator(p.consensus)
+        if any(c["source_node"] == source and c["target_node"] == target for c in validator.pool):
+            return None  # the same pair again: no new evidence
+        verified = validator.verify(graph, candidate)
+        if verified is None:
+            return None
+        self.stats["verified"] += 1
+        validator.pool.append(dict(verified, frame=frame))
+        validator.pool = [
+            c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
+        ]
+        return validator.decide(graph)

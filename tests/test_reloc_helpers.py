@@ -1,0 +1,84 @@
+"""Helpers of the relocalization tests: a kidnapped or split copy of a CARMEN log, the config.
+
+Kept out of the components: only the tests cut logs and read the reference.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+from pathlib import Path
+
+RELOC_CONFIG = """
+chart = "slam"
+[components.tracker]
+plugin = "kiss_icp"
+[components.map_merger]
+plugin = "local_maps"
+[components.loop_validator]
+plugin = "consensus"
+[components.global_optimizer]
+plugin = "posegraph"
+[components.relocalizer]
+plugin = "{relocalizer}"
+[components.map_repair]
+plugin = "pool_removal"
+[components.map_store]
+plugin = "folder"
+checkpoint_every = 0
+"""
+
+
+def config_text(relocalizer: str = "global2d") -> str:
+    """The test config: real tracker, merger, validator, optimizer; no loop detector."""
+    return RELOC_CONFIG.format(relocalizer=relocalizer)
+
+
+def _lines(path: Path) -> list[str]:
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt", encoding="utf-8", errors="replace") as f:
+        return f.readlines()
+
+
+def kidnapped_log(source: Path, target: Path, start: int, stop: int) -> Path:
+    """A copy of ``source`` without scans ``start`` to ``stop - 1`` and with no odometry motion
+    across the gap (the robot was carried): everything after the ODOM line that re-anchors on
+    scan ``start - 1`` up to scan ``stop`` is left out, so the increment is the identity."""
+    out, scan, dropping, anchored = [], -1, False, False
+    for line in _lines(source):
+        kind = line.split(" ", 1)[0]
+        if kind == "FLASER":
+            scan += 1
+            if scan == stop:
+                dropping = False
+            anchored = False
+        if dropping:
+            continue
+        out.append(line)
+        if kind == "ODOM" and scan == start - 1 and not anchored:
+            anchored, dropping = True, True
+    target.write_text("".join(out), encoding="utf-8")
+    return target
+
+
+def split_log(source: Path, target: Path, start: int, stop: int) -> Path:
+    """A copy of ``source`` with scans ``start`` to ``stop - 1`` only (one session)."""
+    out, scan = [], -1
+    for line in _lines(source):
+        kind = line.split(" ", 1)[0]
+        if kind == "FLASER":
+            scan += 1
+        if kind == "PARAM" or start <= scan < stop:
+            out.append(line)
+    target.write_text("".join(out), encoding="utf-8")
+    return target
+
+
+def entered_sequence(trace: Path) -> list[tuple[int, list[str]]]:
+    """(step, states entered) of every step of a trace file that entered a state."""
+    out = []
+    for line in trace.read_text(encoding="utf-8").splitlines():
+        record = json.loads(line)
+        if record.get("entered"):
+            out.append((record["step"], record["entered"]))
+    return out
