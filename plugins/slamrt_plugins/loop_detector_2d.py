@@ -11,7 +11,8 @@ nodes within ``exclude_recent`` odometry hops or ``min_travel`` metres of it; th
 its local map merged with ``target_neighbours`` local maps on each side, rasterised as a
 likelihood grid; the query is placed on it by branch-and-bound search
 (:mod:`slamrt_plugins.scan_matching`) over a window around the graph's current relative pose,
-widened with ``travel`` (on Intel, KISS-ICP alone is about 6 m and 50 degrees off when it first
+widened with ``travel``; wide windows are searched coarsely first (``coarse``), then finely
+around the coarse match (on Intel, KISS-ICP alone is about 6 m and 50 degrees off when it first
 comes back to its start after 71 m, hence the fast growth).
 
 Blackboard contract (written every call; an empty list when nothing was found):
@@ -75,6 +76,12 @@ class LoopDetector2DParams(BaseModel):
     )
     max_angular_window_deg: float = Field(70.0, gt=0.0, description="Largest rotation, deg.")
     angular_step_deg: float = Field(0.5, gt=0.0, description="Rotation step of the search.")
+    coarse: int = Field(
+        2, ge=1, description="Coarse pass: cell, rotation step and query cell times this."
+    )
+    fine_window: float = Field(
+        0.3, gt=0.0, description="Half-width (m) of the fine pass around the coarse match."
+    )
     resolution: float = Field(0.05, gt=0.0, description="Likelihood grid cell, metres.")
     sigma: float = Field(0.1, gt=0.0, description="Likelihood fall-off, metres.")
     query_cell: float = Field(0.1, gt=0.0, description="Query thinning cell, metres.")
@@ -174,16 +181,22 @@ class GridLoopDetector2D:
         moved = min(distance.get(target, 1e6), 1e6)
         linear = min(p.max_linear_window, p.linear_window + p.window_growth * moved)
         angular = min(p.max_angular_window_deg, p.angular_window_deg + p.angular_growth_deg * moved)
-        grid = LikelihoodGrid(target_points, p.resolution, p.sigma, margin=1.0)
         guess = np.linalg.inv(graph.nodes[target].pose) @ graph.nodes[source].pose
+        step = math.radians(p.angular_step_deg)
+        if linear > p.fine_window or angular > 4 * p.angular_step_deg:
+            # coarse pass over the whole window: cells, steps and query cell times ``coarse``
+            k = p.coarse
+            coarse = LikelihoodGrid(target_points, k * p.resolution, k * p.sigma, margin=1.0)
+            sparse = thin_points(query_xy, k * p.query_cell, max(10, p.query_points // k))
+            found = correlative_match(
+                coarse, sparse, guess, linear, math.radians(angular), k * step, p.min_score
+            )
+            if found is None:
+                return None
+            guess, linear, angular = found.pose, p.fine_window, 2 * k * p.angular_step_deg
+        grid = LikelihoodGrid(target_points, p.resolution, p.sigma, margin=1.0)
         found = correlative_match(
-            grid,
-            query_xy,
-            guess,
-            linear,
-            math.radians(angular),
-            math.radians(p.angular_step_deg),
-            p.min_score,
+            grid, query_xy, guess, linear, math.radians(angular), step, p.min_score
         )
         if found is None:
             return None
