@@ -32,6 +32,9 @@ sample relative to the loaded node. It keeps ``able_to_localize`` while the scan
 known local maps near the loaded node (share of points within ``inlier_distance``) and
 returns False after ``leave_after`` frames below ``min_localized_overlap``, when tracking
 fails, or beyond ``max_localized_distance`` from the loaded node, so that Mapping resumes.
+
+*Relocalization* closures (the chart's extra ``validate`` when ``able_to_relocalize``) are not
+taken yet: there is no relocalizer contract for them; that call only sees loop candidates.
 """
 
 from __future__ import annotations
