@@ -166,6 +166,8 @@ def run(
     source = open_source(data, data_format)
     dimension = int(getattr(source, "dimension", 3))
     sensor = "laser2d" if dimension == 2 else "lidar3d"
+    if atlas_dir is not None:  # a bad atlas is refused before any datum is read
+        MapStore(atlas_dir).load(dimension=dimension, sensor=sensor)
     context = SlamContext(atlas=Atlas(dimension=dimension, sensor=sensor), config=config)
     context.blackboard["trace_path"] = str(out / "trace.jsonl")
     components = TimedComponents(ComponentSet.from_config(config, context))

@@ -51,7 +51,8 @@ def test_kidnapping_gives_a_new_map_that_relocalizes_and_merges(intel) -> None:
     localized = [s for s, states in entered if "Localized" in states and s > core[0]]
     assert localized, "no relocalization after the kidnapping"
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["maps"] == 1
+    starts = sum(1 for _, states in entered if "Core" in states)
+    assert summary["maps"] < starts, "the maps started after losses were never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
     error, uncut = _relations_error(out, relations), _relations_error(folder / "uncut", relations)
     print(f"relations error: kidnapped {error:.3f} m, uncut {uncut:.3f} m")

@@ -1,8 +1,8 @@
 """Shared parts of the relocalizers: the time budget, the query, the accepted-pool hand-over.
 
-* :class:`TimeBudget`: a token bucket of compute time. Each call earns ``per_frame`` seconds
-  (up to ``burst``); work runs while the credit is positive and its cost is taken off, so the
-  search is spread over frames and averages ``per_frame`` per frame however long one step is.
+* :class:`TimeBudget`: a token bucket of work (seconds, or units such as matches). Each call
+  earns ``per_frame`` (up to ``burst``); work runs while the credit is positive and its cost is
+  taken off, so the search is spread over frames and averages ``per_frame`` per frame.
 * :func:`earlier_maps`: the maps of the atlas other than the current one (the relocalizer
   searches those; the current map's own loops are the loop detector's).
 * :func:`newest_node` / :func:`query_points`: the current map's newest node and the points of
@@ -37,6 +37,11 @@ class TimeBudget:
     def available(self) -> bool:
         """Whether work may start now."""
         return self.credit > 0.0
+
+    def charge_units(self, cost: float) -> None:
+        """Take a fixed ``cost`` (work counted in units rather than seconds) off the credit."""
+        self.credit -= cost
+        self.spent += cost
 
     def charge(self, started: float) -> float:
         """Take the time since ``started`` (``time.perf_counter()``) off the credit."""

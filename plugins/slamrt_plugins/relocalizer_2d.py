@@ -2,7 +2,8 @@
 
 ``relocalize`` runs on every measurement in the ``Relocalize`` region. Without an earlier map
 it returns at once. Otherwise, within a compute budget (:class:`~slamrt_plugins.reloc_common.
-TimeBudget`: ``budget_ms`` per frame on average, ``burst_ms`` at most at once):
+TimeBudget` counted in place matches, so that a run is repeatable: ``matches_per_frame`` on
+average, ``burst_matches`` at most at once):
 
 1. *Query.* When the current map has a new newest node (a local map was started), or every
    ``query_every`` frames, the query is that node's local map with ``query_maps - 1`` before it
@@ -53,8 +54,10 @@ class Relocalizer2DParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    budget_ms: float = Field(20.0, gt=0.0, description="Average search time per frame, ms.")
-    burst_ms: float = Field(400.0, gt=0.0, description="Most search time in one frame, ms.")
+    matches_per_frame: float = Field(
+        0.5, gt=0.0, description="Budget: place matches per frame on average (about 30 ms each)."
+    )
+    burst_matches: float = Field(6.0, gt=0.0, description="Budget: most matches in one frame.")
     timeout_ms: float = Field(
         2000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
     )
@@ -136,7 +139,7 @@ class GlobalRelocalizer2D:
     def reset(self, ctx: Any) -> Mapping[str, bool]:
         """Forget the jobs and the pools (a new session of the Relocalize state)."""
         p = self.params
-        self.budget = TimeBudget(p.budget_ms / 1e3, p.burst_ms / 1e3)
+        self.budget = TimeBudget(p.matches_per_frame, p.burst_matches)
         self.jobs: list[tuple[int, int, float, int]] = []  # (source, target, angle, map)
         self.validators: dict[int, ConsensusLoopValidator] = {}
         self._source: int | None = None
@@ -194,14 +197,11 @@ class GlobalRelocalizer2D:
         if source is None:
             return None
         if source != self._source or ctx.frame - self._queried_at >= p.query_every:
-            if self.budget.available():
-                self._plan(atlas, others, source, ctx.frame)
-                self.budget.charge(started)
+            self._plan(atlas, others, source, ctx.frame)
         accepted = None
         while self.jobs and self.budget.available() and accepted is None:
-            begin = time.perf_counter()
             accepted = self._match(atlas, self.jobs.pop(0), ctx.frame)
-            self.budget.charge(begin)
+            self.budget.charge_units(1.0)
         return accepted
 
     def _plan(self, atlas: Any, others: list[int], source: int, frame: int) -> None:
@@ -224,7 +224,8 @@ class GlobalRelocalizer2D:
                 (s, node, angle, map_id) for s, node, angle in index.rank(image, p.candidates)
             ]
         ranked.sort(key=lambda r: -r[0])
-        self.jobs = [(source, node, angle, m) for _, node, angle, m in ranked[: p.candidates]]
+        fresh = [(source, node, angle, m) for _, node, angle, m in ranked[: p.candidates]]
+        self.jobs = (fresh + self.jobs)[: 2 * p.candidates]  # newest first, a bounded queue
 
     def _match(self, atlas: Any, job: tuple[int, int, float, int], frame: int) -> Any:
         p, graph = self.params, atlas.graph

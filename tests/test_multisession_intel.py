@@ -1,0 +1,76 @@
+"""Multi-session on the real Intel log: session 2 starts from session 1's saved atlas.
+
+The log is split in two copies here (``test_reloc_helpers.split_log``). Session 2 begins where
+session 1 ended (ground it had seen), so it must relocalize in the loaded map and finish with
+one connected map, as accurate (relations metric) as the single run. Bad atlases are refused
+before any datum is read.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from test_reloc_helpers import config_text, entered_sequence, split_log
+
+from slamrt.errors import SlamrtError
+from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
+from slamrt.io.relations import read_relations
+from slamrt.io.trajectory import read_tum
+from slamrt.pipeline import run
+
+
+@pytest.fixture(scope="module")
+def sessions(shared_data, tmp_path_factory):
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    relations = shared_data / "intel" / "intel.relations"
+    if not log.is_file() or not relations.is_file():
+        pytest.skip(f"{log} or {relations} not found")
+    folder = tmp_path_factory.mktemp("multisession")
+    (folder / "reloc.toml").write_text(config_text("global2d"))
+    first = split_log(log, folder / "s1.log", 0, 450)
+    second = split_log(log, folder / "s2.log", 450, 10**6)
+    run(log, output_dir=folder / "single", config=folder / "reloc.toml", plot=False)
+    run(first, output_dir=folder / "one", config=folder / "reloc.toml", plot=False)
+    run(
+        second,
+        output_dir=folder / "two",
+        config=folder / "reloc.toml",
+        plot=False,
+        atlas_dir=folder / "one" / "atlas",
+    )
+    return folder, read_relations(relations)
+
+
+def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> None:
+    folder, relations = sessions
+    entered = entered_sequence(folder / "two" / "trace.jsonl")
+    localized = [s for s, states in entered if "Localized" in states]
+    assert localized, "session 2 never relocalized in session 1's map"
+    summary = json.loads((folder / "two" / "summary.json").read_text())
+    assert summary["maps"] == 1
+    assert summary["edges_by_kind"]["relocalization"] >= 3
+
+    def error(name: str) -> float:
+        estimate = read_tum(folder / name / "trajectory.tum")
+        return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
+
+    two, single = error("two"), error("single")
+    print(f"relocalized at step {localized[0]}; relations {two:.3f} m vs single run {single:.3f} m")
+    assert two <= 1.2 * single
+
+
+def test_a_corrupt_atlas_is_refused_before_the_data(sessions, tmp_path) -> None:
+    folder, _ = sessions
+    broken = tmp_path / "atlas"
+    broken.mkdir()
+    (broken / "manifest.json").write_text("{not json")
+    with pytest.raises(SlamrtError):
+        run(
+            folder / "s2.log",
+            output_dir=tmp_path / "out",
+            config=folder / "reloc.toml",
+            plot=False,
+            atlas_dir=broken,
+        )
+    assert not (tmp_path / "out" / "trace.jsonl").exists()
