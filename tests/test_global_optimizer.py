@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from slamrt_plugins.global_optimizer import GlobalOptimizerParams, PoseGraphOptimizer
 
-from slamrt.atlas import Atlas, LocalMap
+from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
 from slamrt.posegraph import se2
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
@@ -169,6 +169,9 @@ def room_atlas() -> Atlas:
         anchor = se2.to_matrix(0.0, x, 3.0)
         local = walls - anchor[:3, 3]
         atlas.new_local_map(anchor, local)
+    step, info = se2.to_matrix(0.0, 5.0, 0.0), np.eye(3) * 100.0
+    atlas.graph.add_edge(Edge(0, 1, step, info))
+    atlas.graph.add_edge(Edge(0, 1, step, info, EdgeKind.LOOP, pool=0))  # what localized it
     return atlas
 
 
@@ -206,6 +209,8 @@ def test_scans_that_disagree_with_the_map_make_it_inconsistent() -> None:
     assert ctx.blackboard["consistency"]["agreement"] < 0.5
     ctx.blackboard["tracking"] = None  # not localized any more: the evidence is dropped
     assert optimizer.optimize(ctx) == {"consistent_map": True}
+    atlas.graph.remove_pool(0)  # no closure explains the load: nothing for a repair to do
+    assert all(frame(wrong, inliers=0.3, frame_id=3) for _ in range(4))
 
 
 def test_pool_with_unknown_nodes_is_ignored() -> None:
@@ -228,4 +233,3 @@ def test_entry_point_is_registered() -> None:
 
     names = {ep.name for ep in entry_points(group="slamrt.global_optimizer")}
     assert "posegraph" in names
-    _ = (Edge, LocalMap)

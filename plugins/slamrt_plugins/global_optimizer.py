@@ -13,7 +13,9 @@
 2. optimizes the graph (Levenberg-Marquardt from the current poses, robust kernel on closures,
    DCS by default) when it changed since the last solve (nodes, edges or pools), else skips it;
    node poses are updated in place, local maps and trajectory follow their anchors;
-3. sets ``consistent_map`` = residual test and sensor test of
+3. sets ``consistent_map`` = residual test (when it fails after the warm-started solve, the
+   graph is solved again from a chordal initialisation, kept if its cost is lower, and tested
+   again: a warm start can stall after a merge) and sensor test of
    :mod:`slamrt_plugins.map_consistency` (both must pass). The evidence goes to
    ``ctx.blackboard["consistency"]`` (verdict, reasons, per-pool figures, agreement, the
    residual parameters, which map repair reuses, and the newest pool).
@@ -50,13 +52,16 @@ class GlobalOptimizerParams(BaseModel):
     kernel_parameter: float | None = Field(
         None,
         gt=0.0,
-        description="Huber threshold or DCS phi (default 1.345 sqrt(s) / 10 s, s = chi2_scale).",
+        description="Huber threshold or DCS phi (default 3 / 50: the front end is over-confident).",
     )
     l2_first: bool = Field(True, description="Solve without kernel before the kernel solve.")
     method: str = Field("lm", description="lm (Levenberg-Marquardt) or gn (Gauss-Newton).")
     max_iterations: int = Field(30, ge=1, description="Iterations of an incremental solve.")
     refine_iterations: int = Field(200, ge=1, description="Iterations of the final batch solve.")
     refine_chordal: bool = Field(True, description="Final: also try a chordal initialisation.")
+    retry_chordal: bool = Field(
+        True, description="An inconsistent verdict is checked again from a chordal start."
+    )
     residuals: ResidualParams = Field(
         default_factory=ResidualParams, description="Residual test of consistent_map."
     )
@@ -87,8 +92,7 @@ def solve(graph: PoseGraph, params: GlobalOptimizerParams, **kwargs: Any) -> Opt
         kwargs.pop("init", None)
     parameter = params.kernel_parameter
     if parameter is None and params.kernel in ("dcs", "huber"):
-        scale = params.residuals.chi2_scale
-        parameter = 10.0 * scale if params.kernel == "dcs" else 1.345 * scale**0.5
+        parameter = 50.0 if params.kernel == "dcs" else 3.0
     return optimize(graph, kernel=params.kernel, kernel_parameter=parameter, **common, **kwargs)
 
 
@@ -125,6 +129,8 @@ class PoseGraphOptimizer:
                 self.last_result = self._solve(graph)
                 self._version += 1
             self._verdict = assess_residuals(graph, self.params.residuals)
+            if not self._verdict.consistent and self.params.retry_chordal:
+                self._retry_chordal(graph)
             self._signature = graph_signature(graph)
         tracking = ctx.blackboard.get("tracking")
         if inserted is not None:  # entry of Localized: the tracking result predates the load
@@ -157,6 +163,21 @@ class PoseGraphOptimizer:
         self._signature = graph_signature(graph)
         self._publish(ctx, self._verdict.consistent, False, None)
         return {"consistent_map": self._verdict.consistent}
+
+    def _retry_chordal(self, graph: PoseGraph) -> None:
+        """Before calling the map inconsistent, make sure the warm start was not the problem."""
+        trial = _copy(graph)
+        try:
+            result = solve(trial, self.params, init="chordal")
+        except OptimizerError:
+            return
+        verdict = assess_residuals(trial, self.params.residuals)
+        last = self.last_result
+        if result is not None and (last is None or result.final_cost < last.final_cost):
+            for k, node in trial.nodes.items():
+                graph.nodes[k].pose = node.pose
+            self.last_result, self._verdict = result, verdict
+            self._version += 1
 
     def insert_closures(self, ctx: Any) -> int | None:
         """Move the validator's accepted pool into the graph; returns its pool id (or None)."""

@@ -1,35 +1,42 @@
 """Is the map consistent? Two tests behind ``consistent_map``: graph residuals and the sensor.
 
 **Residuals** (:func:`assess_residuals`, the paper's "uneven distribution of the residual errors
-in the graph after optimization"), on an optimized graph, with each edge's chi2 (gtsam
-convention, divided by ``chi2_scale``) against chi-square quantiles of ``dof`` = 3 (2D) or 6 (3D)
-degrees of freedom, tail probabilities Bonferroni-corrected by the number of tests:
+in the graph after optimization"), on an optimized graph. Each closure's chi2 (gtsam
+convention) is divided by ``chi2_scale``, each odometry edge's by ``odometry_scale``, and tested
+against chi-square quantiles of ``dof`` = 3 (2D) or 6 (3D) degrees of freedom, tails
+Bonferroni-corrected by the number of tests:
 
-* every closure edge against the quantile at ``edge_p``, every pool's summed chi2 against the
-  quantile at ``pool_p`` for ``dof x edges`` (``slamrt.posegraph.consistency``);
-* DCS weight: a pool whose mean weight ``min(1, 2 phi / (phi + chi2))^2`` is below
-  ``min_pool_weight`` is one the robust kernel rejected: an outlier pool;
-* spread across pools: with at least ``min_pools_for_spread`` pools, a pool whose chi2 per dof
-  exceeds ``spread_factor`` times the median of the others' and ``spread_floor``;
-* odometry edges against the quantile at ``odometry_p`` (a wrong pool the kernel *accepted*
-  shows as bent odometry instead).
+* every closure at ``edge_p``; every pool's sum at ``pool_p`` for ``dof x edges``
+  (``slamrt.posegraph.consistency``);
+* DCS weight: a pool whose mean ``min(1, 2 phi / (phi + chi2))^2`` is below ``min_pool_weight``
+  is one the robust kernel rejected;
+* spread: with ``min_pools_for_spread`` pools or more, a pool whose chi2 per dof exceeds
+  ``spread_factor`` times the others' median and ``spread_floor``;
+* every odometry edge at ``odometry_p`` (a wrong pool the kernel accepted bends odometry).
+
+Defaults measured on Intel (the tracker's and merger's information; closures made from the
+GMapping reference): right pools reached 1.74 times the pool quantile at ``chi2_scale`` 5, hence
+10; wrong pools (old places claimed 1 m from recent ones) reach chi2 per dof in the thousands.
+A test of the whole graph's chi2 against its redundancy was dropped: right closures reached
+1.02-1.33 times its 0.999 quantile (the odometry information is over-confident).
 
 **Sensor** (:class:`MapAgreement`, the paper's "the local map in which the system is tracking
-does not correspond to the measurements"): while localized, the tracked scan placed in the map
-frame is compared with the local maps within ``hops`` odometry edges of the loaded node (the
-local maps the robot is tracking in: farther ones may be off by drift that no closure has
-removed yet), left out the ``exclude_recent_nodes`` newest (built from the very scans being
-checked). Among scan points within ``known_radius`` of the
-map (known ground; farther ones are new ground and no evidence either way), the share within
+does not correspond to the measurements"): while localized, the tracked scan, placed in the map
+frame, is compared with the local maps within ``hops`` odometry edges of the loaded node
+(farther ones may be off by drift no closure removed yet), the ``exclude_recent_nodes`` newest
+left out (built from the scans being checked). Among scan points within ``known_radius`` of
+those maps (known ground; the rest is new ground, no evidence), the share within
 ``inlier_radius`` is the agreement. A frame disagrees when the agreement is below
-``min_agreement`` *and* the tracker's own inlier ratio against its (loaded) local map is below
-``max_inlier_ratio``, while it still tracks (reason ``ok``) or only that ratio failed
-(``low_inlier_ratio``: its pose is then the odometry prediction); ``frames`` such frames in a
-row make the map inconsistent. Measured on Intel with the ``consensus`` validator: every
-accepted pool was right (within 0.35 m of the GMapping reference), yet after about 10 frames
-in Localized the tracker drifted from the loaded map (up to 0.2 m, 8 degrees), which brought the
-agreement alone down to 0.3-0.46 while the tracker's inlier ratio mostly stayed above 0.5: both
-must drop. A wrong load pose makes the tracker fail at once; the chart then goes to ``Idle``.
+``min_agreement`` *and* the tracker's inlier ratio against its loaded map is below
+``max_inlier_ratio``, while it tracks (``ok``) or only that ratio failed (``low_inlier_ratio``:
+its pose is then the odometry prediction). ``frames`` such frames in a row are evidence; one is
+enough within ``lost_after_load`` frames of the load when the tracker lost the loaded map: the
+chart would otherwise go to ``Idle`` and keep the closure (on Intel a single wrong pool claiming
+an 8 m displacement bent 60 odometry edges with none above its quantile). Only a load that a
+closure of the graph explains counts (one touching the loaded local maps). Measured on Intel
+with the ``consensus`` validator, all of whose pools were right: after about 10 frames in
+Localized the tracker drifted from the loaded map (0.2 m, 8 degrees), bringing the agreement
+alone to 0.3-0.46 while the tracker's inlier ratio mostly stayed above 0.5: both must drop.
 """
 
 from __future__ import annotations
@@ -56,7 +63,7 @@ class ResidualParams(BaseModel):
     pool_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-pool chi-square quantile.")
     bonferroni: bool = Field(True, description="Divide tail probabilities by the test count.")
     chi2_scale: float = Field(
-        5.0, gt=0.0, description="Closure chi2 is divided by this first (front-end confidence)."
+        10.0, gt=0.0, description="Closure chi2 is divided by this first (front-end confidence)."
     )
     min_pool_weight: float = Field(
         0.3, ge=0.0, le=1.0, description="Mean DCS weight below which a pool is an outlier."
@@ -65,7 +72,9 @@ class ResidualParams(BaseModel):
     spread_factor: float = Field(
         20.0, gt=1.0, description="Pool chi2/dof over the others' median that is an outlier."
     )
-    spread_floor: float = Field(3.0, ge=0.0, description="chi2/dof a spread outlier exceeds.")
+    spread_floor: float = Field(
+        25.0, ge=0.0, description="chi2/dof (after chi2_scale) a spread outlier exceeds."
+    )
     min_pools_for_spread: int = Field(3, ge=2, description="Pools needed for the spread test.")
     odometry_p: float = Field(
         0.999, gt=0.0, lt=1.0, description="Per-odometry-edge chi-square quantile."
@@ -177,6 +186,9 @@ class AgreementParams(BaseModel):
         0.5, ge=0.0, le=1.0, description="Tracker inlier ratio below which it sees the mismatch."
     )
     frames: int = Field(3, ge=1, description="Disagreeing frames in a row that are evidence.")
+    lost_after_load: int = Field(
+        2, ge=0, description="Frames after a load in which one lost, disagreeing frame is enough."
+    )
     exclude_recent_nodes: int = Field(
         5, ge=0, description="Newest local maps left out of the comparison."
     )
@@ -195,6 +207,7 @@ class MapAgreement:
         self.streak = 0
         self.last: float | None = None
         self._frame_id: Any = None
+        self._since_load = 0
         self._ignored: Any = None
         self._key: Any = None
         self._tree: cKDTree | None = None
@@ -212,10 +225,11 @@ class MapAgreement:
             self.reset()
             return False
         frame_id = tracking.get("frame_id")
-        if frame_id == self._ignored:
+        if frame_id == self._ignored or not self._explained(atlas.graph, node):
             return False
         if frame_id != self._frame_id:  # a new load: new evidence
-            self.streak, self._frame_id = 0, frame_id
+            self.streak, self._frame_id, self._since_load = 0, frame_id, 0
+        self._since_load += 1
         if tracking.get("reason") not in self.COUNTED:
             return self.streak >= self.params.frames
         dim = 2 if atlas.dimension == 2 else 3
@@ -225,7 +239,18 @@ class MapAgreement:
             tracker = float(tracking.get("inlier_ratio") or 0.0)
             low = agreement < self.params.min_agreement and tracker < self.params.max_inlier_ratio
             self.streak = self.streak + 1 if low else 0
+            lost = tracking.get("reason") == "low_inlier_ratio"
+            if low and lost and self._since_load <= self.params.lost_after_load:
+                self.streak = max(self.streak, self.params.frames)  # the load itself was wrong
         return self.streak >= self.params.frames
+
+    def _explained(self, graph: PoseGraph, node: int) -> bool:
+        """Whether a closure edge touches the local maps around the loaded ``node``."""
+        near = odometry_neighbourhood(graph, node, self.params.hops)
+        return any(
+            e.kind != EdgeKind.ODOMETRY and (e.source in near or e.target in near)
+            for e in graph.edges
+        )
 
     def agreement(
         self, atlas: Any, node: int, tracking: dict[str, Any], version: int, dim: int
