@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from test_reloc_helpers import config_text, entered_sequence, split_log
 
 from slamrt.errors import SlamrtError
 from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
+from slamrt.io.carmen import CarmenLog
 from slamrt.io.relations import read_relations
 from slamrt.io.trajectory import read_tum
 from slamrt.pipeline import run
@@ -40,6 +42,44 @@ def sessions(shared_data, tmp_path_factory):
         atlas_dir=folder / "one" / "atlas",
     )
     return folder, read_relations(relations)
+
+
+def test_a_start_outside_the_old_map_merges_only_on_known_ground(shared_data, tmp_path) -> None:
+    """Session 1 drives scans 0-149; session 2 starts at scan 199, 3.4 m from anywhere session 1
+    drove (a part of the building it never entered), and comes back to known ground later.
+    The reference poses (evaluation only) say where the robot was when the maps merged."""
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    if not log.is_file():
+        pytest.skip(f"{log} not found")
+    (tmp_path / "reloc.toml").write_text(config_text("global2d"))
+    first = split_log(log, tmp_path / "s1.log", 0, 150)
+    second = split_log(log, tmp_path / "s2.log", 199, 10**6)
+    run(first, output_dir=tmp_path / "one", config=tmp_path / "reloc.toml", plot=False)
+    out = tmp_path / "two"
+    run(
+        second,
+        output_dir=out,
+        config=tmp_path / "reloc.toml",
+        plot=False,
+        atlas_dir=tmp_path / "one" / "atlas",
+    )
+    reference = CarmenLog(log).reference_poses()
+    times = np.array([t for t, _ in reference])
+    xy = np.array([pose[:2, 3] for _, pose in reference])
+
+    def from_known(stamp: float) -> float:
+        here = xy[int(np.argmin(np.abs(times - stamp)))]
+        return float(np.min(np.linalg.norm(xy[:150] - here, axis=1)))
+
+    records = [json.loads(x) for x in (out / "trace.jsonl").read_text().splitlines()]
+    start = next(r for r in records if "Core" in r["entered"])
+    assert from_known(start["time"]) > 3.0  # the test's premise: it starts outside
+    merges = [r for r in records if "Localized" in r["entered"]]
+    assert merges, "never merged with the saved map"
+    print(f"merged at step {merges[0]['step']}, {from_known(merges[0]['time']):.2f} m from known")
+    assert from_known(merges[0]["time"]) < 1.5  # merged on known ground, not before
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["maps"] == 1 and summary["edges_by_kind"]["relocalization"] >= 3
 
 
 def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> None:

@@ -34,15 +34,15 @@ def intel(shared_data, tmp_path_factory):
     (folder / "reloc.toml").write_text(config_text("global2d"))
     (folder / "mapping.toml").write_text(config_text("fake"))
     run(log, output_dir=folder / "uncut", config=folder / "reloc.toml", plot=False)
-    run(log, output_dir=folder / "mapping", config=folder / "mapping.toml", plot=False)
+    cut = kidnapped_log(log, folder / "kidnapped.log", 300, 360)
+    run(cut, output_dir=folder / "kidnapped", config=folder / "reloc.toml", plot=False)
+    run(cut, output_dir=folder / "mapping", config=folder / "mapping.toml", plot=False)
     return folder, log, read_relations(relations)
 
 
 def test_kidnapping_gives_a_new_map_that_relocalizes_and_merges(intel) -> None:
     folder, log, relations = intel
-    cut = kidnapped_log(log, folder / "kidnapped.log", 300, 360)
     out = folder / "kidnapped"
-    run(cut, output_dir=out, config=folder / "reloc.toml", plot=False)
     entered = entered_sequence(out / "trace.jsonl")
     idle = [s for s, states in entered if "Idle" in states and s > 1]
     assert idle, "the kidnapping was not noticed"
@@ -60,8 +60,9 @@ def test_kidnapping_gives_a_new_map_that_relocalizes_and_merges(intel) -> None:
 
 
 def test_relocalization_costs_less_than_twice_mapping_alone(intel) -> None:
+    """The kidnapped log with the relocalizer searching (from the kidnapping on) and without."""
     folder, _, _ = intel
-    reloc = json.loads((folder / "uncut" / "summary.json").read_text())
+    reloc = json.loads((folder / "kidnapped" / "summary.json").read_text())
     mapping = json.loads((folder / "mapping" / "summary.json").read_text())
     per_frame = reloc["wall_time_s"] / reloc["frames"]
     alone = mapping["wall_time_s"] / mapping["frames"]
