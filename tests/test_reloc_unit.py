@@ -1,0 +1,167 @@
+"""The 2D relocalizer on synthetic maps: nothing to do, failures, and a right merge hypothesis.
+
+The world is a set of random wall segments; a "map" is a chain of nodes along a path whose
+local maps are the wall points within 8 m of each node, in the node's frame. The second map is
+the same ground seen in a frame rotated and shifted by ``OFFSET``: the relocalizer must find
+that transform through a consensus pool.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from slamrt_plugins.relocalizer_2d import GlobalRelocalizer2D, Relocalizer2DParams
+from slamrt_plugins.scan_matching import se2
+
+from slamrt.atlas import Atlas
+from slamrt.components.context import SlamContext
+from slamrt.posegraph.graph import Edge, EdgeKind
+
+OFFSET = se2(7.0, -3.0, math.radians(40.0))  # map 2's frame in map 1's
+INFO = np.diag([400.0, 400.0, 3000.0])
+
+
+def world(seed: int = 3) -> np.ndarray:
+    """Wall points (N, 2): the outline of a 30 x 20 m floor and random inner walls."""
+    rng = np.random.default_rng(seed)
+    segments = [((0, 0), (30, 0)), ((30, 0), (30, 20)), ((30, 20), (0, 20)), ((0, 20), (0, 0))]
+    for _ in range(25):
+        a = rng.uniform((1, 1), (29, 19))
+        b = a + rng.uniform(-5, 5, size=2)
+        segments.append((tuple(a), tuple(b)))
+    chunks = []
+    for a, b in segments:
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        n = max(2, int(np.linalg.norm(b - a) / 0.05))
+        chunks.append(a + np.linspace(0, 1, n)[:, None] * (b - a))
+    return np.concatenate(chunks)
+
+
+def add_map(atlas: Atlas, walls: np.ndarray, path: list[np.ndarray], frame: np.ndarray) -> None:
+    """Nodes along ``path`` (poses in the world) stored in ``frame`` (the map's frame)."""
+    atlas.start_new_map()
+    for pose in path:
+        add_node(atlas, walls, pose, frame)
+
+
+def add_node(atlas: Atlas, walls: np.ndarray, pose: np.ndarray, frame: np.ndarray) -> None:
+    """One more node of the current map at world ``pose``, linked to its newest node."""
+    ids = [k for k, n in atlas.graph.nodes.items() if n.map_id == atlas.current_map]
+    local = np.linalg.inv(pose)
+    xy = walls @ local[:2, :2].T + local[:2, 3]
+    xy = xy[np.hypot(xy[:, 0], xy[:, 1]) < 8.0]
+    points = np.column_stack([xy, np.zeros(len(xy))])
+    lm = atlas.new_local_map(np.linalg.inv(frame) @ pose, points)
+    if ids:
+        graph, previous = atlas.graph, max(ids)
+        rel = np.linalg.inv(graph.nodes[previous].pose) @ graph.nodes[lm.node_id].pose
+        graph.add_edge(Edge(previous, lm.node_id, rel, INFO.copy(), EdgeKind.ODOMETRY))
+
+
+def path(start: tuple[float, float], heading: float, steps: int) -> list[np.ndarray]:
+    x, y = start
+    return [
+        se2(x + 2.0 * k * math.cos(heading), y + 2.0 * k * math.sin(heading), heading + 0.05 * k)
+        for k in range(steps)
+    ]
+
+
+def context(atlas: Atlas) -> SlamContext:
+    return SlamContext(atlas=atlas, flags={"able_to_relocalize": False})
+
+
+def test_without_an_earlier_map_it_does_nothing() -> None:
+    atlas = Atlas(dimension=2)
+    add_map(atlas, world(), path((3, 3), 0.0, 5), np.eye(4))
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams())
+    ctx = context(atlas)
+    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
+    assert ctx.blackboard["relocalization"]["searching"] is False
+    assert reloc.stats["queries"] == 0
+
+
+def test_a_3d_atlas_is_left_alone() -> None:
+    atlas = Atlas(dimension=3)
+    atlas.graph.add_node(np.eye(4), map_id=0)
+    atlas.graph.add_node(np.eye(4), map_id=1)
+    atlas.current_map = 1
+    assert GlobalRelocalizer2D(Relocalizer2DParams()).relocalize(context(atlas)) == {
+        "able_to_relocalize": False
+    }
+
+
+def test_the_same_ground_in_another_frame_is_found_and_handed_over() -> None:
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    second = path((4, 4.3), 0.1, 10)
+    add_map(atlas, walls, second[:1], OFFSET)
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(matches_per_frame=3.0))
+    ctx = context(atlas)
+    found = False
+    for frame in range(30):  # the second map grows by a node every third frame
+        ctx.frame = frame
+        if frame % 3 == 2 and frame // 3 + 1 < len(second):
+            add_node(atlas, walls, second[frame // 3 + 1], OFFSET)
+        if reloc.relocalize(ctx)["able_to_relocalize"]:
+            found = True
+            break
+    assert found, reloc.stats
+    accepted = ctx.blackboard["accepted_closures"]
+    assert accepted["kind"] == "relocalization" and len(accepted["pool"]) >= 3
+    graph = atlas.graph
+    for closure in accepted["pool"]:
+        s, t = graph.nodes[closure["source_node"]], graph.nodes[closure["target_node"]]
+        assert s.map_id == 2 and t.map_id == 1
+        truth = np.linalg.inv(OFFSET @ s.pose) @ t.pose  # target in source frame, world-true
+        error = np.linalg.inv(truth) @ closure["measurement"]
+        assert np.hypot(*error[:2, 3]) < 0.1
+    load = ctx.blackboard["load_local_map"]
+    assert load["node_id"] in graph.nodes and len(load["points"]) > 100
+    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}  # only on the frame of success
+
+
+def test_a_failing_search_is_noted_and_mapping_goes_on(monkeypatch) -> None:
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 6), np.eye(4))
+    add_map(atlas, walls, path((5, 6), 0.1, 3), OFFSET)
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams())
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(reloc, "_plan", broken)
+    ctx = context(atlas)
+    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
+    assert "disk on fire" in ctx.blackboard["relocalization"]["error"]
+    assert reloc.stats["errors"] == 1
+
+
+def test_a_search_over_its_time_limit_is_a_timeout_not_an_exception() -> None:
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 6), np.eye(4))
+    add_map(atlas, walls, path((5, 6), 0.1, 3), OFFSET)
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(timeout_ms=1e-6))
+    ctx = context(atlas)
+    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
+    assert ctx.blackboard["relocalization"].get("timeout") is True
+    assert reloc.stats["timeouts"] == 1
+
+
+@pytest.mark.parametrize("frames", [1, 3])
+def test_reset_forgets_jobs_and_pools(frames: int) -> None:
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 6), np.eye(4))
+    add_map(atlas, walls, path((5, 6), 0.1, 3), OFFSET)
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(matches_per_frame=0.1, burst_matches=1))
+    ctx = context(atlas)
+    for frame in range(frames):
+        ctx.frame = frame
+        reloc.relocalize(ctx)
+    assert reloc.reset(ctx) == {"able_to_relocalize": False}
+    assert reloc.jobs == [] and reloc.validators == {}
