@@ -85,6 +85,7 @@ def test_a_correct_map_in_its_own_frame_passes():
     result = topological_check(atlas, truth)
     assert result.correct, result.reasons
     check = result.maps[0]
+    assert result.coverage == 1.0  # every true frame has a sample
     assert check.nodes == 19 and check.bad_nodes == 0 and check.bad_pairs == 0
     assert check.wall_share > 0.99
     assert check.max_node_error_m < 1e-6

@@ -38,6 +38,7 @@ class KidnapStudy:
                 "topologically_correct": run.topologically_correct,
                 "maps": len(last.topology.maps) if last else 0,
                 "nodes": sum(m.nodes for m in last.topology.maps) if last else 0,
+                "coverage": last.topology.coverage if last else 0.0,
                 "reasons": [r for s in run.sessions for r in s.topology.reasons],
                 "states": [list(c.names) for c in run.cells],
             }

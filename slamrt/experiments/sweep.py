@@ -51,6 +51,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         run = run_chart(folder / "data", task.chart, folder / task.chart, config=task.config)
         out["correct"] = run.topologically_correct
         out["reasons"] = [r for s in run.sessions for r in s.topology.reasons]
+        out["coverage"] = run.sessions[-1].topology.coverage if run.sessions else 0.0
         out["error"] = next((s.error for s in run.sessions if s.error), None)
     except SlamrtError as exc:
         out.update(correct=False, reasons=[], error=str(exc))
@@ -128,7 +129,8 @@ def summarize(seeds: int, results: Iterable[dict[str, Any]]) -> dict[str, Any]:
     charts: dict[str, dict[str, Any]] = {}
     per_scenario: dict[str, dict[str, dict[str, int]]] = {}
     failures = []
-    for r in sorted(results, key=lambda r: (r["chart"], r["scenario"], r["seed"])):
+    results_list = list(results)
+    for r in sorted(results_list, key=lambda r: (r["chart"], r["scenario"], r["seed"])):
         c = charts.setdefault(r["chart"], {"runs": 0, "correct": 0})
         c["runs"] += 1
         c["correct"] += int(bool(r["correct"]))
@@ -139,8 +141,13 @@ def summarize(seeds: int, results: Iterable[dict[str, Any]]) -> dict[str, Any]:
         s["correct"] += int(bool(r["correct"]))
         if r.get("error"):
             failures.append({k: r[k] for k in ("scenario", "seed", "chart", "error")})
-    for c in charts.values():
+    coverage: dict[str, list[float]] = {}
+    for r in results_list:
+        coverage.setdefault(r["chart"], []).append(float(r.get("coverage", 0.0)))
+    for name, c in charts.items():
         c["share"] = round(c["correct"] / c["runs"], 4) if c["runs"] else 0.0
+        values = coverage.get(name, [])
+        c["mean_coverage"] = round(sum(values) / len(values), 4) if values else 0.0
     return {"seeds": seeds, "charts": charts, "scenarios": per_scenario, "errors": failures}
 
 

@@ -24,6 +24,10 @@ An atlas is **topologically correct** when all of the following hold (parameters
    [90 %] of the map points of each map lie within ``wall_distance`` [0.3 m] of a wall segment of
    the world (3D maps: points more than ``floor_margin`` [0.15 m] above the floor only).
 
+Correct is not complete: ``coverage`` (reported, not judged) is the share of the run's frames
+that have a trajectory sample in the atlas; a chart that stops mapping at the first failure can
+keep a correct but small map.
+
 Ground truth is used here only, for evaluation, after a run; no component ever sees it.
 """
 
@@ -101,9 +105,10 @@ class TopologyResult:
     correct: bool
     maps: list[MapCheck] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)
+    coverage: float = 0.0  # share of the true frames with a trajectory sample in the atlas
 
     def to_dict(self) -> dict[str, Any]:
-        return {"correct": self.correct, "reasons": self.reasons,
+        return {"correct": self.correct, "reasons": self.reasons, "coverage": self.coverage,
                 "maps": [asdict(m) for m in self.maps]}  # fmt: skip
 
 
@@ -254,4 +259,8 @@ def topological_check(
                 f"within {p.wall_distance} m of a wall"
             )
     result.correct = all(m.ok for m in result.maps)
+    if len(truth.times) and atlas.trajectory:
+        stamps = np.array([sample.timestamp for sample in atlas.trajectory])
+        _, has = truth.at(stamps, p.time_tolerance)
+        result.coverage = round(min(1.0, len(np.unique(stamps[has])) / len(truth.times)), 4)
     return result
