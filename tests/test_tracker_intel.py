@@ -8,8 +8,8 @@ scans before it. (A scan of a look-alike place is perceptual aliasing, which no 
 can see; about a third of random scans from 5 m or more away are such look-alikes here.)
 
 A fault every 5 frames from frame 20 (177 faults) is the default test; the slow one places
-them from frames 20 to 24: at least 176 of 177 flagged in each (883 of 885), with one clean
-frame of the log flagged (frame 283).
+them from frames 20 to 24: all 177 flagged in each (885 of 885), with one clean frame of the
+log flagged (frame 283).
 """
 
 from __future__ import annotations

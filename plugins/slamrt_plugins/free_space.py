@@ -74,10 +74,16 @@ def conflict(
         relative: 4x4 pose of the current sensor in the previous sensor's frame.
         margin, margin_rate: tolerance ``margin + margin_rate * range``, metres.
     """
+    n_forward, n_backward = len(current.points), len(previous.points)
+    if not n_forward or not n_backward:
+        return 0.0
     rotation, t = relative[:2, :2], relative[:2, 3]
-    forward = current.points @ rotation.T + t
-    backward = (previous.points - t) @ rotation
-    return max(
-        previous.free_share(forward, margin, margin_rate),
-        current.free_share(backward, margin, margin_rate),
-    )
+    # both directions in one pass: the current points against the previous image (bins
+    # 0 .. bins - 1), the previous points against the current image (bins .. 2 bins - 1)
+    points = np.concatenate([current.points @ rotation.T + t, (previous.points - t) @ rotation])
+    ranges, index = previous.polar(points)
+    index[n_forward:] += previous.bins
+    images = np.concatenate([previous.ranges, current.ranges])
+    seen_through = ranges * (1.0 + margin_rate) < images[index] - margin
+    forward = np.count_nonzero(seen_through[:n_forward]) / n_forward
+    return max(forward, np.count_nonzero(seen_through[n_forward:]) / n_backward)

@@ -4,17 +4,17 @@
 KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registration, voxel
 map) so that it can check the registration (:mod:`slamrt_plugins.tracking_checks`) *before*
 the map, the threshold model and the velocity model are updated: a failed frame leaves them
-untouched and only moves the pose by the prior (odometry, else constant velocity). The checks'
-own window of recent scans does take a failed frame that could be registered, so that one
-frame of new ground does not leave the following ones without a reference; hence a kidnapping
-is flagged on its first frame, and the chart must react to that (reset, new map) at once.
+untouched and only moves the pose by the prior (odometry, else constant velocity); a failed 2D
+frame is registered again from a few other starts first. The checks' own window of recent scans
+does take a failed frame that could be registered, so that one frame of new ground does not
+leave the following ones without a reference; a kidnapping is flagged on its first frame.
 
 The tracker works in one continuous frame, the frame of the current map of the atlas, until
 ``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
 points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
 
 * ``ok`` (bool), ``reason`` (``ok``, ``first_frame``, ``too_few_points``, ``low_inlier_ratio``,
-  ``degenerate``, ``odometry_disagreement``, ``no_measurement``);
+  ``degenerate``, ``free_space_conflict``, ``odometry_disagreement``, ``no_measurement``);
 * ``pose``: 4x4 pose of the sensor in the tracker's frame (the prediction when not ok);
 * ``delta``: 4x4 motion since the previous frame's pose;
 * ``information``: dof x dof information of the pose (body frame, right perturbation; x, y,
@@ -130,7 +130,7 @@ class KissIcpTracker:
             (p.checks.inlier_distance_scale * self.voxel) ** 2,
             p.checks.max_planarity,
         )
-        self.window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=p.checks.window)
+        self.window: deque[np.ndarray] = deque(maxlen=p.checks.window)  # points, map frame
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
         self.reference: tuple[RangeImage, np.ndarray] | None = None  # last accepted 2D scan
@@ -159,18 +159,15 @@ class KissIcpTracker:
             if result.ok:
                 self.reference = self.latest
         if self.params.checks.enabled and result.reason != "too_few_points":
-            # The checks compare with what the sensor saw lately, failed frames included, so
-            # that one frame of new ground does not leave every following frame without a
-            # reference; the KISS-ICP map and the motion model only ever get accepted frames.
-            self.window.append(self.stats.summarize(half @ pose[:3, :3].T + pose[:3, 3]))
-            self.stats.merge(list(self.window))
+            # The checks' window takes failed frames too (one frame of new ground must not
+            # leave the next ones without a reference); KISS-ICP's map only accepted ones.
+            self.window.append(half @ pose[:3, :3].T + pose[:3, 3])
+            self.stats.build(np.concatenate(self.window))  # one sort: cheaper than merging
         self.pose = pose
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
 
-    def register(
-        self, m: Any
-    ) -> tuple[CheckResult, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def register(self, m: Any) -> tuple[CheckResult, np.ndarray, np.ndarray, np.ndarray, Any]:
         """Register ``m`` against the map and check it, changing nothing.
 
         Returns:
@@ -192,9 +189,8 @@ class KissIcpTracker:
         half = voxel_down_sample(frame, self.voxel * 0.5) if len(frame) else frame
         source = voxel_down_sample(half, self.voxel * 1.5) if len(half) else half
         guess = self.pose @ prior
-        self._image = None
-        if self.dim == 2 and p.checks.enabled and p.checks.free_space and len(frame):
-            self._image = RangeImage(frame)
+        free_space = self.dim == 2 and p.checks.enabled and p.checks.free_space and len(frame)
+        self._image = RangeImage(frame) if free_space else None
         if len(source) < p.checks.min_points:
             return CheckResult(False, "too_few_points"), guess, guess, half, source
         if self.local_map.empty():
@@ -205,9 +201,8 @@ class KissIcpTracker:
             return CheckResult(True, "ok"), pose, guess, half, source
         result = self._check(source, pose, guess, odometry)
         if not result.ok and result.reason in _RETRIED and self._image is not None:
-            # Little overlap lets ICP slide off a right prediction, or miss a heading the
-            # odometry got wrong by more than it pulls in: try again from the prediction with
-            # a tighter reach, then from the prediction turned a little either way.
+            # Little overlap lets ICP slide off a right prediction or miss a heading error of
+            # the odometry: again from the prediction with a third of the reach, then turned.
             for yaw, reach in [(0.0, 1.0)] + [(y, 3.0) for y in p.checks.retry_yaw_deg]:
                 turn = np.eye(4)
                 cos, sin = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
@@ -226,16 +221,9 @@ class KissIcpTracker:
         keep = (squared < high * high) & (squared > low * low)  # drops (0, 0, 0) too
         return points if keep.all() else np.compress(keep, points, axis=0)
 
-    def _align(
-        self, source: np.ndarray, start: np.ndarray, sigma: float, reach: float = 3.0
-    ) -> np.ndarray:
-        return self.registration.align_points_to_map(
-            points=source,
-            voxel_map=self.local_map,
-            initial_guess=start,
-            max_correspondance_distance=reach * sigma,
-            kernel=sigma * reach / 3.0,
-        )
+    def _align(self, source: np.ndarray, start: np.ndarray, sigma: float, reach=3.0) -> np.ndarray:
+        align = self.registration.align_points_to_map  # KISS-ICP's own reach: 3 sigma
+        return align(source, self.local_map, start, reach * sigma, sigma * reach / 3.0)
 
     def _check(
         self, source: np.ndarray, pose: np.ndarray, guess: np.ndarray, odometry: Any
@@ -298,18 +286,15 @@ class KissIcpTracker:
         pose = np.asarray(payload["pose"], dtype=np.float64).reshape(4, 4)
         if self.dim is None:
             atlas, measurement = ctx.atlas, ctx.measurement
-            dimension = atlas.dimension if atlas is not None else None
-            if dimension is None and measurement is not None:
-                dimension = measurement.dimension
+            dimension = getattr(atlas, "dimension", None) or getattr(measurement, "dimension", 3)
             self._build(dimension or 3)
         self.local_map.clear()
         self.window.clear()
         self.reference = self.latest = None
         if len(points):
             self.local_map.add_points(points)
-        self.window.append(self.stats.summarize(points))
-        self.stats.merge(list(self.window))
-        self.pose = pose.copy()
-        self.frame_id += 1
+        self.window.append(points)
+        self.stats.build(points)
+        self.pose, self.frame_id = pose.copy(), self.frame_id + 1
         self.frame_node = payload.get("node_id")
         return None

@@ -23,8 +23,11 @@ The rule (:func:`decide`), thresholds in :class:`CheckParams`:
 
 1. ``inlier_ratio < min_inlier_ratio`` (0.11), or degenerate: fail;
 2. conflict above ``max_conflict`` (0.25): fail, whatever the overlap;
-3. a correction above ``odometry_translation`` + ``odometry_translation_rate`` x distance
-   (0.2 m + 0.1 m/m) or ``odometry_rotation_deg`` + rate x angle (10 deg + 0.3): fail;
+3. a correction of the odometry prediction above ``odometry_translation`` + ``odometry_
+   translation_rate`` x distance (0.2 m + 0.1 m/m) or ``odometry_rotation_deg`` + rate x angle
+   (10 deg + 0.3): fail, unless the registration is confident (``inlier_ratio >=
+   confident_inlier_ratio`` (0.5) and conflict at most ``confident_max_conflict`` (0.1)): then
+   0.5 m and 15 deg (Intel's odometry is now and then 10 deg off in heading);
 4. overlap ``>= strong_inlier_ratio`` (0.2): ok;
 5. weak overlap (0.11 to 0.2: a scan that sees mostly new ground) is ok only when corroborated:
    odometry present, a free-space conflict measured and at most ``weak_max_conflict`` (0.15),
@@ -40,9 +43,8 @@ by up to 10 deg now and then); the first result that passes is taken (see the tr
 Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): 1 clean frame flagged (283, a
 9 deg odometry heading error that no retry recovers) and, over five placements of 177 injected
 faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a different
-place, blank, 95% of points removed), 883 of 885 faults flagged (99.8%; every placement at
-least 176 of 177; every blank and sparse one, 293 of 295 different-place scans). Before the
-free-space and combined rule: 8 clean frames flagged, 874 of 885 faults.
+place, blank, 95% of points removed), all 885 faults flagged (295 different-place scans). Before
+the free-space and combined rule: 8 clean frames flagged, 874 of 885 faults (284 of 295).
 """
 
 from __future__ import annotations
