@@ -22,9 +22,11 @@ average, ``burst_matches`` at most at once):
 On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
 "relocalization"}`` (the global optimizer merges the maps through them) and
 ``ctx.blackboard["load_local_map"]`` (the tracker continues in the place's frame), and returns
-``able_to_relocalize`` True for that frame. A search that fails or runs past ``timeout_ms``
-returns False and leaves a note in ``ctx.blackboard["relocalization"]`` (also written on every
-call: state, jobs, spent time, last error); the run goes on mapping.
+``able_to_relocalize`` True for that frame (this frame's ``closure_candidates``, validated
+already, are emptied: the chart's way to ``Localized`` calls the validator again). A search
+that fails or runs past ``timeout_ms`` returns False and leaves a note in
+``ctx.blackboard["relocalization"]`` (also written on every call: state, jobs, spent time, last
+error); the run goes on mapping.
 """
 
 from __future__ import annotations
@@ -179,6 +181,9 @@ class GlobalRelocalizer2D:
             self._pending = accepted
             return {"able_to_relocalize": False}
         best = hand_over(ctx, accepted, self.params.load_neighbours)
+        # The Mapping region validated this frame's loop candidates already; the chart calls
+        # the validator once more on its way to Localized, which must not count them twice.
+        ctx.blackboard["closure_candidates"] = []
         self.stats["accepted"] += 1
         self.accepted.append({"pool": accepted, "frame": ctx.frame})
         note.update(
