@@ -86,7 +86,7 @@ def test_pictures_and_markdown(study):
     for name in CHARTS:
         assert (study.output_dir / f"{name}.png").stat().st_size > 1000
     text = markdown(study)
-    assert text.count("\n|") >= 6 and "Our State Machine" in text and "[paper:" in text
+    assert text.count("\n|") >= 6 and "Our State Machine" in text and "(paper: " in text
 
 
 @pytest.mark.slow
