@@ -8,8 +8,8 @@ scans before it. (A scan of a look-alike place is perceptual aliasing, which no 
 can see; about a third of random scans from 5 m or more away are such look-alikes here.)
 
 A fault every 5 frames from frame 20 (177 faults) is the default test; the slow one places
-them from frames 20 to 24: all 177 flagged in each (885 of 885), with one clean frame of the
-log flagged (frame 283).
+them from frames 20 to 24: 177, 177, 177, 177 and 176 of 177 flagged (884 of 885), with one
+clean frame of the log flagged (frame 573).
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def test_clean_intel_is_tracked(intel) -> None:
     measurements, _ = intel
     results = track(measurements)
     lost = [(r["frame"], r["reason"]) for r in results if not r["flag"]]
-    assert len(lost) <= 1, lost  # frame 283 (measured); under 1% is the bar
+    assert len(lost) <= 1, lost  # frame 573 (measured); under 1% is the bar
     assert results[0]["reason"] == "first_frame"
 
 

@@ -28,23 +28,28 @@ The rule (:func:`decide`), thresholds in :class:`CheckParams`:
    (10 deg + 0.3): fail, unless the registration is confident (``inlier_ratio >=
    confident_inlier_ratio`` (0.5) and conflict at most ``confident_max_conflict`` (0.1)): then
    0.5 m and 15 deg (Intel's odometry is now and then 10 deg off in heading);
-4. overlap ``>= strong_inlier_ratio`` (0.2): ok;
-5. weak overlap (0.11 to 0.2: a scan that sees mostly new ground) is ok only when corroborated:
+4. not confident, a conflict above ``confident_max_conflict`` (0.1) and a correction above
+   ``weak_odometry_translation`` (0.15 m, beyond the odometry's 90th percentile): two weak signs
+   that agree: fail;
+5. overlap ``>= strong_inlier_ratio`` (0.2): ok;
+6. weak overlap (0.11 to 0.2: a scan that sees mostly new ground) is ok only when corroborated:
    odometry present, a free-space conflict measured and at most ``weak_max_conflict`` (0.15),
    and a correction of the odometry of at most ``weak_odometry_translation`` (0.15 m) and
    ``weak_odometry_rotation_deg`` (3 deg); without odometry or in 3D it fails.
 
 Odometry on Intel agrees with GMapping to 5.3 cm / 2.6 deg (median), 9.9 cm / 5.6 deg (90th
-percentile), 17 cm / 9.5 deg (99th). A frame that fails (1-3) is registered again, from the
+percentile), 17 cm / 9.5 deg (99th). A frame that fails (1-4, 6) is registered again, from the
 prediction with a third of the reach (ICP with little overlap can slide off a right
 prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's heading is off
 by up to 10 deg now and then); the first result that passes is taken (see the tracker).
 
-Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): 1 clean frame flagged (283, a
-9 deg odometry heading error that no retry recovers) and, over five placements of 177 injected
+Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): 1 clean frame flagged (573,
+a corridor-like view that stays degenerate; starting the log 1 to 3 frames later, as a run
+does after the initializer's frame: 0 or 1 frame) and, over five placements of 177 injected
 faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a different
-place, blank, 95% of points removed), all 885 faults flagged (295 different-place scans). Before
-the free-space and combined rule: 8 clean frames flagged, 874 of 885 faults (284 of 295).
+place, blank, 95% of points removed), 884 of 885 faults flagged (99.9%; at least 176 of 177 in
+each placement; 294 of 295 different-place scans). Before the free-space and combined rule: 8
+clean frames flagged, 874 of 885 faults (284 of 295).
 """
 
 from __future__ import annotations
@@ -293,6 +298,12 @@ def decide(
     )
     if odometry is not None and odometry_disagrees(pose, guess, odometry, params, confident):
         return "odometry_disagreement"
+    correction = rigid_inverse(guess) @ pose
+    moved = float(np.linalg.norm(correction[:3, 3]))
+    if not confident and conflict is not None and conflict > params.confident_max_conflict:
+        # some conflict and a correction beyond the odometry's noise: two weak signs agree
+        if moved > params.weak_odometry_translation:
+            return "odometry_disagreement"
     if ratio >= params.strong_inlier_ratio:
         return "ok"
     # Weak overlap (mostly new ground): ok only if the scan is consistent with what the last
@@ -301,8 +312,6 @@ def decide(
         return "low_inlier_ratio"
     if conflict > params.weak_max_conflict:
         return "free_space_conflict"
-    correction = rigid_inverse(guess) @ pose
-    moved = float(np.linalg.norm(correction[:3, 3]))
     if moved > params.weak_odometry_translation or rotation_angle(correction) > math.radians(
         params.weak_odometry_rotation_deg
     ):
