@@ -177,11 +177,3 @@ def test_bindings_without_instances_match_the_component_set() -> None:
     plugins = {role: choice.plugin for role, choice in config.components}
     components = ComponentSet.from_config(config, SlamContext())
     assert bindings_for_plugins(plugins) == components.bindings()
-
-
-def test_the_chart_packages_copy_of_the_contract_agrees() -> None:
-    from slamrt.chart.bindings import STANDARD_FLAGS as CHART_FLAGS
-    from slamrt.chart.bindings import STANDARD_OPERATIONS
-
-    assert dict(CHART_FLAGS) == dict(STANDARD_FLAGS)
-    assert dict(STANDARD_OPERATIONS) == dict(ROLE_OPERATIONS)

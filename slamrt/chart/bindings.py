@@ -9,27 +9,12 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-STANDARD_FLAGS: dict[str, bool] = {
-    "initialized": False,
-    "able_to_track": False,
-    "able_to_localize": False,
-    "able_to_relocalize": False,
-    "consistent_map": True,
-    "repaired": False,
-}
+from slamrt.components.flags import STANDARD_FLAGS as _FLAGS
+from slamrt.components.roles import ROLE_OPERATIONS
 
-STANDARD_OPERATIONS: dict[str, tuple[str, ...]] = {
-    "preprocessor": ("process",),
-    "initializer": ("initialize", "reset"),
-    "tracker": ("track", "reset", "load_local_map"),
-    "map_merger": ("merge", "new_map"),
-    "loop_detector": ("detect",),
-    "loop_validator": ("validate", "reset"),
-    "relocalizer": ("relocalize", "reset"),
-    "global_optimizer": ("optimize", "refine"),
-    "map_repair": ("repair",),
-    "map_store": ("load", "save", "checkpoint"),
-}
+#: The standard flags and the operations of each role: the components' contract, re-exported.
+STANDARD_FLAGS: Mapping[str, bool] = _FLAGS
+STANDARD_OPERATIONS: Mapping[str, tuple[str, ...]] = ROLE_OPERATIONS
 
 
 @dataclass(frozen=True)
