@@ -21,7 +21,8 @@ On acceptance the validator writes
   ICP-refined), ``information`` (3x3, x y theta), ``score``, ``overlap``, ``rmse``; the global
   optimizer inserts them as one pool (it assigns the pool id) and removes the key;
 * ``ctx.blackboard["load_local_map"] = {"points", "pose", "node_id", "node"}`` for
-  ``tracker.load_local_map``: the best target's local map with its neighbours (points in
+  ``tracker.load_local_map``: the best target's local map with its neighbours and the local
+  maps anchored within ``load_radius`` (fewer tracking losses in Localized on Intel; points in
   the target node's frame), the current sensor pose in that frame, the target node id;
 
 and returns ``{"able_to_localize": True}``.
@@ -85,6 +86,9 @@ class LoopValidatorParams(BaseModel):
     pool_frames: int = Field(150, ge=1, description="Frames a candidate stays in the pool.")
     closure_length: float = Field(1.0, ge=0.0, description="Travel of a closure edge, m.")
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    load_radius: float = Field(
+        6.0, ge=0.0, description="Also load the local maps anchored this near the target, m."
+    )
     known_radius: float = Field(15.0, gt=0.0, description="Known-area radius when localized, m.")
     min_localized_overlap: float = Field(
         0.5, ge=0.0, le=1.0, description="Scan overlap with the known area that keeps Localized."
@@ -241,6 +245,11 @@ class ConsensusLoopValidator:
         )
         pose = np.linalg.inv(best["measurement"]) @ here
         ids = neighbours(atlas.graph, target, p.load_neighbours)
+        here_xy = atlas.graph.nodes[target].pose[:2, 3]
+        for n in atlas.graph.nodes.values():
+            near = np.linalg.norm(n.pose[:2, 3] - here_xy) < p.load_radius
+            if near and n.map_id == atlas.graph.nodes[target].map_id and n.id not in ids:
+                ids.append(n.id)
         points = points_in_frame(atlas, ids, target)
         ctx.blackboard["load_local_map"] = {
             "points": points,
