@@ -39,6 +39,7 @@ from slamrt.posegraph.graph import Edge, EdgeKind
 from slamrt_plugins.tracking_checks import rigid_inverse, rotation_angle
 
 _IDENTITY = np.eye(4)[:3]
+_REGULARISER = {3: 1e-9 * np.eye(3), 6: 1e-9 * np.eye(6)}  # added before inverting
 
 
 def _voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -171,7 +172,7 @@ class LocalMapMerger:
         if information is None or not np.any(np.abs(step[:3] - _IDENTITY) > 1e-8):
             return
         back = adjoint(rigid_inverse(step), dim)
-        noise = np.linalg.inv(information + 1e-9 * np.eye(len(information)))
+        noise = np.linalg.inv(information + _REGULARISER[len(information)])
         self._covariance = back @ self._covariance @ back.T + noise
 
     def _far(self, relative: np.ndarray, dim: int) -> bool:

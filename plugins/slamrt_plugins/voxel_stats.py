@@ -118,10 +118,10 @@ class VoxelStats:
         np.divide(sums[:, 1 : 1 + dim], count[:, None], out=mean)
         upper = slice(dim, dim + len(self._pairs))
         if dim == 2:
-            moments = sums[:, 1:] * (1.0 / count)[:, None]
-            a = moments[:, 2] - mean[:, 0] * mean[:, 0]
-            b = moments[:, 3] - mean[:, 0] * mean[:, 1]
-            c = moments[:, 4] - mean[:, 1] * mean[:, 1]
+            moments = sums[:, 3:6] * (1.0 / count)[:, None]  # xx, xy, yy (only these)
+            a = moments[:, 0] - mean[:, 0] * mean[:, 0]
+            b = moments[:, 1] - mean[:, 0] * mean[:, 1]
+            c = moments[:, 2] - mean[:, 1] * mean[:, 1]
             ra, rc = a + self.noise, c + self.noise
             scale = 1.0 / (ra * rc - b * b)
             table[:, 2] = rc * scale
