@@ -28,11 +28,12 @@ import typer
 from slamrt.bench import median_batch_us
 from slamrt.chart import load_chart
 from slamrt.components.context import SlamContext
+from slamrt.config.model import shipped_charts
 from slamrt.engine.dryrun import fake_components, synthetic_measurement
 from slamrt.engine.engine import Engine
 from slamrt.engine.trace import Trace
 
-DEFAULT_CHART = Path(__file__).resolve().parents[2] / "statecharts" / "slam.scxml"
+DEFAULT_CHART = shipped_charts()["slam"]
 CORE_FLAGS = {"initialized": True, "able_to_track": True}
 
 
