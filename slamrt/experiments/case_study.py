@@ -16,9 +16,9 @@ from typing import Any
 
 from slamrt.config import SlamrtConfig
 from slamrt.experiments.figures import chart_png
-from slamrt.experiments.runner import ChartRun, load_truth, run_chart, simulate_into
+from slamrt.experiments.runner import ChartRun, prepare_data, run_chart
 from slamrt.experiments.table2 import CHARTS, HEADINGS, STEPS, TABLE2, cell_matches
-from slamrt.sim.scenario import Scenario, load_scenario
+from slamrt.sim.scenario import Scenario
 
 ChartProgress = Callable[[str, int], None]
 
@@ -115,12 +115,7 @@ def run_case_study(
         progress: called with (chart, frames) during a run.
     """
     out = Path(output_dir)
-    sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
-    if seed is not None:
-        sc = sc.with_seed(seed)
-    data = out / "data"
-    simulate_into(sc, data)
-    truth = load_truth(data)
+    _, data, truth = prepare_data(scenario, out, seed)
     columns: dict[str, ChartColumn] = {}
     for chart in charts:
         if on_chart is not None:

@@ -15,8 +15,8 @@ from typing import Any
 
 from slamrt.config import SlamrtConfig
 from slamrt.experiments.figures import panels_png
-from slamrt.experiments.runner import ChartRun, load_truth, run_chart, simulate_into
-from slamrt.sim.scenario import Scenario, load_scenario
+from slamrt.experiments.runner import ChartRun, prepare_data, run_chart
+from slamrt.sim.scenario import Scenario
 
 FIG10_CHARTS = ("slam", "cartographer", "srrg_mapper2d")
 TITLES = {"slam": "ours (slam.scxml)", "cartographer": "Cartographer-like",
@@ -56,12 +56,7 @@ def run_kidnap(
 ) -> KidnapStudy:
     """Simulate the kidnap scenario once, run each chart, draw ``fig10.png``."""
     out = Path(output_dir)
-    sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
-    if seed is not None:
-        sc = sc.with_seed(seed)
-    data = out / "data"
-    simulate_into(sc, data)
-    truth = load_truth(data)
+    _, data, truth = prepare_data(scenario, out, seed)
     runs: dict[str, ChartRun] = {}
     for chart in charts:
         if on_chart is not None:

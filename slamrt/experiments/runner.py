@@ -84,6 +84,20 @@ def simulate_into(scenario: Scenario, folder: Path, sensor: str = "laser2d") -> 
     return write_dataset(scenario, folder, sensor)
 
 
+def prepare_data(
+    scenario: Scenario | str | Path, output_dir: Path, seed: int | None = None
+) -> tuple[Scenario, Path, GroundTruth]:
+    """Load (and reseed) a scenario, simulate it once into ``output_dir/data``, read its truth."""
+    from slamrt.sim.scenario import load_scenario
+
+    sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
+    if seed is not None:
+        sc = sc.with_seed(seed)
+    data = output_dir / "data"
+    simulate_into(sc, data)
+    return sc, data, load_truth(data)
+
+
 def sessions_of(data: Path) -> list[Path]:
     """The session folders of a simulated dataset, in order."""
     index = json.loads((data / "scenario.json").read_text(encoding="utf-8"))
