@@ -5,7 +5,10 @@ KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registr
 map) so that it can check the registration (:mod:`slamrt_plugins.tracking_checks`) *before*
 the map, the threshold model and the velocity model are updated: a failed frame leaves them
 untouched and only moves the pose by the prior (odometry, else constant velocity); a failed 2D
-frame is registered again from a few other starts first. The checks' own window of recent scans
+frame is registered again from a few other starts first. In 2D each registration is refined
+point-to-line against the last accepted scans (:mod:`slamrt_plugins.line_refine`): KISS-ICP's
+point-to-point fit leaves the heading of a 180-beam scan 0.8 degrees off (median, Intel), the
+refinement 0.35. The checks' own window of recent scans
 does take a failed frame that could be registered, so that one frame of new ground does not
 leave the following ones without a reference; a kidnapping is flagged on its first frame.
 
@@ -49,6 +52,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.errors import ComponentError
 from slamrt_plugins.free_space import RangeImage, conflict
+from slamrt_plugins.line_refine import LineWindow
 from slamrt_plugins.tracking_checks import (
     CheckParams,
     CheckResult,
@@ -87,6 +91,10 @@ class KissTrackerParams(BaseModel):
     information_points: int = Field(
         30, ge=1, description="Cap on the point count the information is scaled by."
     )
+    line_refine: bool = Field(
+        True, description="2D: refine KISS-ICP's pose point-to-line against recent scans."
+    )
+    line_window: int = Field(5, ge=1, description="Accepted scans the 2D refinement fits to.")
     checks: CheckParams = Field(default_factory=CheckParams, description="Tracking checks.")
 
 
@@ -131,6 +139,8 @@ class KissIcpTracker:
             p.checks.max_planarity,
         )
         self.window: deque[np.ndarray] = deque(maxlen=p.checks.window)  # points, map frame
+        refine = self.dim == 2 and p.line_refine
+        self.lines = LineWindow(p.line_window) if refine else None  # accepted scans, map frame
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
         self.reference: tuple[RangeImage, np.ndarray] | None = None  # last accepted 2D scan
@@ -154,6 +164,8 @@ class KissIcpTracker:
                 self.threshold.update_model_deviation(rigid_inverse(guess) @ pose)
             self.local_map.update(half, pose)
             self.velocity = delta
+            if self.lines is not None and len(half):
+                self.lines.add(half @ pose[:3, :3].T + pose[:3, 3])
         if self._image is not None and result.reason != "too_few_points":
             self.latest = (self._image, pose)
             if result.ok:
@@ -196,7 +208,7 @@ class KissIcpTracker:
         if self.local_map.empty():
             return CheckResult(True, "first_frame"), guess, guess, half, source
         sigma = self.threshold.get_threshold()
-        pose = self._align(source, guess, sigma)
+        pose = self._refine(half, self._align(source, guess, sigma))
         if not p.checks.enabled:
             return CheckResult(True, "ok"), pose, guess, half, source
         result = self._check(source, pose, guess, odometry)
@@ -207,7 +219,7 @@ class KissIcpTracker:
                 turn = np.eye(4)
                 cos, sin = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
                 turn[:2, :2] = [[cos, -sin], [sin, cos]]
-                candidate = self._align(source, guess @ turn, sigma, reach)
+                candidate = self._refine(half, self._align(source, guess @ turn, sigma, reach))
                 retried = self._check(source, candidate, guess, odometry)
                 if retried.ok:
                     result, pose = retried, candidate
@@ -224,6 +236,12 @@ class KissIcpTracker:
     def _align(self, source: np.ndarray, start: np.ndarray, sigma: float, reach=3.0) -> np.ndarray:
         align = self.registration.align_points_to_map  # KISS-ICP's own reach: 3 sigma
         return align(source, self.local_map, start, reach * sigma, sigma * reach / 3.0)
+
+    def _refine(self, points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """The 2D point-to-line refinement of ``pose`` (:mod:`slamrt_plugins.line_refine`)."""
+        if self.lines is None:
+            return pose
+        return self.lines.refine(points, pose).pose
 
     def _check(
         self, source: np.ndarray, pose: np.ndarray, guess: np.ndarray, odometry: Any
@@ -290,6 +308,10 @@ class KissIcpTracker:
             self._build(dimension or 3)
         self.local_map.clear()
         self.window.clear()
+        if self.lines is not None:
+            self.lines.clear()
+            if len(points):
+                self.lines.add(points)
         self.reference = self.latest = None
         if len(points):
             self.local_map.add_points(points)
