@@ -136,34 +136,99 @@ def test_reset_forgets_the_pool(flag: bool) -> None:
     assert validator.reset(ctx) == {"able_to_localize": False} and validator.pool == []
 
 
-def test_localized_records_the_trajectory_and_ends_outside_the_known_area() -> None:
+def localized(params: LoopValidatorParams | None = None):
+    """A validator that has just accepted a pool (loaded node 2), and a tracking-result maker."""
     ctx = build()
-    validator = ConsensusLoopValidator(LoopValidatorParams())
+    validator = ConsensusLoopValidator(params or LoopValidatorParams())
     batches = [[candidate(ctx, s, t, False)] for s, t in ((8, 0), (9, 1), (10, 2))]
     assert feed(validator, ctx, batches)[-1]
     node = ctx.blackboard["load_local_map"]["node_id"]
     origin = ctx.atlas.graph.nodes[node].pose
-    samples = len(ctx.atlas.trajectory)
 
-    def tracked(pose_in_node: np.ndarray, world: np.ndarray, k: int) -> dict:
-        points = scan(origin @ pose_in_node, world, seed=k)
+    def tracked(pose_in_node: np.ndarray, world: np.ndarray, k: int, seen_from=None) -> dict:
+        """The tracker's result: ``pose_in_node``, the scan taken at ``seen_from`` (default:
+        the same pose; another one when the tracker's frame has drifted)."""
+        truth = pose_in_node if seen_from is None else seen_from
         return {
             "ok": True,
             "pose": pose_in_node,
-            "points": points,
+            "points": scan(origin @ truth, world, seed=k),
             "timestamp": 10.0 + k,
             "frame_id": 7,
             "frame_node": node,
         }
 
-    inside = [tracked(se2(0.2 * k, 0.0, 0.0), WORLD, k) for k in range(3)]
-    empty = np.array([[50.0, 50.0], [50.0, 51.0]])  # a world the map has never seen
-    outside = [tracked(se2(0.6 + 0.2 * k, 0.0, 0.0), np.array([empty]), k) for k in range(3, 6)]
+    return ctx, validator, node, tracked
+
+
+def run_localized(ctx: SlamContext, validator: ConsensusLoopValidator, results: list) -> list:
     flags = []
-    for result in [*inside, *outside]:
+    for result in results:
         ctx.blackboard["tracking"] = result
         ctx.blackboard["closure_candidates"] = []
         flags.append(validator.validate(ctx)["able_to_localize"])
-    assert flags == [True, True, True, True, True, False]
-    assert len(ctx.atlas.trajectory) == samples + 6
-    assert all(s.node_id == node for s in ctx.atlas.trajectory[samples:])
+    return flags
+
+
+def test_localized_records_the_trajectory_and_ends_outside_the_known_area() -> None:
+    ctx, validator, node, tracked = localized()
+    origin = ctx.atlas.graph.nodes[node].pose
+    samples = len(ctx.atlas.trajectory)
+    inside = [tracked(se2(-0.6 * k, 0.0, 0.0), WORLD, k) for k in range(6)]
+    empty = np.array([[50.0, 50.0], [50.0, 51.0]])  # a world the map has never seen
+    outside = [tracked(se2(-3.6, 0.2 * k, 0.0), np.array([empty]), k) for k in range(6, 9)]
+    flags = run_localized(ctx, validator, [*inside, *outside])
+    assert flags == [True] * 8 + [False]
+    assert validator.left == [{"frame": 2, "reason": "low_overlap", "node": node}]
+    assert len(ctx.atlas.trajectory) == samples + 9  # the last frame was tracked too
+    # each sample hangs on the nearest node (the graph does not grow), at the tracked pose
+    new = ctx.atlas.trajectory[samples:]
+    nodes = ctx.atlas.graph.nodes
+    for k, sample in enumerate(new[:6]):
+        here = (origin @ se2(-0.6 * k, 0.0, 0.0))[:2, 3]
+        nearest = min(nodes, key=lambda n: np.linalg.norm(nodes[n].pose[:2, 3] - here))
+        assert sample.node_id == nearest
+    assert {s.node_id for s in new[:6]} >= {2, 9}  # not only the loaded node
+    for k, sample in enumerate(new[:6]):
+        np.testing.assert_allclose(
+            ctx.atlas.global_pose(sample)[:2, 3],
+            (origin @ se2(-0.6 * k, 0.0, 0.0))[:2, 3],
+            atol=0.03,
+        )
+    assert ctx.blackboard["localized"]["node_id"] == node
+
+
+def test_localized_follows_the_known_map_while_the_tracker_frame_drifts() -> None:
+    """The tracker's frame drifts from the graph (1 cm and 0.1 deg a frame, 40 cm in all): the
+    scans still match the known map, so the validator stays Localized and its poses (samples,
+    ``blackboard["localized"]``) stay on the map, the drift measured as the correction."""
+    ctx, validator, node, tracked = localized()
+    origin = ctx.atlas.graph.nodes[node].pose
+    samples = len(ctx.atlas.trajectory)
+    truths = [se2(-0.1 * k, 0.05 * k, 0.01 * k) for k in range(40)]
+    drifts = [se2(0.01 * k, -0.005 * k, np.radians(0.1 * k)) for k in range(40)]
+    results = [
+        tracked(d @ t, WORLD, k, seen_from=t)
+        for k, (t, d) in enumerate(zip(truths, drifts, strict=True))
+    ]
+    assert all(run_localized(ctx, validator, results))
+    errors = [
+        np.linalg.norm(ctx.atlas.global_pose(s)[:2, 3] - (origin @ t)[:2, 3])
+        for s, t in zip(ctx.atlas.trajectory[samples:], truths, strict=True)
+    ]
+    assert max(errors) < 0.08  # the drift since the last fit (every 5 frames): < 5 cm
+    assert max(errors[::5]) < 0.02  # on the map at each fit, 20 to 40 cm from the tracker
+    correction = ctx.blackboard["localized"]["correction"]
+    assert np.linalg.norm(correction[:2, 3]) > 0.2  # the drift, measured
+    assert validator.overlap > 0.8 and not validator.left
+
+
+def test_localized_ends_when_tracking_fails_or_the_tracker_reloads() -> None:
+    ctx, validator, node, tracked = localized()
+    lost = dict(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), ok=False)
+    assert run_localized(ctx, validator, [tracked(np.eye(4), WORLD, 0), lost]) == [True, False]
+    assert validator.left[-1]["reason"] == "tracking_lost"
+    ctx, validator, node, tracked = localized()
+    other = dict(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), frame_id=8)
+    assert run_localized(ctx, validator, [tracked(np.eye(4), WORLD, 0), other]) == [True, False]
+    assert validator.left[-1]["reason"] == "tracker_frame_changed"

@@ -29,10 +29,20 @@ and returns ``{"able_to_localize": True}``.
 
 *Localized* (after an acceptance, while the tracker tracks in the loaded node's frame): the
 map merger is not called there, so the validator records each tracked frame as a trajectory
-sample relative to the loaded node. It keeps ``able_to_localize`` while the scan overlaps the
-known local maps near the loaded node (share of points within ``inlier_distance``) and
-returns False after ``leave_after`` frames below ``min_localized_overlap``, when tracking
-fails, or beyond ``max_localized_distance`` from the loaded node, so that Mapping resumes.
+sample relative to the nearest node of the loaded node's map (the graph does not grow while
+the robot drives on known ground, however long it drives). The known map is the local maps
+anchored within ``known_radius`` of the robot, in the loaded node's frame (rebuilt from the
+current node poses when the robot has moved ``known_radius / 2``). The tracker extends its
+own map and its frame drifts from the graph; every ``localize_every`` frames the scan is
+fitted to the known map (point-to-line ICP from the corrected pose) and the correction
+(known frame from tracker frame) updated when the fit is good. The pose on the known map goes
+to the samples and to ``ctx.blackboard["localized"] = {"node_id", "pose" (loaded node's
+frame), "correction" (4x4, pose = correction @ tracker pose), "overlap"}``. The validator
+keeps ``able_to_localize`` while the scan overlaps the known map (share of points within
+``inlier_distance`` after a fit, 0.15 m between fits) and returns False after
+``leave_after`` frames below ``min_localized_overlap``, when tracking fails or the tracker's
+frame changes, or when no node of the map is within ``max_localized_distance`` of the robot,
+so that Mapping resumes; ``left`` records when and why.
 
 *Relocalization* closures (the chart's extra ``validate`` when ``able_to_relocalize``) are not
 taken yet: there is no relocalizer contract for them; that call only sees loop candidates.
@@ -45,7 +55,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial import cKDTree
 
 from slamrt_plugins.loops_common import neighbours, points_in_frame, relative, travel
 from slamrt_plugins.loops_consistency import ChainNoise, chi2, max_clique
@@ -94,8 +103,11 @@ class LoopValidatorParams(BaseModel):
         0.5, ge=0.0, le=1.0, description="Scan overlap with the known area that keeps Localized."
     )
     leave_after: int = Field(3, ge=1, description="Frames below the overlap that end Localized.")
+    localize_every: int = Field(
+        5, ge=1, description="Frames between fits of the scan to the known map when localized."
+    )
     max_localized_distance: float = Field(
-        10.0, gt=0.0, description="Distance from the loaded node that ends Localized, m."
+        5.0, gt=0.0, description="Distance from the nearest known node that ends Localized, m."
     )
 
 
@@ -124,6 +136,8 @@ class ConsensusLoopValidator:
         )
         self.stats = {"candidates": 0, "verified": 0, "accepted_pools": 0, "rejected_pools": 0}
         self.accepted: list[dict[str, Any]] = []
+        self.left: list[dict[str, Any]] = []  # when and why Localized ended (diagnostics)
+        self.overlap: float | None = None  # the last Localized overlap check's share
         self.reset(context)
 
     def reset(self, ctx: Any) -> Mapping[str, bool]:
@@ -131,7 +145,9 @@ class ConsensusLoopValidator:
         self.pool: list[dict[str, Any]] = []
         self._loaded: int | None = None
         self._frame_id: int | None = None
-        self._known: cKDTree | None = None
+        self._known: LineTarget | None = None
+        self._centre = np.zeros(2)
+        self._correction, self._since = np.eye(4), 0
         self._low = 0
         return {"able_to_localize": False}
 
@@ -257,37 +273,90 @@ class ConsensusLoopValidator:
             "node_id": target,
             "node": target,
         }
-        graph, origin = atlas.graph, atlas.graph.nodes[target].pose[:2, 3]
+        self._loaded, self._frame_id, self._low = target, None, 0
+        self._correction, self._since = np.eye(4), p.localize_every
+        self._build_known(atlas, atlas.graph.nodes[target].pose @ pose)
+
+    def _build_known(self, atlas: Any, here: np.ndarray) -> None:
+        """The known map around ``here`` (loaded node's frame): local maps within known_radius."""
+        graph, loaded = atlas.graph, atlas.graph.nodes[self._loaded]
+        centre = here[:2, 3]
         known = [
             n.id
             for n in graph.nodes.values()
-            if n.map_id == graph.nodes[target].map_id
-            and np.linalg.norm(n.pose[:2, 3] - origin) < p.known_radius
+            if n.map_id == loaded.map_id
+            and np.linalg.norm(n.pose[:2, 3] - centre) < self.params.known_radius
         ]
-        cloud = points_in_frame(atlas, known, target)
-        self._known = cKDTree(thin_points(cloud, 0.05)) if len(cloud) else None
-        self._loaded, self._frame_id, self._low = target, None, 0
+        cloud = thin_points(points_in_frame(atlas, known, self._loaded), 0.03)
+        self._known = LineTarget(cloud) if len(cloud) >= 10 else None
+        self._centre = centre
+
+    def _nearest(self, graph: Any, here: np.ndarray) -> tuple[int, float]:
+        """The node of the loaded node's map nearest to the pose ``here``, and its distance."""
+        map_id = graph.nodes[self._loaded].map_id
+        ids = [n.id for n in graph.nodes.values() if n.map_id == map_id]
+        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
+        d = np.linalg.norm(xy - here[:2, 3], axis=1)
+        k = int(np.argmin(d))
+        return ids[k], float(d[k])
 
     def _still_localized(self, ctx: Any) -> bool:
         p, tracking = self.params, ctx.blackboard.get("tracking") or {}
         if self._frame_id is None and tracking.get("frame_node") == self._loaded:
             self._frame_id = tracking.get("frame_id")
         inside = self._frame_id is not None and tracking.get("frame_id") == self._frame_id
-        if not tracking.get("ok") or not inside or self._known is None:
-            return self._leave()
-        pose = np.asarray(tracking["pose"])
-        ctx.atlas.add_sample(tracking.get("timestamp") or 0.0, self._loaded, pose)
-        points = np.asarray(tracking.get("points", np.zeros((0, 3))))
-        if len(points):
-            d, _ = self._known.query(transform_xy(pose, points), distance_upper_bound=0.15)
-            overlap = float(np.mean(np.isfinite(d)))
-        else:
-            overlap = 0.0
-        self._low = self._low + 1 if overlap < p.min_localized_overlap else 0
-        if self._low >= p.leave_after or np.linalg.norm(pose[:2, 3]) > p.max_localized_distance:
-            return self._leave()
+        if not tracking.get("ok") or not inside:
+            return self._leave(ctx, "tracking_lost" if inside else "tracker_frame_changed")
+        graph = ctx.atlas.graph
+        pose = self._localize(ctx, np.asarray(tracking["pose"]), tracking.get("points"))
+        here = graph.nodes[self._loaded].pose @ pose
+        nearest, distance = self._nearest(graph, here)
+        if distance > p.max_localized_distance:
+            return self._leave(ctx, "far_from_known_nodes")
+        relative_pose = np.linalg.inv(graph.nodes[nearest].pose) @ here
+        ctx.atlas.add_sample(tracking.get("timestamp") or 0.0, nearest, relative_pose)
+        ctx.blackboard["localized"] = {
+            "node_id": self._loaded,
+            "pose": pose,
+            "correction": self._correction.copy(),
+            "overlap": self.overlap,
+        }
+        if np.linalg.norm(here[:2, 3] - self._centre) > p.known_radius / 2:
+            self._build_known(ctx.atlas, here)
+        self._low = self._low + 1 if self.overlap < p.min_localized_overlap else 0
+        if self._low >= p.leave_after:
+            return self._leave(ctx, "low_overlap")
         return True
 
-    def _leave(self) -> bool:
+    def _localize(self, ctx: Any, tracked: np.ndarray, points: Any) -> np.ndarray:
+        """The sensor pose on the known map (loaded frame); sets ``overlap``, ``_correction``.
+
+        The tracker's frame drifts from the graph as it extends its own map; the pose on the
+        known map is ``_correction @ tracked``, the correction refined by point-to-line ICP of
+        the scan against the known map every ``localize_every`` frames (kept when the fit is
+        good and moves less than ``max_icp_shift``).
+        """
+        p = self.params
+        pose = self._correction @ tracked
+        xy = thin_points(np.zeros((0, 2)) if points is None else np.asarray(points), 0.05)
+        if self._known is None or len(xy) < 10:
+            self.overlap = 0.0
+            return pose
+        self._since += 1
+        if self._since >= p.localize_every:
+            self._since = 0
+            fit = icp_point_to_line(xy, self._known, pose, p.icp_max_distance, p.inlier_distance)
+            shift, _ = pose_difference(pose, fit.pose)
+            if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
+                if shift <= p.max_icp_shift:
+                    self._correction = fit.pose @ np.linalg.inv(tracked)
+                    self.overlap = fit.overlap
+                    return fit.pose
+        d, _ = self._known.tree.query(transform_xy(pose, xy), distance_upper_bound=0.15)
+        self.overlap = float(np.mean(np.isfinite(d)))
+        return pose
+
+    def _leave(self, ctx: Any, reason: str) -> bool:
+        self.left.append({"frame": ctx.frame, "reason": reason, "node": self._loaded})
         self._loaded, self._frame_id, self._known, self._low = None, None, None, 0
         return False
