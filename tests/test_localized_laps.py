@@ -55,6 +55,8 @@ class LapsRun:
     errors: np.ndarray  # position error (m) of each frame tracked in Localized (evaluation)
     validator: object
     session: Session
+    truth: np.ndarray  # (frames, 4, 4) true poses (evaluation only)
+    world: object
 
 
 def active_states(trace: Path) -> list[frozenset[str]]:
@@ -70,8 +72,8 @@ def active_states(trace: Path) -> list[frozenset[str]]:
     return out
 
 
-def drive(tmp: Path, laps: int) -> LapsRun:
-    scenario = load_scenario("laps")
+def drive(tmp: Path, laps: int, name: str = "laps") -> LapsRun:
+    scenario = load_scenario(name)
     steps = scenario.steps[: laps + 1]  # "Robot turns on", then one step per lap
     scenario = replace(scenario, steps=(*steps[:-1], replace(steps[-1], stop=True)))
     (folder,) = write_dataset(scenario, tmp / "data")
@@ -104,7 +106,8 @@ def drive(tmp: Path, laps: int) -> LapsRun:
     errors = np.linalg.norm((origin @ est)[:, :2, 3] - ref[:, :2, 3], axis=1)
     closures = sum(e.kind != EdgeKind.ODOMETRY for e in atlas.graph.edges)
     validator = session.components.component("loop_validator")
-    return LapsRun(lap_spans, nodes, states, before, after, closures, errors, validator, session)
+    return LapsRun(lap_spans, nodes, states, before, after, closures, errors, validator, session,
+                   truth.poses, scenario.world)  # fmt: skip
 
 
 def check(run: LapsRun) -> None:
@@ -170,3 +173,26 @@ def test_refine_brings_a_disturbed_graph_back_to_its_optimum(three_laps: LapsRun
 @pytest.mark.slow
 def test_ten_laps_stay_localized_and_the_graph_stops_growing(tmp_path: Path) -> None:
     check(drive(tmp_path, 10))
+
+
+@pytest.mark.slow
+def test_a_detour_into_new_ground_returns_to_mapping_and_back_to_localized(tmp_path: Path) -> None:
+    """Two laps of the ring, a third through the side room (new ground), a fourth of the ring."""
+    run = drive(tmp_path, 4, "laps_detour")
+    share = [
+        sum("Localized" in s for s in run.states[a : b + 1]) / (b - a + 1) for a, b in run.laps
+    ]
+    print("nodes per lap", run.nodes, "Localized share per lap", np.round(share, 3))
+    print("left Localized", run.validator.left)
+    assert share[0] == 0.0 and share[1] > 0.9 and run.nodes[1] <= run.nodes[0] + 1
+    room = run.world.regions["side_room"]
+    first, last = run.laps[2]
+    inside = [f for f in range(first, last + 1) if room.contains(*run.truth[f][:2, 3])]
+    assert len(inside) > 200
+    localized_inside = sum("Localized" in run.states[f] for f in inside) / len(inside)
+    assert localized_inside < 0.2  # new ground: Mapping there
+    assert run.nodes[2] >= run.nodes[1] + 3  # the side room was mapped
+    left = [x for x in run.validator.left if first <= x["frame"] <= inside[0] + 20]
+    assert left and left[0]["reason"] in ("low_overlap", "far_from_known_nodes")
+    back = range(inside[-1] + 1, run.laps[3][1] + 1)  # the way back, and lap 4
+    assert any("Localized" in run.states[f] for f in back)  # known ground again

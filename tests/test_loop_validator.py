@@ -164,6 +164,7 @@ def localized(params: LoopValidatorParams | None = None):
 def run_localized(ctx: SlamContext, validator: ConsensusLoopValidator, results: list) -> list:
     flags = []
     for result in results:
+        ctx.frame += 1
         ctx.blackboard["tracking"] = result
         ctx.blackboard["closure_candidates"] = []
         flags.append(validator.validate(ctx)["able_to_localize"])
@@ -179,7 +180,7 @@ def test_localized_records_the_trajectory_and_ends_outside_the_known_area() -> N
     outside = [tracked(se2(-3.6, 0.2 * k, 0.0), np.array([empty]), k) for k in range(6, 9)]
     flags = run_localized(ctx, validator, [*inside, *outside])
     assert flags == [True] * 8 + [False]
-    assert validator.left == [{"frame": 2, "reason": "low_overlap", "node": node}]
+    assert validator.left == [{"frame": 11, "reason": "low_overlap", "node": node}]
     assert len(ctx.atlas.trajectory) == samples + 9  # the last frame was tracked too
     # each sample hangs on the nearest node (the graph does not grow), at the tracked pose
     new = ctx.atlas.trajectory[samples:]
@@ -195,7 +196,8 @@ def test_localized_records_the_trajectory_and_ends_outside_the_known_area() -> N
             (origin @ se2(-0.6 * k, 0.0, 0.0))[:2, 3],
             atol=0.03,
         )
-    assert ctx.blackboard["localized"]["node_id"] == node
+    last = ctx.blackboard["localized"]  # kept after leaving, marked inactive
+    assert last["node_id"] == node and last["active"] is False and last["frame_id"] == 7
 
 
 def test_localized_follows_the_known_map_while_the_tracker_frame_drifts() -> None:
@@ -218,6 +220,7 @@ def test_localized_follows_the_known_map_while_the_tracker_frame_drifts() -> Non
     ]
     assert max(errors) < 0.08  # the drift since the last fit (every 5 frames): < 5 cm
     assert max(errors[::5]) < 0.02  # on the map at each fit, 20 to 40 cm from the tracker
+    assert ctx.blackboard["localized"]["active"] and ctx.blackboard["localized"]["frame"] == 42
     correction = ctx.blackboard["localized"]["correction"]
     assert np.linalg.norm(correction[:2, 3]) > 0.2  # the drift, measured
     assert validator.overlap > 0.8 and not validator.left

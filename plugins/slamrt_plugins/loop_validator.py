@@ -36,8 +36,10 @@ current node poses when the robot has moved ``known_radius / 2``). The tracker e
 own map and its frame drifts from the graph; every ``localize_every`` frames the scan is
 fitted to the known map (point-to-line ICP from the corrected pose) and the correction
 (known frame from tracker frame) updated when the fit is good. The pose on the known map goes
-to the samples and to ``ctx.blackboard["localized"] = {"node_id", "pose" (loaded node's
-frame), "correction" (4x4, pose = correction @ tracker pose), "overlap"}``. The validator
+to the samples and to ``ctx.blackboard["localized"] = {"active", "frame", "frame_id" (the
+tracker's), "node_id", "pose" (loaded node's frame), "correction" (4x4, pose = correction @
+tracker pose), "overlap"}`` (``active`` False, the last values kept, once Localized ends;
+consumers of the tracker's pose in Localized should prefer this one). The validator
 keeps ``able_to_localize`` while the scan overlaps the known map (share of points within
 ``inlier_distance`` after a fit, 0.15 m between fits) and returns False after
 ``leave_after`` frames below ``min_localized_overlap``, when tracking fails or the tracker's
@@ -316,6 +318,9 @@ class ConsensusLoopValidator:
         relative_pose = np.linalg.inv(graph.nodes[nearest].pose) @ here
         ctx.atlas.add_sample(tracking.get("timestamp") or 0.0, nearest, relative_pose)
         ctx.blackboard["localized"] = {
+            "active": True,
+            "frame": ctx.frame,
+            "frame_id": self._frame_id,
             "node_id": self._loaded,
             "pose": pose,
             "correction": self._correction.copy(),
@@ -358,5 +363,8 @@ class ConsensusLoopValidator:
 
     def _leave(self, ctx: Any, reason: str) -> bool:
         self.left.append({"frame": ctx.frame, "reason": reason, "node": self._loaded})
+        localized = ctx.blackboard.get("localized")
+        if isinstance(localized, dict):  # the last correction stays, for whoever continues
+            localized["active"] = False
         self._loaded, self._frame_id, self._known, self._low = None, None, None, 0
         return False

@@ -1,11 +1,22 @@
 # The world of the laps scenario: a 12 x 9 m hall with a 7 x 4 m block in the middle, the
 # ring corridor around it 2.5 m wide. Pillars and niches on both walls of the ring, spaced
 # irregularly, so that scan matching is well conditioned everywhere and no stretch repeats.
+# A side room east of the ring, through a door (y = 2.6 .. 3.6) and a 4 m passage, is new
+# ground for a detour.
 name: laps_world
 wall_height: 2.5
 walls:
-  - rect: [0, 0, 12, 9]
-    note: the hall
+  - polyline: [[12, 2.6], [12, 0], [0, 0], [0, 9], [12, 9], [12, 3.6]]
+    note: the hall, with the door to the side room in its east wall
+  - polyline: [[12, 2.6], [16, 2.6], [16, -1], [21, -1], [21, 7], [16, 7], [16, 3.6],
+               [12, 3.6]]
+    note: the side room (x 16 .. 21), through a 4 m passage from the door (seen from the ring
+      only through the passage)
+  - {box: [17.5, -1.0, 19.0, -0.4], note: side room cabinet}
+  - {box: [20.2, 1.5, 21.0, 3.5], note: side room desk}
+  - {box: [18.2, 4.8, 18.7, 5.3], note: side room pillar}
+  - {polyline: [[19.5, 7.0], [19.5, 5.8]], note: side room partition}
+  - {box: [16.0, 5.5, 16.6, 7.0], note: side room shelf}
   - box: [2.5, 2.5, 9.5, 6.5]
     note: the central block
   # outer wall features (south, east, north, west), irregular sizes and gaps
@@ -40,5 +51,9 @@ places:
   ne: [10.75, 7.75]
   nw: [1.25, 7.75]
   sw: [1.25, 1.25]
+  door: [10.75, 3.1]
+  passage: [12.5, 3.1]
+  room_in: [17.0, 3.1]
 regions:
   ring: {kind: area, polygon: [[0, 0], [12, 0], [12, 9], [0, 9]]}
+  side_room: {kind: room, rect: [16, -1, 21, 7]}
