@@ -9,7 +9,9 @@ of each frame is replayed from the run's ``trace.jsonl``. Ground truth is read h
 judge the Localized poses.
 
 Done when (issue 4): node count after the last lap at most 1.1x the count after lap 1, and
-Localized on every lap after the first. The default test drives 3 laps; the slow one 10.
+Localized on every lap after the first. The default test drives 3 laps; the slow one 10. A
+slow ``laps_detour`` test leaves the ring for a side room (new ground: Localized ends, Mapping
+maps it) and comes back (Localized again, the graph stops growing again).
 """
 
 from __future__ import annotations
@@ -196,3 +198,4 @@ def test_a_detour_into_new_ground_returns_to_mapping_and_back_to_localized(tmp_p
     assert left and left[0]["reason"] in ("low_overlap", "far_from_known_nodes")
     back = range(inside[-1] + 1, run.laps[3][1] + 1)  # the way back, and lap 4
     assert any("Localized" in run.states[f] for f in back)  # known ground again
+    assert share[3] > 0.9 and run.nodes[3] <= run.nodes[2] + 1  # lap 4: the ring, known
