@@ -7,6 +7,7 @@ import pytest
 from pydantic import ValidationError
 from slamrt_plugins.free_space import RangeImage, conflict
 from slamrt_plugins.kiss_tracker import KissIcpTracker, KissTrackerParams
+from slamrt_plugins.voxel_stats import VoxelStats
 
 from slamrt.components.context import SlamContext
 from slamrt.errors import ComponentError
@@ -168,6 +169,34 @@ def test_reset_and_load_local_map() -> None:
 def test_load_local_map_needs_a_payload() -> None:
     with pytest.raises(ComponentError, match="load_local_map"):
         KissIcpTracker(KissTrackerParams()).load_local_map(SlamContext())
+
+
+def test_voxel_stats_window_is_the_grid_of_its_last_scans() -> None:
+    rng = np.random.default_rng(5)
+    for dim in (2, 3):
+        stats, whole = VoxelStats(1.0, dim, 0.01, 0.2, window=3), VoxelStats(1.0, dim, 0.01, 0.2)
+        scans = [rng.normal(0.0, 3.0, (200, 3)) + k for k in range(5)]
+        for k, scan in enumerate(scans):
+            stats.push(scan)
+            whole.build(np.concatenate(scans[max(0, k - 2) : k + 1]))
+            np.testing.assert_array_equal(stats._keys, whole._keys)
+            np.testing.assert_allclose(stats.table, whole.table, rtol=1e-9, atol=1e-9)
+        stats.clear()  # the window too: the grid is the next scan's alone
+        stats.push(scans[0])
+        whole.build(scans[0])
+        np.testing.assert_allclose(stats.table, whole.table, rtol=1e-9, atol=1e-9)
+
+
+def test_far_voxels_leave_the_map_every_prune_every_frames() -> None:
+    tracker = KissIcpTracker(KissTrackerParams(prune_every=3))
+    tracker._build(2)  # max_range 30 m
+    near, far = np.array([[1.0, 0.0, 0.0]]), np.array([[40.0, 0.0, 0.0]])
+    tracker._update_map(np.vstack([near, far]), np.eye(4))
+    tracker._update_map(near + 0.5, np.eye(4))
+    assert len(tracker.local_map.point_cloud()) == 3  # not yet: KISS-ICP would have dropped it
+    tracker._update_map(near + 1.0, np.eye(4))
+    cloud = tracker.local_map.point_cloud()
+    assert len(cloud) == 3 and np.all(np.linalg.norm(cloud, axis=1) < 30.0)
 
 
 def test_params_are_validated() -> None:

@@ -37,7 +37,6 @@ dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) 
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -85,6 +84,9 @@ class KissTrackerParams(BaseModel):
     initial_threshold: float = Field(2.0, gt=0.0, description="Initial adaptive threshold, m.")
     min_motion: float = Field(0.1, ge=0.0, description="Motion below which the threshold rests.")
     use_odometry: bool = Field(True, description="Use the odometry increment as initial guess.")
+    prune_every: int = Field(
+        10, ge=1, description="Accepted frames between dropping map voxels beyond max_range."
+    )
     information_sigma: float = Field(
         0.05, gt=0.0, description="Point noise (m) that scales the registration information."
     )
@@ -132,13 +134,14 @@ class KissIcpTracker:
         self.registration = get_registration(config)
         self.threshold = get_threshold_estimator(config)
         self.local_map = get_voxel_hash_map(config)
+        self._unpruned = 0  # accepted frames since the map last dropped its far voxels
         self.stats = VoxelStats(
             self.voxel * p.checks.voxel_scale,
             self.dim,
             (p.checks.inlier_distance_scale * self.voxel) ** 2,
             p.checks.max_planarity,
+            p.checks.window,  # the last scans (map frame)
         )
-        self.window: deque[np.ndarray] = deque(maxlen=p.checks.window)  # points, map frame
         refine = self.dim == 2 and p.line_refine
         self.lines = LineWindow(p.line_window) if refine else None  # accepted scans, map frame
         self.pose = np.eye(4)
@@ -158,14 +161,16 @@ class KissIcpTracker:
             self._publish(ctx, None, CheckResult(False, "no_measurement"), self.pose, np.zeros(0))
             return {"able_to_track": False}
         result, pose, guess, half, source = self.register(m)
+        aligned = None  # the frame's map points in the tracker's frame
         delta = rigid_inverse(self.pose) @ pose
         if result.ok:
             if result.reason == "ok":
                 self.threshold.update_model_deviation(rigid_inverse(guess) @ pose)
-            self.local_map.update(half, pose)
+            aligned = half @ pose[:3, :3].T + pose[:3, 3]
+            self._update_map(aligned, pose)
             self.velocity = delta
             if self.lines is not None and len(half):
-                self.lines.add(half @ pose[:3, :3].T + pose[:3, 3])
+                self.lines.add(aligned)
         if self._image is not None and result.reason != "too_few_points":
             self.latest = (self._image, pose)
             if result.ok:
@@ -173,8 +178,7 @@ class KissIcpTracker:
         if self.params.checks.enabled and result.reason != "too_few_points":
             # The checks' window takes failed frames too (one frame of new ground must not
             # leave the next ones without a reference); KISS-ICP's map only accepted ones.
-            self.window.append(half @ pose[:3, :3].T + pose[:3, 3])
-            self.stats.build(np.concatenate(self.window))  # one sort: cheaper than merging
+            self.stats.push(aligned if aligned is not None else half @ pose[:3, :3].T + pose[:3, 3])
         self.pose = pose
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
@@ -225,6 +229,18 @@ class KissIcpTracker:
                     result, pose = retried, candidate
                     break
         return result, pose, guess, half, source
+
+    def _update_map(self, points: np.ndarray, pose: np.ndarray) -> None:
+        """KISS-ICP's map update (``points`` already in the map frame), except that the voxels
+        beyond ``max_range`` of the sensor go every ``prune_every`` accepted frames, not every
+        frame: that pass over the whole map is a quarter of KISS-ICP's time per frame on Intel.
+        Meanwhile the map keeps voxels up to a few frames' motion beyond ``max_range``, which
+        only the farthest points of a frame can be matched to."""
+        self.local_map.add_points(points)
+        self._unpruned += 1
+        if self._unpruned >= self.params.prune_every:
+            self.local_map.remove_far_away_points(pose[:3, 3])
+            self._unpruned = 0
 
     def _within_range(self, points: np.ndarray) -> np.ndarray:
         """The points with ``min_range < |p| < max_range``, in order."""
@@ -307,7 +323,7 @@ class KissIcpTracker:
             dimension = getattr(atlas, "dimension", None) or getattr(measurement, "dimension", 3)
             self._build(dimension or 3)
         self.local_map.clear()
-        self.window.clear()
+        self.stats.clear()
         if self.lines is not None:
             self.lines.clear()
             if len(points):
@@ -315,8 +331,7 @@ class KissIcpTracker:
         self.reference = self.latest = None
         if len(points):
             self.local_map.add_points(points)
-        self.window.append(points)
-        self.stats.build(points)
+        self.stats.push(points)
         self.pose, self.frame_id = pose.copy(), self.frame_id + 1
         self.frame_node = payload.get("node_id")
         return None

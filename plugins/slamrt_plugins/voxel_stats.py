@@ -3,13 +3,16 @@
 KISS-ICP's own voxel map answers no queries from Python, and a KD-tree rebuilt on every frame
 costs a third of the frame rate. The checks compare a frame with the last few scans only (a
 whole-building map would match a scan from anywhere), a few hundred points in 2D: this grid is
-rebuilt from them on every frame with one sort. For each voxel it keeps, in one table row, what
-a query needs: the mean of its points, the inverse of their covariance plus a noise term (for a
-Mahalanobis distance), the plane (line in 2D) normal and whether the voxel is planar. Voxel keys
-are kept sorted; ``searchsorted`` looks them up.
+rebuilt from them on every frame with one sort (:meth:`VoxelStats.push`; in 3D, where a scan
+has thousands of points, each scan is summarised once and the summaries are merged). For each
+voxel it keeps, in one table row, what a query needs: the mean of its points, the inverse of
+their covariance plus a noise term (for a Mahalanobis distance), the plane (line in 2D) normal
+and whether the voxel is planar. Voxel keys are kept sorted; ``searchsorted`` looks them up.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -34,24 +37,44 @@ class VoxelStats:
         noise: variance (m^2) added to each voxel's covariance before it is inverted.
         max_planarity: largest ratio of the smallest to the largest covariance eigenvalue of a
             planar voxel (one with at least ``dim`` points).
+        window: scans :meth:`push` keeps in the grid.
 
     Table columns (``dim`` = d): mean (d), inverse regularised covariance (upper triangle,
     d (d + 1) / 2 entries, row by row), unit normal (d), planar flag (1).
     """
 
-    def __init__(self, voxel_size: float, dim: int, noise: float, max_planarity: float) -> None:
+    def __init__(
+        self, voxel_size: float, dim: int, noise: float, max_planarity: float, window: int = 1
+    ) -> None:
         self.voxel_size = float(voxel_size)
         self.dim = int(dim)
         self.noise = float(noise)
         self.max_planarity = float(max_planarity)
         self._pairs = [(i, j) for i in range(dim) for j in range(i, dim)]
         self.width = 2 * dim + len(self._pairs) + 1
+        # the window of :meth:`push`: 2D scans (a few hundred points: one sort of them all costs
+        # less than merging), else each scan's summary (thousands of points: summarised once)
+        self._scans: deque = deque(maxlen=window)
         self.clear()
 
     def clear(self) -> None:
-        """Forget every voxel."""
+        """Forget every voxel and the window."""
+        self._scans.clear()
+        self._empty()
+
+    def _empty(self) -> None:
         self._keys = np.zeros(0, dtype=np.int64)
         self.table = np.zeros((0, self.width))
+
+    def push(self, points: np.ndarray) -> None:
+        """Add a scan (N, 3) to the window, dropping the oldest beyond ``window``; the grid
+        becomes the voxels of the window's scans."""
+        if self.dim == 2:
+            self._scans.append(points)
+            self.build(points if len(self._scans) == 1 else np.concatenate(self._scans))
+        else:
+            self._scans.append(self.summarize(points))
+            self.merge(list(self._scans))
 
     def __len__(self) -> int:
         return len(self._keys)
@@ -65,7 +88,7 @@ class VoxelStats:
         return high | (cells[:, 2] & _MASK)
 
     def build(self, points: np.ndarray) -> None:
-        """Replace the grid by the voxels of ``points`` (N, 3)."""
+        """Replace the grid by the voxels of ``points`` (N, 3) (the window is left alone)."""
         self.merge([self.summarize(points)])
 
     def summarize(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +128,7 @@ class VoxelStats:
             order = np.argsort(keys, kind="stable")
             keys, sums = self._reduce(keys[order], np.concatenate([s for _, s in summaries])[order])
         if not len(keys):
-            self.clear()
+            self._empty()
             return
         self._keys = keys
         self.table = self._rows(sums)
