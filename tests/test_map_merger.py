@@ -6,7 +6,7 @@ from itertools import pairwise
 
 import numpy as np
 from slamrt_plugins.kiss_tracker import KissIcpTracker, KissTrackerParams
-from slamrt_plugins.map_merger import LocalMapMerger, MapMergerParams, adjoint
+from slamrt_plugins.map_merger import LocalMapMerger, MapMergerParams, adjoint, chained_covariance
 
 from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
@@ -107,7 +107,8 @@ def test_new_map_and_a_tracker_reset_start_new_maps() -> None:
 
 def test_behind_the_real_tracker() -> None:
     tracker = KissIcpTracker(KissTrackerParams())
-    merger = LocalMapMerger(MapMergerParams(distance=2.0))
+    # not 2 m: PATH's frames are 0.25 m apart, a cut at exactly 2 m would hang on rounding
+    merger = LocalMapMerger(MapMergerParams(distance=2.1))
     ctx = SlamContext(atlas=Atlas(dimension=2))
     tracked = []
     for m in measurements(ROOM, PATH):
@@ -154,3 +155,34 @@ def test_3d_local_maps_every_ten_metres() -> None:
         assert edge.information[0, 0] < information[0, 0]
     for sample, result in zip(ctx.atlas.trajectory, results, strict=True):
         np.testing.assert_allclose(ctx.atlas.global_pose(sample), result["pose"], atol=1e-9)
+
+
+def test_chained_covariance_is_the_frame_by_frame_recursion() -> None:
+    rng = np.random.default_rng(3)
+    for dim in (2, 3):
+        dof = 3 if dim == 2 else 6
+        relatives, informations, pose = [], [], np.eye(4)
+        for k in range(12):
+            step = se2(*rng.normal(0.0, [0.3, 0.1, 0.05]))
+            if dim == 3:
+                step[2, 3] = rng.normal(0.0, 0.05)
+            pose = pose if k == 5 else pose @ step  # frame 5 does not move
+            relatives.append(pose.copy())
+            root = rng.normal(size=(dof, dof))
+            informations.append(root @ root.T + dof * np.eye(dof))
+        recursion, previous = np.zeros((dof, dof)), np.eye(4)
+        for k, (relative, information) in enumerate(zip(relatives, informations, strict=True)):
+            back = adjoint(np.linalg.inv(np.linalg.inv(previous) @ relative), dim)
+            previous = relative
+            if k != 5:
+                recursion = back @ recursion @ back.T + np.linalg.inv(
+                    information + 1e-9 * np.eye(dof)
+                )
+        closed = chained_covariance(relatives, informations, dim)
+        np.testing.assert_allclose(closed, recursion, rtol=1e-9, atol=1e-15)
+        assert np.all(np.linalg.eigvalsh(closed) > 0)
+        # a frame without information: the recursion carries the covariance over
+        informations[7] = None
+        stepwise = chained_covariance(relatives, informations, dim)
+        assert not np.allclose(stepwise, closed)
+        np.testing.assert_allclose(stepwise, stepwise.T, atol=1e-12)

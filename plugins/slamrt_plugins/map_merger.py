@@ -11,7 +11,8 @@ It reads ``ctx.blackboard["tracking"]`` (written by the tracker, see
   registrations between them: each frame's registration information ``H_k`` (body frame) is
   taken as the inverse covariance of that frame's motion, and the covariances are chained to
   the new anchor, ``S <- Ad(D^-1) S Ad(D^-1)^T + H_k^-1`` with ``D`` the frame's motion; the
-  edge information is ``S^-1`` (the tracker scales ``H_k``, see ``information_sigma``);
+  edge information is ``S^-1`` (the tracker scales ``H_k``, see ``information_sigma``). The
+  chain is evaluated once per local map, in closed form (:func:`chained_covariance`);
 * stores the frame's points in the anchor frame (voxel-downsampled every ``flush_every``
   frames and when the local map is closed) and appends a
   :class:`~slamrt.atlas.TrajectorySample` with the pose relative to the anchor.
@@ -38,7 +39,7 @@ from slamrt.atlas import TrajectorySample
 from slamrt.posegraph.graph import Edge, EdgeKind
 from slamrt_plugins.tracking_checks import rigid_inverse, rotation_angle
 
-_IDENTITY = np.eye(4)[:3]
+_EYE3 = np.eye(3)
 _REGULARISER = {3: 1e-9 * np.eye(3), 6: 1e-9 * np.eye(6)}  # added before inverting
 
 
@@ -46,6 +47,75 @@ def _voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
     """One int64 per voxel of edge ``voxel`` (21 bits per axis)."""
     cells = np.floor(points * (1.0 / voxel)).astype(np.int64) + (1 << 20)
     return (cells[:, 0] << 42) | ((cells[:, 1] & 0x1FFFFF) << 21) | (cells[:, 2] & 0x1FFFFF)
+
+
+def adjoints(poses: np.ndarray, dim: int) -> np.ndarray:
+    """:func:`adjoint` of each of a stack of poses (n, 4, 4)."""
+    rotation, t = poses[:, :3, :3], poses[:, :3, 3]
+    if dim == 2:
+        out = np.zeros((len(poses), 3, 3))
+        out[:, :2, :2] = rotation[:, :2, :2]
+        out[:, 0, 2], out[:, 1, 2], out[:, 2, 2] = t[:, 1], -t[:, 0], 1.0
+        return out
+    skew = np.zeros((len(poses), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = t[:, 2], -t[:, 1], t[:, 0]
+    out = np.zeros((len(poses), 6, 6))
+    out[:, :3, :3] = out[:, 3:, 3:] = rotation
+    out[:, :3, 3:] = skew @ rotation
+    return out
+
+
+def chained_covariance(
+    relatives: list[np.ndarray], informations: list[Any], dim: int
+) -> np.ndarray:
+    """Covariance of the last of ``relatives`` chained from each frame's information.
+
+    ``relatives`` are the frames' poses in the anchor frame, in order (the anchor, the identity,
+    comes before the first); ``informations`` their registration information (body frame).
+    The recursion ``S <- Ad(D^-1) S Ad(D^-1)^T + H^-1`` over the frames' motions ``D`` from
+    ``S = 0`` is, since ``Ad`` is a homomorphism,
+    ``S = Ad(T_n^-1) (sum_k Ad(T_k) H_k^-1 Ad(T_k)^T) Ad(T_n^-1)^T``: one batched pass per
+    local map instead of a few small matrix products and an inverse per frame. A frame that did
+    not move adds nothing (nor one without information, which the recursion then carries
+    over unchanged: evaluated step by step in that rare case).
+    """
+    dof = 3 if dim == 2 else 6
+    if not relatives:
+        return np.zeros((dof, dof))
+    poses = np.stack(relatives)
+    rotation, t = poses[:, :3, :3], poses[:, :3, 3]
+    before = np.concatenate([_EYE3[None], rotation[:-1]]).transpose(0, 2, 1)  # R_{k-1}^T
+    step_rotation = before @ rotation
+    step_t = (before @ (t - np.concatenate([np.zeros((1, 3)), t[:-1]]))[:, :, None])[:, :, 0]
+    moved = (np.abs(step_rotation - _EYE3) > 1e-8).any(axis=(1, 2)) | (np.abs(step_t) > 1e-8).any(
+        axis=1
+    )
+    if any(h is None for h in informations):
+        return _chained_stepwise(poses, moved, informations, dim)
+    keep = np.flatnonzero(moved)
+    if not len(keep):
+        return np.zeros((dof, dof))
+    noise = np.linalg.inv(np.stack([informations[k] for k in keep]) + _REGULARISER[dof])
+    ad = adjoints(poses[keep], dim)
+    total = (ad @ noise @ ad.transpose(0, 2, 1)).sum(axis=0)
+    back = adjoint(rigid_inverse(poses[-1]), dim)
+    return back @ total @ back.T
+
+
+def _chained_stepwise(poses: np.ndarray, moved: np.ndarray, informations: list[Any], dim: int):
+    dof = 3 if dim == 2 else 6
+    covariance = np.zeros((dof, dof))
+    previous = np.eye(4)
+    for pose, step_moved, information in zip(poses, moved, informations, strict=True):
+        step = rigid_inverse(previous) @ pose
+        previous = pose
+        if information is None or not step_moved:
+            continue
+        back = adjoint(rigid_inverse(step), dim)
+        noise = np.linalg.inv(information + _REGULARISER[dof])
+        covariance = back @ covariance @ back.T + noise
+    return covariance
 
 
 class MapMergerParams(BaseModel):
@@ -100,8 +170,9 @@ class LocalMapMerger:
         self._anchor_pose = np.eye(4)  # anchor in the tracker's frame
         self._anchor_inverse = np.eye(4)
         self._keys = np.zeros(0, dtype=np.int64)  # sorted voxel keys of the stored points
-        self._last_relative = np.eye(4)
-        self._covariance: np.ndarray | None = None
+        # this local map's frames since the anchor: poses in the anchor frame, information
+        self._relatives: list[np.ndarray] = []
+        self._informations: list[Any] = []
         self._chunks: list[np.ndarray] = []
         self._frames = 0
 
@@ -125,7 +196,8 @@ class LocalMapMerger:
         if self._local_map is None:
             self._open(atlas, pose, pose, timestamp, dim)
         relative = self._anchor_inverse @ pose
-        self._propagate(relative, result["information"], dim)
+        self._relatives.append(relative)
+        self._informations.append(result["information"])
         if self._far(relative, dim):
             relative = self._cut(atlas, pose, relative, timestamp, dim)
         points = np.asarray(result["points"])
@@ -160,24 +232,12 @@ class LocalMapMerger:
         self._anchor_pose = np.asarray(anchor_tracked, dtype=float).copy()
         self._anchor_inverse = rigid_inverse(self._anchor_pose)
         self._keys = np.zeros(0, dtype=np.int64)
-        self._last_relative = np.eye(4)
-        self._covariance = np.zeros((3, 3) if dim == 2 else (6, 6))
+        self._relatives, self._informations = [], []
         self._chunks = []
-
-    def _propagate(self, relative: np.ndarray, information, dim: int) -> None:
-        if self._covariance is None:  # continuing on a loaded node: no edge to build
-            self._covariance = np.zeros((3, 3) if dim == 2 else (6, 6))
-        step = rigid_inverse(self._last_relative) @ relative
-        self._last_relative = relative
-        if information is None or not np.any(np.abs(step[:3] - _IDENTITY) > 1e-8):
-            return
-        back = adjoint(rigid_inverse(step), dim)
-        noise = np.linalg.inv(information + _REGULARISER[len(information)])
-        self._covariance = back @ self._covariance @ back.T + noise
 
     def _far(self, relative: np.ndarray, dim: int) -> bool:
         distance = self.params.distance or (3.0 if dim == 2 else 10.0)
-        rotation = np.radians(self.params.rotation_deg or (60.0 if dim == 2 else 90.0))
+        rotation = math.radians(self.params.rotation_deg or (60.0 if dim == 2 else 90.0))
         moved = math.sqrt(float(relative[:3, 3] @ relative[:3, 3]))
         return bool(moved >= distance or rotation_angle(relative) >= rotation)
 
@@ -185,7 +245,7 @@ class LocalMapMerger:
         self, atlas: Any, pose: np.ndarray, relative: np.ndarray, timestamp: float, dim: int
     ) -> np.ndarray:
         previous = self._local_map.node_id
-        covariance = self._covariance
+        covariance = chained_covariance(self._relatives, self._informations, dim)
         self._close()
         anchor_global = atlas.graph.nodes[previous].pose @ relative
         self._open(atlas, anchor_global, pose, timestamp, dim)
@@ -196,11 +256,12 @@ class LocalMapMerger:
         )
         return np.eye(4)
 
-    def _flush(self) -> None:
+    def _flush(self, closing: bool = False) -> None:
         """Add the pending points to the local map, one per voxel not yet occupied.
 
         The same points as downsampling the stored and the pending points together (KISS-ICP's
         voxel filter keeps a voxel's first point), without going over the stored ones again.
+        ``closing``: the local map takes no more points, its voxel keys are not kept up.
         """
         if self._local_map is None or not self._chunks:
             return
@@ -211,6 +272,9 @@ class LocalMapMerger:
         if len(stored) and not len(self._keys):  # points given from elsewhere (a loaded map)
             self._keys = np.unique(_voxel_keys(stored, voxel))
         fresh = voxel_down_sample(pending, voxel)
+        if closing and not len(stored):
+            self._local_map.points = fresh
+            return
         keys = _voxel_keys(fresh, voxel)
         if len(self._keys):
             at = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
@@ -219,7 +283,8 @@ class LocalMapMerger:
         if not len(fresh):
             return
         self._local_map.points = np.concatenate([stored, fresh]) if len(stored) else fresh
-        self._keys = np.union1d(self._keys, keys)
+        if not closing:  # sorted, for searchsorted (a repeated key does no harm)
+            self._keys = np.sort(np.concatenate([self._keys, keys]), kind="stable")
 
     def _close(self) -> None:
-        self._flush()
+        self._flush(closing=True)
