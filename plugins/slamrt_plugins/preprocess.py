@@ -1,6 +1,7 @@
 """The built-in preprocessor: range limits, NaN removal, deskew, voxel downsampling, 2D normals.
 
-``process`` replaces ``ctx.measurement`` with a cleaned copy (the raw one is not modified) and
+``process`` replaces ``ctx.measurement`` with a cleaned copy (the raw one is not modified; when
+nothing was removed or moved, ``ctx.measurement`` stays the raw measurement) and
 leaves ``ctx.blackboard["preprocess"]``, a dict with ``input`` and ``kept`` point counts,
 ``removed`` (``non_finite``, ``range``, ``voxel``), ``deskewed`` (bool) and ``normals``
 ((kept, 3) unit normals of a 2D scan facing the sensor, NaN where a neighbour is too far;
@@ -176,9 +177,10 @@ class Preprocessor:
             removed["voxel"] = before - len(points)
         for k, v in removed.items():
             self.totals[k] += v
-        ctx.measurement = dataclasses.replace(
-            m, points=points, point_times=times if times is not None else m.point_times[:0]
-        )
+        if points is not m.points or (times is not m.point_times and len(m.point_times)):
+            ctx.measurement = dataclasses.replace(
+                m, points=points, point_times=times if times is not None else m.point_times[:0]
+            )
         ctx.blackboard["preprocess"] = {
             "input": int(len(m.points)),
             "kept": int(len(points)),

@@ -63,6 +63,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt_plugins.voxel_stats import VoxelStats
 
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])  # (u x v) = u[_NEXT] v[_LAST] - ...
 
 
 class CheckParams(BaseModel):
@@ -191,8 +192,9 @@ def point_to_plane_information(
     if dim == 2:
         p, n = points_body, normals_body
         jac[:, 2] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
-    else:
-        jac[:, 3:] = np.cross(points_body, normals_body)
+    else:  # p x n, without np.cross's overhead
+        p, n = points_body, normals_body
+        jac[:, 3:] = p[:, _NEXT] * n[:, _LAST] - p[:, _LAST] * n[:, _NEXT]
     return jac.T @ jac
 
 
@@ -258,14 +260,14 @@ def check_alignment(
     dim = stats.dim
     aligned = source @ pose[:3, :3].T + pose[:3, 3]
     hit, rows = stats.lookup(aligned)
-    if not hit.any():
+    if not len(rows):
         return CheckResult(False, "low_inlier_ratio", conflict=conflict)
     close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
     close = close <= params.inlier_sigmas**2
-    inliers = int(close.sum())
+    inliers = int(np.count_nonzero(close))
     ratio = inliers / len(source)
     used = close & (rows[:, -1] > 0.0)
-    count = int(used.sum())
+    count = int(np.count_nonzero(used))
     information = None
     min_eig = 0.0
     if count >= dim + 1:
@@ -298,8 +300,10 @@ def decide(
     )
     if odometry is not None and odometry_disagrees(pose, guess, odometry, params, confident):
         return "odometry_disagreement"
-    correction = rigid_inverse(guess) @ pose
-    moved = float(np.linalg.norm(correction[:3, 3]))
+    # the correction guess^-1 pose: its translation is as long as the translation moved, its
+    # rotation angle is that between the two rotations
+    offset = pose[:3, 3] - guess[:3, 3]
+    moved = math.sqrt(float(offset @ offset))
     if not confident and conflict is not None and conflict > params.confident_max_conflict:
         # some conflict and a correction beyond the odometry's noise: two weak signs agree
         if moved > params.weak_odometry_translation:
@@ -312,8 +316,9 @@ def decide(
         return "low_inlier_ratio"
     if conflict > params.weak_max_conflict:
         return "free_space_conflict"
-    if moved > params.weak_odometry_translation or rotation_angle(correction) > math.radians(
-        params.weak_odometry_rotation_deg
-    ):
+    if moved > params.weak_odometry_translation:
+        return "odometry_disagreement"
+    cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
+    if math.acos(min(1.0, max(-1.0, cosine))) > math.radians(params.weak_odometry_rotation_deg):
         return "odometry_disagreement"
     return "ok"

@@ -1,7 +1,7 @@
 """``slamrt bench tracker``: slamrt's tracking-and-mapping rate against a bare KISS-ICP loop.
 
-For each sequence, the measurements are read once into memory; then, alternating, in the same
-run:
+For each sequence, the measurements are read once into memory; then, alternating (the first
+of the two goes second on every other repeat), in the same run:
 
 - ``slamrt_fps``: the engine with the default chart and the default components (preprocessor,
   initializer, checked KISS-ICP tracker, local-map merger, map store without saving, and the
@@ -77,10 +77,16 @@ def bench_sequence(name: str, frames: list[Measurement], repeats: int) -> dict[s
         raise SlamrtError(f"bench tracker: sequence {name!r} has no frames")
     dimension = frames[0].dimension
     ours, bare = [], []
-    for _ in range(repeats):
+    config = None
+    for k in range(repeats):
+        if k % 2 and config is not None:  # every other repeat the bare loop goes first
+            bare.append(len(frames) / _bare_once(frames, config))
+            ours.append(len(frames) / _slamrt_once(frames, dimension)[0])
+            continue
         seconds, tracker = _slamrt_once(frames, dimension)
+        config = tracker.config
         ours.append(len(frames) / seconds)
-        bare.append(len(frames) / _bare_once(frames, tracker.config))
+        bare.append(len(frames) / _bare_once(frames, config))
     slamrt_fps, bare_fps = statistics.median(ours), statistics.median(bare)
     return {
         "frames": len(frames),
