@@ -233,3 +233,62 @@ def test_entry_point_is_registered() -> None:
 
     names = {ep.name for ep in entry_points(group="slamrt.global_optimizer")}
     assert "posegraph" in names
+
+
+def raycast(sensor: tuple[float, float], half_wall: bool) -> np.ndarray:
+    """A 360-beam scan (sensor frame, no rotation) of ``room_atlas``'s room from ``sensor``."""
+    segments = [((0, 0), (10, 0)), ((10, 0), (10, 6)), ((10, 6), (0, 6)), ((0, 6), (0, 0))]
+    if half_wall:
+        segments.append(((4, 0), (4, 3)))
+    origin = np.asarray(sensor, dtype=float)
+    points = []
+    for angle in np.radians(np.arange(0.0, 360.0, 1.0)):
+        d = np.array([np.cos(angle), np.sin(angle)])
+        best = np.inf
+        for a, b in segments:
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            m = np.column_stack([d, a - b])
+            if abs(np.linalg.det(m)) < 1e-12:
+                continue
+            t, u = np.linalg.solve(m, a - origin)
+            if t > 0 and 0 <= u <= 1:
+                best = min(best, t)
+        points.append([best * d[0], best * d[1], 0.0])
+    return np.array(points)
+
+
+def test_a_scan_that_sees_through_a_mapped_wall_makes_the_map_inconsistent() -> None:
+    atlas = room_atlas()  # its map has a half wall at x = 4, y in [0, 3]
+    params = GlobalOptimizerParams()
+    params.agreement.exclude_recent_nodes = 0
+    params.agreement.see_through = True
+    params.agreement.see_through_points = 15
+    params.agreement.see_through_frames = 3
+    optimizer = PoseGraphOptimizer(params)
+    ctx = SlamContext(atlas=atlas)
+    node = atlas.graph.nodes[0]
+    pose = np.linalg.inv(node.pose) @ se2.to_matrix(0.0, 6.5, 1.5)  # sensor in node 0's frame
+
+    def frame(scan: np.ndarray, frame_id: int = 1) -> bool:
+        ctx.blackboard["tracking"] = {
+            "ok": True,
+            "reason": "ok",
+            "pose": pose,
+            "points": scan,
+            "frame_node": 0,
+            "inlier_ratio": 0.9,  # the tracker is happy: only the map's own points can tell
+            "frame_id": frame_id,
+        }
+        return optimizer.optimize(ctx)["consistent_map"]
+
+    seen = raycast((6.5, 1.5), half_wall=True)
+    assert all(frame(seen) for _ in range(5))
+    assert ctx.blackboard["consistency"]["seen_through_points"] == 0
+    gone = raycast((6.5, 1.5), half_wall=False)  # the beams pass where the map has a wall
+    assert [frame(gone) for _ in range(4)] == [True, True, False, False]
+    assert ctx.blackboard["consistency"]["seen_through_points"] >= 15
+    assert ctx.blackboard["consistency"]["agreement"] > 0.7  # the scan points alone agree
+    params.agreement.see_through = False
+    quiet = PoseGraphOptimizer(params)
+    ctx.blackboard["tracking"]["frame_id"] = 2
+    assert all(quiet.optimize(ctx)["consistent_map"] for _ in range(5))

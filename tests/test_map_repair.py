@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 from slamrt_plugins.global_optimizer import GlobalOptimizerParams, PoseGraphOptimizer
-from slamrt_plugins.map_repair import MapRepairParams, PoolRemovalRepair
+from slamrt_plugins.map_repair import MapRepairParams, PoolRemovalRepair, move_samples
 from test_global_optimizer import feed, odometry_graph, poses, two_maps, wrong_pool
 
 from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
+from slamrt.posegraph import se2 as lie
 from slamrt.posegraph.synthetic import ate
 
 
@@ -89,3 +90,23 @@ def test_repair_without_pools_reports_false() -> None:
     ctx = SlamContext(atlas=Atlas(2, graph))
     assert PoolRemovalRepair(MapRepairParams()).repair(ctx) == {"repaired": False}
     assert ctx.blackboard["repair"]["tried"] == []
+
+
+def test_samples_tracked_through_a_removed_pool_move_to_the_split_off_part() -> None:
+    atlas = Atlas(2)
+    for x, t in ((0.0, 0.0), (3.0, 1.0), (10.0, 5.0), (13.0, 6.0)):  # 0, 1 old; 2, 3 newer
+        atlas.new_local_map(lie.to_matrix(0.0, x, 0.0), np.zeros((1, 3)), timestamp=t)
+    before = {k: (0, n.pose.copy()) for k, n in atlas.graph.nodes.items()}  # merged: map 0
+    early = atlas.add_sample(0.5, 1, lie.to_matrix(0.0, 0.5, 0.0))  # before the newer part
+    wrong = atlas.add_sample(7.0, 1, lie.to_matrix(0.0, 8.0, 1.0))  # tracked on node 1 later
+    back = lie.to_matrix(0.3, 20.0, -4.0)
+    for k in (2, 3):  # what split_maps does: the newer part returns to its own frame
+        atlas.graph.nodes[k].map_id = 1
+        atlas.graph.nodes[k].pose = back @ atlas.graph.nodes[k].pose
+    assert move_samples(atlas, before) == 1
+    assert atlas.trajectory[0] is early and atlas.trajectory[0].node_id == 1
+    moved = atlas.trajectory[1]
+    assert moved.node_id == 2 and moved.timestamp == wrong.timestamp  # 1 m from node 2, 2 m from 3
+    world_before = before[1][1] @ wrong.relative_pose
+    assert np.allclose(before[2][1] @ moved.relative_pose, world_before)
+    assert move_samples(atlas, {k: (atlas.graph.nodes[k].map_id, None) for k in (0, 1)}) == 0

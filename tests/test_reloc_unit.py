@@ -165,3 +165,53 @@ def test_reset_forgets_jobs_and_pools(frames: int) -> None:
         reloc.relocalize(ctx)
     assert reloc.reset(ctx) == {"able_to_relocalize": False}
     assert reloc.jobs == [] and reloc.validators == {}
+
+
+def test_held_localized_while_the_tracker_stays_on_the_relocalized_ground() -> None:
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    second = path((4, 4.3), 0.1, 10)
+    add_map(atlas, walls, second[:1], OFFSET)
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(matches_per_frame=3.0, hold_localized=True))
+    ctx = context(atlas)
+    for frame in range(30):
+        ctx.frame = frame
+        if frame % 3 == 2 and frame // 3 + 1 < len(second):
+            add_node(atlas, walls, second[frame // 3 + 1], OFFSET)
+        if reloc.relocalize(ctx)["able_to_relocalize"]:
+            break
+    else:
+        pytest.fail(f"no relocalization: {reloc.stats}")
+    target = ctx.blackboard["load_local_map"]["node_id"]
+    anchor = atlas.graph.nodes[target].pose  # map 1's frame is the world's
+
+    def tracked(world_pose: np.ndarray, ok: bool = True, frame_id: int = 7) -> dict:
+        local = np.linalg.inv(world_pose)
+        xy = walls @ local[:2, :2].T + local[:2, 3]
+        xy = xy[np.hypot(xy[:, 0], xy[:, 1]) < 8.0][::4]
+        return {
+            "ok": ok,
+            "pose": np.linalg.inv(anchor) @ world_pose,
+            "points": np.column_stack([xy, np.zeros(len(xy))]),
+            "frame_node": target,
+            "frame_id": frame_id,
+            "timestamp": float(ctx.frame),
+        }
+
+    samples, queries = len(atlas.trajectory), reloc.stats["queries"]
+    here = anchor @ se2(0.3, 0.1, 0.05)
+    for _ in range(5):  # on known ground: held, and every frame is a trajectory sample
+        ctx.frame += 1
+        ctx.blackboard["tracking"] = tracked(here)
+        assert reloc.relocalize(ctx) == {"able_to_relocalize": True}
+    assert len(atlas.trajectory) == samples + 5
+    assert reloc.stats["queries"] == queries  # no search meanwhile
+    ctx.frame += 1
+    ctx.blackboard["tracking"] = tracked(here, ok=False)  # the tracker lost it: over
+    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
+    assert reloc.watch is None
+
+
+def test_hold_is_off_by_default() -> None:
+    assert not Relocalizer2DParams().hold_localized

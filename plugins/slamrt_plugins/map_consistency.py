@@ -37,6 +37,21 @@ closure of the graph explains counts (one touching the loaded local maps). Measu
 with the ``consensus`` validator, all of whose pools were right: after about 10 frames in
 Localized the tracker drifted from the loaded map (0.2 m, 8 degrees), bringing the agreement
 alone to 0.3-0.46 while the tracker's inlier ratio mostly stayed above 0.5: both must drop.
+
+**Seen through** (2D): the agreement only counts scan points near the map, so a robot that
+looks into a room unlike the one the map has there sees mostly "new ground" and agrees; the
+tracker, extending its own map, keeps its inliers. The map's own points are the evidence:
+a map point (of the same local maps, thinned to ``see_through_cell``) on a bearing where the
+scan's nearest return within ``see_through_bearing_deg`` is more than ``see_through_margin``
+beyond it was seen through: the beam passed where the map has a wall. The map points are those
+of every local map of the loaded node's map anchored within ``see_through_radius`` of the
+robot (the newest ``exclude_recent_nodes`` left out): a room the map knows well is known there
+even when the loaded local maps saw little of it. A frame with at least
+``min_known_points`` such tested map points of which more than ``max_see_through``, or at
+least ``see_through_points``, were seen through disagrees; ``see_through_frames`` of them in a
+row are evidence (the paper's step 7:
+"Entering the room, the robot recognizes a mismatch between its expectation and the current
+observation"). Off by default: not yet measured on Intel (the experiments turn it on).
 """
 
 from __future__ import annotations
@@ -189,6 +204,28 @@ class AgreementParams(BaseModel):
     lost_after_load: int = Field(
         2, ge=0, description="Frames after a load in which one lost, disagreeing frame is enough."
     )
+    see_through: bool = Field(
+        False, description="Run the seen-through test (2D; on in the simulated experiments)."
+    )
+    see_through_margin: float = Field(
+        0.5, gt=0.0, description="A return this much beyond a map point sees through it, m."
+    )
+    see_through_bearing_deg: float = Field(
+        1.5, gt=0.0, description="Half-width of the bearing window of a map point, deg."
+    )
+    see_through_radius: float = Field(
+        8.0, gt=0.0, description="Local maps anchored this near the robot are tested, m."
+    )
+    see_through_cell: float = Field(0.1, gt=0.0, description="Map points thinned to this, m.")
+    max_see_through: float = Field(
+        0.2, ge=0.0, le=1.0, description="Share of tested map points seen through that is bad."
+    )
+    see_through_points: int = Field(
+        40, ge=1, description="Map points seen through that are bad whatever their share."
+    )
+    see_through_frames: int = Field(
+        5, ge=1, description="Frames in a row seen through that are evidence."
+    )
     exclude_recent_nodes: int = Field(
         5, ge=0, description="Newest local maps left out of the comparison."
     )
@@ -205,16 +242,21 @@ class MapAgreement:
     def __init__(self, params: AgreementParams) -> None:
         self.params = params
         self.streak = 0
+        self.through = 0  # frames in a row that saw through the map
         self.last: float | None = None
+        self.last_through: float | None = None
+        self.last_through_points = 0
         self._frame_id: Any = None
         self._since_load = 0
         self._ignored: Any = None
         self._key: Any = None
         self._tree: cKDTree | None = None
+        self._thin: np.ndarray | None = None
+        self._thin_key: Any = None
 
     def reset(self, tracking: dict[str, Any] | None = None) -> None:
         """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
-        self.streak, self.last = 0, None
+        self.streak, self.last, self.through, self.last_through = 0, None, 0, None
         if tracking:
             self._ignored = tracking.get("frame_id")
 
@@ -228,10 +270,10 @@ class MapAgreement:
         if frame_id == self._ignored or not self._explained(atlas.graph, node):
             return False
         if frame_id != self._frame_id:  # a new load: new evidence
-            self.streak, self._frame_id, self._since_load = 0, frame_id, 0
+            self.streak, self._frame_id, self._since_load, self.through = 0, frame_id, 0, 0
         self._since_load += 1
         if tracking.get("reason") not in self.COUNTED:
-            return self.streak >= self.params.frames
+            return self._evidence()
         dim = 2 if atlas.dimension == 2 else 3
         agreement = self.agreement(atlas, node, tracking, version, dim)
         self.last = agreement
@@ -242,7 +284,54 @@ class MapAgreement:
             lost = tracking.get("reason") == "low_inlier_ratio"
             if low and lost and self._since_load <= self.params.lost_after_load:
                 self.streak = max(self.streak, self.params.frames)  # the load itself was wrong
-        return self.streak >= self.params.frames
+        if dim == 2 and self.params.see_through:
+            share = self.seen_through(atlas, node, tracking)
+            self.last_through = share
+            if share is not None:
+                bad = share > self.params.max_see_through
+                bad = bad or self.last_through_points >= self.params.see_through_points
+                self.through = self.through + 1 if bad else 0
+        return self._evidence()
+
+    def _evidence(self) -> bool:
+        p = self.params
+        return self.streak >= p.frames or self.through >= p.see_through_frames
+
+    def seen_through(self, atlas: Any, node: int, tracking: dict[str, Any]) -> float | None:
+        """Share of the map points the scan's beams passed (None: too few tested; 2D only)."""
+        p = self.params
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        if len(points) == 0:
+            return None
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        thin = self._through_map(atlas, node, pose[:2, 3])
+        if thin is None:
+            return None
+        rel = (thin - pose[:2, 3]) @ pose[:2, :2]  # map points in the sensor frame
+        scan_range = np.hypot(points[:, 0], points[:, 1])
+        if not len(scan_range) or scan_range.max() <= 0:
+            return None
+        map_range = np.hypot(rel[:, 0], rel[:, 1])
+        near = (map_range > 0.3) & (map_range < scan_range.max())
+        rel, map_range = rel[near], map_range[near]
+        if len(rel) == 0:
+            return None
+        bins = max(8, int(round(180.0 / p.see_through_bearing_deg)))
+        width = 2 * np.pi / bins
+        scan_bin = np.floor((np.arctan2(points[:, 1], points[:, 0]) + np.pi) / width).astype(int)
+        nearest = np.full(bins, np.inf)
+        np.minimum.at(nearest, scan_bin % bins, scan_range)
+        window = np.minimum(np.minimum(nearest, np.roll(nearest, 1)), np.roll(nearest, -1))
+        has = np.zeros(bins, dtype=bool)
+        has[scan_bin % bins] = True
+        covered = has & np.roll(has, 1) & np.roll(has, -1)
+        map_bin = np.floor((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) / width).astype(int) % bins
+        tested = covered[map_bin]
+        if int(tested.sum()) < p.min_known_points:
+            return None
+        through = window[map_bin][tested] > map_range[tested] + p.see_through_margin
+        self.last_through_points = int(through.sum())
+        return float(np.mean(through))
 
     def _explained(self, graph: PoseGraph, node: int) -> bool:
         """Whether a closure edge touches the local maps around the loaded ``node``."""
@@ -272,6 +361,28 @@ class MapAgreement:
             return None
         return float(np.mean(distance[known] < inlier_r))
 
+    def _through_map(self, atlas: Any, node: int, here: np.ndarray) -> np.ndarray | None:
+        """Thinned points (map frame, 2D) of the local maps near ``here`` (see the docstring)."""
+        p, nodes = self.params, atlas.graph.nodes
+        key = (node, tuple(np.round(here, 0)), len(atlas.local_maps), len(atlas.graph.edges))
+        if key != self._thin_key:
+            map_id = nodes[node].map_id
+            recent = (
+                set(sorted(nodes)[-p.exclude_recent_nodes :]) if p.exclude_recent_nodes else set()
+            )
+            chunks = [
+                lm.points[:, :2] @ nodes[lm.node_id].pose[:2, :2].T + nodes[lm.node_id].pose[:2, 3]
+                for lm in atlas.local_maps.values()
+                if lm.node_id in nodes
+                and nodes[lm.node_id].map_id == map_id
+                and lm.node_id not in recent
+                and np.linalg.norm(nodes[lm.node_id].pose[:2, 3] - here) < p.see_through_radius
+                and len(lm.points)
+            ]
+            self._thin = _thin(np.concatenate(chunks), p.see_through_cell) if chunks else None
+            self._thin_key = key
+        return self._thin
+
     def _map_tree(self, atlas: Any, node: int, version: int, dim: int) -> cKDTree | None:
         key = (node, version, len(atlas.local_maps), len(atlas.graph.edges))
         if key != self._key:
@@ -284,7 +395,8 @@ class MapAgreement:
                 for lm in atlas.local_maps.values()
                 if lm.node_id in keep and len(lm.points)
             ]
-            self._tree = cKDTree(np.concatenate(chunks)[:, :dim]) if chunks else None
+            cloud = np.concatenate(chunks)[:, :dim] if chunks else np.zeros((0, dim))
+            self._tree = cKDTree(cloud) if chunks else None
             self._key = key
         return self._tree
 
@@ -302,3 +414,12 @@ def odometry_neighbourhood(graph: PoseGraph, node: int, hops: int) -> set[int]:
         } - near
         near |= frontier
     return near
+
+
+def _thin(points: np.ndarray, cell: float) -> np.ndarray:
+    """One point per ``cell``-sized square (the first in order)."""
+    if len(points) == 0:
+        return points
+    keys = np.floor(points / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return points[np.sort(first)]

@@ -18,7 +18,11 @@ A removed pool whose closures had merged two maps splits them again (:func:`spli
 nodes cut off from the map's oldest node return to the map id and frame they had before the
 merge (``ctx.blackboard["merges"]``, written by the optimizer), or take a fresh map id when
 there is no record (e.g. an atlas loaded from disk). When no single pool explains the
-inconsistency, nothing is removed and ``repaired`` is False (the chart stops).
+inconsistency, nothing is removed and ``repaired`` is False (the chart stops). The trajectory
+samples recorded on the kept map's nodes after the split-off part began (the frames tracked on
+the wrong ground while localized through the removed pool) move to the nearest node of the
+split-off part, at the same relative pose (:func:`move_samples`): they were tracked where that
+part's odometry puts them.
 
 The outcome goes to ``ctx.blackboard["repair"]``: ``repaired``, ``pool``, ``kind``, ``edges``
 (source, target pairs), ``chi2_before`` / ``chi2_after`` (closure chi2, gtsam convention),
@@ -28,6 +32,7 @@ The outcome goes to ``ctx.blackboard["repair"]``: ``repaired``, ``pool``, ``kind
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -88,6 +93,38 @@ def split_maps(atlas: Any, merges: list[dict[str, Any]], pool: int) -> list[dict
     return changes
 
 
+def move_samples(atlas: Any, before: dict[int, tuple[int, np.ndarray]]) -> int:
+    """Re-anchor the samples tracked through a removed pool (see the module docstring).
+
+    Args:
+        atlas: the atlas after the split.
+        before: node id -> (map id, pose) before the repair.
+
+    Returns:
+        The number of samples moved.
+    """
+    graph = atlas.graph
+    split = [k for k, (m, _) in before.items() if k in graph.nodes and graph.nodes[k].map_id != m]
+    if not split:
+        return 0
+    began = min(graph.nodes[k].timestamp for k in split)
+    kept = {before[k][0] for k in split}
+    anchors = np.array([before[k][1][:2, 3] for k in split])
+    moved = 0
+    for i, sample in enumerate(atlas.trajectory):
+        k = sample.node_id
+        if k not in before or k in split or sample.timestamp < began:
+            continue
+        if before[k][0] not in kept:
+            continue
+        world = before[k][1] @ sample.relative_pose  # pre-repair frame, both parts in it
+        nearest = split[int(np.argmin(np.linalg.norm(anchors - world[:2, 3], axis=1)))]
+        relative = np.linalg.inv(before[nearest][1]) @ world
+        atlas.trajectory[i] = replace(sample, node_id=nearest, relative_pose=relative)
+        moved += 1
+    return moved
+
+
 class PoolRemovalRepair:
     """Removes the one closure pool whose removal makes the map consistent again."""
 
@@ -130,6 +167,7 @@ class PoolRemovalRepair:
             trial, verdict = self._trial(graph, pool, opt, residual)
             record["tried"].append((pool, verdict.consistent))
             if verdict.consistent:
+                before = {k: (n.map_id, n.pose.copy()) for k, n in graph.nodes.items()}
                 removed = graph.remove_pool(pool)
                 for k, node in trial.nodes.items():
                     graph.nodes[k].pose = node.pose
@@ -141,6 +179,7 @@ class PoolRemovalRepair:
                     chi2_after=verdict.closure_chi2,
                 )
                 record["split"] = split_maps(atlas, ctx.blackboard.get("merges", []), pool)
+                record["moved_samples"] = move_samples(atlas, before)
                 return {"repaired": True}
         return {"repaired": False}
 

@@ -10,6 +10,11 @@
 * :func:`hand_over`: the blackboard writes of a success, in the loop validator's contract
   (``accepted_closures`` with ``kind = "relocalization"`` for the global optimizer, which merges
   the maps; ``load_local_map`` for the tracker, in the target node's frame).
+* :class:`LocalizedWatch`: after a success, whether the robot is still on the ground it was
+  relocalized in (the tracker tracks in the handed-over frame and its scans overlap the target
+  map's known local maps): the paper's "Localized: while in this state the robot already knows
+  the surrounding environment". Each watched frame is also a trajectory sample (the map merger
+  does not run in Localized).
 """
 
 from __future__ import annotations
@@ -18,8 +23,10 @@ import time
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from slamrt_plugins.loops_common import neighbours, points_in_frame, predecessors, relative
+from slamrt_plugins.scan_matching import thin_points, transform_xy
 
 
 class TimeBudget:
@@ -87,3 +94,80 @@ def hand_over(ctx: Any, pool: list[dict[str, Any]], load_neighbours: int) -> dic
         "node": target,
     }
     return best
+
+
+class LocalizedWatch:
+    """Whether the robot is still localized in the map of ``target`` (see the module docstring).
+
+    The known ground follows the robot: the local maps of the target's map anchored within
+    ``known_radius`` of it (rebuilt when it has moved ``known_radius / 2``).
+
+    Args:
+        atlas: the atlas (the target node and its map's local maps).
+        target: the node the tracker was loaded with (the tracked poses are in its frame).
+        known_radius: local maps this near the robot are its known ground, m.
+        min_overlap: share of scan points within 0.15 m of the known points that counts.
+        leave_after: frames in a row below ``min_overlap`` that end it.
+        max_distance: no node of the map this near the robot ends it, m.
+    """
+
+    def __init__(
+        self,
+        atlas: Any,
+        target: int,
+        known_radius: float,
+        min_overlap: float,
+        leave_after: int,
+        max_distance: float,
+    ) -> None:
+        self.target, self.known_radius, self.min_overlap = target, known_radius, min_overlap
+        self.leave_after, self.max_distance = leave_after, max_distance
+        self.tree: cKDTree | None = None
+        self.centre = np.full(2, np.inf)
+        self.frame_id: Any = None
+        self.low = self.checks = 0
+        self.overlap: float | None = None
+
+    def _known(self, atlas: Any, here: np.ndarray) -> float:
+        """Rebuild the known ground around ``here`` (map frame) when needed; nearest node's m."""
+        graph = atlas.graph
+        map_id = graph.nodes[self.target].map_id
+        ids = [n.id for n in graph.nodes.values() if n.map_id == map_id]
+        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
+        distance = np.linalg.norm(xy - here[:2], axis=1)
+        if np.linalg.norm(here[:2] - self.centre) > self.known_radius / 2:
+            known = [k for k, d in zip(ids, distance, strict=True) if d < self.known_radius]
+            cloud = points_in_frame(atlas, known, self.target)
+            self.tree = cKDTree(thin_points(cloud, 0.05)) if len(cloud) else None
+            self.centre = here[:2].copy()
+        return float(distance.min())
+
+    def check(self, ctx: Any) -> bool:
+        """One frame: True while still localized."""
+        tracking = ctx.blackboard.get("tracking") or {}
+        atlas = ctx.atlas
+        if atlas is None or self.target not in atlas.graph.nodes:
+            return False
+        if self.frame_id is None and tracking.get("frame_node") == self.target:
+            self.frame_id = tracking.get("frame_id")
+        self.checks += 1
+        if self.frame_id is None and self.checks <= 2 and tracking.get("ok"):
+            return True  # the engine may run this region before the tracker has loaded the map
+        inside = self.frame_id is not None and tracking.get("frame_id") == self.frame_id
+        if not tracking.get("ok") or not inside:
+            return False
+        pose = np.asarray(tracking["pose"], dtype=float)
+        here = atlas.graph.nodes[self.target].pose @ pose
+        if self._known(atlas, here[:3, 3]) > self.max_distance or self.tree is None:
+            return False
+        stamp = float(tracking.get("timestamp") or 0.0)
+        last = atlas.trajectory[-1] if atlas.trajectory else None
+        if last is None or last.timestamp != stamp:  # the loop validator may have added it
+            atlas.add_sample(stamp, self.target, pose)
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))))
+        self.overlap = 0.0
+        if len(points):
+            d, _ = self.tree.query(transform_xy(pose, points), distance_upper_bound=0.15)
+            self.overlap = float(np.mean(np.isfinite(d)))
+        self.low = self.low + 1 if self.overlap < self.min_overlap else 0
+        return self.low < self.leave_after

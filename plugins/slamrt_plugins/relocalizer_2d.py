@@ -22,9 +22,15 @@ average, ``burst_matches`` at most at once):
 On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
 "relocalization"}`` (the global optimizer merges the maps through them) and
 ``ctx.blackboard["load_local_map"]`` (the tracker continues in the place's frame), and returns
-``able_to_relocalize`` True for that frame (this frame's ``closure_candidates``, validated
-already, are emptied: the chart's way to ``Localized`` calls the validator again). A search
-that fails or runs past ``timeout_ms`` returns False and leaves a note in
+``able_to_relocalize`` True (this frame's ``closure_candidates``, validated already, are
+emptied: the chart's way to ``Localized`` calls the validator again). With ``hold_localized``
+the flag then stays True while the robot is still on the ground it was relocalized in
+(:class:`~slamrt_plugins.reloc_common.LocalizedWatch`: the tracker tracks in the handed-over
+frame, ``localized_overlap`` of its scan lies on the target map's local maps within
+``localized_radius`` of the robot, a node of that map is within ``localized_distance``), so
+that ``Localized`` lasts as long as the robot "already knows the surrounding environment"; no
+search runs meanwhile (off by default until measured on Intel; the experiments turn it on). A
+search that fails or runs past ``timeout_ms`` returns False and leaves a note in
 ``ctx.blackboard["relocalization"]`` (also written on every call: state, jobs, spent time, last
 error); the run goes on mapping.
 """
@@ -41,7 +47,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
 from slamrt_plugins.loops_common import neighbours, points_in_frame
-from slamrt_plugins.reloc_common import TimeBudget, earlier_maps, hand_over, newest_node
+from slamrt_plugins.reloc_common import (
+    LocalizedWatch,
+    TimeBudget,
+    earlier_maps,
+    hand_over,
+    newest_node,
+)
 from slamrt_plugins.reloc_common import query_points as query_cloud
 from slamrt_plugins.reloc_descriptor import DescriptorParams, polar_image
 from slamrt_plugins.scan_matching import LikelihoodGrid, correlative_match, se2, thin_points
@@ -79,6 +91,21 @@ class Relocalizer2DParams(BaseModel):
     match_points: int = Field(80, ge=10, description="Query points matched at most.")
     min_score: float = Field(0.5, ge=0.0, le=1.0, description="Matches below are dropped.")
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    hold_localized: bool = Field(
+        False, description="Keep able_to_relocalize while still on the relocalized ground."
+    )
+    localized_radius: float = Field(
+        15.0, gt=0.0, description="Held: local maps this near the robot are known ground, m."
+    )
+    localized_overlap: float = Field(
+        0.5, ge=0.0, le=1.0, description="Held: scan share on known ground that keeps it."
+    )
+    localized_leave_after: int = Field(
+        3, ge=1, description="Held: frames below localized_overlap that end it."
+    )
+    localized_distance: float = Field(
+        6.0, gt=0.0, description="Held: ends when no node of the map is this near, m."
+    )
     consensus: LoopValidatorParams = Field(
         default_factory=_consensus_defaults, description="The loop validator's consensus."
     )
@@ -147,6 +174,7 @@ class GlobalRelocalizer2D:
         self._source: int | None = None
         self._queried_at = -(10**9)
         self._query: np.ndarray | None = None
+        self.watch: LocalizedWatch | None = None
         return {"able_to_relocalize": False}
 
     def relocalize(self, ctx: Any) -> Mapping[str, bool]:
@@ -154,6 +182,12 @@ class GlobalRelocalizer2D:
         atlas = ctx.atlas
         note: dict[str, Any] = {"searching": False, "jobs": len(self.jobs)}
         ctx.blackboard["relocalization"] = note
+        if self.watch is not None:
+            held = self.watch.check(ctx)
+            note["localized"] = held
+            if held:
+                return {"able_to_relocalize": True}
+            self.watch = None
         others = earlier_maps(atlas) if atlas is not None else []
         if not others or atlas.dimension != 2:
             self.jobs = []
@@ -190,6 +224,16 @@ class GlobalRelocalizer2D:
             accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
         )
         self.jobs, self.validators = [], {}
+        if self.params.hold_localized:
+            p = self.params
+            self.watch = LocalizedWatch(
+                atlas,
+                best["target_node"],
+                p.localized_radius,
+                p.localized_overlap,
+                p.localized_leave_after,
+                p.localized_distance,
+            )
         return {"able_to_relocalize": True}
 
     def _work(self, ctx: Any, others: list[int], started: float) -> list[dict[str, Any]] | None:

@@ -2,11 +2,11 @@
 
 ``simulate_into`` writes a scenario's sensor data once (``DIR/session-K/``, ``world.json``), so
 that every chart reads the same scans. ``run_chart`` runs a chart on all sessions with the same
-components (the default config unless one is given): session K+1 starts from the atlas session K
-saved, when the chart saved one (``atlas/manifest.json``), else from nothing. It reads each
-session's trace back into Table II cells and judges the final atlas of every session with
-:func:`~slamrt.experiments.topology.topological_check`. Ground truth (``ground_truth.tum``,
-``world.json``) is read here, after the runs, never by the run.
+components (:func:`experiment_config` unless a config is given): session K+1 starts from the
+atlas session K saved, when the chart saved one (``atlas/manifest.json``), else from nothing.
+It reads each session's trace back into Table II cells and judges the final atlas of every
+session with :func:`~slamrt.experiments.topology.topological_check`. Ground truth
+(``ground_truth.tum``, ``world.json``) is read here, after the runs, never by the run.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
 from slamrt.chart.model import Chart
-from slamrt.config import SlamrtConfig, load_config
+from slamrt.config import SlamrtConfig, load_config, parse_config
 from slamrt.config.model import shipped_charts
 from slamrt.errors import ConfigError, SlamrtError
 from slamrt.experiments.timeline import StepCell, step_cells
@@ -64,6 +64,44 @@ class ChartRun:
     def topologically_correct(self) -> bool:
         """Every session's final atlas is topologically correct."""
         return bool(self.sessions) and all(s.topology.correct for s in self.sessions)
+
+
+#: The components of the experiments when no config is given: the default config with the
+#: loop detector, validator and relocalizer of the paper's section VI-B ("a loop detector and a
+#: loop validator" for Relocalize), the relocalizer's place match widened to 2.5 m (a corridor
+#: place ranked 2 m off its true match), its budget doubled (one place match a frame) and its
+#: ICP check raised to 0.8 overlap (a corridor
+#: slid along its axis still overlaps 0.54-0.72; right corridor matches 0.97-1.0); the
+#: relocalizer holds Localized while the robot stays on the relocalized ground, and the
+#: optimizer's sensor test also looks for scans that see through the map (both off by default
+#: until measured on Intel).
+EXPERIMENT_TOML = """
+[components.loop_detector]
+plugin = "grid2d"
+
+[components.loop_validator]
+plugin = "consensus"
+
+[components.relocalizer]
+plugin = "global2d"
+linear_window = 2.5
+matches_per_frame = 1.0
+hold_localized = true
+
+[components.relocalizer.consensus]
+min_score = 0.5
+min_consistent = 3
+min_sources = 2
+min_overlap = 0.8
+
+[components.global_optimizer.agreement]
+see_through = true
+"""
+
+
+def experiment_config() -> SlamrtConfig:
+    """The experiments' components when no config is given (see ``EXPERIMENT_TOML``)."""
+    return parse_config(EXPERIMENT_TOML, path="<experiment config>", base_dir=Path.cwd())
 
 
 def chart_file(name: str) -> Path:
@@ -142,12 +180,15 @@ def run_chart(
         data: a folder written by :func:`simulate_into` (or ``slamrt simulate``).
         chart: a shipped chart name or a chart file.
         output_dir: where ``session-K/`` results go.
-        config: the components (default: the default config), the same for every chart.
+        config: the components (default: :func:`experiment_config`), the same for every chart.
         plot: let each session's run draw its ``map.png``.
         progress: per-measurement callback handed to the pipeline.
     """
     path = chart_file(chart)
-    resolved = config if isinstance(config, SlamrtConfig) else load_config(config)
+    if isinstance(config, SlamrtConfig):
+        resolved = config
+    else:
+        resolved = experiment_config() if config is None else load_config(config)
     model: Chart = load_chart(path)
     truth = load_truth(data)
     result = ChartRun(chart)

@@ -22,10 +22,10 @@ steps:
     path: [[24.98, 0.7]]
   - label: "Robot exits dark area"                     # 5
     path: [[27.0, 0.7]]
-  - label: "Robot keeps on moving"                     # 6: the stretch that looks like B's
-    path: [door_c]
-  - label: "Robot enters Room 2"                       # 7
-    path: [door_c_inside, [34.2, 2.8], [34.2, 5.0]]
+  - label: "Robot keeps on moving"                     # 6: the stretch that looks like B's,
+    path: [[34.0, 0.7], [33.0, 0.7]]                   #    a little past door C and back
+  - label: "Robot enters Room 2"                       # 7: back to door C, into the room
+    path: [door_c, door_c_inside, [34.2, 2.8], [34.2, 5.0]]
   - label: "Robot explores Room 2"                     # 8
     path: [[32.0, 5.2], [28.0, 4.6], [28.0, 7.5], [32.0, 8.0]]
   - label: "Robot reenters Room 1"                     # 9: corridor's north half, not dark
@@ -37,7 +37,7 @@ steps:
   - label: "Robot explores Room 3"                     # 11
     path: [[44.5, 5.5], [44.5, 8.5], [42.5, 8.5], [40.0, 6.5], door_d_room3]
   - label: "Robot re-enters Room 2"                    # 12
-    path: [[36.8, 5.65], [33.0, 5.5]]
+    path: [[36.8, 5.65], [33.0, 5.5], [30.5, 5.2], [30.5, 6.5]]
   - label: "User turns robot off"                      # 13: no scan; the run's end (interrupt)
     power_off: true
   - label: "User turns robot on"                       # 14: a corner of room 2, next session
