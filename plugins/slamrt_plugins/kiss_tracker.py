@@ -31,12 +31,16 @@ points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
 
 ``load_local_map`` reads ``ctx.blackboard["load_local_map"]`` (else ``["relocalization"]``): a
 dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) and optionally
-``node_id`` (the graph node whose frame F is). Tracking continues in F.
+``node_id`` (the graph node whose frame F is) and ``timestamp`` (the time of the frame ``pose``
+is the sensor pose of; when it is one of the last frames tracked, not the newest, the motion
+tracked since is added: a relocalizer that runs before the tracker in a step finds the pose of
+the previous frame). Tracking continues in F.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -146,6 +150,7 @@ class KissIcpTracker:
         self.lines = LineWindow(p.line_window) if refine else None  # accepted scans, map frame
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
+        self.recent: deque[tuple[float, np.ndarray]] = deque(maxlen=8)  # (timestamp, pose)
         self.reference: tuple[RangeImage, np.ndarray] | None = None  # last accepted 2D scan
         self.latest: tuple[RangeImage, np.ndarray] | None = None  # last registered 2D scan
         self._image: RangeImage | None = None
@@ -180,6 +185,7 @@ class KissIcpTracker:
             # leave the next ones without a reference); KISS-ICP's map only accepted ones.
             self.stats.push(aligned if aligned is not None else half @ pose[:3, :3].T + pose[:3, 3])
         self.pose = pose
+        self.recent.append((float(m.timestamp), pose))
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
 
@@ -332,6 +338,11 @@ class KissIcpTracker:
         if len(points):
             self.local_map.add_points(points)
         self.stats.push(points)
+        stamp = payload.get("timestamp")
+        then = [p for t, p in self.recent if stamp is not None and abs(t - float(stamp)) < 1e-6]
+        if then and then[-1] is not self.pose:  # found for an earlier frame: add the motion since
+            pose = pose @ rigid_inverse(then[-1]) @ self.pose
+        self.recent.clear()
         self.pose, self.frame_id = pose.copy(), self.frame_id + 1
         self.frame_node = payload.get("node_id")
         return None

@@ -110,7 +110,7 @@ class GridLoopDetector2D:
         """Search candidates for the local map just closed, if one was closed since last call."""
         ctx.blackboard["closure_candidates"] = []
         atlas = ctx.atlas
-        if atlas is None:
+        if atlas is None or atlas.dimension != 2:  # a planar-laser detector: 3D atlases pass
             return None
         count = len(atlas.local_maps)
         if count <= self._seen_local_maps:

@@ -274,6 +274,7 @@ class ConsensusLoopValidator:
             "pose": pose,
             "node_id": target,
             "node": target,
+            "timestamp": sample.timestamp if sample else None,
         }
         self._loaded, self._frame_id, self._low = target, None, 0
         self._correction, self._since = np.eye(4), p.localize_every

@@ -92,6 +92,7 @@ def hand_over(ctx: Any, pool: list[dict[str, Any]], load_neighbours: int) -> dic
         "pose": pose,
         "node_id": target,
         "node": target,
+        "timestamp": sample.timestamp if sample is not None else None,
     }
     return best
 
