@@ -97,3 +97,11 @@ def test_full_case_study_table2(tmp_path: Path):
     print(markdown(study))
     for name, info in doc["charts"].items():
         print(name, info["matched"], info["topologically_correct"])
+    # Measured (seed 0): slam 12/15 (rows 7 and 8: the repair takes one frame, so Idle and
+    # Core come in step 7; row 9: Localized in room 2 ends in the corridor), baselines 13-15.
+    slam = doc["charts"]["slam"]
+    assert slam["matched"] >= 12 and slam["topologically_correct"]
+    assert all(slam["matches"][i] for i in (2, 6, 12)), slam["names"]  # the relocalizations
+    assert "Repairing" in {s for cell in slam["cells"][7:9] for s in cell}  # CorruptedMap
+    for name in CHARTS[1:]:
+        assert doc["charts"][name]["matched"] >= 13, (name, doc["charts"][name]["names"])
