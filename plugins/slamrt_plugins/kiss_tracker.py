@@ -27,7 +27,14 @@ points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
   None when not measured), ``frame``, ``timestamp``;
 * ``points``: the frame's downsampled points in the sensor frame (for the map merger);
 * ``frame_id``: increases on every ``reset`` and ``load_local_map``; ``frame_node``: the graph
-  node whose frame ``load_local_map`` was given, else None.
+  node whose frame ``load_local_map`` was given, else None;
+* ``gap``: after a ``reset`` that followed a loss, once a frame is accepted in the new frame:
+  ``{"timestamp"`` (the last frame accepted before the loss), ``"motion"`` (4x4, the odometry
+  chained from that frame to the first one accepted after it), ``"frame_timestamp"``,
+  ``"frame_pose"`` (that first frame's pose in the new frame), ``"frame_id"}``: where the
+  wheels say the new frame lies in the old one (a relocalizer's prior; a robot carried away
+  shows no wheel motion, so it is a hint, never a link). None without odometry, before the
+  first loss and after ``load_local_map``.
 
 ``load_local_map`` reads ``ctx.blackboard["load_local_map"]`` (else ``["relocalization"]``): a
 dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) and optionally
@@ -117,6 +124,11 @@ class KissIcpTracker:
         self.dim: int | None = None
         self.frame_id = 0
         self.frame_node: int | None = None
+        # the odometry across a loss (see ``gap`` in the module docstring); kept over resets
+        self.gap: dict[str, Any] | None = None
+        self._last_ok: float | None = None
+        self._since_ok: np.ndarray | None = np.eye(4)
+        self._gap_from: float | None = None
 
     def _build(self, dimension: int) -> None:
         p = self.params
@@ -186,6 +198,7 @@ class KissIcpTracker:
             self.stats.push(aligned if aligned is not None else half @ pose[:3, :3].T + pose[:3, 3])
         self.pose = pose
         self.recent.append((float(m.timestamp), pose))
+        self._follow_gap(m, result.ok, pose)
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
 
@@ -304,10 +317,34 @@ class KissIcpTracker:
             "points": points,
             "frame_id": self.frame_id,
             "frame_node": self.frame_node,
+            "gap": self.gap,
         }
+
+    def _follow_gap(self, m: Any, ok: bool, pose: np.ndarray) -> None:
+        """Chain the odometry from the last accepted frame; close a gap on the first after it."""
+        odometry = m.odometry
+        moved = None
+        if self._since_ok is not None and odometry is not None:
+            moved = self._since_ok @ np.asarray(odometry, dtype=float)
+        if not ok:
+            self._since_ok = moved
+            return
+        if self._gap_from is not None:
+            self.gap = None
+            if moved is not None:
+                self.gap = {
+                    "timestamp": self._gap_from,
+                    "motion": moved,
+                    "frame_timestamp": float(m.timestamp),
+                    "frame_pose": pose.copy(),
+                    "frame_id": self.frame_id,
+                }
+            self._gap_from = None
+        self._last_ok, self._since_ok = float(m.timestamp), np.eye(4)
 
     def reset(self, ctx: Any) -> Mapping[str, bool]:
         """Forget the map and the motion; the next frame starts a new frame at the identity."""
+        self._gap_from, self.gap = self._last_ok, None
         if self.dim is not None:
             self._build(self.dim)
         self.frame_id += 1
@@ -343,6 +380,7 @@ class KissIcpTracker:
         if then and then[-1] is not self.pose:  # found for an earlier frame: add the motion since
             pose = pose @ rigid_inverse(then[-1]) @ self.pose
         self.recent.clear()
+        self.gap = self._gap_from = None
         self.pose, self.frame_id = pose.copy(), self.frame_id + 1
         self.frame_node = payload.get("node_id")
         return None

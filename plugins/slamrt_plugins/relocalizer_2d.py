@@ -9,7 +9,9 @@ average, ``burst_matches`` at most at once):
    ``query_every`` frames, the query is that node's local map with ``query_maps - 1`` before it
    (its frame). Its polar image (:mod:`slamrt_plugins.reloc_descriptor`) is compared with the
    stored image of every node of every earlier map, over all rotations (one FFT correlation
-   for all); the ``candidates`` best places, with their rotation, become match jobs.
+   for all); the ``candidates`` best places, with their rotation, become match jobs. After a
+   loss, the place the wheel odometry across it points to (the tracker's ``gap``) goes first
+   (``odometry_prior``): a short loss in a corridor must not leave only a look-alike found.
 2. *Match.* A job places the query on its map's likelihood grid (one grid per earlier map, the
    whole map, rebuilt when the map changes) by the branch-and-bound correlative search of
    :mod:`slamrt_plugins.scan_matching` in a window around the place and its rotation.
@@ -106,6 +108,9 @@ class Relocalizer2DParams(BaseModel):
     localized_distance: float = Field(
         6.0, gt=0.0, description="Held: ends when no node of the map is this near, m."
     )
+    odometry_prior: bool = Field(
+        True, description="Also match where the odometry across the last loss points to."
+    )
     consensus: LoopValidatorParams = Field(
         default_factory=_consensus_defaults, description="The loop validator's consensus."
     )
@@ -161,7 +166,7 @@ class GlobalRelocalizer2D:
         self.params = params
         self.indexes: dict[int, _MapIndex] = {}
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
-        self.stats["errors"] = 0
+        self.stats["errors"] = self.stats["prior_jobs"] = 0
         self.accepted: list[dict[str, Any]] = []
         self.reset(context)
 
@@ -169,7 +174,8 @@ class GlobalRelocalizer2D:
         """Forget the jobs and the pools (a new session of the Relocalize state)."""
         p = self.params
         self.budget = TimeBudget(p.matches_per_frame, p.burst_matches)
-        self.jobs: list[tuple[int, int, float, int]] = []  # (source, target, angle, map)
+        # (source, target, angle, map, guess or None): a place, or the odometry's prior
+        self.jobs: list[tuple[int, int, float, int, np.ndarray | None]] = []
         self.validators: dict[int, ConsensusLoopValidator] = {}
         self._source: int | None = None
         self._queried_at = -(10**9)
@@ -193,6 +199,8 @@ class GlobalRelocalizer2D:
             self.jobs = []
             return {"able_to_relocalize": False}
         note["searching"] = True
+        tracking = ctx.blackboard.get("tracking") or {}
+        self._gap = tracking.get("gap") if self.params.odometry_prior else None
         self.budget.earn()
         started = time.perf_counter()
         try:
@@ -273,16 +281,48 @@ class GlobalRelocalizer2D:
                 (s, node, angle, map_id) for s, node, angle in index.rank(image, p.candidates)
             ]
         ranked.sort(key=lambda r: -r[0])
-        fresh = [(source, node, angle, m) for _, node, angle, m in ranked[: p.candidates]]
-        self.jobs = (fresh + self.jobs)[: 2 * p.candidates]  # newest first, a bounded queue
+        fresh = [(source, node, angle, m, None) for _, node, angle, m in ranked[: p.candidates]]
+        prior = self._prior_job(atlas, others, source)
+        self.jobs = ([prior] if prior else []) + (fresh + self.jobs)[: 2 * p.candidates]
+
+    def _prior_job(self, atlas: Any, others: list[int], source: int) -> tuple | None:
+        """A match job at the place the wheel odometry across the last loss points to.
+
+        The tracker's ``gap`` says where its first accepted frame after the loss lies relative
+        to the last one before it; chained with the old map's sample of that frame and the new
+        map's pose of the query node, it predicts the query node in the old map. Matched like a
+        place job (same window, same validation and consensus): after a short loss in a
+        corridor, the right place then competes with a look-alike a few metres along.
+        """
+        gap = getattr(self, "_gap", None)
+        if not gap or not atlas.trajectory:
+            return None
+        graph = atlas.graph
+        before = next(
+            (s for s in reversed(atlas.trajectory) if abs(s.timestamp - gap["timestamp"]) < 1e-6),
+            None,
+        )
+        if before is None or before.node_id not in graph.nodes:
+            return None
+        old = graph.nodes[before.node_id]
+        if old.map_id not in others or graph.nodes[source].map_id != atlas.current_map:
+            return None
+        at_loss = old.pose @ before.relative_pose
+        new_to_old = at_loss @ gap["motion"] @ np.linalg.inv(gap["frame_pose"])
+        guess = new_to_old @ graph.nodes[source].pose
+        ids = [k for k, n in graph.nodes.items() if n.map_id == old.map_id]
+        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
+        target = ids[int(np.argmin(np.linalg.norm(xy - guess[:2, 3], axis=1)))]
+        self.stats["prior_jobs"] += 1
+        return (source, target, 0.0, old.map_id, guess)
 
     def _match(self, atlas: Any, job: tuple[int, int, float, int], frame: int) -> Any:
         p, graph = self.params, atlas.graph
-        source, target, angle, map_id = job
+        source, target, angle, map_id, prior = job
         if source not in graph.nodes or target not in graph.nodes or self._query is None:
             return None
         index = self.indexes[map_id]
-        guess = graph.nodes[target].pose @ se2(0.0, 0.0, angle)
+        guess = prior if prior is not None else graph.nodes[target].pose @ se2(0.0, 0.0, angle)
         found = correlative_match(
             index.grid,
             thin_points(self._query, 0.1, p.match_points),
