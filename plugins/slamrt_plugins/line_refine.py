@@ -147,7 +147,7 @@ class LineWindow:
             x, y, theta = x + step[0], y + step[1], theta + step[2]
             rms = math.sqrt(float(weight @ (residual * residual)) / matched)
             information = hessian / matched
-            if abs(step[0]) + abs(step[1]) < 1e-5 and abs(step[2]) < 1e-6:
+            if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-5:
                 break
         out = pose.copy()
         c, s = math.cos(theta), math.sin(theta)
