@@ -15,6 +15,8 @@ chart = "slam"
 plugin = "kiss_icp"
 [components.map_merger]
 plugin = "local_maps"
+[components.loop_detector]
+plugin = "fake"
 [components.loop_validator]
 plugin = "consensus"
 [components.global_optimizer]

@@ -27,6 +27,7 @@ from slamrt.io.lidar3d import LidarModel, generate_sequence
 from slamrt.io.relations import read_relations
 from slamrt.io.trajectory import read_kitti, read_tum
 from slamrt.mapstore import MapStore
+from slamrt.posegraph.graph import EdgeKind
 
 INTEL_OFFSET = 976052857.337530
 
@@ -119,6 +120,27 @@ def test_intel_local_relations_at_or_below_gmapping(intel_run: Path, shared_data
         ours.local_trans_mean,
         gmapping.local_trans_mean,
     )
+
+
+def test_intel_default_run_closes_loops_into_one_consistent_map(intel_run: Path, shared_data: Path):
+    """Loop closing under the default chart: one map, Localized visited, relations near GMapping.
+
+    Measured: all 127 exactly matched relations 0.076 m (GMapping 0.072), loop relations 0.111
+    m (GMapping 0.065; 12.4 m without loop closing), 1 map. The issue's target (at or below
+    GMapping on all exact relations) is not met; this guards what we reach.
+    """
+    relations = read_relations(shared_data / "intel" / "intel.relations")
+    ours = score_relations(
+        read_tum(intel_run / "trajectory.tum"), relations, time_offset=INTEL_OFFSET
+    )
+    assert ours.exact_count >= 120
+    assert ours.exact_trans_mean <= 0.09, ours.exact_trans_mean
+    assert ours.loop_trans_mean <= 0.15, ours.loop_trans_mean
+    entered = _entered(intel_run / "trace.jsonl")
+    assert "Localized" in entered and "CorruptedMap" not in entered
+    atlas = MapStore(intel_run / "atlas").load()
+    assert len(atlas.map_ids()) == 1
+    assert sum(e.kind == EdgeKind.LOOP for e in atlas.graph.edges) >= 20
 
 
 def test_intel_run_tracks_nearly_every_frame(intel_run: Path):

@@ -99,7 +99,7 @@ class KissTrackerParams(BaseModel):
         10, ge=1, description="Accepted frames between dropping map voxels beyond max_range."
     )
     information_sigma: float = Field(
-        0.05, gt=0.0, description="Point noise (m) that scales the registration information."
+        0.12, gt=0.0, description="Point noise (m) that scales the registration information."
     )
     information_points: int = Field(
         30, ge=1, description="Cap on the point count the information is scaled by."

@@ -3,10 +3,14 @@
 For each sequence, the measurements are read once into memory; then, alternating (the first
 of the two goes second on every other repeat), in the same run:
 
-- ``slamrt_fps``: the engine with the default chart and the default components (preprocessor,
-  initializer, checked KISS-ICP tracker, local-map merger, map store without saving, and the
-  rest of the default config) steps through every frame, as ``slamrt run`` does minus reading
-  the data and writing the outputs;
+- ``slamrt_fps``: the engine with the default chart and the default components of tracking and
+  mapping (preprocessor, initializer, checked KISS-ICP tracker, local-map merger, map store
+  without saving, global optimizer, map repair) steps through every frame, as ``slamrt run``
+  does minus reading the data and writing the outputs. Loop closing and relocalization (the
+  ``loop_detector``, ``loop_validator`` and ``relocalizer`` roles) are switched off
+  (``fake``): this figure is the cost of tracking and mapping only; ``slamrt run`` with the
+  default config closes loops on top of it (its ``summary.json`` gives the time per
+  component);
 - ``bare_fps``: ``KissICP.register_frame`` on the same points with the same KISS-ICP config the
   tracker built, and the same odometry prior (``last_delta``), nothing else.
 
@@ -32,13 +36,19 @@ from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
 from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
-from slamrt.config import load_config
+from slamrt.config.load import parse_config
 from slamrt.engine.engine import Engine
 from slamrt.engine.trace import Trace
 from slamrt.errors import SlamrtError
 from slamrt.io.lidar3d import generate_sequence
 from slamrt.io.sources import open_source
 from slamrt.measurement import Measurement
+
+#: The default config with loop closing and relocalization off: tracking and mapping only.
+TRACKING_ONLY = "\n".join(
+    f'[components.{role}]\nplugin = "fake"'
+    for role in ("loop_detector", "loop_validator", "relocalizer")
+)
 
 DEFAULT_INTEL = (
     Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "intel"
@@ -47,7 +57,7 @@ DEFAULT_INTEL = (
 
 def _slamrt_once(frames: list[Measurement], dimension: int) -> tuple[float, Any]:
     """Seconds for the engine to step through ``frames``; also returns the tracker."""
-    config = load_config(None)
+    config = parse_config(TRACKING_ONLY, path="<bench tracker>")
     context = SlamContext(atlas=Atlas(dimension=dimension), config=config)
     components = ComponentSet.from_config(config, context)
     chart = load_chart(config.chart_path(), bindings=components.bindings())
