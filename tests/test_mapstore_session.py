@@ -26,7 +26,10 @@ def test_second_session_starts_from_the_saved_atlas(shared_data: Path, tmp_path:
     assert _run(log, tmp_path / "run", tmp_path / "before") == 0
     after = load_atlas(tmp_path / "run" / "atlas")
     assert len(after.local_maps) >= len(previous.local_maps)
-    assert after.current_map == max(previous.map_ids()) + 1  # the new session's own map
+    # the new session maps in a map of its own (a later tracking loss may start more)
+    new = sorted(set(after.map_ids()) - set(previous.map_ids()))
+    assert new and new[0] == max(previous.map_ids()) + 1
+    assert after.current_map >= new[0]
     assert (tmp_path / "run" / "map.ply").is_file()
 
 
