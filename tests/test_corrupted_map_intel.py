@@ -24,7 +24,7 @@ from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
 from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
-from slamrt.config import load_config
+from slamrt.config import TRACKING_ONLY_TOML, load_config
 from slamrt.engine.engine import Engine
 from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
 from slamrt.io.carmen import CarmenLog
@@ -48,14 +48,9 @@ plugin = "local_maps"
 plugin = "posegraph"
 [components.map_repair]
 plugin = "pool_removal"
-# closures come from this test, not from the loop components of the default config
-[components.loop_detector]
-plugin = "fake"
-[components.loop_validator]
-plugin = "fake"
-[components.relocalizer]
-plugin = "fake"
 """
+# closures come from this test, not from the loop components of the default config
+CONFIG += TRACKING_ONLY_TOML
 
 
 def wrong_pool(graph, a: int, b: int) -> list[dict[str, Any]]:

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from slamrt.cli import main
+from slamrt.config import TRACKING_ONLY_TOML
 from slamrt.eval.ape import Alignment, ape
 from slamrt.eval.carmen_reference import read_carmen_reference
 from slamrt.eval.relations import score_relations
@@ -108,21 +109,11 @@ def intel_run(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Pa
     return out
 
 
-TRACKING_ONLY = """
-[components.loop_detector]
-plugin = "fake"
-[components.loop_validator]
-plugin = "fake"
-[components.relocalizer]
-plugin = "fake"
-"""
-
-
 @pytest.fixture(scope="module")
 def intel_tracking_run(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Tracking and mapping only: the default config with the loop roles switched off."""
     out = tmp_path_factory.mktemp("intel-tracking")
-    (out / "tracking.toml").write_text(TRACKING_ONLY)
+    (out / "tracking.toml").write_text(TRACKING_ONLY_TOML)
     log = shared_data / "intel" / "intel-corrected.log.gz"
     config = str(out / "tracking.toml")
     assert _cli("run", str(log), "-o", str(out / "run"), "-q", "--no-plot", "--config", config) == 0

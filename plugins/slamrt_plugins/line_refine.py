@@ -3,11 +3,11 @@
 KISS-ICP aligns points to points. On a planar laser with 180 beams, such as the Intel log's,
 that leaves the heading off by 0.8 degrees per scan (median against the GMapping reference;
 1.6 mean, 67 of 906 scans over 5 degrees), and the map bends by metres within a minute. Points
-matched to the *lines* through their neighbours do much better on the same scans (0.3 degrees,
-3 over 5 degrees, measured with this module). So in 2D the tracker takes KISS-ICP's pose as the
-start of a few Gauss-Newton steps of a robust point-to-line fit (:class:`LineWindow`) against
-the recent accepted scans, each with normals estimated once, when it is added, from its own
-points.
+matched to the *lines* through their neighbours do much better on the same scans (0.35 degrees
+median, 0.5 mean, 1 over 5 degrees, with this module after KISS-ICP). So in 2D the tracker
+takes KISS-ICP's pose as the start of a few Gauss-Newton steps of a robust point-to-line fit
+(:class:`LineWindow`) against the recent accepted scans, each with normals estimated once, when
+it is added, from its own points.
 
 The fit is ``min sum_i w_i (n_i . (R p_i + t - q_i))^2`` over ``(x, y, yaw)``, where ``q_i`` is
 the nearest window point of the aligned ``p_i``, ``n_i`` its normal and ``w_i`` a Huber weight;

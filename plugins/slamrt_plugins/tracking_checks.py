@@ -43,13 +43,12 @@ prediction with a third of the reach (ICP with little overlap can slide off a ri
 prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's heading is off
 by up to 10 deg now and then); the first result that passes is taken (see the tracker).
 
-Measured on the Intel log (906 scans, 1 m and ~22 degrees apart): 1 clean frame flagged (573,
-a corridor-like view that stays degenerate; starting the log 1 to 3 frames later, as a run
-does after the initializer's frame: 0 or 1 frame) and, over five placements of 177 injected
-faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a different
-place, blank, 95% of points removed), 884 of 885 faults flagged (99.9%; at least 176 of 177 in
-each placement; 294 of 295 different-place scans). Before the free-space and combined rule: 8
-clean frames flagged, 874 of 885 faults (284 of 295).
+Measured on the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D
+point-to-line refinement: 1 clean frame flagged (366, a corridor view: degenerate) and, over
+five placements of 177 injected faults each (a fault every 5 frames from frame 20 to 24; a
+third each: a scan of a different place, blank, 95% of points removed), 883 of 885 faults
+flagged (99.8%; 176, 177, 177, 177, 176). Before the refinement: frame 573 flagged, 884 of 885;
+before the free-space and combined rule: 8 clean frames flagged, 874 of 885 faults.
 """
 
 from __future__ import annotations

@@ -36,19 +36,13 @@ from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
 from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
-from slamrt.config.load import parse_config
+from slamrt.config import TRACKING_ONLY_TOML, parse_config
 from slamrt.engine.engine import Engine
 from slamrt.engine.trace import Trace
 from slamrt.errors import SlamrtError
 from slamrt.io.lidar3d import generate_sequence
 from slamrt.io.sources import open_source
 from slamrt.measurement import Measurement
-
-#: The default config with loop closing and relocalization off: tracking and mapping only.
-TRACKING_ONLY = "\n".join(
-    f'[components.{role}]\nplugin = "fake"'
-    for role in ("loop_detector", "loop_validator", "relocalizer")
-)
 
 DEFAULT_INTEL = (
     Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "intel"
@@ -57,7 +51,7 @@ DEFAULT_INTEL = (
 
 def _slamrt_once(frames: list[Measurement], dimension: int) -> tuple[float, Any]:
     """Seconds for the engine to step through ``frames``; also returns the tracker."""
-    config = parse_config(TRACKING_ONLY, path="<bench tracker>")
+    config = parse_config(TRACKING_ONLY_TOML, path="<bench tracker>")
     context = SlamContext(atlas=Atlas(dimension=dimension), config=config)
     components = ComponentSet.from_config(config, context)
     chart = load_chart(config.chart_path(), bindings=components.bindings())

@@ -10,6 +10,8 @@ from slamrt.config.load import default_config, did_you_mean, load_config, parse_
 from slamrt.config.model import (
     DEFAULT_CHART,
     DEFAULT_PLUGINS,
+    LOOP_ROLES,
+    TRACKING_ONLY_TOML,
     ComponentConfig,
     ComponentsConfig,
     SlamrtConfig,
@@ -21,6 +23,8 @@ __all__ = [
     "CONFIG_FILE_NAME",
     "DEFAULT_CHART",
     "DEFAULT_PLUGINS",
+    "LOOP_ROLES",
+    "TRACKING_ONLY_TOML",
     "ComponentConfig",
     "ComponentsConfig",
     "SlamrtConfig",

@@ -36,6 +36,12 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "map_store": "folder",
 }
 
+#: The roles of loop closing and relocalization; ``fake`` switches each of them off.
+LOOP_ROLES: tuple[str, ...] = ("loop_detector", "loop_validator", "relocalizer")
+
+#: A config (TOML) with loop closing and relocalization off: tracking and mapping only.
+TRACKING_ONLY_TOML: str = "".join(f'[components.{role}]\nplugin = "fake"\n' for role in LOOP_ROLES)
+
 #: The chart used when a config does not name one.
 DEFAULT_CHART = "slam"
 
