@@ -16,7 +16,7 @@ def test_the_gap_holds_the_odometry_from_the_last_accepted_frame_to_the_first_af
     tracker, ctx = KissIcpTracker(KissTrackerParams()), SlamContext()
     ms = measurements(ROOM, PATH[:14])
     blank = Measurement(8, ms[8].timestamp, np.zeros((0, 3)), odometry=ms[8].odometry, dimension=2)
-    run(tracker, ms[:8] + [blank], ctx)  # frame 8 is lost
+    before = run(tracker, ms[:8] + [blank], ctx)  # frame 8 is lost
     assert ctx.blackboard["tracking"]["gap"] is None
     tracker.reset(ctx)  # Idle: a new frame at the identity
     results = run(tracker, ms[9:12], ctx)
@@ -25,9 +25,10 @@ def test_the_gap_holds_the_odometry_from_the_last_accepted_frame_to_the_first_af
     assert gap["timestamp"] == ms[7].timestamp and gap["frame_timestamp"] == ms[9].timestamp
     truth = np.linalg.inv(PATH[7]) @ PATH[9]  # the odometry is exact in this scene
     np.testing.assert_allclose(gap["motion"], truth, atol=1e-9)
-    # where the new frame lies in the old one: the old pose, the motion, the new frame's pose
-    new_to_old = results[0]["pose"] @ np.linalg.inv(gap["frame_pose"])  # identity here
-    np.testing.assert_allclose(new_to_old, np.eye(4), atol=1e-9)
+    # where the new frame lies in the old one: the old pose, the motion, the new frame's pose;
+    # the old frame is the world's here (PATH starts at the identity)
+    new_to_old = before[7]["pose"] @ gap["motion"] @ np.linalg.inv(gap["frame_pose"])
+    np.testing.assert_allclose(new_to_old @ results[-1]["pose"], PATH[11], atol=0.03)
 
 
 def test_no_gap_without_odometry() -> None:
