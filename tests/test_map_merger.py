@@ -186,3 +186,38 @@ def test_chained_covariance_is_the_frame_by_frame_recursion() -> None:
         stepwise = chained_covariance(relatives, informations, dim)
         assert not np.allclose(stepwise, closed)
         np.testing.assert_allclose(stepwise, stepwise.T, atol=1e-12)
+
+
+def _resume_after_localized(localized_frame_id: int) -> tuple[Atlas, np.ndarray]:
+    """Map 4 m, stop mapping (Localized: the tracker is loaded with node 0 of the map and its
+    frame drifts 0.5 m from the known map, which the validator's correction undoes), then
+    resume mapping in that frame. Returns the atlas and the true pose at the resume."""
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    merger = LocalMapMerger(MapMergerParams())
+    feed(merger, ctx, [tracking(p, k) for k, p in enumerate(straight_path(17))])
+    drift = se2(0.5, 0.0, 0.0)  # the tracker's frame says 0.5 m further on than the known map
+    truth = se2(1.0, 0.0, 0.0)  # back near node 0, in node 0's frame (= the map's frame here)
+    ctx.blackboard["localized"] = {
+        "active": False,
+        "frame_id": localized_frame_id,
+        "node_id": 0,
+        "correction": np.linalg.inv(drift),
+    }
+    resumed = tracking(drift @ truth, 40, frame_id=1)
+    resumed["frame_node"] = 0
+    feed(merger, ctx, [resumed])
+    return ctx.atlas, truth
+
+
+def test_mapping_resumes_where_the_robot_was_localized() -> None:
+    """After Localized, the merger applies the validator's last correction to the tracked
+    poses of the loaded frame: the first sample lands at the localized pose, not 0.5 m off."""
+    atlas, truth = _resume_after_localized(localized_frame_id=1)
+    sample = atlas.trajectory[-1]
+    np.testing.assert_allclose(atlas.global_pose(sample), truth, atol=1e-9)
+
+
+def test_a_correction_for_another_frame_is_not_applied() -> None:
+    atlas, truth = _resume_after_localized(localized_frame_id=7)
+    sample = atlas.trajectory[-1]
+    np.testing.assert_allclose(atlas.global_pose(sample)[:2, 3], truth[:2, 3] + [0.5, 0.0])

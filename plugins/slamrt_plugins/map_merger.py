@@ -20,7 +20,11 @@ It reads ``ctx.blackboard["tracking"]`` (written by the tracker, see
 The tracker tracks in one continuous frame; the merger keeps each anchor's pose in that frame,
 so tracking needs no shift when a local map is cut. When the tracker's frame changes (``reset``
 or ``load_local_map``: ``frame_id`` changes), the next ok frame starts a new local map, or
-continues on the loaded node (``frame_node``) whose frame the tracker now tracks in.
+continues on the loaded node (``frame_node``) whose frame the tracker now tracks in; when the
+loop validator localized the robot in that frame (``Localized``), its last correction of the
+tracked pose is applied from then on (the tracker's own frame drifted from the known map while
+it was localized; without it, mapping resumed up to a metre off and the odometry edge to the
+first new node carried that error with one frame's confidence).
 ``new_map`` starts a new map of the atlas (``atlas.start_new_map()``) unless the current one has
 no node yet (a map the map store just started for a loaded session, or the very first one).
 """
@@ -151,6 +155,26 @@ def adjoint(pose: np.ndarray, dim: int) -> np.ndarray:
     return out
 
 
+def _localized_correction(board: Mapping[str, Any], result: Mapping[str, Any], node: int):
+    """The loop validator's last correction of the tracked pose, if it was for this frame.
+
+    While ``Localized`` the tracker tracks in the loaded node's frame and extends its own map,
+    so its pose drifts from the known map; the validator keeps the pose on the known map as
+    ``correction @ tracked`` (``ctx.blackboard["localized"]``). When mapping resumes in that
+    frame, the merger applies the same correction, so that the new local maps start where the
+    robot was localized, not where the tracker's drifted frame puts it.
+    """
+    localized = board.get("localized")
+    if (
+        isinstance(localized, Mapping)
+        and localized.get("frame_id") == result.get("frame_id")
+        and localized.get("node_id") == node
+        and localized.get("correction") is not None
+    ):
+        return np.asarray(localized["correction"], dtype=float).copy()
+    return np.eye(4)
+
+
 class LocalMapMerger:
     """Keeps local maps, anchor nodes, odometry edges and the trajectory in ``ctx.atlas``."""
 
@@ -175,6 +199,7 @@ class LocalMapMerger:
         self._informations: list[Any] = []
         self._chunks: list[np.ndarray] = []
         self._frames = 0
+        self._correction = np.eye(4)  # tracked pose -> pose on the loaded map (see merge)
 
     def merge(self, ctx: Any) -> None:
         """Integrate the last tracked frame; start a new local map when far enough."""
@@ -193,6 +218,8 @@ class LocalMapMerger:
                 self._local_map = next(
                     (lm for lm in atlas.local_maps.values() if lm.node_id == node), None
                 )
+                self._correction = _localized_correction(ctx.blackboard, result, node)
+        pose = self._correction @ pose
         if self._local_map is None:
             self._open(atlas, pose, pose, timestamp, dim)
         relative = self._anchor_inverse @ pose
