@@ -1,7 +1,8 @@
 """Multi-session on the real Intel log: session 2 starts from session 1's saved atlas.
 
-The log is split in two copies here (``test_reloc_helpers.split_log``). Session 2 begins where
-session 1 ended (ground it had seen), so it must relocalize in the loaded map and finish with
+The log is split in two copies here (``test_reloc_helpers.split_log``). Both sessions and the
+single run use the default configuration (loop closing and relocalization on). Session 2 begins
+where session 1 ended (ground it had seen), so it must relocalize in the loaded map and finish with
 one connected map (apart from maps a later tracking loss starts near the end of the data),
 as accurate (relations metric) as the single run. Bad atlases are refused
 before any datum is read.
@@ -39,15 +40,10 @@ def sessions(shared_data, tmp_path_factory):
     (folder / "reloc.toml").write_text(config_text("global2d"))
     first = split_log(log, folder / "s1.log", 0, 450)
     second = split_log(log, folder / "s2.log", 450, 10**6)
-    run(log, output_dir=folder / "single", config=folder / "reloc.toml", plot=False)
-    run(first, output_dir=folder / "one", config=folder / "reloc.toml", plot=False)
-    run(
-        second,
-        output_dir=folder / "two",
-        config=folder / "reloc.toml",
-        plot=False,
-        atlas_dir=folder / "one" / "atlas",
-    )
+    # the default configuration (loop closing and relocalization on), as a user runs it
+    run(log, output_dir=folder / "single", plot=False)
+    run(first, output_dir=folder / "one", plot=False)
+    run(second, output_dir=folder / "two", plot=False, atlas_dir=folder / "one" / "atlas")
     return folder, read_relations(relations)
 
 
@@ -99,14 +95,11 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     summary = json.loads((folder / "two" / "summary.json").read_text())
     assert summary["maps"] <= 1 + _losses_after(entered, localized[0]), "the sessions never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
-    assert localized[0] <= 60  # measured: step 53 (was 145 before the point-to-line tracker)
+    # measured: step 29 with the default config (53 with the relocalizer alone, 145 before the
+    # point-to-line tracker); the first query waits for a local map with enough points
+    assert localized[0] <= 40
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 5 target not met: two sessions 1.21 m vs the single run's 0.93 m (1.30x, "
-    "target 1.2x); before the point-to-line tracker 4.13 vs 5.40 m",
-)
 def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
     folder, relations = sessions
 
@@ -114,6 +107,8 @@ def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
         estimate = read_tum(folder / name / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
+    # measured with the default config and SuperLU: 0.154 m vs the single run's 0.133 m (1.16x);
+    # with the relocalizer alone (no loop closing) it was 1.21 vs 0.93 m (1.30x)
     two, single = error("two"), error("single")
     print(f"relations {two:.3f} m vs single run {single:.3f} m")
     assert two <= 1.2 * single
