@@ -18,3 +18,20 @@ def shared_data() -> Path:
             "../shared/data not found: real-data tests need the shared datasets beside the project"
         )
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def intel_default_run(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The Intel log run once with the default configuration (what ``slamrt run LOG`` does),
+    shared by the tests that score it or compare with it; skips when the log is absent."""
+    from slamrt.cli import main
+
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    if not log.is_file():
+        pytest.skip(f"{log} not found")
+    out = tmp_path_factory.mktemp("intel-default")
+    try:
+        main(["run", str(log), "-o", str(out), "-q", "--no-plot"])
+    except SystemExit as exc:
+        assert not exc.code, f"slamrt run {log} exited with {exc.code}"
+    return out

@@ -31,7 +31,7 @@ def _losses_after(entered: list[tuple[int, list[str]]], step: int) -> int:
 
 
 @pytest.fixture(scope="module")
-def sessions(shared_data, tmp_path_factory):
+def sessions(shared_data, tmp_path_factory, intel_default_run):
     log = shared_data / "intel" / "intel-corrected.log.gz"
     relations = shared_data / "intel" / "intel.relations"
     if not log.is_file() or not relations.is_file():
@@ -41,10 +41,9 @@ def sessions(shared_data, tmp_path_factory):
     first = split_log(log, folder / "s1.log", 0, 450)
     second = split_log(log, folder / "s2.log", 450, 10**6)
     # the default configuration (loop closing and relocalization on), as a user runs it
-    run(log, output_dir=folder / "single", plot=False)
     run(first, output_dir=folder / "one", plot=False)
     run(second, output_dir=folder / "two", plot=False, atlas_dir=folder / "one" / "atlas")
-    return folder, read_relations(relations)
+    return folder, read_relations(relations), intel_default_run
 
 
 def test_a_start_outside_the_old_map_merges_only_on_known_ground(shared_data, tmp_path) -> None:
@@ -88,7 +87,7 @@ def test_a_start_outside_the_old_map_merges_only_on_known_ground(shared_data, tm
 
 
 def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> None:
-    folder, relations = sessions
+    folder, relations, _ = sessions
     entered = entered_sequence(folder / "two" / "trace.jsonl")
     localized = [s for s, states in entered if "Localized" in states]
     assert localized, "session 2 never relocalized in session 1's map"
@@ -101,21 +100,21 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
 
 
 def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
-    folder, relations = sessions
+    folder, relations, single_run = sessions
 
-    def error(name: str) -> float:
-        estimate = read_tum(folder / name / "trajectory.tum")
+    def error(run_dir) -> float:
+        estimate = read_tum(run_dir / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
     # measured with the default config and SuperLU: 0.154 m vs the single run's 0.133 m (1.16x);
     # with the relocalizer alone (no loop closing) it was 1.21 vs 0.93 m (1.30x)
-    two, single = error("two"), error("single")
+    two, single = error(folder / "two"), error(single_run)
     print(f"relations {two:.3f} m vs single run {single:.3f} m")
     assert two <= 1.2 * single
 
 
 def test_a_corrupt_atlas_is_refused_before_the_data(sessions, tmp_path) -> None:
-    folder, _ = sessions
+    folder, _, _ = sessions
     broken = tmp_path / "atlas"
     broken.mkdir()
     (broken / "manifest.json").write_text("{not json")

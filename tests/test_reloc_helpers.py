@@ -9,6 +9,8 @@ import gzip
 import json
 from pathlib import Path
 
+from slamrt.io.relations import Relations
+
 RELOC_CONFIG = """
 chart = "slam"
 [components.tracker]
@@ -84,3 +86,23 @@ def entered_sequence(trace: Path) -> list[tuple[int, list[str]]]:
         if record.get("entered"):
             out.append((record["step"], record["entered"]))
     return out
+
+
+def scan_times(source: Path) -> list[float]:
+    """The log time of every FLASER scan of ``source``, in file order (what the cut counts)."""
+    times = []
+    for line in _lines(source):
+        if line.startswith("FLASER "):
+            fields = line.split()
+            times.append(float(fields[int(fields[1]) + 8]))
+    return times
+
+
+def relations_outside(relations: Relations, offset: float, start: float, stop: float) -> Relations:
+    """The relations with neither end in the log-time stretch [start, stop): the ones that a run
+    with those scans removed can be scored on like the uncut run."""
+    t1, t2 = relations.t1 - offset, relations.t2 - offset
+    keep = ~(((t1 >= start) & (t1 < stop)) | ((t2 >= start) & (t2 < stop)))
+    return Relations(
+        relations.t1[keep], relations.t2[keep], relations.deltas[keep], relations.lines[keep]
+    )

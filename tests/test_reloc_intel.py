@@ -1,9 +1,10 @@
 """Relocalization on the real Intel log: a kidnapping merged back, and the time it costs.
 
 The kidnapped log is written here (``reloc_helpers.kidnapped_log``): 60 scans removed and no
-odometry motion across the gap. The run uses the real tracker, merger, validator, optimizer and
-the ``global2d`` relocalizer, without a loop detector, so that every merge is the
-relocalizer's. Ground truth (the relations file) is read by the evaluation only.
+odometry motion across the gap. The first runs use the real tracker, merger, validator,
+optimizer and the ``global2d`` relocalizer, without a loop detector, so that every merge is the
+relocalizer's; the last test runs the default configuration (loop closing on), as a user would.
+Ground truth (the relations file) is read by the evaluation only.
 """
 
 from __future__ import annotations
@@ -11,7 +12,13 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_reloc_helpers import config_text, entered_sequence, kidnapped_log
+from test_reloc_helpers import (
+    config_text,
+    entered_sequence,
+    kidnapped_log,
+    relations_outside,
+    scan_times,
+)
 
 from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
 from slamrt.io.relations import read_relations
@@ -72,3 +79,29 @@ def test_relocalization_costs_less_than_twice_mapping_alone(intel) -> None:
         f"{1e3 * alone:.1f} ms mapping alone"
     )
     assert per_frame <= 2.0 * alone
+
+
+def test_kidnapping_under_the_default_config_is_as_accurate_as_the_uncut_run(
+    intel, intel_default_run, tmp_path
+) -> None:
+    """The kidnapped log under the default configuration, against the default uncut run, both
+    scored on the relations with neither end among the removed scans (no run has a pose there;
+    the evaluation would fill them in from odometry that shows no motion). Measured (SuperLU):
+    0.1345 m vs 0.1353 m (0.99x) on 2812 of the 2984 relations; Idle at the kidnapping, Core
+    (Mapping and Relocalize) on the next frame, one map at the end."""
+    folder, log, relations = intel
+    out = tmp_path / "kidnapped-default"
+    run(folder / "kidnapped.log", output_dir=out, plot=False)
+    entered = entered_sequence(out / "trace.jsonl")
+    idle = [s for s, states in entered if "Idle" in states and s > 1]
+    assert idle, "the kidnapping was not noticed"
+    core = [s for s, states in entered if "Core" in states and s > idle[0]]
+    assert core and {"Mapping", "Relocalize"} <= set(dict(entered)[core[0]])
+    assert json.loads((out / "summary.json").read_text())["maps"] == 1
+    times = scan_times(log)
+    outside = relations_outside(relations, INTEL_TIME_OFFSET, times[300], times[360])
+    assert len(outside) > 2500
+    error = _relations_error(out, outside)
+    uncut = _relations_error(intel_default_run, outside)
+    print(f"relations outside the cut: kidnapped {error:.3f} m, uncut {uncut:.3f} m")
+    assert error <= 1.2 * uncut

@@ -103,11 +103,8 @@ def test_run_reports_a_config_typo_by_key(tmp_path: Path, capsys, sequence_3d: P
 
 
 @pytest.fixture(scope="module")
-def intel_run(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("intel")
-    log = shared_data / "intel" / "intel-corrected.log.gz"
-    assert _cli("run", str(log), "-o", str(out), "-q", "--no-plot") == 0
-    return out
+def intel_run(intel_default_run: Path) -> Path:
+    return intel_default_run
 
 
 @pytest.fixture(scope="module")
