@@ -21,7 +21,9 @@ from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
 from slamrt.io.carmen import CarmenLog
 from slamrt.io.relations import read_relations
 from slamrt.io.trajectory import read_tum
+from slamrt.mapstore import MapStore
 from slamrt.pipeline import run
+from slamrt.posegraph.graph import EdgeKind
 
 
 def _losses_after(entered: list[tuple[int, list[str]]], step: int) -> int:
@@ -49,7 +51,8 @@ def sessions(shared_data, tmp_path_factory, intel_default_run):
 def test_a_start_outside_the_old_map_merges_only_on_known_ground(shared_data, tmp_path) -> None:
     """Session 1 drives scans 0-149; session 2 starts at scan 199, 3.4 m from anywhere session 1
     drove (a part of the building it never entered), and comes back to known ground later.
-    The reference poses (evaluation only) say where the robot was when the maps merged."""
+    The reference poses (evaluation only) say where the robot was when the maps merged, and
+    whether the relocalization closures are right."""
     log = shared_data / "intel" / "intel-corrected.log.gz"
     if not log.is_file():
         pytest.skip(f"{log} not found")
@@ -74,16 +77,38 @@ def test_a_start_outside_the_old_map_merges_only_on_known_ground(shared_data, tm
         return float(np.min(np.linalg.norm(xy[:150] - here, axis=1)))
 
     records = [json.loads(x) for x in (out / "trace.jsonl").read_text().splitlines()]
+    frames = [r for r in records if r.get("time") is not None]
     start = next(r for r in records if "Core" in r["entered"])
     assert from_known(start["time"]) > 3.0  # the test's premise: it starts outside
     merges = [r for r in records if "Localized" in r["entered"]]
     assert merges, "never merged with the saved map"
-    print(f"merged at step {merges[0]['step']}, {from_known(merges[0]['time']):.2f} m from known")
-    assert from_known(merges[0]["time"]) < 1.5  # merged on known ground, not before
+    merge = merges[0]["step"]
+    first_known = next(r["step"] for r in frames if from_known(r["time"]) < 1.5)
+    # the query is the last two local maps (a few metres of path): the evidence of the merge
+    before = [from_known(r["time"]) for r in frames if merge - 10 <= r["step"] <= merge]
+    print(
+        f"on known ground first at step {first_known}; merged at step {merge}, "
+        f"{from_known(merges[0]['time']):.2f} m from known, {min(before):.2f} m in the query"
+    )
+    assert merge >= first_known  # no merge before the robot reaches known ground
+    assert min(before) < 1.5  # the frames the merge rests on were on known ground
     summary = json.loads((out / "summary.json").read_text())
     entered = [(r["step"], r["entered"]) for r in records if r["entered"]]
-    assert summary["maps"] <= 1 + _losses_after(entered, merges[0]["step"])
+    assert summary["maps"] <= 1 + _losses_after(entered, merge)
     assert summary["edges_by_kind"]["relocalization"] >= 3
+    # and the merge is right: each relocalization closure against the reference (evaluation)
+    atlas = MapStore(out / "atlas").load()
+    by_time = {round(t, 4): pose for t, pose in reference}
+
+    def truth(node: int) -> np.ndarray:
+        stamp = atlas.graph.nodes[node].timestamp
+        return by_time[min(by_time, key=lambda t: abs(t - stamp))]
+
+    for edge in atlas.graph.edges:
+        if edge.kind == EdgeKind.RELOCALIZATION:
+            expected = np.linalg.inv(truth(edge.source)) @ truth(edge.target)
+            off = np.linalg.norm(expected[:2, 3] - edge.measurement[:2, 3])
+            assert off < 0.3, (edge.source, edge.target, off)
 
 
 def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> None:
@@ -94,9 +119,9 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     summary = json.loads((folder / "two" / "summary.json").read_text())
     assert summary["maps"] <= 1 + _losses_after(entered, localized[0]), "the sessions never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
-    # measured: step 29 with the default config (53 with the relocalizer alone, 145 before the
-    # point-to-line tracker); the first query waits for a local map with enough points
-    assert localized[0] <= 40
+    # measured: step 16 with the default config (29 before the relocalizer followed its pool's
+    # hypotheses, 53 with the relocalizer alone, 145 before the point-to-line tracker)
+    assert localized[0] <= 20
 
 
 def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
@@ -106,8 +131,9 @@ def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
         estimate = read_tum(run_dir / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
-    # measured with the default config and SuperLU: 0.154 m vs the single run's 0.133 m (1.16x);
-    # with the relocalizer alone (no loop closing) it was 1.21 vs 0.93 m (1.30x)
+    # measured with the default config and SuperLU: 0.136 m vs the single run's 0.133 m (1.02x;
+    # 1.16x before the relocalizer followed its pool's hypotheses); with the relocalizer alone
+    # (no loop closing) it was 1.21 vs 0.93 m (1.30x)
     two, single = error(folder / "two"), error(single_run)
     print(f"relations {two:.3f} m vs single run {single:.3f} m")
     assert two <= 1.2 * single

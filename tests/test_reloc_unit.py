@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from slamrt_plugins.loop_validator import ConsensusLoopValidator
 from slamrt_plugins.relocalizer_2d import GlobalRelocalizer2D, Relocalizer2DParams
 from slamrt_plugins.scan_matching import se2
 
@@ -215,3 +216,33 @@ def test_held_localized_while_the_tracker_stays_on_the_relocalized_ground() -> N
 
 def test_hold_is_off_by_default() -> None:
     assert not Relocalizer2DParams().hold_localized
+
+
+def test_a_pool_hypothesis_is_followed_to_the_new_query_node() -> None:
+    """A verified candidate (node s of map 2 seen at node t of map 1) plus map 2's odometry
+    from s to the newest node predicts where that node lies in map 1: a match job there, first
+    in the queue, with the nearest map-1 node as its target."""
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    second = path((4, 4.3), 0.1, 4)
+    add_map(atlas, walls, second, OFFSET)
+    graph = atlas.graph
+    first_ids = sorted(k for k, n in graph.nodes.items() if n.map_id == 1)
+    s, newest = sorted(k for k, n in graph.nodes.items() if n.map_id == 2)[0::3]
+    t = first_ids[1]
+    truth = np.linalg.inv(OFFSET @ graph.nodes[s].pose) @ graph.nodes[t].pose
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams())
+    reloc.validators[1] = ConsensusLoopValidator(reloc.params.consensus)
+    reloc.validators[1].pool = [
+        {"source_node": s, "target_node": t, "measurement": truth, "frame": 0}
+    ]
+    jobs = reloc._follow_jobs(atlas, newest)
+    assert len(jobs) == 1
+    source, target, _, map_id, guess = jobs[0]
+    assert (source, map_id) == (newest, 1)
+    expected = OFFSET @ graph.nodes[newest].pose  # the newest node, in map 1's frame
+    np.testing.assert_allclose(guess, expected, atol=1e-9)
+    distances = {k: np.linalg.norm(graph.nodes[k].pose[:2, 3] - expected[:2, 3]) for k in first_ids}
+    assert target == min(distances, key=distances.get)
+    assert GlobalRelocalizer2D(Relocalizer2DParams(follow=0))._follow_jobs(atlas, newest) == []

@@ -12,6 +12,9 @@ average, ``burst_matches`` at most at once):
    for all); the ``candidates`` best places, with their rotation, become match jobs. After a
    loss, the place the wheel odometry across it points to (the tracker's ``gap``) goes first
    (``odometry_prior``): a short loss in a corridor must not leave only a look-alike found.
+   Then the places where the pool's verified hypotheses put the new query node (``follow``,
+   composed with the current map's odometry): a right hypothesis finds its second query node
+   on the next local map (Intel, second session: relocalized at step 16 instead of 29).
 2. *Match.* A job places the query on its map's likelihood grid (one grid per earlier map, the
    whole map, rebuilt when the map changes) by the branch-and-bound correlative search of
    :mod:`slamrt_plugins.scan_matching` in a window around the place and its rotation.
@@ -111,6 +114,11 @@ class Relocalizer2DParams(BaseModel):
     odometry_prior: bool = Field(
         True, description="Also match where the odometry across the last loss points to."
     )
+    follow: int = Field(
+        2,
+        ge=0,
+        description="Pool hypotheses (newest first) each new query is also matched at.",
+    )
     consensus: LoopValidatorParams = Field(
         default_factory=_consensus_defaults, description="The loop validator's consensus."
     )
@@ -166,7 +174,7 @@ class GlobalRelocalizer2D:
         self.params = params
         self.indexes: dict[int, _MapIndex] = {}
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
-        self.stats["errors"] = self.stats["prior_jobs"] = 0
+        self.stats["errors"] = self.stats["prior_jobs"] = self.stats["follow_jobs"] = 0
         self.accepted: list[dict[str, Any]] = []
         self.reset(context)
 
@@ -283,7 +291,41 @@ class GlobalRelocalizer2D:
         ranked.sort(key=lambda r: -r[0])
         fresh = [(source, node, angle, m, None) for _, node, angle, m in ranked[: p.candidates]]
         prior = self._prior_job(atlas, others, source)
-        self.jobs = ([prior] if prior else []) + (fresh + self.jobs)[: 2 * p.candidates]
+        follow = self._follow_jobs(atlas, source)
+        self.jobs = ([prior] if prior else []) + follow + (fresh + self.jobs)[: 2 * p.candidates]
+
+    def _follow_jobs(self, atlas: Any, source: int) -> list[tuple]:
+        """Match jobs where the pool's hypotheses place the new query node.
+
+        A verified candidate (query node ``s`` seen at place ``t`` of an earlier map) predicts,
+        with the current map's odometry from ``s`` to the new query node, where that node lies
+        in the earlier map. Matching the new query there first lets a right hypothesis find its
+        second, independent query node (the consensus needs ``min_sources``) on the next local
+        map instead of waiting for the place ranking to offer it; a wrong one predicts a place
+        where the match fails, or whose candidate the consensus rejects as before (it checks
+        every pair through the odometry of both maps). One job per hypothesis, newest first,
+        at most ``follow``.
+        """
+        if not self.params.follow:
+            return []
+        graph, jobs, seen = atlas.graph, [], set()
+        pool = [c for v in self.validators.values() for c in v.pool]
+        for c in sorted(pool, key=lambda c: -c["frame"]):
+            s, t = c["source_node"], c["target_node"]
+            if s == source or s not in graph.nodes or t not in graph.nodes or (s, t) in seen:
+                continue
+            seen.add((s, t))
+            here = np.linalg.inv(graph.nodes[s].pose) @ graph.nodes[source].pose  # s -> query
+            guess = graph.nodes[t].pose @ np.linalg.inv(c["measurement"]) @ here
+            map_id = graph.nodes[t].map_id
+            ids = [k for k, n in graph.nodes.items() if n.map_id == map_id]
+            xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
+            target = ids[int(np.argmin(np.linalg.norm(xy - guess[:2, 3], axis=1)))]
+            jobs.append((source, target, 0.0, map_id, guess))
+            self.stats["follow_jobs"] += 1
+            if len(jobs) >= self.params.follow:
+                break
+        return jobs
 
     def _prior_job(self, atlas: Any, others: list[int], source: int) -> tuple | None:
         """A match job at the place the wheel odometry across the last loss points to.
