@@ -1,0 +1,278 @@
+"""The 3D relocalizer: place candidates by ``map_closures``, then registration and consensus.
+
+``relocalize`` runs on every measurement in the ``Relocalize`` region, with the contract of
+:class:`slamrt_plugins.relocalizer_2d.GlobalRelocalizer2D` (same operations, flag, budget,
+blackboard writes). Without an earlier map, or on a 2D atlas, it returns at once. Otherwise,
+within a compute budget counted in ``map_closures`` operations (one place indexed or one query
+matched is one unit: ``ops_per_frame`` on average, ``burst_ops`` at most at once, so that a run
+is repeatable):
+
+1. *Places.* Every node of every earlier map becomes one entry of a
+   :class:`map_closures.MapClosures` database: its local map with ``place_neighbours`` local
+   maps on each side, in its frame. ``map_closures`` never matches the 3 most recent entries,
+   so three blank entries (a single point, no features) follow each batch of places before a
+   query is made. Places are added incrementally as earlier maps gain nodes; an entry whose
+   node has since joined the current map is ignored.
+2. *Query.* When the current map has a new newest node, or every ``query_every`` frames, the
+   query is that node's local map with ``query_maps - 1`` before it (its frame). Its closures
+   with at least ``min_inliers`` inliers whose entry is a place of an earlier map (every query
+   is inserted too; closures to queries are dropped) become, ``candidates`` at most, most
+   inliers first, closure candidates between the query node and the place
+   (``measurement``: the place in the query's frame).
+3. *Validate.* Each candidate goes to a :class:`~slamrt_plugins.loop_validator_3d.
+   ConsensusLoopValidator3D` kept per target map: point-to-plane ICP verification, then a
+   pool over time accepted only when enough candidates from different query nodes agree with
+   each other through the odometry of both maps, and no disjoint set agrees as well
+   (perceptual aliasing).
+
+On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
+"relocalization"}`` (the global optimizer merges the maps through them) and
+``ctx.blackboard["load_local_map"]`` (with ``timestamp``; the tracker is re-seeded in the
+place's frame), via :func:`slamrt_plugins.reloc_common.hand_over`, and returns
+``able_to_relocalize`` True; this frame's ``closure_candidates`` are emptied (the chart's way to
+``Localized`` calls the validator again). ``hold_localized`` is not offered (its watch is
+planar). A search that fails or runs past ``timeout_ms`` returns False and leaves a note in
+``ctx.blackboard["relocalization"]`` (written on every call: searching, places, queries,
+spent time, last error); the run goes on mapping.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt_plugins.loop_detector_3d import closure_database
+from slamrt_plugins.loop_validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
+from slamrt_plugins.loops_common import neighbours, points_in_frame
+from slamrt_plugins.reloc_common import TimeBudget, earlier_maps, hand_over, newest_node
+from slamrt_plugins.reloc_common import query_points as query_cloud
+
+_BLANK = np.zeros((1, 3))  # an entry without features: keeps places out of the 3 most recent
+_SKIPPED = 3  # map_closures never matches the 3 most recent entries
+
+
+def _consensus_defaults() -> LoopValidator3DParams:
+    return LoopValidator3DParams(min_consistent=3, min_sources=2)
+
+
+class Relocalizer3DParams(BaseModel):
+    """Parameters of the ``map_closures`` relocalizer."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    ops_per_frame: float = Field(
+        0.5, gt=0.0, description="Budget: map_closures operations (place or query) per frame."
+    )
+    burst_ops: float = Field(8.0, gt=0.0, description="Budget: most operations in one frame.")
+    timeout_ms: float = Field(
+        3000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
+    )
+    density_map_resolution: float = Field(
+        0.5, gt=0.0, description="Density image cell, m (map_closures' default; 0.05 indoors)."
+    )
+    density_threshold: float = Field(
+        0.05, ge=0.0, lt=1.0, description="Density below this share of the peak is dropped."
+    )
+    hamming_distance_threshold: int = Field(
+        50, ge=1, description="Largest ORB descriptor distance of a match."
+    )
+    min_inliers: int = Field(3, ge=1, description="RANSAC inliers a place match needs.")
+    query_maps: int = Field(3, ge=1, description="Local maps merged into the query.")
+    query_every: int = Field(20, ge=1, description="Frames between queries from one node.")
+    min_query_points: int = Field(100, ge=10, description="Fewer query points: no search.")
+    place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
+    candidates: int = Field(3, ge=1, description="Place matches per query, most inliers first.")
+    load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    consensus: LoopValidator3DParams = Field(
+        default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
+    )
+
+
+class MapClosuresRelocalizer:
+    """Relocalization of the current 3D map in the earlier ones (see the module docstring)."""
+
+    role: ClassVar[str] = "relocalizer"
+    operations: ClassVar[tuple[str, ...]] = ("relocalize", "reset")
+    flags: ClassVar[Mapping[str, bool]] = {"able_to_relocalize": False}
+    Params: ClassVar[type[BaseModel]] = Relocalizer3DParams
+
+    def __init__(self, params: Relocalizer3DParams, context: Any = None) -> None:
+        self.params = params
+        self.stats = {"places": 0, "queries": 0, "matches": 0, "verified": 0, "accepted": 0}
+        self.stats["timeouts"] = self.stats["errors"] = 0
+        self.accepted: list[dict[str, Any]] = []
+        self.database: Any = None
+        self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
+        self._placed: set[int] = set()
+        self._padded = True
+        self.reset(context)
+
+    def reset(self, ctx: Any) -> Mapping[str, bool]:
+        """Forget the pools and the query (a new session of the Relocalize state)."""
+        p = self.params
+        self.budget = TimeBudget(p.ops_per_frame, p.burst_ops)
+        self.validators: dict[int, ConsensusLoopValidator3D] = {}
+        self._source: int | None = None
+        self._queried_at = -(10**9)
+        self._pending: list[dict[str, Any]] | None = None
+        return {"able_to_relocalize": False}
+
+    def relocalize(self, ctx: Any) -> Mapping[str, bool]:
+        """Spend this frame's budget on the search; True on the frame a pool is accepted."""
+        atlas = ctx.atlas
+        note: dict[str, Any] = {"searching": False, "places": len(self._placed)}
+        ctx.blackboard["relocalization"] = note
+        others = earlier_maps(atlas) if atlas is not None else []
+        if not others or atlas.dimension == 2:
+            return {"able_to_relocalize": False}
+        note["searching"] = True
+        self.budget.earn()
+        started = time.perf_counter()
+        try:
+            accepted = self._work(ctx, others)
+        except Exception as exc:  # a failing search must not stop the mapping
+            self.stats["errors"] += 1
+            note["error"] = f"{type(exc).__name__}: {exc}"
+            return {"able_to_relocalize": False}
+        finally:
+            note["spent_ms"] = 1e3 * (time.perf_counter() - started)
+            note["places"], note["queries"] = len(self._placed), self.stats["queries"]
+        if 1e3 * (time.perf_counter() - started) > self.params.timeout_ms:
+            self.stats["timeouts"] += 1
+            note["timeout"] = True
+            if accepted is not None:
+                self._pending = accepted  # found, but late: handed over on the next frame
+            return {"able_to_relocalize": False}
+        if accepted is None:
+            return {"able_to_relocalize": False}
+        if "accepted_closures" in ctx.blackboard:  # a loop pool is pending: hand over next time
+            self._pending = accepted
+            return {"able_to_relocalize": False}
+        best = hand_over(ctx, accepted, self.params.load_neighbours)
+        # The Mapping region validated this frame's loop candidates already; the chart calls
+        # the validator once more on its way to Localized, which must not count them twice.
+        ctx.blackboard["closure_candidates"] = []
+        self.stats["accepted"] += 1
+        self.accepted.append({"pool": accepted, "frame": ctx.frame})
+        note.update(
+            accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
+        )
+        self.validators = {}
+        return {"able_to_relocalize": True}
+
+    # -- the search ---------------------------------------------------------------------------
+
+    def _work(self, ctx: Any, others: list[int]) -> list[dict[str, Any]] | None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            return pending
+        atlas, p = ctx.atlas, self.params
+        graph = atlas.graph
+        places = sorted(
+            k for k, n in graph.nodes.items() if n.map_id in others and k not in self._placed
+        )
+        for node in places:  # index the earlier maps first: a query needs them
+            if not self.budget.available():
+                return None
+            self._add_place(atlas, node)
+            self.budget.charge_units(1.0)
+        if not self._padded:
+            for _ in range(_SKIPPED):
+                self._insert(_BLANK, None)
+            self._padded = True
+        source = newest_node(atlas)
+        if source is None or not self.budget.available():
+            return None
+        if source == self._source and ctx.frame - self._queried_at < p.query_every:
+            return None
+        self._source, self._queried_at = source, ctx.frame
+        query = query_cloud(atlas, source, p.query_maps - 1)
+        if len(query) < p.min_query_points:
+            return None
+        self.budget.charge_units(1.0)
+        self.stats["queries"] += 1
+        closures = self._insert(query, None)
+        return self._validate(atlas, source, query, closures, others, ctx.frame)
+
+    def _insert(self, cloud: np.ndarray, place: int | None) -> list[Any]:
+        p = self.params
+        if self.database is None:
+            self.database = closure_database(
+                p.density_map_resolution, p.density_threshold, p.hamming_distance_threshold
+            )
+        query_id = len(self.entries)
+        self.entries.append(place)
+        return self.database.get_closures(query_id, np.ascontiguousarray(cloud, dtype=float))
+
+    def _add_place(self, atlas: Any, node: int) -> None:
+        ids = neighbours(atlas.graph, node, self.params.place_neighbours)
+        cloud = points_in_frame(atlas, ids, node)
+        self._placed.add(node)
+        if len(cloud) < self.params.min_query_points:
+            return
+        self._insert(cloud, node)
+        self._padded = False
+        self.stats["places"] += 1
+
+    def _validate(
+        self,
+        atlas: Any,
+        source: int,
+        query: np.ndarray,
+        closures: list[Any],
+        others: list[int],
+        frame: int,
+    ) -> list[dict[str, Any]] | None:
+        p, graph = self.params, atlas.graph
+        found = []
+        for c in closures:
+            place = self.entries[c.source_id] if 0 <= c.source_id < len(self.entries) else None
+            if (
+                place is None
+                or place not in graph.nodes
+                or int(c.number_of_inliers) < p.min_inliers
+            ):
+                continue
+            if graph.nodes[place].map_id not in others:
+                continue
+            found.append((int(c.number_of_inliers), place, np.asarray(c.pose, dtype=float)))
+        found.sort(key=lambda f: -f[0])
+        r = p.density_map_resolution
+        information = np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3)
+        for inliers, target, pose in found[: p.candidates]:
+            self.stats["matches"] += 1
+            map_id = graph.nodes[target].map_id
+            candidate = {
+                "source_node": source,
+                "target_node": target,
+                "measurement": pose,  # the place in the query's frame
+                "score": inliers,
+                "inliers": inliers,
+                "information": information.copy(),
+                "source_points": query,
+                "target_points": points_in_frame(atlas, neighbours(graph, target, 1), target),
+                "travel": 1e6,
+                "frame": frame,
+            }
+            validator = self.validators.get(map_id)
+            if validator is None:
+                validator = self.validators[map_id] = ConsensusLoopValidator3D(p.consensus)
+            pairs = {(c["source_node"], c["target_node"]) for c in validator.pool}
+            if (source, target) in pairs:
+                continue  # the same pair again: no new evidence
+            verified = validator.verify(graph, candidate)
+            if verified is None:
+                continue
+            self.stats["verified"] += 1
+            validator.pool.append(dict(verified, frame=frame))
+            validator.pool = [
+                c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
+            ]
+            accepted = validator.decide(graph)
+            if accepted is not None:
+                return accepted
+        return None
