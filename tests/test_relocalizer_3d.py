@@ -1,0 +1,156 @@
+"""The ``map_closures`` relocalizer (3D) on the simulator's 3D LiDAR: kidnappings in ``building``.
+
+Each run drives a kidnapping scenario through the real pipeline (:class:`slamrt.session.
+Session`, the default chart) with the ``map_closures`` loop detector and relocalizer and the 3D
+consensus validator (registered through a temporary distribution, see
+``test_loop_detector_3d``). Ground truth is read here only.
+
+* Kidnapped back into the mapped area: the tracker loses track, a second map starts, the
+  relocalizer's pool is accepted, the maps merge into one, and every node of the second map
+  lies where the truth puts it (in the first map's frame) where the first map is right.
+* Kidnapped into unseen ground (the east wing): the second map is never merged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from slamrt_plugins.relocalizer_3d import MapClosuresRelocalizer, Relocalizer3DParams
+from test_loop_detector_3d import CONFIG, register_validator_3d, truth_at
+
+from slamrt.atlas import Atlas
+from slamrt.posegraph.graph import EdgeKind
+from slamrt.session import Session
+from slamrt.sim.dataset import write_dataset
+from slamrt.sim.reader import SimSession
+from slamrt.sim.scenario import load_scenario
+
+EXPLORE = """\
+  - label: "Robot starts at (0)"
+    wait: 2.0
+  - label: "Robot explores from (0) to (1)"
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0], [4.5, 7.5], w1_door, [4.5, 10.0],
+           [16.0, 10.0], m2_door, p1]
+"""
+BACK = """\
+  - label: "Robot is kidnapped back to (0), inside the mapped area"
+    kidnap: p0
+    wait: 1.0
+  - label: "Robot drives through the mapped area again"
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0], [4.5, 7.5], w1_door, [4.5, 10.0]]
+    stop: true
+"""
+UNSEEN = """\
+  - label: "Robot is kidnapped to (2), outside the mapped area"
+    kidnap: p2
+    wait: 1.0
+  - label: "Robot explores the east wing"
+    path: [[24.5, 7.5], e1_door, [24.5, 10.0], [26.5, 10.0], [26.5, 12.5], [24.5, 14.5]]
+    stop: true
+"""
+
+
+@dataclass
+class KidnapRun:
+    session: Session
+    truth: object
+    relocalizer: MapClosuresRelocalizer
+    maps_before_end: list[int]  # maps in the atlas after each frame
+
+
+def kidnap_run(tmp: Path, steps: str) -> KidnapRun:
+    base = load_scenario("kidnap")
+    text = base.path.read_text(encoding="utf-8")
+    head = text[: text.index("steps:")]
+    head = head.replace("world: building", f"world: {base.path.parent / 'building.yaml'}")
+    (tmp / "scenario.yaml").write_text(head + "steps:\n" + EXPLORE + steps, encoding="utf-8")
+    with pytest.MonkeyPatch.context() as mp:
+        register_validator_3d(tmp / "plugins", mp)
+        (folder,) = write_dataset(load_scenario(tmp / "scenario.yaml"), tmp / "data", "lidar3d")
+        extra = "density_map_resolution = 0.05\n"
+        config = CONFIG.format(relocalizer="map_closures", extra=extra)
+        (tmp / "run.toml").write_text(config, encoding="utf-8")
+        session = Session.open(folder, output_dir=tmp / "slam", config=tmp / "run.toml")
+        maps = []
+        while session.step() is not None:
+            maps.append(len(session.context.atlas.map_ids()))
+        session.close()
+    return KidnapRun(
+        session,
+        SimSession(folder).ground_truth(),
+        session.components.component("relocalizer"),
+        maps,
+    )
+
+
+@pytest.fixture(scope="module")
+def back_run(tmp_path_factory: pytest.TempPathFactory) -> KidnapRun:
+    return kidnap_run(tmp_path_factory.mktemp("reloc3d_back"), BACK)
+
+
+def test_kidnapped_into_the_map_relocalizes_and_merges(back_run: KidnapRun) -> None:
+    atlas = back_run.session.context.atlas
+    graph = atlas.graph
+    print("relocalizer", back_run.relocalizer.stats)
+    assert max(back_run.maps_before_end) == 2  # the kidnapping started a second map
+    assert back_run.relocalizer.stats["accepted"] >= 1
+    assert len(atlas.map_ids()) == 1  # ... which was merged into the first
+    relocs = [e for e in graph.edges if e.kind == EdgeKind.RELOCALIZATION]
+    assert len(relocs) >= 3
+    # every node where the truth puts it, in the frame of the first node
+    ids = sorted(graph.nodes)
+    first = graph.nodes[ids[0]]
+    origin = truth_at(back_run.truth, first.timestamp) @ np.linalg.inv(first.pose)
+    errors = np.array(
+        [
+            np.linalg.norm(
+                (origin @ graph.nodes[k].pose)[:3, 3]
+                - truth_at(back_run.truth, graph.nodes[k].timestamp)[:3, 3]
+            )
+            for k in ids
+        ]
+    )
+    kidnap_time = min(graph.nodes[e.source].timestamp for e in relocs)
+    merged = [k for k in ids if graph.nodes[k].timestamp >= kidnap_time - 1e-6]
+    print("node errors (m)", errors.round(3).tolist())
+    assert len(merged) >= 2
+    # the second map's nodes, placed by the relocalization, where the truth puts them (the
+    # first map's own tail is off by metres where the tracker slid along the long corridor
+    # y = 10 before the kidnapping: a tracking error no closure of this run spans)
+    assert errors[[ids.index(k) for k in merged]].max() < 0.3
+    assert errors[: ids.index(merged[0])][:6].max() < 0.3  # and the start area it met
+
+
+def test_the_tracker_is_re_seeded_in_the_merged_frame(back_run: KidnapRun) -> None:
+    atlas = back_run.session.context.atlas
+    times, poses = atlas.trajectory_poses()
+    truth = np.stack([truth_at(back_run.truth, t) for t in times])
+    origin = truth[0] @ np.linalg.inv(poses[0])
+    error = np.linalg.norm((origin @ poses)[:, :3, 3] - truth[:, :3, 3], axis=1)
+    reloc = back_run.relocalizer.accepted[0]["frame"]
+    after = error[reloc + 20 :]  # after the hand-over, in the merged frame
+    print(f"after relocalization: rmse {np.sqrt(np.mean(after**2)):.3f} m, max {after.max():.3f}")
+    assert len(after) > 100 and np.sqrt(np.mean(after**2)) < 0.3
+
+
+def test_kidnapped_into_unseen_ground_does_not_merge(tmp_path: Path) -> None:
+    run = kidnap_run(tmp_path, UNSEEN)
+    print("relocalizer", run.relocalizer.stats)
+    assert max(run.maps_before_end) == 2
+    assert run.relocalizer.stats["queries"] >= 5  # it searched
+    assert run.relocalizer.stats["accepted"] == 0
+    assert len(run.session.context.atlas.map_ids()) == 2
+    kinds = {e.kind for e in run.session.context.atlas.graph.edges}
+    assert EdgeKind.RELOCALIZATION not in kinds
+
+
+def test_nothing_to_search_without_an_earlier_map() -> None:
+    reloc = MapClosuresRelocalizer(Relocalizer3DParams())
+    ctx = SimpleNamespace(atlas=Atlas(dimension=3), blackboard={}, frame=0)
+    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
+    assert ctx.blackboard["relocalization"]["searching"] is False
+    assert reloc.database is None
