@@ -40,6 +40,13 @@ from slamrt_plugins.loops_icp_3d import (
 )
 
 
+def evenly(points: np.ndarray, limit: int) -> np.ndarray:
+    """At most ``limit`` of ``points``, evenly spread over their order."""
+    if len(points) <= limit:
+        return points
+    return points[np.linspace(0, len(points) - 1, limit).astype(int)]
+
+
 class LoopValidator3DParams(LoopValidatorParams):
     """Parameters of the 3D consensus validator (the planar ones, 3D defaults)."""
 
@@ -52,6 +59,18 @@ class LoopValidator3DParams(LoopValidatorParams):
     chi2_threshold: float = Field(16.81, gt=0.0, description="Cycle chi2 bound (6 dof, 99%).")
     information_points: int = Field(100, ge=1, description="Points the information counts.")
     voxel: float = Field(0.15, gt=0.0, description="Thinning voxel of the ICP clouds, m.")
+    verify_points: int = Field(
+        3000, ge=50, description="Source points an ICP verification fits at most."
+    )
+    localize_voxel: float = Field(
+        0.3, gt=0.0, description="Localized: thinning voxel of the scan fitted to the map, m."
+    )
+    localize_points: int = Field(
+        800, ge=50, description="Localized: scan points fitted to the known map at most."
+    )
+    localize_iterations: int = Field(
+        12, ge=1, description="Localized: ICP iterations (it starts from the tracked pose)."
+    )
 
 
 class ConsensusLoopValidator3D(ConsensusLoopValidator):
@@ -59,7 +78,7 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
 
     Params: ClassVar[type[BaseModel]] = LoopValidator3DParams
 
-    def __init__(self, params: LoopValidatorParams, context: Any = None) -> None:
+    def __init__(self, params: LoopValidator3DParams, context: Any = None) -> None:
         super().__init__(params, context)
         p = params
         self.noise3 = ChainNoise3D(
@@ -74,7 +93,7 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
             p.closure_sigma,
             np.radians(p.closure_sigma_deg),
         )
-        self._voxel = float(getattr(p, "voxel", 0.15))
+        self._voxel = p.voxel
 
     def verify(self, graph: Any, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
         """Point-to-plane ICP from the candidate's pose and the 6-dof gate (module docstring)."""
@@ -87,6 +106,7 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
         target_cloud = voxel_thin(candidate["target_points"], self._voxel)
         if len(source) < 50 or len(target_cloud) < 50:
             return None
+        source = evenly(source, p.verify_points)
         target = PlaneTarget(target_cloud)
         start = np.linalg.inv(candidate["measurement"])  # source in target frame
         fit = icp_point_to_plane(
@@ -154,14 +174,22 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
         p = self.params
         pose = self._correction @ tracked
         scan = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=float)
-        xyz = voxel_thin(scan, self._voxel) if len(scan) else np.zeros((0, 3))
+        xyz = voxel_thin(scan, p.localize_voxel) if len(scan) else np.zeros((0, 3))
+        xyz = evenly(xyz, p.localize_points)
         if self._known is None or len(xyz) < 50:
             self.overlap = 0.0
             return pose
         self._since += 1
         if self._since >= p.localize_every:
             self._since = 0
-            fit = icp_point_to_plane(xyz, self._known, pose, p.icp_max_distance, p.inlier_distance)
+            fit = icp_point_to_plane(
+                xyz,
+                self._known,
+                pose,
+                p.icp_max_distance,
+                p.inlier_distance,
+                iterations=p.localize_iterations,
+            )
             shift, _ = pose_difference_3d(pose, fit.pose)
             if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
                 if shift <= p.max_icp_shift:
