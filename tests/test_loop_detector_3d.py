@@ -217,3 +217,39 @@ def test_entries_wait_for_the_time_budget_and_keep_their_order() -> None:
     det.budget.burst = det.budget.credit = 10.0
     det.detect(ctx)
     assert det.entries == [0, 1, 2, 3, 4] and det.pending == []
+
+
+def test_the_auto_plugins_pick_the_component_by_dimension() -> None:
+    from slamrt_plugins.loop_detector_2d import GridLoopDetector2D
+    from slamrt_plugins.loop_validator import ConsensusLoopValidator
+    from slamrt_plugins.loop_validator_3d import ConsensusLoopValidator3D
+    from slamrt_plugins.loops_auto_3d import AutoLoopDetector, AutoLoopValidator, AutoRelocalizer
+    from slamrt_plugins.relocalizer_2d import GlobalRelocalizer2D
+    from slamrt_plugins.relocalizer_3d import MapClosuresRelocalizer
+
+    from slamrt.components.registry import check_component_class
+
+    expected = {
+        AutoLoopDetector: (GridLoopDetector2D, MapClosuresLoopDetector),
+        AutoLoopValidator: (ConsensusLoopValidator, ConsensusLoopValidator3D),
+        AutoRelocalizer: (GlobalRelocalizer2D, MapClosuresRelocalizer),
+    }
+    for cls, (planar, lidar) in expected.items():
+        check_component_class(cls.role, cls)
+        for dimension, inner in ((2, planar), (3, lidar)):
+            ctx = SimpleNamespace(atlas=Atlas(dimension=dimension), blackboard={}, frame=0)
+            component = cls(cls.Params(), ctx)
+            assert type(component.inner()) is inner
+            assert component.params is not None and component.inner().params in (
+                component.params.planar,
+                component.params.lidar,
+            )
+    ctx = SimpleNamespace(atlas=Atlas(dimension=3), blackboard={}, frame=0)
+    detector = AutoLoopDetector(AutoLoopDetector.Params(), ctx)
+    detector.detect(ctx)
+    assert ctx.blackboard["closure_candidates"] == [] and detector.stats["entries"] == 0
+    lazy = AutoLoopValidator(AutoLoopValidator.Params(), None)  # no atlas yet: built on call
+    assert lazy.validate(SimpleNamespace(atlas=chain_atlas(2), blackboard={}, frame=0)) == {
+        "able_to_localize": False
+    }
+    assert type(lazy.inner()) is ConsensusLoopValidator3D and lazy.stats["candidates"] == 0
