@@ -154,3 +154,12 @@ def test_nothing_to_search_without_an_earlier_map() -> None:
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
     assert ctx.blackboard["relocalization"]["searching"] is False
     assert reloc.database is None
+
+
+def test_places_are_never_among_the_three_most_recent_entries(back_run: KidnapRun) -> None:
+    entries = back_run.relocalizer.entries
+    places = back_run.relocalizer.stats["places"]
+    assert places >= 5 and all(isinstance(e, int) for e in entries[:places])
+    assert entries[places : places + 3] == [None, None, None]  # blanks, then queries only
+    assert all(e is None for e in entries[places:])
+    assert len(entries) == places + 3 + back_run.relocalizer.stats["queries"]

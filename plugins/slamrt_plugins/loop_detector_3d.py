@@ -38,7 +38,14 @@ list when nothing was found): ``ctx.blackboard["closure_candidates"]``: list of 
 * ``travel``: graph distance between the nodes, metres; ``frame``: ``ctx.frame``;
   ``inliers``: the inlier count again.
 
-A 2D atlas is passed by (the ``grid2d`` detector serves planar laser data).
+A 2D atlas is passed by (the ``grid2d`` detector serves planar laser data). Validate these
+candidates with the 3D consensus validator (:mod:`slamrt_plugins.loop_validator_3d`): the
+planar one fits them point-to-line in x, y and gives 3x3 information, which the global
+optimizer drops on a 3D graph (a pool is accepted, no edge is inserted).
+
+Indoors (the simulator's 12 m hall) it needs finer settings than ``map_closures``' outdoor
+defaults: local maps 3 m apart with 0.1 m points (map merger) and a 0.05 m density image; with
+the defaults (10 m, 0.5 m, 0.5 m) no closure is found there.
 """
 
 from __future__ import annotations
