@@ -253,3 +253,50 @@ def test_the_auto_plugins_pick_the_component_by_dimension() -> None:
         "able_to_localize": False
     }
     assert type(lazy.inner()) is ConsensusLoopValidator3D and lazy.stats["candidates"] == 0
+
+
+def room_cloud(seed: int = 0, step: float = 0.1) -> np.ndarray:
+    """Floor, four walls, a pillar and a box of a 10 x 7 x 2.5 m room, every ``step`` metres."""
+    rng = np.random.default_rng(seed)
+
+    def grid(a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+        u, v = np.meshgrid(np.arange(0.0, a + 1e-9, step), np.arange(0.0, b + 1e-9, step))
+        return u.ravel(), v.ravel()
+
+    x, y = grid(10.0, 7.0)
+    parts = [np.column_stack([x, y, 0 * x])]  # floor
+    x, z = grid(10.0, 2.5)
+    parts += [np.column_stack([x, 0 * x + y0, z]) for y0 in (0.0, 7.0)]
+    y, z = grid(7.0, 2.5)
+    parts += [np.column_stack([0 * y + x0, y, z]) for x0 in (0.0, 10.0)]
+    a, z = grid(0.6, 2.5)
+    parts.append(np.column_stack([3.0 + a, 0 * a + 2.0, z]))  # a pillar's face
+    a, z = grid(1.5, 0.8)
+    parts.append(np.column_stack([0 * a + 7.0, 4.0 + a, z]))  # a box's side
+    cloud = np.concatenate(parts)
+    return cloud + rng.normal(0.0, 0.005, cloud.shape)
+
+
+def test_point_to_plane_icp_recovers_a_3d_offset() -> None:
+    from slamrt_plugins.loops_icp_3d import (
+        PlaneTarget,
+        icp_point_to_plane,
+        pose_difference_3d,
+        so3,
+        structure_mask,
+        transform,
+    )
+
+    truth = np.eye(4)  # source in target frame
+    truth[:3, :3] = so3([0.01, -0.02, 0.08])
+    truth[:3, 3] = [0.4, -0.3, 0.05]
+    target_cloud = room_cloud(0)
+    source = transform(np.linalg.inv(truth), room_cloud(1))  # the same room, seen from truth
+    structure = structure_mask(source)
+    assert 0.3 < structure.mean() < 0.9  # the floor is not structure
+    fit = icp_point_to_plane(source, PlaneTarget(target_cloud), np.eye(4), structure=structure)
+    shift, angle = pose_difference_3d(truth, fit.pose)
+    assert shift < 0.01 and np.degrees(angle) < 0.2
+    assert fit.overlap > 0.9 and fit.rmse < 0.02
+    assert fit.information.shape == (6, 6)
+    assert np.all(np.linalg.eigvalsh(0.5 * (fit.information + fit.information.T)) > 0)

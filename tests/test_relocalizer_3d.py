@@ -163,3 +163,70 @@ def test_places_are_never_among_the_three_most_recent_entries(back_run: KidnapRu
     assert entries[places : places + 3] == [None, None, None]  # blanks, then queries only
     assert all(e is None for e in entries[places:])
     assert len(entries) == places + 3 + back_run.relocalizer.stats["queries"]
+
+
+def _two_map_graph():
+    """Map 0: nodes 0-5 along x, 3 m apart; map 1: nodes 6-11 likewise, in its own frame."""
+    from slamrt.posegraph.graph import Edge, PoseGraph
+
+    graph = PoseGraph(3)
+    for k in range(12):
+        pose = np.eye(4)
+        pose[0, 3] = 3.0 * (k % 6)
+        graph.add_node(pose, map_id=k // 6, timestamp=float(k))
+        if k % 6:
+            step = np.eye(4)
+            step[0, 3] = 3.0
+            graph.add_edge(Edge(k - 1, k, step, np.eye(6) * 100))
+    return graph
+
+
+def _closure(graph, source: int, target: int, shift: float) -> dict:
+    """A closure that puts map 1's frame ``shift`` metres along x in map 0's frame."""
+    frame = np.eye(4)
+    frame[0, 3] = shift
+    measurement = np.linalg.inv(frame @ graph.nodes[source].pose) @ graph.nodes[target].pose
+    return {"source_node": source, "target_node": target, "measurement": measurement, "frame": 0}
+
+
+def test_consensus_rejects_two_equally_supported_places() -> None:
+    from slamrt_plugins.loop_validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
+
+    graph = _two_map_graph()
+    validator = ConsensusLoopValidator3D(LoopValidator3DParams(min_consistent=3, min_sources=2))
+    right = [_closure(graph, s, s - 5, 3.0) for s in (6, 7, 8)]  # node 6 at node 1, ...
+    validator.pool = list(right)
+    accepted = validator.decide(graph)
+    assert accepted is not None and len(accepted) == 3
+    # a look-alike 6 m further along, as well supported: perceptual aliasing, no decision
+    alias = [_closure(graph, s, s - 3, 9.0) for s in (6, 7, 8)]
+    validator.pool = right + alias
+    assert validator.consistent(graph, alias[0], alias[1])
+    assert not validator.consistent(graph, right[0], alias[1])
+    assert validator.decide(graph) is None and validator.pool == []
+    assert validator.stats["rejected_pools"] == 1
+    # a single stray match does not outvote a consistent set
+    validator.pool = right + alias[:1]
+    assert [c["target_node"] for c in validator.decide(graph)] == [1, 2, 3]
+
+
+def test_the_6dof_consistency_sees_height_and_tilt() -> None:
+    from slamrt_plugins.loop_validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
+    from slamrt_plugins.loops_icp_3d import so3
+
+    graph = _two_map_graph()
+    validator = ConsensusLoopValidator3D(LoopValidator3DParams())
+    a, b = _closure(graph, 6, 1, 3.0), _closure(graph, 7, 2, 3.0)
+    assert validator.consistent(graph, a, b)
+    lifted = dict(b, measurement=b["measurement"].copy())
+    lifted["measurement"][2, 3] += 1.5  # 1.5 m up: invisible to a planar check
+    assert not validator.consistent(graph, a, lifted)
+    tilted = dict(b, measurement=b["measurement"].copy())
+    tilted["measurement"][:3, :3] = (
+        so3([np.radians(12.0), 0.0, 0.0]) @ tilted["measurement"][:3, :3]
+    )
+    assert not validator.consistent(graph, a, tilted)
+    # within the chains' uncertainty (3 m apart on both maps): still consistent
+    near = dict(b, measurement=b["measurement"].copy())
+    near["measurement"][2, 3] += 0.1
+    assert validator.consistent(graph, a, near)
