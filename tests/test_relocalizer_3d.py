@@ -230,3 +230,67 @@ def test_the_6dof_consistency_sees_height_and_tilt() -> None:
     near = dict(b, measurement=b["measurement"].copy())
     near["measurement"][2, 3] += 0.1
     assert validator.consistent(graph, a, near)
+
+
+POWER = """\
+  - label: "Robot starts at (0)"
+    wait: 2.0
+  - label: "Robot explores the west wing"
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0], [4.5, 7.5], w1_door, [4.5, 10.0]]
+  - label: "Robot is turned off"
+    power_off: true
+  - label: "Robot is turned on at (0)"
+    power_on: p0
+  - label: "Robot drives the explored part again"
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0]]
+    stop: true
+"""
+
+
+def test_a_second_session_relocalizes_in_the_saved_atlas(tmp_path: Path) -> None:
+    base = load_scenario("kidnap")
+    text = base.path.read_text(encoding="utf-8")
+    head = text[: text.index("steps:")]
+    head = head.replace("world: building", f"world: {base.path.parent / 'building.yaml'}")
+    (tmp_path / "scenario.yaml").write_text(head + "steps:\n" + POWER, encoding="utf-8")
+    with pytest.MonkeyPatch.context() as mp:
+        register_validator_3d(tmp_path / "plugins", mp)
+        first, second = write_dataset(
+            load_scenario(tmp_path / "scenario.yaml"), tmp_path / "data", "lidar3d"
+        )
+        config = CONFIG.format(relocalizer="map_closures", extra="density_map_resolution = 0.05\n")
+        (tmp_path / "run.toml").write_text(config, encoding="utf-8")
+        runs = []
+        for k, folder in enumerate((first, second)):
+            atlas_dir = tmp_path / "slam0" / "atlas" if k else None
+            session = Session.open(
+                folder, output_dir=tmp_path / f"slam{k}", config=tmp_path / "run.toml",
+                atlas_dir=atlas_dir,
+            )  # fmt: skip
+            while session.step() is not None:
+                pass
+            session.close()
+            runs.append(session)
+    atlas = runs[1].context.atlas
+    graph = atlas.graph
+    reloc = runs[1].components.component("relocalizer")
+    print("relocalizer", reloc.stats)
+    assert reloc.stats["accepted"] == 1
+    assert len(atlas.map_ids()) == 1
+    assert sum(e.kind == EdgeKind.RELOCALIZATION for e in graph.edges) >= 3
+    # the second session's nodes where the truth puts them, in the first session's frame
+    truth0, truth1 = SimSession(first).ground_truth(), SimSession(second).ground_truth()
+    ids = sorted(graph.nodes)
+    origin = truth_at(truth0, graph.nodes[ids[0]].timestamp) @ np.linalg.inv(
+        graph.nodes[ids[0]].pose
+    )
+    later = [k for k in ids if graph.nodes[k].timestamp >= truth1.timestamps[0] - 1e-6]
+    errors = [
+        np.linalg.norm(
+            (origin @ graph.nodes[k].pose)[:3, 3]
+            - truth_at(truth1, graph.nodes[k].timestamp)[:3, 3]
+        )
+        for k in later
+    ]
+    print("second session node errors (m)", np.round(errors, 3).tolist())
+    assert len(later) >= 3 and max(errors) < 0.2
