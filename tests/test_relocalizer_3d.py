@@ -13,6 +13,7 @@ consensus validator (registered through a temporary distribution, see
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -258,7 +259,8 @@ def test_a_second_session_relocalizes_in_the_saved_atlas(tmp_path: Path) -> None
         first, second = write_dataset(
             load_scenario(tmp_path / "scenario.yaml"), tmp_path / "data", "lidar3d"
         )
-        config = CONFIG.format(relocalizer="map_closures", extra="density_map_resolution = 0.05\n")
+        extra = "density_map_resolution = 0.05\nhold_localized = true\n"
+        config = CONFIG.format(relocalizer="map_closures", extra=extra)
         (tmp_path / "run.toml").write_text(config, encoding="utf-8")
         runs = []
         for k, folder in enumerate((first, second)):
@@ -293,4 +295,21 @@ def test_a_second_session_relocalizes_in_the_saved_atlas(tmp_path: Path) -> None
         for k in later
     ]
     print("second session node errors (m)", np.round(errors, 3).tolist())
-    assert len(later) >= 3 and max(errors) < 0.2
+    assert len(later) >= 2 and max(errors) < 0.2
+    # held Localized on the known ground: the graph hardly grows, the poses stay right
+    summary = json.loads((tmp_path / "slam1" / "summary.json").read_text(encoding="utf-8"))
+    states = summary["states"]
+    assert states["Localized"]["duration_s"] > 0.4 * states["Core"]["duration_s"]
+    nodes_first = len(runs[0].context.atlas.graph.nodes)
+    assert len(graph.nodes) - nodes_first <= 4
+    found = truth1.timestamps[reloc.accepted[0]["frame"]]
+    held = [s for s in atlas.trajectory if s.timestamp > found + 1.0]
+    error = [
+        np.linalg.norm(
+            (origin @ graph.nodes[s.node_id].pose @ s.relative_pose)[:3, 3]
+            - truth_at(truth1, s.timestamp)[:3, 3]
+        )
+        for s in held
+    ]
+    print(f"after relocalization: {len(held)} samples, max error {max(error):.3f} m")
+    assert len(held) > 100 and max(error) < 0.25

@@ -18,7 +18,11 @@ is repeatable):
    with at least ``min_inliers`` inliers whose entry is a place of an earlier map (every query
    is inserted too; closures to queries are dropped) become, ``candidates`` at most, most
    inliers first, closure candidates between the query node and the place
-   (``measurement``: the place in the query's frame).
+   (``measurement``: the place in the query's frame). After a loss, the pose the wheel
+   odometry across it (the tracker's ``gap``) predicts for the query node in the old map is
+   tried first, once per query node (``odometry_prior``; :func:`odometry_guess`), as a
+   candidate to the old map's nearest node: a short loss in a corridor must not leave only
+   a look-alike to be found. A kidnapping shows no wheel motion: that guess fails its ICP.
 3. *Validate.* Each candidate goes to a :class:`~slamrt_plugins.loop_validator_3d.
    ConsensusLoopValidator3D` kept per target map: point-to-plane ICP verification, then a
    pool over time accepted only when enough candidates from different query nodes agree with
@@ -30,10 +34,12 @@ On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], 
 ``ctx.blackboard["load_local_map"]`` (with ``timestamp``; the tracker is re-seeded in the
 place's frame), via :func:`slamrt_plugins.reloc_common.hand_over`, and returns
 ``able_to_relocalize`` True; this frame's ``closure_candidates`` are emptied (the chart's way to
-``Localized`` calls the validator again). ``hold_localized`` is not offered (its watch is
-planar). A search that fails or runs past ``timeout_ms`` returns False and leaves a note in
-``ctx.blackboard["relocalization"]`` (written on every call: searching, places, queries,
-spent time, last error); the run goes on mapping.
+``Localized`` calls the validator again). With ``hold_localized`` the flag then stays True
+while the robot is still on the ground it was relocalized in (:class:`LocalizedWatch3D`, the
+planar watch of :mod:`slamrt_plugins.reloc_common` on 3D clouds); no search runs meanwhile
+(off by default, as in 2D). A search that fails or runs past ``timeout_ms`` returns False and
+leaves a note in ``ctx.blackboard["relocalization"]`` (written on every call: searching,
+places, queries, spent time, last error); the run goes on mapping.
 """
 
 from __future__ import annotations
@@ -44,11 +50,19 @@ from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial import cKDTree
 
 from slamrt_plugins.loop_detector_3d import closure_database
 from slamrt_plugins.loop_validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
 from slamrt_plugins.loops_common import neighbours, points_in_frame
-from slamrt_plugins.reloc_common import TimeBudget, earlier_maps, hand_over, newest_node
+from slamrt_plugins.loops_icp_3d import transform, voxel_thin
+from slamrt_plugins.reloc_common import (
+    LocalizedWatch,
+    TimeBudget,
+    earlier_maps,
+    hand_over,
+    newest_node,
+)
 from slamrt_plugins.reloc_common import query_points as query_cloud
 
 _BLANK = np.zeros((1, 3))  # an entry without features: keeps places out of the 3 most recent
@@ -87,9 +101,112 @@ class Relocalizer3DParams(BaseModel):
     place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
     candidates: int = Field(3, ge=1, description="Place matches per query, most inliers first.")
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    odometry_prior: bool = Field(
+        True, description="Also try where the odometry across the last loss points to."
+    )
+    hold_localized: bool = Field(
+        False, description="Keep able_to_relocalize while still on the relocalized ground."
+    )
+    localized_radius: float = Field(
+        15.0, gt=0.0, description="Held: local maps this near the robot are known ground, m."
+    )
+    localized_overlap: float = Field(
+        0.5, ge=0.0, le=1.0, description="Held: scan share on known ground that keeps it."
+    )
+    localized_leave_after: int = Field(
+        3, ge=1, description="Held: frames below localized_overlap that end it."
+    )
+    localized_distance: float = Field(
+        6.0, gt=0.0, description="Held: ends when no node of the map is this near, m."
+    )
     consensus: LoopValidator3DParams = Field(
         default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
     )
+
+
+class LocalizedWatch3D(LocalizedWatch):
+    """:class:`~slamrt_plugins.reloc_common.LocalizedWatch` on 3D clouds.
+
+    The known ground is the target map's local maps within ``known_radius`` of the robot,
+    thinned to ``voxel``; the overlap is the share of the scan (thinned alike) within
+    ``inlier_distance`` of it, in 3D.
+    """
+
+    voxel = 0.2
+    inlier_distance = 0.25
+
+    def _known(self, atlas: Any, here: np.ndarray) -> float:
+        graph = atlas.graph
+        map_id = graph.nodes[self.target].map_id
+        ids = [n.id for n in graph.nodes.values() if n.map_id == map_id]
+        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
+        distance = np.linalg.norm(xy - here[:2], axis=1)
+        if np.linalg.norm(here[:2] - self.centre) > self.known_radius / 2:
+            known = [k for k, d in zip(ids, distance, strict=True) if d < self.known_radius]
+            cloud = voxel_thin(points_in_frame(atlas, known, self.target), self.voxel)
+            self.tree = cKDTree(cloud) if len(cloud) else None
+            self.centre = here[:2].copy()
+        return float(distance.min())
+
+    def check(self, ctx: Any) -> bool:
+        """One frame: True while still localized."""
+        tracking = ctx.blackboard.get("tracking") or {}
+        atlas = ctx.atlas
+        if atlas is None or self.target not in atlas.graph.nodes:
+            return False
+        if self.frame_id is None and tracking.get("frame_node") == self.target:
+            self.frame_id = tracking.get("frame_id")
+        self.checks += 1
+        if self.frame_id is None and self.checks <= 2 and tracking.get("ok"):
+            return True  # the engine may run this region before the tracker has loaded the map
+        inside = self.frame_id is not None and tracking.get("frame_id") == self.frame_id
+        if not tracking.get("ok") or not inside:
+            return False
+        pose = np.asarray(tracking["pose"], dtype=float)
+        here = atlas.graph.nodes[self.target].pose @ pose
+        if self._known(atlas, here[:3, 3]) > self.max_distance or self.tree is None:
+            return False
+        stamp = float(tracking.get("timestamp") or 0.0)
+        last = atlas.trajectory[-1] if atlas.trajectory else None
+        if last is None or last.timestamp != stamp:  # the loop validator may have added it
+            atlas.add_sample(stamp, self.target, pose)
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        self.overlap = 0.0
+        if len(points):
+            scan = voxel_thin(points, self.voxel)
+            d, _ = self.tree.query(transform(pose, scan), distance_upper_bound=self.inlier_distance)
+            self.overlap = float(np.mean(np.isfinite(d)))
+        self.low = self.low + 1 if self.overlap < self.min_overlap else 0
+        return self.low < self.leave_after
+
+
+def odometry_guess(atlas: Any, gap: Any, others: list[int], source: int) -> Any:
+    """Where the wheel odometry across the last loss puts node ``source`` in an earlier map.
+
+    The tracker's ``gap`` says where its first accepted frame after the loss lies relative to
+    the last one before it; chained with the old map's sample of that frame and the new map's
+    pose of ``source``, it predicts ``source`` in the old map. Returns (nearest node of that
+    map, ``source``'s predicted pose in the map's frame), or None.
+    """
+    if not gap or not atlas.trajectory:
+        return None
+    graph = atlas.graph
+    before = next(
+        (s for s in reversed(atlas.trajectory) if abs(s.timestamp - gap["timestamp"]) < 1e-6),
+        None,
+    )
+    if before is None or before.node_id not in graph.nodes or source not in graph.nodes:
+        return None
+    old = graph.nodes[before.node_id]
+    if old.map_id not in others or graph.nodes[source].map_id != atlas.current_map:
+        return None
+    at_loss = old.pose @ before.relative_pose
+    new_to_old = at_loss @ np.asarray(gap["motion"]) @ np.linalg.inv(gap["frame_pose"])
+    guess = new_to_old @ graph.nodes[source].pose
+    ids = [k for k, n in graph.nodes.items() if n.map_id == old.map_id]
+    xyz = np.array([graph.nodes[k].pose[:3, 3] for k in ids])
+    target = ids[int(np.argmin(np.linalg.norm(xyz - guess[:3, 3], axis=1)))]
+    return target, guess
 
 
 class MapClosuresRelocalizer:
@@ -103,7 +220,7 @@ class MapClosuresRelocalizer:
     def __init__(self, params: Relocalizer3DParams, context: Any = None) -> None:
         self.params = params
         self.stats = {"places": 0, "queries": 0, "matches": 0, "verified": 0, "accepted": 0}
-        self.stats["timeouts"] = self.stats["errors"] = 0
+        self.stats["timeouts"] = self.stats["errors"] = self.stats["prior_jobs"] = 0
         self.accepted: list[dict[str, Any]] = []
         self.database: Any = None
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
@@ -119,6 +236,8 @@ class MapClosuresRelocalizer:
         self._source: int | None = None
         self._queried_at = -(10**9)
         self._pending: list[dict[str, Any]] | None = None
+        self._prior_tried: set[int] = set()
+        self.watch: LocalizedWatch3D | None = None
         return {"able_to_relocalize": False}
 
     def relocalize(self, ctx: Any) -> Mapping[str, bool]:
@@ -126,6 +245,12 @@ class MapClosuresRelocalizer:
         atlas = ctx.atlas
         note: dict[str, Any] = {"searching": False, "places": len(self._placed)}
         ctx.blackboard["relocalization"] = note
+        if self.watch is not None:
+            held = self.watch.check(ctx)
+            note["localized"] = held
+            if held:
+                return {"able_to_relocalize": True}
+            self.watch = None
         others = earlier_maps(atlas) if atlas is not None else []
         if not others or atlas.dimension == 2:
             return {"able_to_relocalize": False}
@@ -162,6 +287,16 @@ class MapClosuresRelocalizer:
             accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
         )
         self.validators = {}
+        if self.params.hold_localized:
+            p = self.params
+            self.watch = LocalizedWatch3D(
+                atlas,
+                best["target_node"],
+                p.localized_radius,
+                p.localized_overlap,
+                p.localized_leave_after,
+                p.localized_distance,
+            )
         return {"able_to_relocalize": True}
 
     # -- the search ---------------------------------------------------------------------------
@@ -196,7 +331,19 @@ class MapClosuresRelocalizer:
         self.budget.charge_units(1.0)
         self.stats["queries"] += 1
         closures = self._insert(query, None)
-        return self._validate(atlas, source, query, closures, others, ctx.frame)
+        found = [self._place_match(atlas, c, others) for c in closures]
+        jobs = sorted((f for f in found if f is not None), key=lambda f: -f[0])
+        jobs = jobs[: p.candidates]
+        tracking = ctx.blackboard.get("tracking") or {}
+        if p.odometry_prior and source not in self._prior_tried:
+            prior = odometry_guess(atlas, tracking.get("gap"), others, source)
+            if prior is not None:
+                self._prior_tried.add(source)
+                self.stats["prior_jobs"] += 1
+                target, guess = prior
+                in_source = np.linalg.inv(guess) @ graph.nodes[target].pose
+                jobs.insert(0, (0, target, in_source))
+        return self._validate(atlas, source, query, jobs, ctx.frame)
 
     def _insert(self, cloud: np.ndarray, place: int | None) -> list[Any]:
         p = self.params
@@ -218,32 +365,24 @@ class MapClosuresRelocalizer:
         self._padded = False
         self.stats["places"] += 1
 
+    def _place_match(self, atlas: Any, closure: Any, others: list[int]) -> Any:
+        """(inliers, place, pose of the place in the query frame) of a closure to a place."""
+        graph, i = atlas.graph, closure.source_id
+        place = self.entries[i] if 0 <= i < len(self.entries) else None
+        if place is None or place not in graph.nodes or graph.nodes[place].map_id not in others:
+            return None
+        if int(closure.number_of_inliers) < self.params.min_inliers:
+            return None
+        return int(closure.number_of_inliers), place, np.asarray(closure.pose, dtype=float)
+
     def _validate(
-        self,
-        atlas: Any,
-        source: int,
-        query: np.ndarray,
-        closures: list[Any],
-        others: list[int],
-        frame: int,
+        self, atlas: Any, source: int, query: np.ndarray, jobs: list[Any], frame: int
     ) -> list[dict[str, Any]] | None:
+        """Verify each (inliers, place, pose) job and pool it; the accepted pool or None."""
         p, graph = self.params, atlas.graph
-        found = []
-        for c in closures:
-            place = self.entries[c.source_id] if 0 <= c.source_id < len(self.entries) else None
-            if (
-                place is None
-                or place not in graph.nodes
-                or int(c.number_of_inliers) < p.min_inliers
-            ):
-                continue
-            if graph.nodes[place].map_id not in others:
-                continue
-            found.append((int(c.number_of_inliers), place, np.asarray(c.pose, dtype=float)))
-        found.sort(key=lambda f: -f[0])
         r = p.density_map_resolution
         information = np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3)
-        for inliers, target, pose in found[: p.candidates]:
+        for inliers, target, pose in jobs:
             self.stats["matches"] += 1
             map_id = graph.nodes[target].map_id
             candidate = {
