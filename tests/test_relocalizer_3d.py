@@ -313,3 +313,55 @@ def test_a_second_session_relocalizes_in_the_saved_atlas(tmp_path: Path) -> None
     ]
     print(f"after relocalization: {len(held)} samples, max error {max(error):.3f} m")
     assert len(held) > 100 and max(error) < 0.25
+
+
+DARK = """\
+  - label: "Robot starts at (0)"
+    wait: 2.0
+  - label: "Robot explores"
+    path: [[3.5, 4.5], [3.5, 3.0], [6.0, 3.0], [6.0, 7.0], [4.5, 7.5]]
+  - label: "The sensor fails for 3 s while the robot drives back"
+    sensor_failure: {duration: 3}
+    path: [[6.0, 7.0], [6.0, 3.0], [3.5, 3.0]]
+    stop: true
+"""
+
+
+def test_after_a_sensor_failure_the_odometry_prior_joins_the_pool(tmp_path: Path) -> None:
+    base = load_scenario("kidnap")
+    text = base.path.read_text(encoding="utf-8")
+    head = text[: text.index("steps:")]
+    head = head.replace("world: building", f"world: {base.path.parent / 'building.yaml'}")
+    (tmp_path / "scenario.yaml").write_text(head + "steps:\n" + DARK, encoding="utf-8")
+    with pytest.MonkeyPatch.context() as mp:
+        register_validator_3d(tmp_path / "plugins", mp)
+        (folder,) = write_dataset(
+            load_scenario(tmp_path / "scenario.yaml"), tmp_path / "d", "lidar3d"
+        )
+        config = CONFIG.format(relocalizer="map_closures", extra="density_map_resolution = 0.05\n")
+        (tmp_path / "run.toml").write_text(config, encoding="utf-8")
+        session = Session.open(folder, output_dir=tmp_path / "slam", config=tmp_path / "run.toml")
+        maps = []
+        while session.step() is not None:
+            maps.append(len(session.context.atlas.map_ids()))
+        session.close()
+    reloc = session.components.component("relocalizer")
+    print("relocalizer", reloc.stats)
+    assert max(maps) == 2 and maps[-1] == 1  # lost in the dark, then merged
+    assert reloc.stats["prior_jobs"] >= 1
+    (pool,) = [a["pool"] for a in reloc.accepted]
+    assert any(c["inliers"] == 0 for c in pool)  # the odometry's candidate, verified by ICP
+    graph = session.context.atlas.graph
+    truth = SimSession(folder).ground_truth()
+    ids = sorted(graph.nodes)
+    origin = truth_at(truth, graph.nodes[ids[0]].timestamp) @ np.linalg.inv(
+        graph.nodes[ids[0]].pose
+    )
+    errors = [
+        np.linalg.norm(
+            (origin @ graph.nodes[k].pose)[:3, 3] - truth_at(truth, graph.nodes[k].timestamp)[:3, 3]
+        )
+        for k in ids
+    ]
+    print("node errors (m)", np.round(errors, 3).tolist())
+    assert max(errors) < 0.2
