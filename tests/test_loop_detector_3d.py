@@ -2,15 +2,13 @@
 
 The end-to-end test drives two laps of the ``laps`` ring (``laps_world``) with the simulated
 16-ring LiDAR through the real pipeline (:class:`slamrt.session.Session`, the default chart):
-``map_closures`` detector, the 3D consensus validator (registered for the test through a
-temporary distribution on ``sys.path``: its entry point is not in slamrt's metadata yet),
-no relocalizer. Ground truth is read here only, to judge the accepted closures.
+``map_closures`` detector, the 3D consensus validator ``consensus3d``, no relocalizer. Ground
+truth is read here only, to judge the accepted closures.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -42,21 +40,6 @@ plugin = "{relocalizer}"
 {extra}"""
 
 
-def register_validator_3d(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Make ``consensus3d`` a loop validator plugin for this test (a dist-info on sys.path)."""
-    info = path / "slamrt_test_loops3d-0.0.dist-info"
-    info.mkdir(parents=True, exist_ok=True)
-    (info / "METADATA").write_text(
-        "Metadata-Version: 2.1\nName: slamrt-test-loops3d\nVersion: 0.0\n", encoding="utf-8"
-    )
-    (info / "entry_points.txt").write_text(
-        "[slamrt.loop_validator]\n"
-        "consensus3d = slamrt_plugins.loop_validator_3d:ConsensusLoopValidator3D\n",
-        encoding="utf-8",
-    )
-    monkeypatch.syspath_prepend(str(path))
-
-
 def truth_at(truth, t: float) -> np.ndarray:
     return truth.poses[int(np.argmin(np.abs(truth.timestamps - t)))]
 
@@ -79,24 +62,22 @@ class LoopRun:
 @pytest.fixture(scope="module")
 def loop_run(tmp_path_factory: pytest.TempPathFactory) -> LoopRun:
     tmp = tmp_path_factory.mktemp("loops3d")
-    with pytest.MonkeyPatch.context() as mp:
-        register_validator_3d(tmp / "plugins", mp)
-        scenario = load_scenario("laps")
-        steps = scenario.steps[:3]  # "Robot turns on", laps 1 and 2
-        scenario = replace(scenario, steps=(*steps[:-1], replace(steps[-1], stop=True)))
-        (folder,) = write_dataset(scenario, tmp / "data", sensor="lidar3d")
-        (tmp / "run.toml").write_text(CONFIG.format(relocalizer="fake", extra=""), encoding="utf-8")
-        session = Session.open(folder, output_dir=tmp / "slam", config=tmp / "run.toml")
-        while session.step() is not None:
-            pass
-        session.close()
-        truth = SimSession(folder).ground_truth()
-        return LoopRun(
-            session,
-            truth,
-            session.components.component("loop_detector"),
-            session.components.component("loop_validator"),
-        )
+    scenario = load_scenario("laps")
+    steps = scenario.steps[:3]  # "Robot turns on", laps 1 and 2
+    scenario = replace(scenario, steps=(*steps[:-1], replace(steps[-1], stop=True)))
+    (folder,) = write_dataset(scenario, tmp / "data", sensor="lidar3d")
+    (tmp / "run.toml").write_text(CONFIG.format(relocalizer="fake", extra=""), encoding="utf-8")
+    session = Session.open(folder, output_dir=tmp / "slam", config=tmp / "run.toml")
+    while session.step() is not None:
+        pass
+    session.close()
+    truth = SimSession(folder).ground_truth()
+    return LoopRun(
+        session,
+        truth,
+        session.components.component("loop_detector"),
+        session.components.component("loop_validator"),
+    )
 
 
 def test_closures_after_a_lap_are_right(loop_run: LoopRun) -> None:

@@ -19,7 +19,7 @@ def test_table_lists_the_fakes_with_their_distribution() -> None:
     for column in ("role", "plugin", "distribution", "version", "imports"):
         assert column in result.output
     assert "map_store" in result.output and "fake" in result.output
-    assert "grid2d (default)" in result.output  # the default loop detector
+    assert "auto (default)" in result.output  # the default loop detector (grid2d / map_closures)
 
 
 def test_json_is_a_list_of_objects_for_every_role() -> None:

@@ -2,8 +2,7 @@
 
 Each run drives a kidnapping scenario through the real pipeline (:class:`slamrt.session.
 Session`, the default chart) with the ``map_closures`` loop detector and relocalizer and the 3D
-consensus validator (registered through a temporary distribution, see
-``test_loop_detector_3d``). Ground truth is read here only.
+consensus validator ``consensus3d``. Ground truth is read here only.
 
 * Kidnapped back into the mapped area: the tracker loses track, a second map starts, the
   relocalizer's pool is accepted, the maps merge into one, and every node of the second map
@@ -21,7 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from slamrt_plugins.relocalizer_3d import MapClosuresRelocalizer, Relocalizer3DParams
-from test_loop_detector_3d import CONFIG, register_validator_3d, truth_at
+from test_loop_detector_3d import CONFIG, truth_at
 
 from slamrt.atlas import Atlas
 from slamrt.posegraph.graph import EdgeKind
@@ -69,17 +68,15 @@ def kidnap_run(tmp: Path, steps: str) -> KidnapRun:
     head = text[: text.index("steps:")]
     head = head.replace("world: building", f"world: {base.path.parent / 'building.yaml'}")
     (tmp / "scenario.yaml").write_text(head + "steps:\n" + EXPLORE + steps, encoding="utf-8")
-    with pytest.MonkeyPatch.context() as mp:
-        register_validator_3d(tmp / "plugins", mp)
-        (folder,) = write_dataset(load_scenario(tmp / "scenario.yaml"), tmp / "data", "lidar3d")
-        extra = "density_map_resolution = 0.05\n"
-        config = CONFIG.format(relocalizer="map_closures", extra=extra)
-        (tmp / "run.toml").write_text(config, encoding="utf-8")
-        session = Session.open(folder, output_dir=tmp / "slam", config=tmp / "run.toml")
-        maps = []
-        while session.step() is not None:
-            maps.append(len(session.context.atlas.map_ids()))
-        session.close()
+    (folder,) = write_dataset(load_scenario(tmp / "scenario.yaml"), tmp / "data", "lidar3d")
+    extra = "density_map_resolution = 0.05\n"
+    config = CONFIG.format(relocalizer="map_closures", extra=extra)
+    (tmp / "run.toml").write_text(config, encoding="utf-8")
+    session = Session.open(folder, output_dir=tmp / "slam", config=tmp / "run.toml")
+    maps = []
+    while session.step() is not None:
+        maps.append(len(session.context.atlas.map_ids()))
+    session.close()
     return KidnapRun(
         session,
         SimSession(folder).ground_truth(),
@@ -254,25 +251,23 @@ def test_a_second_session_relocalizes_in_the_saved_atlas(tmp_path: Path) -> None
     head = text[: text.index("steps:")]
     head = head.replace("world: building", f"world: {base.path.parent / 'building.yaml'}")
     (tmp_path / "scenario.yaml").write_text(head + "steps:\n" + POWER, encoding="utf-8")
-    with pytest.MonkeyPatch.context() as mp:
-        register_validator_3d(tmp_path / "plugins", mp)
-        first, second = write_dataset(
-            load_scenario(tmp_path / "scenario.yaml"), tmp_path / "data", "lidar3d"
-        )
-        extra = "density_map_resolution = 0.05\nhold_localized = true\n"
-        config = CONFIG.format(relocalizer="map_closures", extra=extra)
-        (tmp_path / "run.toml").write_text(config, encoding="utf-8")
-        runs = []
-        for k, folder in enumerate((first, second)):
-            atlas_dir = tmp_path / "slam0" / "atlas" if k else None
-            session = Session.open(
-                folder, output_dir=tmp_path / f"slam{k}", config=tmp_path / "run.toml",
-                atlas_dir=atlas_dir,
-            )  # fmt: skip
-            while session.step() is not None:
-                pass
-            session.close()
-            runs.append(session)
+    first, second = write_dataset(
+        load_scenario(tmp_path / "scenario.yaml"), tmp_path / "data", "lidar3d"
+    )
+    extra = "density_map_resolution = 0.05\nhold_localized = true\n"
+    config = CONFIG.format(relocalizer="map_closures", extra=extra)
+    (tmp_path / "run.toml").write_text(config, encoding="utf-8")
+    runs = []
+    for k, folder in enumerate((first, second)):
+        atlas_dir = tmp_path / "slam0" / "atlas" if k else None
+        session = Session.open(
+            folder, output_dir=tmp_path / f"slam{k}", config=tmp_path / "run.toml",
+            atlas_dir=atlas_dir,
+        )  # fmt: skip
+        while session.step() is not None:
+            pass
+        session.close()
+        runs.append(session)
     atlas = runs[1].context.atlas
     graph = atlas.graph
     reloc = runs[1].components.component("relocalizer")
@@ -333,18 +328,14 @@ def test_after_a_sensor_failure_the_odometry_prior_joins_the_pool(tmp_path: Path
     head = text[: text.index("steps:")]
     head = head.replace("world: building", f"world: {base.path.parent / 'building.yaml'}")
     (tmp_path / "scenario.yaml").write_text(head + "steps:\n" + DARK, encoding="utf-8")
-    with pytest.MonkeyPatch.context() as mp:
-        register_validator_3d(tmp_path / "plugins", mp)
-        (folder,) = write_dataset(
-            load_scenario(tmp_path / "scenario.yaml"), tmp_path / "d", "lidar3d"
-        )
-        config = CONFIG.format(relocalizer="map_closures", extra="density_map_resolution = 0.05\n")
-        (tmp_path / "run.toml").write_text(config, encoding="utf-8")
-        session = Session.open(folder, output_dir=tmp_path / "slam", config=tmp_path / "run.toml")
-        maps = []
-        while session.step() is not None:
-            maps.append(len(session.context.atlas.map_ids()))
-        session.close()
+    (folder,) = write_dataset(load_scenario(tmp_path / "scenario.yaml"), tmp_path / "d", "lidar3d")
+    config = CONFIG.format(relocalizer="map_closures", extra="density_map_resolution = 0.05\n")
+    (tmp_path / "run.toml").write_text(config, encoding="utf-8")
+    session = Session.open(folder, output_dir=tmp_path / "slam", config=tmp_path / "run.toml")
+    maps = []
+    while session.step() is not None:
+        maps.append(len(session.context.atlas.map_ids()))
+    session.close()
     reloc = session.components.component("relocalizer")
     print("relocalizer", reloc.stats)
     assert max(maps) == 2 and maps[-1] == 1  # lost in the dark, then merged

@@ -58,6 +58,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamrt.errors import ComponentError
 from slamrt_plugins.loops_common import neighbours, points_in_frame, relative, travel
 from slamrt_plugins.loops_consistency import ChainNoise, chi2, max_clique
 from slamrt_plugins.loops_icp import LineTarget, icp_point_to_line, pose_difference
@@ -118,6 +119,7 @@ class ConsensusLoopValidator:
 
     role: ClassVar[str] = "loop_validator"
     operations: ClassVar[tuple[str, ...]] = ("validate", "reset")
+    planar: ClassVar[bool] = True  # point-to-line ICP, 3x3 information: 2D atlases only
     flags: ClassVar[Mapping[str, bool]] = {"able_to_localize": False}
     Params: ClassVar[type[BaseModel]] = LoopValidatorParams
 
@@ -158,6 +160,12 @@ class ConsensusLoopValidator:
         if self._loaded is not None:
             return {"able_to_localize": self._still_localized(ctx)}
         atlas, frame = ctx.atlas, ctx.frame
+        if self.planar and atlas.dimension != 2 and ctx.blackboard.get("closure_candidates"):
+            # planar ICP and 3x3 information: the optimizer would drop every closure of a 3D
+            # graph while the pool still counted as accepted (Localized, no edge)
+            raise ComponentError(
+                "loop_validator 'consensus' is planar; use 'consensus3d' (or 'auto') on 3D data"
+            )
         for candidate in ctx.blackboard.get("closure_candidates") or []:
             self.stats["candidates"] += 1
             verified = self.verify(atlas.graph, candidate)

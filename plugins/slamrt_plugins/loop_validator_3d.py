@@ -77,6 +77,7 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
     """Pools of mutually consistent, point-to-plane verified 3D closures (module docstring)."""
 
     Params: ClassVar[type[BaseModel]] = LoopValidator3DParams
+    planar: ClassVar[bool] = False  # it handles 2D atlases as the planar one does
 
     def __init__(self, params: LoopValidator3DParams, context: Any = None) -> None:
         super().__init__(params, context)

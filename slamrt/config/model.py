@@ -28,9 +28,9 @@ DEFAULT_PLUGINS: dict[str, str] = {
     "initializer": "points",
     "tracker": "kiss_icp",
     "map_merger": "local_maps",
-    "loop_detector": "grid2d",
-    "loop_validator": "consensus",
-    "relocalizer": "global2d",
+    "loop_detector": "auto",  # grid2d on 2D data, map_closures on 3D
+    "loop_validator": "auto",  # consensus on 2D data, consensus3d on 3D
+    "relocalizer": "auto",  # global2d on 2D data, map_closures on 3D
     "global_optimizer": "posegraph",
     "map_repair": "pool_removal",
     "map_store": "folder",
