@@ -112,3 +112,58 @@ def test_a_stopped_chart_shows_na_in_the_steps_after_the_stop():
     cells = step_cells(ldso, records, steps)
     assert [c.names for c in cells] == [["Init", "Mapping"], ["Mapping", "N/A"], ["N/A"]]
     assert cells[2].records == 0
+
+
+def _repair_trace(detect: int, frames: int, rate: float = 10.0) -> list[dict]:
+    """Localized, then CorruptedMap at ``detect``, Idle one frame later, Core the next."""
+    core = ["Core", "MappingRegion", "Mapping", "RelocalizeRegion", "Relocalize"]
+    localized = ["Core", "MappingRegion", "Localized", "RelocalizeRegion", "Relocalize"]
+    records = [dict(rec("start", ["Interruptible", "Init"]), time=None)]
+    for f in range(frames):
+        entered, exited = [], []
+        if f == 0:
+            entered, exited = localized, ["Init"]
+        elif f == detect:
+            entered, exited = ["CorruptedMap", "Repairing"], [*reversed(localized)]
+        elif f == detect + 1:
+            entered, exited = ["RepairCheck", "Idle"], ["Repairing", "RepairCheck", "CorruptedMap"]
+        elif f == detect + 2:
+            entered, exited = core, ["Idle"]
+        records.append(dict(rec("measurement", entered, exited), time=f / rate))
+    return records
+
+
+@pytest.mark.parametrize(
+    ("detect", "strict", "slack"),
+    [
+        (46, False, True),  # 0.4 s before the boundary: the boundary moves before the repair
+        (52, False, True),  # 0.2 s after it: the boundary moves after the detection
+        (20, False, False),  # 3 s before it: beyond the 2 s slack, nothing moves
+    ],
+)
+def test_boundary_slack_moves_a_boundary_only_within_its_seconds(detect, strict, slack):
+    from slamrt.experiments.table2 import BOUNDARY_SLACK_S
+    from slamrt.experiments.timeline import slack_cells
+
+    slam = chart("slam")
+    steps = [  # a step 6 (Localized, not judged) so that step 7 starts with a carried state
+        {"label": "6", "frames": [0, 9]},
+        {"label": "7", "frames": [10, 49]},
+        {"label": "8", "frames": [50, 99]},
+    ]
+    records = _repair_trace(detect, 100)
+
+    def ok(k, cell):
+        return k == 0 or cell_matches("slam", 6 + k, cell.names, cell.carried)
+
+    plain = step_cells(slam, records, steps)
+    assert all(ok(k, c) for k, c in enumerate(plain)) is strict
+    cells, shifts = slack_cells(slam, records, steps, ok, BOUNDARY_SLACK_S)
+    assert all(ok(k, c) for k, c in enumerate(cells)) is slack
+    assert shifts[0] == 0
+    if slack:
+        assert cells[2].names[-2:] == ["Idle", CORE]
+        assert "Corrupted Map" in cells[1].names and 0 < abs(shifts[1]) <= 20
+    else:
+        assert shifts == [0, 0]
+    assert slack_cells(slam, records, steps, ok, 0.0)[1] == [0, 0]

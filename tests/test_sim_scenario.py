@@ -131,6 +131,9 @@ def test_case_study_steps_and_dark_stretch(case_study: Scenario, case_sessions) 
     assert off.start == off.end == s0.frames[-1].time
     assert s0.steps[10].first_frame == s0.steps[10].last_frame  # one scan after the teleport
     assert all(np.isnan(s0.frames[i].ranges).all() for i in np.flatnonzero(failed))
+    enter = s0.steps[7]  # "Robot enters Room 2": ends inside, just past the entry wardrobe
+    end = s0.frames[enter.last_frame].truth
+    assert case_study.world.regions["room2"].contains(end[0], end[1]) and 33.8 < end[0] < 34.2
     kidnap = s0.steps[10]
     assert kidnap.events[0]["kidnap"]["to"] == [42.0, 6.0]
     assert s0.frames[kidnap.first_frame].odometry.tolist() == [0.0, 0.0, 0.0]

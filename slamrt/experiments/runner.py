@@ -47,6 +47,8 @@ class SessionRun:
     saved_atlas: bool = False
     error: str | None = None
     output_dir: Path | None = None
+    records: list[dict[str, Any]] = field(default_factory=list, repr=False)  # the trace
+    steps: list[dict[str, Any]] = field(default_factory=list, repr=False)  # steps.json's
 
 
 @dataclass
@@ -55,6 +57,7 @@ class ChartRun:
 
     chart: str
     sessions: list[SessionRun] = field(default_factory=list)
+    model: Chart | None = field(default=None, repr=False)
 
     @property
     def cells(self) -> list[StepCell]:
@@ -191,7 +194,7 @@ def run_chart(
         resolved = experiment_config() if config is None else load_config(config)
     model: Chart = load_chart(path)
     truth = load_truth(data)
-    result = ChartRun(chart)
+    result = ChartRun(chart, model=model)
     atlas_dir: Path | None = None
     for k, folder in enumerate(sessions_of(data)):
         steps = json.loads((folder / "steps.json").read_text(encoding="utf-8"))["steps"]
@@ -208,7 +211,8 @@ def run_chart(
             error = str(exc)
             if (out / "atlas" / "manifest.json").is_file():
                 atlas = load_atlas(out / "atlas")
-        cells = step_cells(model, _trace_records(out / "trace.jsonl"), steps)
+        records = _trace_records(out / "trace.jsonl")
+        cells = step_cells(model, records, steps)
         topology = (
             topological_check(atlas, truth)
             if atlas is not None
@@ -227,6 +231,8 @@ def run_chart(
                 saved,
                 error,
                 out,
+                records,
+                steps,
             )  # fmt: skip
         )
         atlas_dir = out / "atlas" if saved else None

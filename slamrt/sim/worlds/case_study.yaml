@@ -24,13 +24,13 @@ steps:
     path: [[27.0, 0.7]]
   - label: "Robot keeps on moving"                     # 6: the stretch that looks like B's,
     path: [[34.0, 0.7], [33.0, 0.7]]                   #    a little past door C and back
-  - label: "Robot enters Room 2"                       # 7: back to door C, into the room
-    path: [door_c, door_c_inside, [34.2, 2.8], [34.2, 5.0]]
-  - label: "Robot explores Room 2"                     # 8
-    path: [[32.0, 5.2], [28.0, 4.6], [28.0, 7.5], [32.0, 8.0]]
-  - label: "Robot reenters Room 1"                     # 9: corridor's north half, not dark
-    path: [[29.8, 4.5], [29.8, 2.8], door_c_inside, [32.0, 1.8], [12.0, 1.8], door_b_inside,
-           [14.2, 2.8], [14.2, 5.0], [13.0, 8.5]]
+  - label: "Robot enters Room 2"                       # 7: back to door C, through it and
+    path: [door_c, door_c_inside, [33.9, 2.8]]         #    past the entry wardrobe: in the room
+  - label: "Robot explores Room 2"                     # 8: one sweep, no loop inside the room
+    path: [[34.2, 2.8], [34.2, 5.0], [31.0, 5.0], [28.0, 5.0], [28.0, 8.0]]
+  - label: "Robot reenters Room 1"                     # 9: corridor's north half, not dark,
+    path: [[28.0, 3.0], [29.8, 2.8], door_c_inside, [32.0, 1.8], [12.0, 1.8], door_b_inside,
+           [14.2, 2.8], [14.2, 5.0], [13.0, 7.5], [12.5, 8.9], [10.0, 8.9]]  # then the room
   - label: "User kidnaps robot to Room 3"              # 10: the first scan after the teleport
     kidnap: room3_drop
     wait: 0.1
