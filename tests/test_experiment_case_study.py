@@ -99,12 +99,13 @@ def test_full_case_study_table2(tmp_path: Path):
         print(name, info["matched"], info["topologically_correct"])
     # Measured (seed 0): slam 14/15 (12 with every boundary at its labelled point: the repair
     # takes one frame, 4 frames before the end of step 7; row 9: a loop closure in room 2 on
-    # the way out gives Localized, which ends in the corridor, and room 1 is not relocalized
-    # in), baselines 13-15 (the same with and without the boundary slack).
+    # the way out gives Localized, which ends in the corridor, before the relocalization in
+    # room 1), baselines 13-15 (the same with and without the boundary slack).
     slam = doc["charts"]["slam"]
     assert slam["matched"] >= 14 and slam["topologically_correct"]
     assert all(slam["matches"][i] for i in (2, 6, 7, 8, 12)), slam["names"]
     assert "Repairing" in {s for cell in slam["cells"][7:9] for s in cell}  # CorruptedMap
     assert max(abs(s) for s in slam["boundary_shifts_frames"]) <= 20  # 2 s at 10 Hz
+    assert slam["names"][9][-1] == "Localized"  # relocalized in room 1, the maps merged
     for name in CHARTS[1:]:
         assert doc["charts"][name]["matched"] >= 13, (name, doc["charts"][name]["names"])

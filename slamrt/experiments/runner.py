@@ -72,10 +72,13 @@ class ChartRun:
 #: The components of the experiments when no config is given: the default config with the
 #: loop detector, validator and relocalizer of the paper's section VI-B ("a loop detector and a
 #: loop validator" for Relocalize), the relocalizer's place match widened to 2.5 m (a corridor
-#: place ranked 2 m off its true match), its budget doubled (one place match a frame) and its
-#: ICP check raised to 0.8 overlap (a corridor
-#: slid along its axis still overlaps 0.54-0.72; right corridor matches 0.97-1.0); the
-#: relocalizer holds Localized while the robot stays on the relocalized ground, and the
+#: place ranked 2 m off its true match), its budget doubled (one place match a frame), five
+#: places per query (was three), its ICP check raised to 0.8 overlap (a corridor slid along
+#: its axis still overlaps 0.54-0.72; right corridor matches 0.97-1.0; slid matches of 0.81-0.85
+#: were seen too, but never three from two query nodes) and its pool kept 450 frames (in room
+#: 1 the right matches of two query nodes came 267-391 frames apart, so a 150-frame pool never
+#: held both and the robot never relocalized there); the relocalizer holds
+#: Localized while the robot stays on the relocalized ground, and the
 #: optimizer's sensor test also looks for scans that see through the map (both off by default
 #: until measured on Intel).
 EXPERIMENT_TOML = """
@@ -89,6 +92,7 @@ plugin = "consensus"
 plugin = "global2d"
 linear_window = 2.5
 matches_per_frame = 1.0
+candidates = 5
 hold_localized = true
 
 [components.relocalizer.consensus]
@@ -96,6 +100,7 @@ min_score = 0.5
 min_consistent = 3
 min_sources = 2
 min_overlap = 0.8
+pool_frames = 450
 
 [components.global_optimizer.agreement]
 see_through = true
