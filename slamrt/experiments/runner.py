@@ -47,6 +47,8 @@ class SessionRun:
     saved_atlas: bool = False
     error: str | None = None
     output_dir: Path | None = None
+    records: list[dict[str, Any]] = field(default_factory=list, repr=False)  # the trace
+    steps: list[dict[str, Any]] = field(default_factory=list, repr=False)  # steps.json's
 
 
 @dataclass
@@ -55,6 +57,7 @@ class ChartRun:
 
     chart: str
     sessions: list[SessionRun] = field(default_factory=list)
+    model: Chart | None = field(default=None, repr=False)
 
     @property
     def cells(self) -> list[StepCell]:
@@ -69,10 +72,13 @@ class ChartRun:
 #: The components of the experiments when no config is given: the default config with the
 #: loop detector, validator and relocalizer of the paper's section VI-B ("a loop detector and a
 #: loop validator" for Relocalize), the relocalizer's place match widened to 2.5 m (a corridor
-#: place ranked 2 m off its true match), its budget doubled (one place match a frame) and its
-#: ICP check raised to 0.8 overlap (a corridor
-#: slid along its axis still overlaps 0.54-0.72; right corridor matches 0.97-1.0); the
-#: relocalizer holds Localized while the robot stays on the relocalized ground, and the
+#: place ranked 2 m off its true match), its budget doubled (one place match a frame), five
+#: places per query (was three), its ICP check raised to 0.8 overlap (a corridor slid along
+#: its axis still overlaps 0.54-0.72; right corridor matches 0.97-1.0; slid matches of 0.81-0.85
+#: were seen too, but never three from two query nodes) and its pool kept 450 frames (in room
+#: 1 the right matches of two query nodes came 267-391 frames apart, so a 150-frame pool never
+#: held both and the robot never relocalized there); the relocalizer holds
+#: Localized while the robot stays on the relocalized ground, and the
 #: optimizer's sensor test also looks for scans that see through the map (both off by default
 #: until measured on Intel).
 EXPERIMENT_TOML = """
@@ -86,6 +92,7 @@ plugin = "consensus"
 plugin = "global2d"
 linear_window = 2.5
 matches_per_frame = 1.0
+candidates = 5
 hold_localized = true
 
 [components.relocalizer.consensus]
@@ -93,6 +100,7 @@ min_score = 0.5
 min_consistent = 3
 min_sources = 2
 min_overlap = 0.8
+pool_frames = 450
 
 [components.global_optimizer.agreement]
 see_through = true
@@ -191,7 +199,7 @@ def run_chart(
         resolved = experiment_config() if config is None else load_config(config)
     model: Chart = load_chart(path)
     truth = load_truth(data)
-    result = ChartRun(chart)
+    result = ChartRun(chart, model=model)
     atlas_dir: Path | None = None
     for k, folder in enumerate(sessions_of(data)):
         steps = json.loads((folder / "steps.json").read_text(encoding="utf-8"))["steps"]
@@ -208,7 +216,8 @@ def run_chart(
             error = str(exc)
             if (out / "atlas" / "manifest.json").is_file():
                 atlas = load_atlas(out / "atlas")
-        cells = step_cells(model, _trace_records(out / "trace.jsonl"), steps)
+        records = _trace_records(out / "trace.jsonl")
+        cells = step_cells(model, records, steps)
         topology = (
             topological_check(atlas, truth)
             if atlas is not None
@@ -227,6 +236,8 @@ def run_chart(
                 saved,
                 error,
                 out,
+                records,
+                steps,
             )  # fmt: skip
         )
         atlas_dir = out / "atlas" if saved else None
