@@ -97,15 +97,14 @@ def test_full_case_study_table2(tmp_path: Path):
     print(markdown(study))
     for name, info in doc["charts"].items():
         print(name, info["matched"], info["topologically_correct"])
-    # Measured (seed 0): slam 14/15 (12 with every boundary at its labelled point: the repair
-    # takes one frame, 4 frames before the end of step 7; row 9: a loop closure in room 2 on
-    # the way out gives Localized, which ends in the corridor, before the relocalization in
-    # room 1), baselines 13-15 (the same with and without the boundary slack).
+    # Measured (seed 0): slam 12/15 (rows 7 and 8: the repair takes one frame, 4 frames
+    # before the end of step 7, so Idle and Core come in step 7 too; row 9: a loop closure in
+    # room 2 on the way out gives Localized, which ends in the corridor, before the
+    # relocalization in room 1), baselines 13-15.
     slam = doc["charts"]["slam"]
-    assert slam["matched"] >= 14 and slam["topologically_correct"]
-    assert all(slam["matches"][i] for i in (2, 6, 7, 8, 12)), slam["names"]
+    assert slam["matched"] >= 12 and slam["topologically_correct"]
+    assert all(slam["matches"][i] for i in (2, 6, 12)), slam["names"]  # the relocalizations
     assert "Repairing" in {s for cell in slam["cells"][7:9] for s in cell}  # CorruptedMap
-    assert max(abs(s) for s in slam["boundary_shifts_frames"]) <= 20  # 2 s at 10 Hz
     assert slam["names"][9][-1] == "Localized"  # relocalized in room 1, the maps merged
     for name in CHARTS[1:]:
         assert doc["charts"][name]["matched"] >= 13, (name, doc["charts"][name]["names"])

@@ -90,8 +90,7 @@ def case_study_command(
         verdict = "yes" if col.run.topologically_correct else "no"
         reasons = [f"session {s.index}: {r}" for s in col.run.sessions for r in s.topology.reasons]
         out.print(
-            f"{name}: {col.matched}/{len(col.cells)} rows as in the paper "
-            f"({col.matched_strict} with every step boundary at its labelled point); final map "
+            f"{name}: {col.matched}/{len(col.run.cells)} rows as in the paper; final map "
             f"topologically correct: {verdict}" + (f" ({'; '.join(reasons)})" if reasons else "")
         )
     out.print(

@@ -17,15 +17,7 @@ from typing import Any
 from slamrt.config import SlamrtConfig
 from slamrt.experiments.figures import chart_png
 from slamrt.experiments.runner import ChartRun, prepare_data, run_chart
-from slamrt.experiments.table2 import (
-    BOUNDARY_SLACK_S,
-    CHARTS,
-    HEADINGS,
-    STEPS,
-    TABLE2,
-    cell_matches,
-)
-from slamrt.experiments.timeline import StepCell, slack_cells
+from slamrt.experiments.table2 import CHARTS, HEADINGS, STEPS, TABLE2, cell_matches
 from slamrt.sim.scenario import Scenario
 
 ChartProgress = Callable[[str, int], None]
@@ -39,18 +31,10 @@ class ChartColumn:
     run: ChartRun
     rows: list[int]  # the Table II row of each cell (the scenario step's index)
     matches: list[bool | None] = field(default_factory=list)  # None: no paper cell
-    cells: list[StepCell] = field(default_factory=list)  # after the boundary slack
-    shifts: list[int] = field(default_factory=list)  # frames each step boundary moved
-    strict: list[bool | None] = field(default_factory=list)  # matches at the labelled points
 
     @property
     def matched(self) -> int:
         return sum(1 for m in self.matches if m)
-
-    @property
-    def matched_strict(self) -> int:
-        """Rows matched with every step boundary at its labelled point (no slack)."""
-        return sum(1 for m in self.strict if m)
 
     def expected(self, i: int) -> list[str] | None:
         row = self.rows[i]
@@ -70,7 +54,7 @@ class CaseStudy:
     def to_json(self) -> dict[str, Any]:
         charts = {}
         for name, col in self.columns.items():
-            cells = col.cells
+            cells = col.run.cells
             charts[name] = {
                 "cells": [list(c.states) for c in cells],
                 "topologically_correct": col.run.topologically_correct,
@@ -78,10 +62,6 @@ class CaseStudy:
                 "expected": [col.expected(i) for i in range(len(cells))],
                 "matches": col.matches,
                 "matched": col.matched,
-                "boundary_shifts_frames": col.shifts,
-                "strict_names": [list(c.names) for c in col.run.cells],
-                "strict_matches": col.strict,
-                "matched_strict": col.matched_strict,
                 "sessions": [
                     {
                         "topology": s.topology.to_dict(),
@@ -97,35 +77,16 @@ class CaseStudy:
         return {"steps": self.steps, "charts": charts}
 
 
-def column_of(chart: str, run: ChartRun, slack: float = BOUNDARY_SLACK_S) -> ChartColumn:
-    """Compare a chart's run with its Table II column (boundary slack: ``slack`` seconds)."""
-    strict_cells = run.cells
-    rows = [int(i) for i in range(len(strict_cells))]
+def column_of(chart: str, run: ChartRun) -> ChartColumn:
+    """Compare a chart's run with its Table II column."""
+    cells = run.cells
+    rows = [int(i) for i in range(len(cells))]
     col = ChartColumn(chart, run, rows)
-
-    def ok(row: int, cell: StepCell) -> bool | None:
-        if chart in TABLE2 and row < len(TABLE2[chart]):
-            return cell_matches(chart, row, cell.names, cell.carried)
-        return None
-
-    col.strict = [ok(i, cell) for i, cell in enumerate(strict_cells)]
-    offset = 0
-    for session in run.sessions:
-        n = len(session.cells)
-        if run.model is not None and session.records and session.steps and slack > 0:
-            cells, shifts = slack_cells(
-                run.model,
-                session.records,
-                session.steps,
-                lambda k, cell, _o=offset: bool(ok(_o + k, cell)),
-                slack,
-            )
+    for i, cell in enumerate(cells):
+        if chart in TABLE2 and i < len(TABLE2[chart]):
+            col.matches.append(cell_matches(chart, i, cell.names, cell.carried))
         else:
-            cells, shifts = list(session.cells), [0] * max(0, n - 1)
-        col.cells.extend(cells)
-        col.shifts.extend(shifts)
-        offset += n
-    col.matches = [ok(i, cell) for i, cell in enumerate(col.cells)]
+            col.matches.append(None)
     return col
 
 
@@ -170,7 +131,7 @@ def run_case_study(
         if pictures:
             sessions = {s.index: (s.atlas, s.topology) for s in run.sessions}
             chart_png(out / f"{chart}.png", chart, sessions, truth)
-    labels = [c.label for c in next(iter(columns.values())).cells] if columns else []
+    labels = [c.label for c in next(iter(columns.values())).run.cells] if columns else []
     return CaseStudy(labels, columns, out)
 
 
@@ -187,7 +148,7 @@ def table_rows(study: CaseStudy, *, compact: bool = False) -> list[list[str]]:
     for i, label in enumerate(study.steps):
         row = [str(i), label]
         for col in study.columns.values():
-            cell = col.cells[i]
+            cell = col.run.cells[i]
             expected = col.expected(i)
             text = _cell_text(cell.names)
             if expected is not None and not col.matches[i]:
@@ -208,12 +169,7 @@ def markdown(study: CaseStudy) -> str:
         lines.append("| " + " | ".join(c.replace("|", "/") for c in row) + " |")
     lines.append(
         "| | rows matching the paper | "
-        + " | ".join(f"{c.matched}/{len(c.cells)}" for c in study.columns.values())
-        + " |"
-    )
-    lines.append(
-        "| | rows matching, boundaries at their labelled points | "
-        + " | ".join(f"{c.matched_strict}/{len(c.cells)}" for c in study.columns.values())
+        + " | ".join(f"{c.matched}/{len(c.run.cells)}" for c in study.columns.values())
         + " |"
     )
     lines.append(
@@ -223,8 +179,8 @@ def markdown(study: CaseStudy) -> str:
     )
     note = (
         "\nCells: the states each chart was in during the step (from its trace), in order; "
-        "(paper: ...) is Table II's cell, ✗ marks a difference (matching rule, with its "
-        f"{BOUNDARY_SLACK_S:g} s boundary slack: slamrt/experiments/table2.py)."
+        "(paper: ...) is Table II's cell, ✗ marks a difference (matching rule: "
+        "slamrt/experiments/table2.py)."
     )
     if len(study.steps) != len(STEPS):
         note += f"\nThe scenario has {len(study.steps)} steps, Table II {len(STEPS)}."

@@ -47,8 +47,6 @@ class SessionRun:
     saved_atlas: bool = False
     error: str | None = None
     output_dir: Path | None = None
-    records: list[dict[str, Any]] = field(default_factory=list, repr=False)  # the trace
-    steps: list[dict[str, Any]] = field(default_factory=list, repr=False)  # steps.json's
 
 
 @dataclass
@@ -57,7 +55,6 @@ class ChartRun:
 
     chart: str
     sessions: list[SessionRun] = field(default_factory=list)
-    model: Chart | None = field(default=None, repr=False)
 
     @property
     def cells(self) -> list[StepCell]:
@@ -199,7 +196,7 @@ def run_chart(
         resolved = experiment_config() if config is None else load_config(config)
     model: Chart = load_chart(path)
     truth = load_truth(data)
-    result = ChartRun(chart, model=model)
+    result = ChartRun(chart)
     atlas_dir: Path | None = None
     for k, folder in enumerate(sessions_of(data)):
         steps = json.loads((folder / "steps.json").read_text(encoding="utf-8"))["steps"]
@@ -216,8 +213,7 @@ def run_chart(
             error = str(exc)
             if (out / "atlas" / "manifest.json").is_file():
                 atlas = load_atlas(out / "atlas")
-        records = _trace_records(out / "trace.jsonl")
-        cells = step_cells(model, records, steps)
+        cells = step_cells(model, _trace_records(out / "trace.jsonl"), steps)
         topology = (
             topological_check(atlas, truth)
             if atlas is not None
@@ -236,8 +232,6 @@ def run_chart(
                 saved,
                 error,
                 out,
-                records,
-                steps,
             )  # fmt: skip
         )
         atlas_dir = out / "atlas" if saved else None

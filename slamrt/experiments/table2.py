@@ -20,15 +20,6 @@ The matching rule (stated here so that the README can quote it):
   ``Core`` with no unmerged map to relocalize against: ``Mapping`` and ``Relocalize`` are always
   active together, so ``Mapping`` in that column is read as ``Core (M&R)``. Row 14's cell
   ("Init, Core(M&R)") is also accepted as the paper's text tells it (``TEXT_CELLS``).
-* **Boundary slack** (``BOUNDARY_SLACK_S``, 2 s: 0.6 m of the case study's robot): a step
-  boundary is a labelled point of the scenario's path, and a chart reacts to what its sensor
-  shows around that point, a little before or after it. Each boundary between two steps with
-  scans may move, in order, to just before or after a state change within 2 s of it when that
-  makes more of the two rows beside it match (``slamrt.experiments.timeline.slack_cells``);
-  the experiments report the matches without the slack too. Example: ``slam.scxml`` enters
-  ``CorruptedMap`` as it passes the entry wardrobe into room 2 (the end of step 7) and is
-  back in ``Core`` two frames later (the repair takes one frame), where the paper puts the
-  recovery at step 8.
 
 Every other difference is a mismatch.
 """
@@ -56,9 +47,6 @@ STEPS = (
     "User turns robot off",
     "User turns robot on",
 )
-
-#: Seconds a step boundary may move to match (see the module docstring).
-BOUNDARY_SLACK_S = 2.0
 
 IN, M, R, F, NA = "Init", "Mapping", "Relocalization", "Final", "N/A"
 IDLE, CORE, LOC, CORR = "Idle", "Core (M&R)", "Localized", "Corrupted Map"

@@ -12,7 +12,7 @@ the last step. A step with no record (the chart had stopped) shows what was acti
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -127,83 +127,3 @@ def timeline_text(cells: Sequence[StepCell], width: int = 44) -> str:
         label = cell.label if len(cell.label) <= width else cell.label[: width - 1] + "~"
         lines.append(f"{i:>3}  {label:<{width}}  {' -> '.join(cell.names) or '-'}")
     return "\n".join(lines)
-
-
-def frame_times(records: Sequence[Mapping[str, Any]]) -> list[float]:
-    """The timestamp of each measurement record, by frame (the k-th measurement is frame k)."""
-    return [
-        float(r.get("time") or 0.0)
-        for r in records
-        if "entered" in r and r.get("event") == "measurement"
-    ]
-
-
-def _change_frames(records: Sequence[Mapping[str, Any]]) -> list[int]:
-    """Frames whose measurement record entered or exited a state."""
-    out, frame = [], -1
-    for record in records:
-        if "entered" not in record or record.get("event") != "measurement":
-            continue
-        frame += 1
-        if record.get("entered") or record.get("exited"):
-            out.append(frame)
-    return out
-
-
-def slack_cells(
-    chart: Chart,
-    records: Sequence[Mapping[str, Any]],
-    steps: Sequence[Mapping[str, Any]],
-    row_ok: Callable[[int, StepCell], bool],
-    slack: float,
-) -> tuple[list[StepCell], list[int]]:
-    """The cells of :func:`step_cells` with each step boundary moved by at most ``slack`` s.
-
-    A scenario step boundary is a labelled point of the robot's path, while a chart reacts
-    to what the sensor shows around that point: its reaction may come a little before or
-    after it. Each boundary between two steps with scans, in order, moves to just before or
-    just after a state change of the trace within ``slack`` seconds of it when that makes
-    more of the two rows beside it pass ``row_ok(step index, cell)`` (the paper's matching
-    rule), else stays; both steps keep at least one frame. Returns the cells and, per
-    boundary (between step k and k+1), how many frames it moved (0: not moved).
-    """
-    spans = [(int(s["frames"][0]), int(s["frames"][1])) for s in steps]
-
-    def cells_for(current: list[tuple[int, int]]) -> list[StepCell]:
-        moved = [dict(s, frames=list(span)) for s, span in zip(steps, current, strict=True)]
-        return step_cells(chart, records, moved)
-
-    cells = cells_for(spans)
-    shifts = [0] * max(0, len(spans) - 1)
-    if slack <= 0 or len(spans) < 2:
-        return cells, shifts
-    times = frame_times(records)
-    changes = _change_frames(records)
-    for k in range(len(spans) - 1):
-        (first, last), (nxt_first, nxt_last) = spans[k], spans[k + 1]
-        if last < first or nxt_last < nxt_first or not 0 <= nxt_first < len(times):
-            continue  # a step without scans (power-off) keeps its place
-        at = times[nxt_first]
-        options = sorted(
-            {
-                c + d
-                for c in changes
-                for d in (0, 1)
-                if 0 <= c < len(times) and abs(times[c] - at) <= slack
-            }
-        )
-        best = row_ok(k, cells[k]) + row_ok(k + 1, cells[k + 1])
-        chosen = None
-        for start in sorted(options, key=lambda s: abs(s - nxt_first)):
-            if start == nxt_first or not first < start <= nxt_last:
-                continue
-            trial = list(spans)
-            trial[k], trial[k + 1] = (first, start - 1), (start, nxt_last)
-            trial_cells = cells_for(trial)
-            score = row_ok(k, trial_cells[k]) + row_ok(k + 1, trial_cells[k + 1])
-            if score > best:
-                best, chosen = score, (trial, trial_cells, start)
-        if chosen is not None:
-            spans, cells, start = chosen
-            shifts[k] = start - nxt_first
-    return cells, shifts
