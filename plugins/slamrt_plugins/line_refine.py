@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from slamrt_plugins.tracking_checks import smallest_eigenvalue_3x3
+
 
 @dataclass(slots=True)
 class Refinement:
@@ -73,6 +75,10 @@ class LineWindow:
         iterations: Gauss-Newton steps at most.
         min_eigenvalue: eigenvalues of ``J^T W J / matched`` below this mark directions the
             lines leave free; the fit does not move the pose along them.
+        reuse: Gauss-Newton steps each query of nearest points serves at most (the query is
+            most of a step's time; from KISS-ICP's start few correspondences change in a step).
+        tolerance: the fit stops at a step shorter than this: ``|dx| + |dy|`` (m), ``|dyaw|``
+            (rad). 1 mm and 0.006 degrees, well under the per-scan error (0.35 degrees median).
     """
 
     def __init__(
@@ -84,6 +90,8 @@ class LineWindow:
         huber: float = 0.05,
         iterations: int = 10,
         min_eigenvalue: float = 0.02,
+        reuse: int = 3,
+        tolerance: tuple[float, float] = (1e-3, 1e-4),
     ) -> None:
         self.scans: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)
         self.neighbours = neighbours
@@ -92,9 +100,12 @@ class LineWindow:
         self.huber = huber
         self.iterations = iterations
         self.min_eigenvalue = min_eigenvalue
+        self.reuse = reuse
+        self.tolerance = tolerance
         self._tree: cKDTree | None = None
         self._points = np.zeros((0, 2))
         self._normals = np.zeros((0, 2))
+        self._lines = np.zeros((0, 3))  # per window point: normal (2), normal . point
 
     def clear(self) -> None:
         """Forget every scan."""
@@ -109,11 +120,19 @@ class LineWindow:
         self.scans.append((points[keep], normals[keep]))
         self._points = np.concatenate([p for p, _ in self.scans])
         self._normals = np.concatenate([n for _, n in self.scans])
+        self._lines = np.column_stack(
+            [self._normals, np.einsum("ij,ij->i", self._normals, self._points)]
+        )
         self._tree = cKDTree(self._points) if len(self._points) else None
 
     def refine(self, source: np.ndarray, pose: np.ndarray, min_matched: int = 10) -> Refinement:
         """Refine ``pose`` (4x4) of ``source`` ((N, 2|3), body frame); None-safe: returns the
-        start with ``matched = 0`` when the window has too few lines."""
+        start with ``matched = 0`` when the window has too few lines.
+
+        Each query of the window's nearest points serves up to ``reuse`` Gauss-Newton steps
+        (the first of them gives ``rms`` and ``information``); the fit stops at the first step
+        under ``tolerance``, or after ``iterations`` steps.
+        """
         start = pose
         if self._tree is None or len(source) == 0:
             return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
@@ -121,44 +140,89 @@ class LineWindow:
         x, y = float(pose[0, 3]), float(pose[1, 3])
         theta = math.atan2(pose[1, 0], pose[0, 0])
         matched, rms, information = 0, math.inf, np.zeros((3, 3))
-        for _ in range(self.iterations):
+        floor, huber = self.min_eigenvalue, self.huber
+        tolerance_t, tolerance_r = self.tolerance
+        steps = 0
+        while steps < self.iterations:
             c, s = math.cos(theta), math.sin(theta)
-            rotated = p @ np.array([[c, s], [-s, c]])
-            q = rotated + (x, y)
+            q = p @ np.array(((c, s), (-s, c)))
+            q += (x, y)
             distance, index = self._tree.query(q, distance_upper_bound=self.max_distance)
-            ok = np.isfinite(distance)
-            matched = int(ok.sum())
+            found = np.flatnonzero(distance < math.inf)
+            matched = len(found)
             if matched < min_matched:
                 return Refinement(start.copy(), matched, math.inf, np.zeros((3, 3)))
-            n = self._normals[index[ok]]
-            residual = np.einsum("ij,ij->i", q[ok] - self._points[index[ok]], n)
-            r = rotated[ok]  # d(R p)/d theta = (-r_y, r_x) with r = R p
-            jacobian = np.column_stack([n, n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1]])
-            weight = self.huber / np.maximum(self.huber, np.abs(residual))
-            hessian = jacobian.T @ (jacobian * weight[:, None])
-            gradient = jacobian.T @ (weight * residual)
-            values, vectors = np.linalg.eigh(hessian * (1.0 / matched))
-            strong = values > self.min_eigenvalue
-            if not strong.any():
-                return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
-            # a step only along the directions the lines constrain (solution remapping)
-            along = vectors[:, strong]
-            step = -along @ ((along.T @ gradient) / (values[strong] * matched))
-            x, y, theta = x + step[0], y + step[1], theta + step[2]
-            rms = math.sqrt(float(weight @ (residual * residual)) / matched)
-            information = hessian / matched
-            if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-5:
-                break
+            # With the correspondences fixed, the residual n . (R p + t) - n . q and its
+            # derivative by the heading are linear in (x, y, cos, sin, 1): per point,
+            # features = (n_x, n_y, n . p, n x p, n . q), with p in the body frame.
+            lines = self._lines[index[found]]
+            body_points = p[found]
+            features = np.empty((matched, 5))
+            features[:, :2] = lines[:, :2]
+            features[:, 2] = np.einsum("ij,ij->i", lines[:, :2], body_points)
+            features[:, 3] = lines[:, 1] * body_points[:, 0] - lines[:, 0] * body_points[:, 1]
+            features[:, 4] = lines[:, 2]
+            # columns: d r / d (x, y, yaw), r
+            system = np.empty((matched, 4))
+            system[:, :2] = lines[:, :2]
+            for k in range(self.reuse):
+                c, s = math.cos(theta), math.sin(theta)
+                residual = features @ (x, y, c, s, -1.0)
+                system[:, 2] = features[:, 2:4] @ (-s, c)
+                system[:, 3] = residual
+                weight = np.abs(residual)
+                np.maximum(weight, huber, out=weight)
+                np.divide(huber, weight, out=weight)
+                normal = (system * weight[:, None]).T @ system  # [[J^T W J, J^T W r], ...]
+                hessian = normal[:3, :3]
+                step = _solve(hessian, normal[:3, 3], matched, floor)
+                if step is None:
+                    return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
+                if k == 0:
+                    rms = math.sqrt(max(float(normal[3, 3]), 0.0) / matched)
+                    information = hessian / matched
+                x, y, theta = x - step[0], y - step[1], theta - step[2]
+                steps += 1
+                if abs(step[0]) + abs(step[1]) < tolerance_t and abs(step[2]) < tolerance_r:
+                    steps = self.iterations  # converged
+                    break
+                if steps >= self.iterations:
+                    break
         out = pose.copy()
         c, s = math.cos(theta), math.sin(theta)
         # keep the start's z and out-of-plane parts: a planar correction about the z axis
-        correction = np.eye(4)
         yaw0 = math.atan2(pose[1, 0], pose[0, 0])
         dc, ds = math.cos(theta - yaw0), math.sin(theta - yaw0)
-        correction[:2, :2] = ((dc, -ds), (ds, dc))
-        out[:3, :3] = correction[:3, :3] @ pose[:3, :3]
+        out[:2, :3] = np.array(((dc, -ds), (ds, dc))) @ pose[:2, :3]
         out[0, 3], out[1, 3] = x, y
         # information in the body frame: rotate the translation block by the final heading
         rotation = np.eye(3)
         rotation[:2, :2] = ((c, -s), (s, c))
         return Refinement(out, matched, rms, rotation.T @ information @ rotation)
+
+
+def _solve(
+    hessian: np.ndarray, gradient: np.ndarray, matched: int, floor: float
+) -> tuple[float, float, float] | None:
+    """``H^-1 g`` restricted to the directions whose eigenvalue of ``H / matched`` exceeds
+    ``floor`` (solution remapping); None when no direction does. When all do (the usual case),
+    a closed-form 3x3 solve instead of an eigendecomposition."""
+    (a, b, c), (_, d, e), (_, _, f) = hessian.tolist()
+    g0, g1, g2 = gradient.tolist()
+    if smallest_eigenvalue_3x3(a, b, c, d, e, f) > floor * matched:
+        # Cramer's rule with the cofactors of the symmetric matrix
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        inverse_det = 1.0 / (a * c00 + b * c01 + c * c02)
+        return (
+            (c00 * g0 + c01 * g1 + c02 * g2) * inverse_det,
+            (c01 * g0 + c11 * g1 + c12 * g2) * inverse_det,
+            (c02 * g0 + c12 * g1 + c22 * g2) * inverse_det,
+        )
+    values, vectors = np.linalg.eigh(hessian * (1.0 / matched))
+    strong = values > floor
+    if not strong.any():
+        return None
+    along = vectors[:, strong]
+    step = along @ ((along.T @ gradient) / (values[strong] * matched))
+    return float(step[0]), float(step[1]), float(step[2])

@@ -202,6 +202,11 @@ def smallest_eigenvalue(matrix: np.ndarray) -> float:
     if matrix.shape != (3, 3):
         return float(np.linalg.eigvalsh(matrix)[0])
     (a, b, c), (_, d, e), (_, _, f) = matrix.tolist()
+    return smallest_eigenvalue_3x3(a, b, c, d, e, f)
+
+
+def smallest_eigenvalue_3x3(a: float, b: float, c: float, d: float, e: float, f: float) -> float:
+    """Smallest eigenvalue of the symmetric matrix ``[[a, b, c], [b, d, e], [c, e, f]]``."""
     off = b * b + c * c + e * e
     q = (a + d + f) / 3.0
     p2 = (a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * off
