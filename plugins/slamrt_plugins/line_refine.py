@@ -51,15 +51,22 @@ def line_normals(points: np.ndarray, neighbours: int) -> tuple[np.ndarray, np.nd
         return np.zeros((count, 2)), np.ones(count)
     k = min(neighbours, count)
     _, index = cKDTree(points).query(points, k=k)
-    near = points[index]
-    centred = near - near.mean(axis=1, keepdims=True)
-    a = np.einsum("nk,nk->n", centred[:, :, 0], centred[:, :, 0])
-    b = np.einsum("nk,nk->n", centred[:, :, 0], centred[:, :, 1])
-    c = np.einsum("nk,nk->n", centred[:, :, 1], centred[:, :, 1])
-    half = np.sqrt((a - c) ** 2 + 4.0 * b * b)
+    near_x, near_y = points[:, 0][index], points[:, 1][index]  # (N, k) each
+    mean_x, mean_y = near_x.mean(axis=1), near_y.mean(axis=1)
+    # second moments about the mean: (sum u v - k mean_u mean_v) / k, here times k
+    a = np.einsum("nk,nk->n", near_x, near_x) - k * mean_x * mean_x
+    b = np.einsum("nk,nk->n", near_x, near_y) - k * mean_x * mean_y
+    c = np.einsum("nk,nk->n", near_y, near_y) - k * mean_y * mean_y
+    diff = a - c
+    half = np.sqrt(diff * diff + 4.0 * b * b)
     small, large = 0.5 * (a + c - half), 0.5 * (a + c + half)
-    angle = 0.5 * np.arctan2(2.0 * b, a - c) + 0.5 * np.pi  # direction of the small axis
-    normals = np.column_stack([np.cos(angle), np.sin(angle)])
+    # the small axis is at half the angle phi = atan2(2 b, a - c) plus 90 degrees:
+    # (-sin(phi / 2), cos(phi / 2)), from cos(phi) by the half-angle formulas
+    cosine = np.divide(diff, half, out=np.ones_like(half), where=half > 0.0)
+    normals = np.empty((count, 2))
+    normals[:, 0] = np.sqrt(np.maximum(0.5 * (1.0 - cosine), 0.0))
+    normals[:, 0] *= np.where(b > 0.0, -1.0, 1.0)
+    normals[:, 1] = np.sqrt(np.maximum(0.5 * (1.0 + cosine), 0.0))
     return normals, np.maximum(small, 0.0) / np.maximum(large, 1e-12)
 
 
