@@ -3,10 +3,22 @@
 from __future__ import annotations
 
 import json
+import statistics
+import tempfile
 
+import pytest
 from typer.testing import CliRunner
 
+from slamrt.bench.tracker import bench_sequence, lockstep_once
 from slamrt.cli import app
+from slamrt.io.lidar3d import generate_sequence
+from slamrt.io.sources import open_source
+
+
+def generate_frames(count: int):
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_sequence(tmp, frames=count, seed=0)
+        return list(open_source(tmp, "kitti"))
 
 
 def test_bench_tracker_json_has_figures_per_sequence(tmp_path):
@@ -30,4 +42,15 @@ def test_bench_tracker_json_has_figures_per_sequence(tmp_path):
     seq = data["sequences"]["synthetic_3d"]
     assert seq["frames"] == 20
     assert seq["slamrt_fps"] > 0 and seq["bare_fps"] > 0
-    assert data["ratio"] == seq["ratio"] == seq["slamrt_fps"] / seq["bare_fps"]
+    assert data["ratio"] == seq["ratio"] == seq["runs_ratio"][0]
+    # one run: the ratio is that run's slamrt fps over its bare fps
+    assert seq["ratio"] == pytest.approx(seq["slamrt_fps"] / seq["bare_fps"], rel=1e-12)
+
+
+def test_lockstep_times_both_loops_on_every_frame():
+    frames = generate_frames(12)
+    ours, bare = lockstep_once(frames, 3)
+    assert ours > 0.0 and bare > 0.0
+    result = bench_sequence("s", frames, repeats=3)
+    assert len(result["runs_ratio"]) == 3
+    assert result["ratio"] == statistics.median(result["runs_ratio"])

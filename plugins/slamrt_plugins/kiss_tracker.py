@@ -130,21 +130,27 @@ class KissIcpTracker:
         self._since_ok: np.ndarray | None = np.eye(4)
         self._gap_from: float | None = None
 
-    def _build(self, dimension: int) -> None:
+    def kiss_config(self, dimension: int) -> Any:
+        """The KISS-ICP config this tracker builds for data of ``dimension`` (2 or 3)."""
         p = self.params
-        self.dim = 2 if dimension == 2 else 3
+        planar = dimension == 2
         config = load_config(None)
-        config.data.max_range = p.max_range or (30.0 if self.dim == 2 else 100.0)
+        config.data.max_range = p.max_range or (30.0 if planar else 100.0)
         config.data.min_range = p.min_range
         config.data.deskew = p.deskew
-        config.mapping.voxel_size = p.voxel_size or (0.1 if self.dim == 2 else 1.0)
+        config.mapping.voxel_size = p.voxel_size or (0.1 if planar else 1.0)
         config.mapping.max_points_per_voxel = p.max_points_per_voxel
         config.registration.max_num_iterations = p.max_iterations
         config.registration.convergence_criterion = p.convergence
         config.registration.max_num_threads = p.threads
         config.adaptive_threshold.initial_threshold = p.initial_threshold
         config.adaptive_threshold.min_motion_th = p.min_motion
-        self.config = config
+        return config
+
+    def _build(self, dimension: int) -> None:
+        p = self.params
+        self.dim = 2 if dimension == 2 else 3
+        config = self.config = self.kiss_config(self.dim)
         self.voxel = float(config.mapping.voxel_size)
         self.preprocessor = get_preprocessor(config)
         self.registration = get_registration(config)

@@ -1,7 +1,9 @@
 """``slamrt bench tracker``: slamrt's tracking-and-mapping rate against a bare KISS-ICP loop.
 
-For each sequence, the measurements are read once into memory; then, alternating (the first
-of the two goes second on every other repeat), in the same run:
+For each sequence, the measurements are read once into memory; then, in each of ``repeats``
+runs, both loops step through the frames in lockstep, each frame first into one and then into
+the other (the order alternates from frame to frame), each timed on its own: a busy machine
+slows both alike, which two whole-sequence runs one after the other do not ensure. Per run:
 
 - ``slamrt_fps``: the engine with the default chart and the default components of tracking and
   mapping (preprocessor, initializer, checked KISS-ICP tracker, local-map merger, map store
@@ -14,7 +16,8 @@ of the two goes second on every other repeat), in the same run:
 - ``bare_fps``: ``KissICP.register_frame`` on the same points with the same KISS-ICP config the
   tracker built, and the same odometry prior (``last_delta``), nothing else.
 
-Each figure is the median over ``repeats`` runs; ``ratio`` = slamrt / bare (target >= 0.9).
+Each fps is the median over the runs; ``ratio`` is the median over the runs of each run's
+slamrt fps / bare fps (target >= 0.9).
 Sequences: the real Intel log (when ``../shared/data`` is beside the project, or given with
 ``--intel``) and a generated 3D LiDAR lap (``slamrt.io.lidar3d``).
 """
@@ -49,56 +52,67 @@ DEFAULT_INTEL = (
 ).resolve() / "intel-corrected.log.gz"
 
 
-def _slamrt_once(frames: list[Measurement], dimension: int) -> tuple[float, Any]:
-    """Seconds for the engine to step through ``frames``; also returns the tracker."""
-    config = parse_config(TRACKING_ONLY_TOML, path="<bench tracker>")
+def _engine(config: Any, dimension: int) -> tuple[Engine, Any]:
+    """A started engine with the tracking-only components; also returns the component set."""
     context = SlamContext(atlas=Atlas(dimension=dimension), config=config)
     components = ComponentSet.from_config(config, context)
     chart = load_chart(config.chart_path(), bindings=components.bindings())
     engine = Engine(chart, components, context, trace=Trace(keep=False))
     engine.start()
-    start = time.perf_counter()
-    for m in frames:
-        engine.step(m)
-    return time.perf_counter() - start, components.component("tracker")
+    return engine, components
 
 
-def _bare_once(frames: list[Measurement], kiss_config: Any) -> float:
-    """Seconds for a bare ``KissICP.register_frame`` loop over the same frames."""
-    odometry = KissICP(kiss_config)
+def lockstep_once(frames: list[Measurement], dimension: int) -> tuple[float, float]:
+    """Seconds of slamrt's engine and of a bare ``KissICP.register_frame`` loop on ``frames``,
+    stepped frame by frame in lockstep (see the module docstring).
+
+    The bare loop gets the same points, the KISS-ICP config the tracker builds
+    (``KissIcpTracker.kiss_config``) and the same odometry prior (``last_delta``).
+    """
+    config = parse_config(TRACKING_ONLY_TOML, path="<bench tracker>")
+    engine, components = _engine(config, dimension)
+    timer = time.perf_counter
     empty = np.zeros(0)
-    start = time.perf_counter()
-    for m in frames:
-        if m.odometry is not None:
-            odometry.last_delta = m.odometry
-        odometry.register_frame(m.points, empty)
-    return time.perf_counter() - start
+    odometry = KissICP(components.component("tracker").kiss_config(dimension))
+    ours = bare = 0.0
+    for k, m in enumerate(frames):
+        if k % 2:
+            start = timer()
+            if m.odometry is not None:
+                odometry.last_delta = m.odometry
+            odometry.register_frame(m.points, empty)
+            bare += timer() - start
+        start = timer()
+        engine.step(m)
+        ours += timer() - start
+        if not k % 2:
+            start = timer()
+            if m.odometry is not None:
+                odometry.last_delta = m.odometry
+            odometry.register_frame(m.points, empty)
+            bare += timer() - start
+    return ours, bare
 
 
 def bench_sequence(name: str, frames: list[Measurement], repeats: int) -> dict[str, Any]:
-    """Median fps of slamrt and of bare KISS-ICP on ``frames`` (alternating runs)."""
+    """Median fps of slamrt and of bare KISS-ICP on ``frames`` and the median ratio."""
     if not frames:
         raise SlamrtError(f"bench tracker: sequence {name!r} has no frames")
     dimension = frames[0].dimension
-    ours, bare = [], []
-    config = None
-    for k in range(repeats):
-        if k % 2 and config is not None:  # every other repeat the bare loop goes first
-            bare.append(len(frames) / _bare_once(frames, config))
-            ours.append(len(frames) / _slamrt_once(frames, dimension)[0])
-            continue
-        seconds, tracker = _slamrt_once(frames, dimension)
-        config = tracker.config
+    ours, bare, ratios = [], [], []
+    for _ in range(repeats):
+        seconds, bare_seconds = lockstep_once(frames, dimension)
         ours.append(len(frames) / seconds)
-        bare.append(len(frames) / _bare_once(frames, config))
-    slamrt_fps, bare_fps = statistics.median(ours), statistics.median(bare)
+        bare.append(len(frames) / bare_seconds)
+        ratios.append(bare_seconds / seconds)
     return {
         "frames": len(frames),
-        "slamrt_fps": slamrt_fps,
-        "bare_fps": bare_fps,
-        "ratio": slamrt_fps / bare_fps,
+        "slamrt_fps": statistics.median(ours),
+        "bare_fps": statistics.median(bare),
+        "ratio": statistics.median(ratios),
         "runs_slamrt_fps": ours,
         "runs_bare_fps": bare,
+        "runs_ratio": ratios,
     }
 
 
