@@ -100,7 +100,7 @@ class LineWindow:
         reuse: int = 3,
         tolerance: tuple[float, float] = (1e-3, 1e-4),
     ) -> None:
-        self.scans: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)
+        self.scans: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)  # points, lines
         self.neighbours = neighbours
         self.max_flatness = max_flatness
         self.max_distance = max_distance
@@ -111,7 +111,6 @@ class LineWindow:
         self.tolerance = tolerance
         self._tree: cKDTree | None = None
         self._points = np.zeros((0, 2))
-        self._normals = np.zeros((0, 2))
         self._lines = np.zeros((0, 3))  # per window point: normal (2), normal . point
 
     def clear(self) -> None:
@@ -123,13 +122,13 @@ class LineWindow:
         """Add a scan given in the map frame ((N, 2) or (N, 3); z is ignored)."""
         points = np.ascontiguousarray(points_map[:, :2], dtype=np.float64)
         normals, flatness = line_normals(points, self.neighbours)
-        keep = flatness <= self.max_flatness
-        self.scans.append((points[keep], normals[keep]))
+        keep = np.flatnonzero(flatness <= self.max_flatness)
+        kept, lines = points[keep], np.empty((len(keep), 3))
+        lines[:, :2] = normals[keep]
+        lines[:, 2] = np.einsum("ij,ij->i", lines[:, :2], kept)
+        self.scans.append((kept, lines))  # per line point: normal (2), normal . point
         self._points = np.concatenate([p for p, _ in self.scans])
-        self._normals = np.concatenate([n for _, n in self.scans])
-        self._lines = np.column_stack(
-            [self._normals, np.einsum("ij,ij->i", self._normals, self._points)]
-        )
+        self._lines = np.concatenate([n for _, n in self.scans])
         self._tree = cKDTree(self._points) if len(self._points) else None
 
     def refine(self, source: np.ndarray, pose: np.ndarray, min_matched: int = 10) -> Refinement:
