@@ -8,8 +8,8 @@ scans before it. (A scan of a look-alike place is perceptual aliasing, which no 
 can see; about a third of random scans from 5 m or more away are such look-alikes here.)
 
 A fault every 5 frames from frame 20 (177 faults) is the default test; the slow one places
-them from frames 20 to 24: 176, 176, 177, 177 and 176 of 177 flagged (882 of 885), with no
-clean frame of the log flagged (measured with the tracker's defaults, 2D refinement on).
+them from frames 20 to 24: 176, 177, 177, 177 and 176 of 177 flagged (883 of 885), with one
+clean frame of the log flagged (frame 866; measured with the tracker's defaults).
 """
 
 from __future__ import annotations
@@ -93,8 +93,8 @@ def test_clean_intel_is_tracked(intel) -> None:
     results = track(measurements)
     lost = [(r["frame"], r["reason"]) for r in results if not r["flag"]]
     assert len(lost) < 0.01 * len(results), lost  # under 1% is the bar
-    # measured: none (frames 366 and 573, corridor views, were flagged as degenerate by earlier
-    # versions of the 2D refinement)
+    # measured: frame 866, degenerate (366 and 573, corridor views, with earlier versions of the
+    # 2D refinement)
     assert len(lost) <= 2, lost
     assert results[0]["reason"] == "first_frame"
 

@@ -79,7 +79,9 @@ class LineWindow:
         max_flatness: neighbourhoods flatter than this (see :func:`line_normals`) give lines.
         max_distance: correspondences farther than this (m) are ignored.
         huber: Huber threshold of the point-to-line distance, metres.
-        iterations: Gauss-Newton steps at most.
+        iterations: Gauss-Newton steps at most (12, with ``reuse`` 3: four queries; measured on
+            Intel, per-scan heading error against the reference: 10 steps 0.35 degrees median,
+            0.54 mean; 12 steps 0.33 and 0.53; one query per step, 10 steps: 0.34 and 0.50).
         min_eigenvalue: eigenvalues of ``J^T W J / matched`` below this mark directions the
             lines leave free; the fit does not move the pose along them.
         reuse: Gauss-Newton steps each query of nearest points serves at most (the query is
@@ -95,7 +97,7 @@ class LineWindow:
         max_flatness: float = 0.1,
         max_distance: float = 0.3,
         huber: float = 0.05,
-        iterations: int = 10,
+        iterations: int = 12,
         min_eigenvalue: float = 0.02,
         reuse: int = 3,
         tolerance: tuple[float, float] = (1e-3, 1e-4),

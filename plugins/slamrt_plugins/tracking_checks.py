@@ -44,13 +44,13 @@ prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's 
 by up to 10 deg now and then); the first result that passes is taken (see the tracker).
 
 Measured on the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D
-point-to-line refinement: no clean frame flagged and, over five placements of 177 injected
-faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a different
-place, blank, 95% of points removed), 882 of 885 faults flagged (99.7%; 176, 176, 177, 177,
-176). With the refinement's first version (a nearest-point query per Gauss-Newton step): frame
-366 flagged (a corridor view: degenerate), 883 of 885; before the refinement: frame 573
-flagged, 884 of 885; before the free-space and combined rule: 8 clean frames flagged, 874 of
-885 faults.
+point-to-line refinement: 1 clean frame flagged (866, degenerate) and, over five placements of
+177 injected faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a
+different place, blank, 95% of points removed), 883 of 885 faults flagged (99.8%; 176, 177,
+177, 177, 176). With the refinement's first version (a nearest-point query per Gauss-Newton
+step): frame 366 flagged instead (a corridor view), 883 of 885; before the refinement: frame
+573 flagged, 884 of 885; before the free-space and combined rule: 8 clean frames flagged, 874
+of 885 faults. (Which single frame is flagged changes with any change of the registration.)
 """
 
 from __future__ import annotations
