@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from slamrt_plugins.tracking_checks import smallest_eigenvalue_3x3
+
 
 @dataclass(slots=True)
 class Refinement:
@@ -49,15 +51,22 @@ def line_normals(points: np.ndarray, neighbours: int) -> tuple[np.ndarray, np.nd
         return np.zeros((count, 2)), np.ones(count)
     k = min(neighbours, count)
     _, index = cKDTree(points).query(points, k=k)
-    near = points[index]
-    centred = near - near.mean(axis=1, keepdims=True)
-    a = np.einsum("nk,nk->n", centred[:, :, 0], centred[:, :, 0])
-    b = np.einsum("nk,nk->n", centred[:, :, 0], centred[:, :, 1])
-    c = np.einsum("nk,nk->n", centred[:, :, 1], centred[:, :, 1])
-    half = np.sqrt((a - c) ** 2 + 4.0 * b * b)
+    near_x, near_y = points[:, 0][index], points[:, 1][index]  # (N, k) each
+    mean_x, mean_y = near_x.mean(axis=1), near_y.mean(axis=1)
+    # second moments about the mean: (sum u v - k mean_u mean_v) / k, here times k
+    a = np.einsum("nk,nk->n", near_x, near_x) - k * mean_x * mean_x
+    b = np.einsum("nk,nk->n", near_x, near_y) - k * mean_x * mean_y
+    c = np.einsum("nk,nk->n", near_y, near_y) - k * mean_y * mean_y
+    diff = a - c
+    half = np.sqrt(diff * diff + 4.0 * b * b)
     small, large = 0.5 * (a + c - half), 0.5 * (a + c + half)
-    angle = 0.5 * np.arctan2(2.0 * b, a - c) + 0.5 * np.pi  # direction of the small axis
-    normals = np.column_stack([np.cos(angle), np.sin(angle)])
+    # the small axis is at half the angle phi = atan2(2 b, a - c) plus 90 degrees:
+    # (-sin(phi / 2), cos(phi / 2)), from cos(phi) by the half-angle formulas
+    cosine = np.divide(diff, half, out=np.ones_like(half), where=half > 0.0)
+    normals = np.empty((count, 2))
+    normals[:, 0] = np.sqrt(np.maximum(0.5 * (1.0 - cosine), 0.0))
+    normals[:, 0] *= np.where(b > 0.0, -1.0, 1.0)
+    normals[:, 1] = np.sqrt(np.maximum(0.5 * (1.0 + cosine), 0.0))
     return normals, np.maximum(small, 0.0) / np.maximum(large, 1e-12)
 
 
@@ -70,9 +79,15 @@ class LineWindow:
         max_flatness: neighbourhoods flatter than this (see :func:`line_normals`) give lines.
         max_distance: correspondences farther than this (m) are ignored.
         huber: Huber threshold of the point-to-line distance, metres.
-        iterations: Gauss-Newton steps at most.
+        iterations: Gauss-Newton steps at most (12, with ``reuse`` 3: four queries; measured on
+            Intel, per-scan heading error against the reference: 10 steps 0.35 degrees median,
+            0.54 mean; 12 steps 0.33 and 0.53; one query per step, 10 steps: 0.34 and 0.50).
         min_eigenvalue: eigenvalues of ``J^T W J / matched`` below this mark directions the
             lines leave free; the fit does not move the pose along them.
+        reuse: Gauss-Newton steps each query of nearest points serves at most (the query is
+            most of a step's time; from KISS-ICP's start few correspondences change in a step).
+        tolerance: the fit stops at a step shorter than this: ``|dx| + |dy|`` (m), ``|dyaw|``
+            (rad). 1 mm and 0.006 degrees, well under the per-scan error (0.35 degrees median).
     """
 
     def __init__(
@@ -82,19 +97,23 @@ class LineWindow:
         max_flatness: float = 0.1,
         max_distance: float = 0.3,
         huber: float = 0.05,
-        iterations: int = 10,
+        iterations: int = 12,
         min_eigenvalue: float = 0.02,
+        reuse: int = 3,
+        tolerance: tuple[float, float] = (1e-3, 1e-4),
     ) -> None:
-        self.scans: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)
+        self.scans: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)  # points, lines
         self.neighbours = neighbours
         self.max_flatness = max_flatness
         self.max_distance = max_distance
         self.huber = huber
         self.iterations = iterations
         self.min_eigenvalue = min_eigenvalue
+        self.reuse = reuse
+        self.tolerance = tolerance
         self._tree: cKDTree | None = None
         self._points = np.zeros((0, 2))
-        self._normals = np.zeros((0, 2))
+        self._lines = np.zeros((0, 3))  # per window point: normal (2), normal . point
 
     def clear(self) -> None:
         """Forget every scan."""
@@ -105,15 +124,23 @@ class LineWindow:
         """Add a scan given in the map frame ((N, 2) or (N, 3); z is ignored)."""
         points = np.ascontiguousarray(points_map[:, :2], dtype=np.float64)
         normals, flatness = line_normals(points, self.neighbours)
-        keep = flatness <= self.max_flatness
-        self.scans.append((points[keep], normals[keep]))
+        keep = np.flatnonzero(flatness <= self.max_flatness)
+        kept, lines = points[keep], np.empty((len(keep), 3))
+        lines[:, :2] = normals[keep]
+        lines[:, 2] = np.einsum("ij,ij->i", lines[:, :2], kept)
+        self.scans.append((kept, lines))  # per line point: normal (2), normal . point
         self._points = np.concatenate([p for p, _ in self.scans])
-        self._normals = np.concatenate([n for _, n in self.scans])
+        self._lines = np.concatenate([n for _, n in self.scans])
         self._tree = cKDTree(self._points) if len(self._points) else None
 
     def refine(self, source: np.ndarray, pose: np.ndarray, min_matched: int = 10) -> Refinement:
         """Refine ``pose`` (4x4) of ``source`` ((N, 2|3), body frame); None-safe: returns the
-        start with ``matched = 0`` when the window has too few lines."""
+        start with ``matched = 0`` when the window has too few lines.
+
+        Each query of the window's nearest points serves up to ``reuse`` Gauss-Newton steps
+        (the first of them gives ``rms`` and ``information``); the fit stops at the first step
+        under ``tolerance``, or after ``iterations`` steps.
+        """
         start = pose
         if self._tree is None or len(source) == 0:
             return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
@@ -121,44 +148,89 @@ class LineWindow:
         x, y = float(pose[0, 3]), float(pose[1, 3])
         theta = math.atan2(pose[1, 0], pose[0, 0])
         matched, rms, information = 0, math.inf, np.zeros((3, 3))
-        for _ in range(self.iterations):
+        floor, huber = self.min_eigenvalue, self.huber
+        tolerance_t, tolerance_r = self.tolerance
+        steps = 0
+        while steps < self.iterations:
             c, s = math.cos(theta), math.sin(theta)
-            rotated = p @ np.array([[c, s], [-s, c]])
-            q = rotated + (x, y)
+            q = p @ np.array(((c, s), (-s, c)))
+            q += (x, y)
             distance, index = self._tree.query(q, distance_upper_bound=self.max_distance)
-            ok = np.isfinite(distance)
-            matched = int(ok.sum())
+            found = np.flatnonzero(distance < math.inf)
+            matched = len(found)
             if matched < min_matched:
                 return Refinement(start.copy(), matched, math.inf, np.zeros((3, 3)))
-            n = self._normals[index[ok]]
-            residual = np.einsum("ij,ij->i", q[ok] - self._points[index[ok]], n)
-            r = rotated[ok]  # d(R p)/d theta = (-r_y, r_x) with r = R p
-            jacobian = np.column_stack([n, n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1]])
-            weight = self.huber / np.maximum(self.huber, np.abs(residual))
-            hessian = jacobian.T @ (jacobian * weight[:, None])
-            gradient = jacobian.T @ (weight * residual)
-            values, vectors = np.linalg.eigh(hessian * (1.0 / matched))
-            strong = values > self.min_eigenvalue
-            if not strong.any():
-                return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
-            # a step only along the directions the lines constrain (solution remapping)
-            along = vectors[:, strong]
-            step = -along @ ((along.T @ gradient) / (values[strong] * matched))
-            x, y, theta = x + step[0], y + step[1], theta + step[2]
-            rms = math.sqrt(float(weight @ (residual * residual)) / matched)
-            information = hessian / matched
-            if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-5:
-                break
+            # With the correspondences fixed, the residual n . (R p + t) - n . q and its
+            # derivative by the heading are linear in (x, y, cos, sin, 1): per point,
+            # features = (n_x, n_y, n . p, n x p, n . q), with p in the body frame.
+            lines = self._lines[index[found]]
+            body_points = p[found]
+            features = np.empty((matched, 5))
+            features[:, :2] = lines[:, :2]
+            features[:, 2] = np.einsum("ij,ij->i", lines[:, :2], body_points)
+            features[:, 3] = lines[:, 1] * body_points[:, 0] - lines[:, 0] * body_points[:, 1]
+            features[:, 4] = lines[:, 2]
+            # columns: d r / d (x, y, yaw), r
+            system = np.empty((matched, 4))
+            system[:, :2] = lines[:, :2]
+            for k in range(self.reuse):
+                c, s = math.cos(theta), math.sin(theta)
+                residual = features @ (x, y, c, s, -1.0)
+                system[:, 2] = features[:, 2:4] @ (-s, c)
+                system[:, 3] = residual
+                weight = np.abs(residual)
+                np.maximum(weight, huber, out=weight)
+                np.divide(huber, weight, out=weight)
+                normal = (system * weight[:, None]).T @ system  # [[J^T W J, J^T W r], ...]
+                hessian = normal[:3, :3]
+                step = _solve(hessian, normal[:3, 3], matched, floor)
+                if step is None:
+                    return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
+                if k == 0:
+                    rms = math.sqrt(max(float(normal[3, 3]), 0.0) / matched)
+                    information = hessian / matched
+                x, y, theta = x - step[0], y - step[1], theta - step[2]
+                steps += 1
+                if abs(step[0]) + abs(step[1]) < tolerance_t and abs(step[2]) < tolerance_r:
+                    steps = self.iterations  # converged
+                    break
+                if steps >= self.iterations:
+                    break
         out = pose.copy()
         c, s = math.cos(theta), math.sin(theta)
         # keep the start's z and out-of-plane parts: a planar correction about the z axis
-        correction = np.eye(4)
         yaw0 = math.atan2(pose[1, 0], pose[0, 0])
         dc, ds = math.cos(theta - yaw0), math.sin(theta - yaw0)
-        correction[:2, :2] = ((dc, -ds), (ds, dc))
-        out[:3, :3] = correction[:3, :3] @ pose[:3, :3]
+        out[:2, :3] = np.array(((dc, -ds), (ds, dc))) @ pose[:2, :3]
         out[0, 3], out[1, 3] = x, y
         # information in the body frame: rotate the translation block by the final heading
         rotation = np.eye(3)
         rotation[:2, :2] = ((c, -s), (s, c))
         return Refinement(out, matched, rms, rotation.T @ information @ rotation)
+
+
+def _solve(
+    hessian: np.ndarray, gradient: np.ndarray, matched: int, floor: float
+) -> tuple[float, float, float] | None:
+    """``H^-1 g`` restricted to the directions whose eigenvalue of ``H / matched`` exceeds
+    ``floor`` (solution remapping); None when no direction does. When all do (the usual case),
+    a closed-form 3x3 solve instead of an eigendecomposition."""
+    (a, b, c), (_, d, e), (_, _, f) = hessian.tolist()
+    g0, g1, g2 = gradient.tolist()
+    if smallest_eigenvalue_3x3(a, b, c, d, e, f) > floor * matched:
+        # Cramer's rule with the cofactors of the symmetric matrix
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        inverse_det = 1.0 / (a * c00 + b * c01 + c * c02)
+        return (
+            (c00 * g0 + c01 * g1 + c02 * g2) * inverse_det,
+            (c01 * g0 + c11 * g1 + c12 * g2) * inverse_det,
+            (c02 * g0 + c12 * g1 + c22 * g2) * inverse_det,
+        )
+    values, vectors = np.linalg.eigh(hessian * (1.0 / matched))
+    strong = values > floor
+    if not strong.any():
+        return None
+    along = vectors[:, strong]
+    step = along @ ((along.T @ gradient) / (values[strong] * matched))
+    return float(step[0]), float(step[1]), float(step[2])

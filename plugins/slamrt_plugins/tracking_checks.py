@@ -44,11 +44,13 @@ prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's 
 by up to 10 deg now and then); the first result that passes is taken (see the tracker).
 
 Measured on the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D
-point-to-line refinement: 1 clean frame flagged (366, a corridor view: degenerate) and, over
-five placements of 177 injected faults each (a fault every 5 frames from frame 20 to 24; a
-third each: a scan of a different place, blank, 95% of points removed), 883 of 885 faults
-flagged (99.8%; 176, 177, 177, 177, 176). Before the refinement: frame 573 flagged, 884 of 885;
-before the free-space and combined rule: 8 clean frames flagged, 874 of 885 faults.
+point-to-line refinement: 1 clean frame flagged (866, degenerate) and, over five placements of
+177 injected faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a
+different place, blank, 95% of points removed), 883 of 885 faults flagged (99.8%; 176, 177,
+177, 177, 176). With the refinement's first version (a nearest-point query per Gauss-Newton
+step): frame 366 flagged instead (a corridor view), 883 of 885; before the refinement: frame
+573 flagged, 884 of 885; before the free-space and combined rule: 8 clean frames flagged, 874
+of 885 faults. (Which single frame is flagged changes with any change of the registration.)
 """
 
 from __future__ import annotations
@@ -202,6 +204,11 @@ def smallest_eigenvalue(matrix: np.ndarray) -> float:
     if matrix.shape != (3, 3):
         return float(np.linalg.eigvalsh(matrix)[0])
     (a, b, c), (_, d, e), (_, _, f) = matrix.tolist()
+    return smallest_eigenvalue_3x3(a, b, c, d, e, f)
+
+
+def smallest_eigenvalue_3x3(a: float, b: float, c: float, d: float, e: float, f: float) -> float:
+    """Smallest eigenvalue of the symmetric matrix ``[[a, b, c], [b, d, e], [c, e, f]]``."""
     off = b * b + c * c + e * e
     q = (a + d + f) / 3.0
     p2 = (a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * off
