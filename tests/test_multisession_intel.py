@@ -131,7 +131,7 @@ def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
         estimate = read_tum(run_dir / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
-    # measured with the default config and SuperLU: 0.136 m vs the single run's 0.133 m (1.02x;
+    # measured with the default config and SuperLU: 0.136 m vs the single run's 0.140 m (0.97x;
     # 1.16x before the relocalizer followed its pool's hypotheses); with the relocalizer alone
     # (no loop closing) it was 1.21 vs 0.93 m (1.30x)
     two, single = error(folder / "two"), error(single_run)

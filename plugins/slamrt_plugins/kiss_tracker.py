@@ -108,6 +108,12 @@ class KissTrackerParams(BaseModel):
         True, description="2D: refine KISS-ICP's pose point-to-line against recent scans."
     )
     line_window: int = Field(5, ge=1, description="Accepted scans the 2D refinement fits to.")
+    line_min_eigenvalue: float = Field(
+        0.1, gt=0.0, description="2D refinement: weaker directions (per point) are left free."
+    )
+    corridor_prior: bool = Field(
+        True, description="2D refinement: free directions take the prediction's (odometry) value."
+    )
     checks: CheckParams = Field(default_factory=CheckParams, description="Tracking checks.")
 
 
@@ -165,7 +171,9 @@ class KissIcpTracker:
             p.checks.window,  # the last scans (map frame)
         )
         refine = self.dim == 2 and p.line_refine
-        self.lines = LineWindow(p.line_window) if refine else None  # accepted scans, map frame
+        self.lines = (  # accepted scans, map frame
+            LineWindow(p.line_window, min_eigenvalue=p.line_min_eigenvalue) if refine else None
+        )
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
         self.recent: deque[tuple[float, np.ndarray]] = deque(maxlen=8)  # (timestamp, pose)
@@ -237,7 +245,7 @@ class KissIcpTracker:
         if self.local_map.empty():
             return CheckResult(True, "first_frame"), guess, guess, half, source
         sigma = self.threshold.get_threshold()
-        pose = self._refine(half, self._align(source, guess, sigma))
+        pose = self._refine(half, self._align(source, guess, sigma), guess)
         if not p.checks.enabled:
             return CheckResult(True, "ok"), pose, guess, half, source
         result = self._check(source, pose, guess, odometry)
@@ -248,7 +256,8 @@ class KissIcpTracker:
                 turn = np.eye(4)
                 cos, sin = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
                 turn[:2, :2] = [[cos, -sin], [sin, cos]]
-                candidate = self._refine(half, self._align(source, guess @ turn, sigma, reach))
+                start = guess @ turn
+                candidate = self._refine(half, self._align(source, start, sigma, reach), start)
                 retried = self._check(source, candidate, guess, odometry)
                 if retried.ok:
                     result, pose = retried, candidate
@@ -278,11 +287,13 @@ class KissIcpTracker:
         align = self.registration.align_points_to_map  # KISS-ICP's own reach: 3 sigma
         return align(source, self.local_map, start, reach * sigma, sigma * reach / 3.0)
 
-    def _refine(self, points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-        """The 2D point-to-line refinement of ``pose`` (:mod:`slamrt_plugins.line_refine`)."""
+    def _refine(self, points: np.ndarray, pose: np.ndarray, prior: np.ndarray) -> np.ndarray:
+        """The 2D point-to-line refinement of ``pose`` (:mod:`slamrt_plugins.line_refine`);
+        along the directions the lines leave free the pose takes ``prior`` (the prediction)."""
         if self.lines is None:
             return pose
-        return self.lines.refine(points, pose).pose
+        prior = prior if self.params.corridor_prior else None
+        return self.lines.refine(points, pose, prior=prior).pose
 
     def _check(
         self, source: np.ndarray, pose: np.ndarray, guess: np.ndarray, odometry: Any

@@ -133,9 +133,16 @@ class LineWindow:
         self._lines = np.concatenate([n for _, n in self.scans])
         self._tree = cKDTree(self._points) if len(self._points) else None
 
-    def refine(self, source: np.ndarray, pose: np.ndarray, min_matched: int = 10) -> Refinement:
+    def refine(
+        self,
+        source: np.ndarray,
+        pose: np.ndarray,
+        min_matched: int = 10,
+        prior: np.ndarray | None = None,
+    ) -> Refinement:
         """Refine ``pose`` (4x4) of ``source`` ((N, 2|3), body frame); None-safe: returns the
-        start with ``matched = 0`` when the window has too few lines.
+        start with ``matched = 0`` when the window has too few lines. With ``prior`` (4x4, the
+        odometry's prediction), the directions the lines leave free take the prior's value.
 
         Each query of the window's nearest points serves up to ``reuse`` Gauss-Newton steps
         (the first of them gives ``rms`` and ``information``); the fit stops at the first step
@@ -196,6 +203,8 @@ class LineWindow:
                     break
                 if steps >= self.iterations:
                     break
+        if prior is not None:
+            x, y, theta = _prior_along_weak(information, floor, (x, y, theta), prior)
         out = pose.copy()
         c, s = math.cos(theta), math.sin(theta)
         # keep the start's z and out-of-plane parts: a planar correction about the z axis
@@ -207,6 +216,24 @@ class LineWindow:
         rotation = np.eye(3)
         rotation[:2, :2] = ((c, -s), (s, c))
         return Refinement(out, matched, rms, rotation.T @ information @ rotation)
+
+
+def _prior_along_weak(
+    information: np.ndarray, floor: float, now: tuple[float, float, float], prior: np.ndarray
+) -> tuple[float, float, float]:
+    """``now`` (x, y, yaw) with its components along the directions of ``information`` whose
+    eigenvalue is at most ``floor`` replaced by the prior pose's: along a corridor, where the
+    lines say nothing, the odometry's estimate instead of the point-to-point fit's (which
+    KISS-ICP makes short of the true motion there)."""
+    values, vectors = np.linalg.eigh(information)
+    weak = vectors[:, values <= floor]
+    if not weak.shape[1]:
+        return now
+    start = np.array((prior[0, 3], prior[1, 3], math.atan2(prior[1, 0], prior[0, 0])))
+    d = np.asarray(now) - start
+    d[2] = math.atan2(math.sin(d[2]), math.cos(d[2]))
+    x, y, theta = (np.asarray(now) - weak @ (weak.T @ d)).tolist()
+    return x, y, theta
 
 
 def _solve(
