@@ -73,6 +73,28 @@ def test_refinement_does_not_slide_along_a_corridor() -> None:
     assert abs(math.degrees(math.atan2(result.pose[1, 0], result.pose[0, 0]))) < 0.1
 
 
+def test_along_a_corridor_the_prior_decides() -> None:
+    """The direction the lines leave free takes the prior's value (the odometry's prediction:
+    KISS-ICP's point-to-point fit falls short along a corridor); across it the lines decide."""
+    world = walls(CORRIDOR)
+    window = LineWindow(min_eigenvalue=0.1)
+    window.add(world)
+    scan = body(world[np.abs(world[:, 0]) < 8], pose2d(0.0, 0.0, 0.0))
+    start = pose2d(0.3, 0.1, 1.0)  # where the point-to-point fit left it
+    prior = pose2d(0.05, 0.2, 0.5)  # the odometry: 5 cm along, and off across the corridor
+    result = window.refine(scan, start, prior=prior)
+    assert abs(result.pose[0, 3] - 0.05) < 1e-3  # along: the prior's value
+    assert abs(result.pose[1, 3]) < 0.01  # across: the lines', not the prior's 0.2
+    assert abs(math.degrees(math.atan2(result.pose[1, 0], result.pose[0, 0]))) < 0.1
+    room = walls(ROOM)
+    window = LineWindow(min_eigenvalue=0.1)
+    window.add(room)
+    start = pose2d(0.1, -0.05, 2.0)
+    free = window.refine(body(room, pose2d(0, 0, 0)), start)
+    held = window.refine(body(room, pose2d(0, 0, 0)), start, prior=pose2d(0.3, 0.3, 5.0))
+    np.testing.assert_allclose(held.pose, free.pose)  # no weak direction: the prior is unused
+
+
 def test_empty_window_returns_the_start() -> None:
     start = pose2d(1.0, 2.0, 30.0)
     result = LineWindow().refine(walls(ROOM), start)
