@@ -93,8 +93,8 @@ def test_clean_intel_is_tracked(intel) -> None:
     results = track(measurements)
     lost = [(r["frame"], r["reason"]) for r in results if not r["flag"]]
     assert len(lost) < 0.01 * len(results), lost  # under 1% is the bar
-    # measured: frame 866, degenerate (366 and 573, corridor views, with earlier versions of the
-    # 2D refinement)
+    # measured: none (866, 366 and 573, corridor views, with earlier versions of the 2D
+    # refinement)
     assert len(lost) <= 2, lost
     assert results[0]["reason"] == "first_frame"
 
