@@ -163,10 +163,14 @@ class KissIcpTracker:
         self.threshold = get_threshold_estimator(config)
         self.local_map = get_voxel_hash_map(config)
         self._unpruned = 0  # accepted frames since the map last dropped its far voxels
+        checks = p.checks
+        planar = self.dim == 2
+        scale = checks.voxel_scale if planar else checks.voxel_scale_3d
+        spread = checks.inlier_distance_scale if planar else checks.inlier_distance_scale_3d
         self.stats = VoxelStats(
-            self.voxel * p.checks.voxel_scale,
+            self.voxel * scale,
             self.dim,
-            (p.checks.inlier_distance_scale * self.voxel) ** 2,
+            (spread * self.voxel) ** 2,
             p.checks.max_planarity,
             p.checks.window,  # the last scans (map frame)
         )

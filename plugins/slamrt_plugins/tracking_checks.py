@@ -9,7 +9,13 @@ points near some wall (measured on Intel); the last few scans only explain the r
 * enough points to register at all;
 * inlier ratio: the share of aligned points whose voxel is occupied and that lie within
   ``inlier_sigmas`` of the voxel's points: Mahalanobis distance under the voxel's covariance
-  plus a noise term, so a point must lie on a wall voxel's line but may lie anywhere in a blob;
+  plus a noise term, so a point must lie on a wall voxel's line but may lie anywhere in a blob.
+  In 3D it counts only the points that constrain the placement (:func:`structure_ratio`): a
+  point whose check voxel is planar with a normal near z (``horizontal_normal_z``) is left out,
+  as a floor lies under a scan wherever it is put; the 3D grid is finer (``voxel_scale_3d``,
+  ``inlier_distance_scale_3d``: 1 m voxels, 0.2 m noise at KISS-ICP's 1 m voxel; at 3 m voxels
+  with 1 m noise any point in an occupied voxel is an inlier) and a 3D frame below
+  ``min_inlier_ratio_3d`` (0.35) fails;
 * degeneracy: the smallest eigenvalue of the point-to-plane information of the inliers,
   ``J^T J / n`` over ``(x, y, yaw)`` in 2D or ``(x, y, z, rx, ry, rz)`` in 3D, in the body frame
   (right perturbation), so that a corridor or one wall filling the view is caught;
@@ -51,6 +57,14 @@ different place, blank, 95% of points removed), 883 of 885 faults flagged (99.8%
 step): frame 366 flagged instead (a corridor view), 883 of 885; before the refinement: frame
 573 flagged, 884 of 885; before the free-space and combined rule: 8 clean frames flagged, 874
 of 885 faults. (Which single frame is flagged changes with any change of the registration.)
+
+3D, the simulator's 16-ring LiDAR (``slamrt simulate kidnap --sensor lidar3d``, 2458 frames,
+tracking only): before, every frame had an inlier ratio of ~1.0 (floor points and 3 m voxels)
+and the teleport into the unseen east wing (frame 1495) was accepted; now the two teleports
+have 0.24 and 0.22 (flagged, ``low_inlier_ratio``), the clean frames 0.54 at the least (1st
+percentile 0.75, median 0.96) and none is flagged; ``laps10`` (7680 frames) none flagged, least
+0.61. Not caught: a teleport between two places the window's scans cannot tell apart (a scan
+of (0) placed in the east-wing room where a new map started: 0.59).
 """
 
 from __future__ import annotations
@@ -86,6 +100,28 @@ class CheckParams(BaseModel):
     )
     max_planarity: float = Field(
         0.2, gt=0.0, description="Smallest/largest covariance eigenvalue for a voxel to be planar."
+    )
+    voxel_scale_3d: float = Field(
+        1.0, gt=0.0, description="3D: check-grid voxel edge, in tracker voxel sizes."
+    )
+    inlier_distance_scale_3d: float = Field(
+        0.2, gt=0.0, description="3D: noise added to each voxel's spread, in tracker voxel sizes."
+    )
+    horizontal_normal_z: float = Field(
+        0.8,
+        ge=0.0,
+        le=1.0,
+        description="3D: a planar check voxel whose normal's |z| is above is horizontal; the "
+        "points on such voxels are left out of the inlier ratio (1: none are).",
+    )
+    min_inlier_ratio_3d: float = Field(
+        0.35,
+        ge=0.0,
+        le=1.0,
+        description="3D: share of inliers (off horizontal voxels) below which a frame fails.",
+    )
+    min_structure_points: int = Field(
+        10, ge=1, description="3D: fewer points off horizontal voxels: the ratio counts all."
     )
     min_inlier_ratio: float = Field(
         0.11, ge=0.0, le=1.0, description="Share of inliers below which a frame always fails."
@@ -272,6 +308,8 @@ def check_alignment(
     close = close <= params.inlier_sigmas**2
     inliers = int(np.count_nonzero(close))
     ratio = inliers / len(source)
+    if dim == 3:
+        ratio = structure_ratio(rows, close, len(source), ratio, params)
     used = close & (rows[:, -1] > 0.0)
     count = int(np.count_nonzero(used))
     information = None
@@ -281,9 +319,27 @@ def check_alignment(
         information = point_to_plane_information(source[hit][used], normals, dim) / count
         min_eig = smallest_eigenvalue(information)
     result = CheckResult(True, "ok", ratio, min_eig, inliers, information, conflict)
-    result.reason = decide(result, pose, guess, odometry, params)
+    if dim == 3 and ratio < params.min_inlier_ratio_3d:
+        result.reason = "low_inlier_ratio"
+    else:
+        result.reason = decide(result, pose, guess, odometry, params)
     result.ok = result.reason == "ok"
     return result
+
+
+def structure_ratio(
+    rows: np.ndarray, close: np.ndarray, total: int, ratio: float, params: CheckParams
+) -> float:
+    """3D: the inlier share of the points that constrain the placement, those not on a
+    horizontal voxel of the check grid (``rows``: the voxels hit, ``close``: which of those
+    points are inliers, ``total``: all points, hit or not). A floor lies under a scan wherever
+    it is put, so its points are inliers of any placement; a point that hits no voxel counts
+    (as an outlier). ``ratio`` (all points) when fewer than ``min_structure_points`` remain."""
+    flat = (rows[:, -1] > 0.0) & (np.abs(rows[:, -2]) > params.horizontal_normal_z)
+    count = total - int(np.count_nonzero(flat))
+    if count < params.min_structure_points:
+        return ratio
+    return int(np.count_nonzero(close & ~flat)) / count
 
 
 def decide(

@@ -8,6 +8,8 @@ has thousands of points, each scan is summarised once and the summaries are merg
 voxel it keeps, in one table row, what a query needs: the mean of its points, the inverse of
 their covariance plus a noise term (for a Mahalanobis distance), the plane (line in 2D) normal
 and whether the voxel is planar. Voxel keys are kept sorted; ``searchsorted`` looks them up.
+In 3D the rows are made only for the voxels a query hits (a few hundred of thousands), with a
+closed-form eigen-analysis (:func:`symmetric_3x3`; batched LAPACK costs ~3 us a matrix).
 """
 
 from __future__ import annotations
@@ -26,6 +28,72 @@ _J = np.array([0, 1, 2, 1, 2, 2])
 _UPPER = np.array([0, 1, 2, 4, 5, 8])
 _FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
 _WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0, 2.0, 1.0])
+# closed-form eigenvectors: the diagonal, the row pairs whose cross products are tried, the
+# index rotations of a cross product and two axes
+_DIAGONAL = np.arange(3)
+_PAIR_A, _PAIR_B = np.array([0, 0, 1]), np.array([1, 2, 2])
+_NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])
+_X, _Z = np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]])
+
+
+def symmetric_3x3(
+    upper: np.ndarray, noise: float, inverse: np.ndarray, normal: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form eigen-analysis of symmetric 3x3 matrices (batched LAPACK costs ~3 us each).
+
+    Args:
+        upper: (n, 6) upper triangles (xx, xy, xz, yy, yz, zz).
+        noise: added to the diagonal before inverting (> 0).
+        inverse: (n, 6) out: upper triangle of ``(C + noise I)^-1`` (by the adjugate).
+        normal: (n, 3) out: unit eigenvector of the smallest eigenvalue (when that eigenvalue is
+            a double one, a unit vector normal to the largest one's eigenvector).
+
+    Returns:
+        The smallest and the largest eigenvalue of each matrix.
+    """
+    u = np.ascontiguousarray(upper.T)
+    a, b, c, d, e, f = u
+    ra, rd, rf = a + noise, d + noise, f + noise
+    co = np.empty((6, len(a)))
+    np.subtract(rd * rf, e * e, out=co[0])
+    np.subtract(c * e, b * rf, out=co[1])
+    np.subtract(b * e, c * rd, out=co[2])
+    np.subtract(ra * rf, c * c, out=co[3])
+    np.subtract(b * c, ra * e, out=co[4])
+    np.subtract(ra * rd, b * b, out=co[5])
+    co /= ra * co[0] + b * co[1] + c * co[2]
+    inverse[:] = co.T
+    # eigenvalues by the trigonometric method
+    q = (a + d + f) * (1.0 / 3.0)
+    da, dd, df = a - q, d - q, f - q
+    p = np.sqrt((da * da + dd * dd + df * df + 2.0 * (b * b + c * c + e * e)) * (1.0 / 6.0))
+    det = da * (dd * df - e * e) - b * (b * df - e * c) + c * (b * e - dd * c)
+    half_det = 0.5 * det / np.maximum(p, 1e-100) ** 3
+    phi = np.arccos(np.clip(half_det, -1.0, 1.0)) * (1.0 / 3.0)
+    large = q + 2.0 * p * np.cos(phi)
+    small = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    # the null vector of M = C - small I: the longest cross product of two of its rows
+    m = u[_FULL].T.reshape(-1, 3, 3)
+    m[:, _DIAGONAL, _DIAGONAL] -= small[:, None]
+    x, y = m[:, _PAIR_A], m[:, _PAIR_B]  # (n, 3 row pairs, 3)
+    cross = x[..., _NEXT] * y[..., _LAST] - x[..., _LAST] * y[..., _NEXT]
+    lengths = np.einsum("npk,npk->np", cross, cross)
+    best = lengths.argmax(axis=1)
+    index = np.arange(len(m))
+    longest = lengths[index, best]
+    normal[:] = cross[index, best] / np.sqrt(np.maximum(longest, 1e-300))[:, None]
+    weak = longest <= 1e-12 * np.einsum("nij,nij->n", m, m) ** 2
+    if weak.any():  # M has rank 1 (or 0): its longest row is the largest eigenvalue's axis
+        rows = m[weak]
+        norms = np.einsum("npk,npk->np", rows, rows)
+        axis = rows[np.arange(len(rows)), norms.argmax(axis=1)]
+        other = np.where(np.abs(axis[:, 2:3]) ** 2 < 0.81 * norms.max(axis=1)[:, None], _Z, _X)
+        across = axis[:, _NEXT] * other[:, _LAST] - axis[:, _LAST] * other[:, _NEXT]
+        length = np.sqrt((across * across).sum(axis=1))
+        isotropic = length < 1e-150  # any direction
+        across[isotropic], length[isotropic] = _Z[0], 1.0
+        normal[weak] = across / length[:, None]
+    return small, large
 
 
 class VoxelStats:
@@ -64,7 +132,15 @@ class VoxelStats:
 
     def _empty(self) -> None:
         self._keys = np.zeros(0, dtype=np.int64)
-        self.table = np.zeros((0, self.width))
+        self._sums = np.zeros((0, 1 + self.dim + len(self._pairs)))
+        self._table: np.ndarray | None = np.zeros((0, self.width))
+
+    @property
+    def table(self) -> np.ndarray:
+        """The table, one row per voxel in key order (in 3D computed when first asked for)."""
+        if self._table is None:
+            self._table = self._rows(self._sums)
+        return self._table
 
     def push(self, points: np.ndarray) -> None:
         """Add a scan (N, 3) to the window, dropping the oldest beyond ``window``; the grid
@@ -131,7 +207,10 @@ class VoxelStats:
             self._empty()
             return
         self._keys = keys
-        self.table = self._rows(sums)
+        if self.dim == 2:
+            self._table = self._rows(sums)
+        else:  # thousands of voxels, a query hits a few hundred: their rows are made then
+            self._sums, self._table = sums, None
 
     def _rows(self, sums: np.ndarray) -> np.ndarray:
         dim = self.dim
@@ -159,13 +238,7 @@ class VoxelStats:
         else:
             # second moments about the mean, upper triangle (xx, xy, xz, yy, yz, zz)
             upper_moments = sums[:, 4:10] / count[:, None] - mean[:, _I] * mean[:, _J]
-            values, vectors = np.linalg.eigh(upper_moments[:, _FULL].reshape(-1, 3, 3))
-            small, large = values[:, 0], values[:, -1]
-            # (C + noise I)^-1 = V diag(1 / (values + noise)) V^T
-            scaled = vectors / (values + self.noise)[:, None, :]
-            inverse = scaled @ vectors.transpose(0, 2, 1)
-            table[:, upper] = inverse.reshape(-1, 9)[:, _UPPER]
-            table[:, 9:12] = vectors[:, :, 0]
+            small, large = symmetric_3x3(upper_moments, self.noise, table[:, upper], table[:, 9:12])
         planarity = np.maximum(small, 0.0) / np.maximum(large, 1e-12)
         table[:, -1] = (count >= dim) & (planarity <= self.max_planarity)
         return table
@@ -173,12 +246,15 @@ class VoxelStats:
     def lookup(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For each point: whether its voxel is occupied, and the table rows of the hit ones."""
         if not len(self._keys) or not len(points):
-            return np.zeros(len(points), dtype=bool), self.table[:0]
+            rows = self._table[:0] if self._table is not None else np.zeros((0, self.width))
+            return np.zeros(len(points), dtype=bool), rows
         keys = self._key(points)
         pos = np.searchsorted(self._keys, keys)
         np.minimum(pos, len(self._keys) - 1, out=pos)
         hit = self._keys[pos] == keys
-        return hit, self.table[pos[hit]]
+        if self._table is None:
+            return hit, self._rows(self._sums[pos[hit]])
+        return hit, self._table[pos[hit]]
 
     def mahalanobis_squared(self, offset: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """``d^T (C + noise I)^-1 d`` of each offset ``d`` from its voxel's mean."""
