@@ -37,7 +37,11 @@ _X, _Z = np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]])
 
 
 def symmetric_3x3(
-    upper: np.ndarray, noise: float, inverse: np.ndarray, normal: np.ndarray
+    upper: np.ndarray,
+    noise: float,
+    inverse: np.ndarray,
+    normal: np.ndarray,
+    wanted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closed-form eigen-analysis of symmetric 3x3 matrices (batched LAPACK costs ~3 us each).
 
@@ -47,6 +51,8 @@ def symmetric_3x3(
         inverse: (n, 6) out: upper triangle of ``(C + noise I)^-1`` (by the adjugate).
         normal: (n, 3) out: unit eigenvector of the smallest eigenvalue (when that eigenvalue is
             a double one, a unit vector normal to the largest one's eigenvector).
+        wanted: where the normal is needed (default: everywhere); elsewhere, where the smallest
+            eigenvalue is a double one, the normal is left a zero or arbitrary vector.
 
     Returns:
         The smallest and the largest eigenvalue of each matrix.
@@ -83,6 +89,8 @@ def symmetric_3x3(
     longest = lengths[index, best]
     normal[:] = cross[index, best] / np.sqrt(np.maximum(longest, 1e-300))[:, None]
     weak = longest <= 1e-12 * np.einsum("nij,nij->n", m, m) ** 2
+    if wanted is not None:
+        weak &= wanted
     if weak.any():  # M has rank 1 (or 0): its longest row is the largest eigenvalue's axis
         rows = m[weak]
         norms = np.einsum("npk,npk->np", rows, rows)
@@ -108,7 +116,8 @@ class VoxelStats:
         window: scans :meth:`push` keeps in the grid.
 
     Table columns (``dim`` = d): mean (d), inverse regularised covariance (upper triangle,
-    d (d + 1) / 2 entries, row by row), unit normal (d), planar flag (1).
+    d (d + 1) / 2 entries, row by row), unit normal (d; in 3D only where at least 3 points
+    are), planar flag (1).
     """
 
     def __init__(
@@ -238,7 +247,9 @@ class VoxelStats:
         else:
             # second moments about the mean, upper triangle (xx, xy, xz, yy, yz, zz)
             upper_moments = sums[:, 4:10] / count[:, None] - mean[:, _I] * mean[:, _J]
-            small, large = symmetric_3x3(upper_moments, self.noise, table[:, upper], table[:, 9:12])
+            small, large = symmetric_3x3(  # normals of planar voxels only are used
+                upper_moments, self.noise, table[:, upper], table[:, 9:12], count >= dim
+            )
         planarity = np.maximum(small, 0.0) / np.maximum(large, 1e-12)
         table[:, -1] = (count >= dim) & (planarity <= self.max_planarity)
         return table
