@@ -8,7 +8,8 @@ untouched and only moves the pose by the prior (odometry, else constant velocity
 frame is registered again from a few other starts first. In 2D each registration is refined
 point-to-line against the last accepted scans (:mod:`slamrt_plugins.line_refine`): KISS-ICP's
 point-to-point fit leaves the heading of a 180-beam scan 0.8 degrees off (median, Intel), the
-refinement 0.35. The checks' own window of recent scans
+refinement 0.33; along a corridor, which the lines leave free, the prediction decides
+(``corridor_prior``). The checks' own window of recent scans
 does take a failed frame that could be registered, so that one frame of new ground does not
 leave the following ones without a reference; a kidnapping is flagged on its first frame.
 

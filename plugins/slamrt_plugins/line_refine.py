@@ -3,8 +3,8 @@
 KISS-ICP aligns points to points. On a planar laser with 180 beams, such as the Intel log's,
 that leaves the heading off by 0.8 degrees per scan (median against the GMapping reference;
 1.6 mean, 67 of 906 scans over 5 degrees), and the map bends by metres within a minute. Points
-matched to the *lines* through their neighbours do much better on the same scans (0.35 degrees
-median, 0.5 mean, 1 over 5 degrees, with this module after KISS-ICP). So in 2D the tracker
+matched to the *lines* through their neighbours do much better on the same scans (0.33 degrees
+median, 0.53 mean, 1 over 5 degrees, with this module after KISS-ICP). So in 2D the tracker
 takes KISS-ICP's pose as the start of a few Gauss-Newton steps of a robust point-to-line fit
 (:class:`LineWindow`) against the recent accepted scans, each with normals estimated once, when
 it is added, from its own points.
@@ -14,7 +14,9 @@ the nearest window point of the aligned ``p_i``, ``n_i`` its normal and ``w_i`` 
 only points whose neighbourhood is line-like take part. Where the lines leave a direction free
 (a corridor, a single wall: an eigenvalue of the normalised ``J^T W J`` under
 ``min_eigenvalue``), the steps leave the pose where KISS-ICP's point-to-point fit put it, instead
-of sliding along the lines (measured on Intel: 0.35 m along a corridor at scan 705 otherwise).
+of sliding along the lines (measured on Intel: 0.35 m along a corridor at scan 705 otherwise);
+given a ``prior`` (the tracker's prediction: odometry), those directions take the prior's value
+instead, since KISS-ICP's point-to-point fit falls short of the motion along a corridor.
 It also gives the information of the pose (``J^T W J`` in the body frame).
 """
 
