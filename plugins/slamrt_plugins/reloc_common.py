@@ -97,6 +97,39 @@ def hand_over(ctx: Any, pool: list[dict[str, Any]], load_neighbours: int) -> dic
     return best
 
 
+def nearest_node(graph: Any, map_id: int, position: np.ndarray) -> int:
+    """The node of map ``map_id`` whose anchor is nearest ``position`` (3,)."""
+    ids = [k for k, n in graph.nodes.items() if n.map_id == map_id]
+    xyz = np.array([graph.nodes[k].pose[:3, 3] for k in ids])
+    return ids[int(np.argmin(np.linalg.norm(xyz - position, axis=1)))]
+
+
+def odometry_guess(atlas: Any, gap: Any, others: list[int], source: int) -> Any:
+    """Where the wheel odometry across the last loss puts node ``source`` in an earlier map.
+
+    The tracker's ``gap`` says where its first accepted frame after the loss lies relative to
+    the last one before it; chained with the old map's sample of that frame and the new map's
+    pose of ``source``, it predicts ``source`` in the old map. Returns (nearest node of that
+    map, ``source``'s predicted pose in the map's frame), or None.
+    """
+    if not gap or not atlas.trajectory:
+        return None
+    graph = atlas.graph
+    before = next(
+        (s for s in reversed(atlas.trajectory) if abs(s.timestamp - gap["timestamp"]) < 1e-6),
+        None,
+    )
+    if before is None or before.node_id not in graph.nodes or source not in graph.nodes:
+        return None
+    old = graph.nodes[before.node_id]
+    if old.map_id not in others or graph.nodes[source].map_id != atlas.current_map:
+        return None
+    at_loss = old.pose @ before.relative_pose
+    new_to_old = at_loss @ np.asarray(gap["motion"]) @ np.linalg.inv(gap["frame_pose"])
+    guess = new_to_old @ graph.nodes[source].pose
+    return nearest_node(graph, old.map_id, guess[:3, 3]), guess
+
+
 class LocalizedWatch:
     """Whether the robot is still localized in the map of ``target`` (see the module docstring).
 
@@ -138,10 +171,18 @@ class LocalizedWatch:
         distance = np.linalg.norm(xy - here[:2], axis=1)
         if np.linalg.norm(here[:2] - self.centre) > self.known_radius / 2:
             known = [k for k, d in zip(ids, distance, strict=True) if d < self.known_radius]
-            cloud = points_in_frame(atlas, known, self.target)
-            self.tree = cKDTree(thin_points(cloud, 0.05)) if len(cloud) else None
+            self.tree = self._known_tree(points_in_frame(atlas, known, self.target))
             self.centre = here[:2].copy()
         return float(distance.min())
+
+    def _known_tree(self, cloud: np.ndarray) -> cKDTree | None:
+        """The search tree of the known ground's points (None when there are none)."""
+        return cKDTree(thin_points(cloud, 0.05)) if len(cloud) else None
+
+    def _overlap(self, pose: np.ndarray, points: np.ndarray) -> float:
+        """Share of the scan ``points`` (body frame) at ``pose`` near the known ground."""
+        d, _ = self.tree.query(transform_xy(pose, points), distance_upper_bound=0.15)
+        return float(np.mean(np.isfinite(d)))
 
     def check(self, ctx: Any) -> bool:
         """One frame: True while still localized."""
@@ -165,10 +206,7 @@ class LocalizedWatch:
         last = atlas.trajectory[-1] if atlas.trajectory else None
         if last is None or last.timestamp != stamp:  # the loop validator may have added it
             atlas.add_sample(stamp, self.target, pose)
-        points = np.asarray(tracking.get("points", np.zeros((0, 3))))
-        self.overlap = 0.0
-        if len(points):
-            d, _ = self.tree.query(transform_xy(pose, points), distance_upper_bound=0.15)
-            self.overlap = float(np.mean(np.isfinite(d)))
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        self.overlap = self._overlap(pose, points) if len(points) else 0.0
         self.low = self.low + 1 if self.overlap < self.min_overlap else 0
         return self.low < self.leave_after

@@ -57,7 +57,9 @@ from slamrt_plugins.reloc_common import (
     TimeBudget,
     earlier_maps,
     hand_over,
+    nearest_node,
     newest_node,
+    odometry_guess,
 )
 from slamrt_plugins.reloc_common import query_points as query_cloud
 from slamrt_plugins.reloc_descriptor import DescriptorParams, polar_image
@@ -318,10 +320,7 @@ class GlobalRelocalizer2D:
             here = np.linalg.inv(graph.nodes[s].pose) @ graph.nodes[source].pose  # s -> query
             guess = graph.nodes[t].pose @ np.linalg.inv(c["measurement"]) @ here
             map_id = graph.nodes[t].map_id
-            ids = [k for k, n in graph.nodes.items() if n.map_id == map_id]
-            xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
-            target = ids[int(np.argmin(np.linalg.norm(xy - guess[:2, 3], axis=1)))]
-            jobs.append((source, target, 0.0, map_id, guess))
+            jobs.append((source, nearest_node(graph, map_id, guess[:3, 3]), 0.0, map_id, guess))
             self.stats["follow_jobs"] += 1
             if len(jobs) >= self.params.follow:
                 break
@@ -336,27 +335,13 @@ class GlobalRelocalizer2D:
         place job (same window, same validation and consensus): after a short loss in a
         corridor, the right place then competes with a look-alike a few metres along.
         """
-        gap = getattr(self, "_gap", None)
-        if not gap or not atlas.trajectory:
+        found = odometry_guess(atlas, getattr(self, "_gap", None), others, source)
+        if found is None:
             return None
-        graph = atlas.graph
-        before = next(
-            (s for s in reversed(atlas.trajectory) if abs(s.timestamp - gap["timestamp"]) < 1e-6),
-            None,
-        )
-        if before is None or before.node_id not in graph.nodes:
-            return None
-        old = graph.nodes[before.node_id]
-        if old.map_id not in others or graph.nodes[source].map_id != atlas.current_map:
-            return None
-        at_loss = old.pose @ before.relative_pose
-        new_to_old = at_loss @ gap["motion"] @ np.linalg.inv(gap["frame_pose"])
-        guess = new_to_old @ graph.nodes[source].pose
-        ids = [k for k, n in graph.nodes.items() if n.map_id == old.map_id]
-        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
-        target = ids[int(np.argmin(np.linalg.norm(xy - guess[:2, 3], axis=1)))]
+        target, guess = found
+        map_id = atlas.graph.nodes[target].map_id
         self.stats["prior_jobs"] += 1
-        return (source, target, 0.0, old.map_id, guess)
+        return (source, target, 0.0, map_id, guess)
 
     def _match(self, atlas: Any, job: tuple[int, int, float, int], frame: int) -> Any:
         p, graph = self.params, atlas.graph

@@ -20,9 +20,10 @@ is repeatable):
    inliers first, closure candidates between the query node and the place
    (``measurement``: the place in the query's frame). After a loss, the pose the wheel
    odometry across it (the tracker's ``gap``) predicts for the query node in the old map is
-   tried first, once per query node (``odometry_prior``; :func:`odometry_guess`), as a
-   candidate to the old map's nearest node: a short loss in a corridor must not leave only
-   a look-alike to be found. A kidnapping shows no wheel motion: that guess fails its ICP.
+   tried first, once per query node (``odometry_prior``;
+   :func:`~slamrt_plugins.reloc_common.odometry_guess`), as a candidate to the old map's
+   nearest node: a short loss in a corridor must not leave only a look-alike to be found. A
+   kidnapping shows no wheel motion: that guess fails its ICP.
 3. *Validate.* Each candidate goes to a :class:`~slamrt_plugins.loop_validator_3d.
    ConsensusLoopValidator3D` kept per target map: point-to-plane ICP verification, then a
    pool over time accepted only when enough candidates from different query nodes agree with
@@ -62,6 +63,7 @@ from slamrt_plugins.reloc_common import (
     earlier_maps,
     hand_over,
     newest_node,
+    odometry_guess,
 )
 from slamrt_plugins.reloc_common import query_points as query_cloud
 
@@ -135,78 +137,14 @@ class LocalizedWatch3D(LocalizedWatch):
     voxel = 0.2
     inlier_distance = 0.25
 
-    def _known(self, atlas: Any, here: np.ndarray) -> float:
-        graph = atlas.graph
-        map_id = graph.nodes[self.target].map_id
-        ids = [n.id for n in graph.nodes.values() if n.map_id == map_id]
-        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
-        distance = np.linalg.norm(xy - here[:2], axis=1)
-        if np.linalg.norm(here[:2] - self.centre) > self.known_radius / 2:
-            known = [k for k, d in zip(ids, distance, strict=True) if d < self.known_radius]
-            cloud = voxel_thin(points_in_frame(atlas, known, self.target), self.voxel)
-            self.tree = cKDTree(cloud) if len(cloud) else None
-            self.centre = here[:2].copy()
-        return float(distance.min())
+    def _known_tree(self, cloud: np.ndarray) -> cKDTree | None:
+        cloud = voxel_thin(cloud, self.voxel)
+        return cKDTree(cloud) if len(cloud) else None
 
-    def check(self, ctx: Any) -> bool:
-        """One frame: True while still localized."""
-        tracking = ctx.blackboard.get("tracking") or {}
-        atlas = ctx.atlas
-        if atlas is None or self.target not in atlas.graph.nodes:
-            return False
-        if self.frame_id is None and tracking.get("frame_node") == self.target:
-            self.frame_id = tracking.get("frame_id")
-        self.checks += 1
-        if self.frame_id is None and self.checks <= 2 and tracking.get("ok"):
-            return True  # the engine may run this region before the tracker has loaded the map
-        inside = self.frame_id is not None and tracking.get("frame_id") == self.frame_id
-        if not tracking.get("ok") or not inside:
-            return False
-        pose = np.asarray(tracking["pose"], dtype=float)
-        here = atlas.graph.nodes[self.target].pose @ pose
-        if self._known(atlas, here[:3, 3]) > self.max_distance or self.tree is None:
-            return False
-        stamp = float(tracking.get("timestamp") or 0.0)
-        last = atlas.trajectory[-1] if atlas.trajectory else None
-        if last is None or last.timestamp != stamp:  # the loop validator may have added it
-            atlas.add_sample(stamp, self.target, pose)
-        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
-        self.overlap = 0.0
-        if len(points):
-            scan = voxel_thin(points, self.voxel)
-            d, _ = self.tree.query(transform(pose, scan), distance_upper_bound=self.inlier_distance)
-            self.overlap = float(np.mean(np.isfinite(d)))
-        self.low = self.low + 1 if self.overlap < self.min_overlap else 0
-        return self.low < self.leave_after
-
-
-def odometry_guess(atlas: Any, gap: Any, others: list[int], source: int) -> Any:
-    """Where the wheel odometry across the last loss puts node ``source`` in an earlier map.
-
-    The tracker's ``gap`` says where its first accepted frame after the loss lies relative to
-    the last one before it; chained with the old map's sample of that frame and the new map's
-    pose of ``source``, it predicts ``source`` in the old map. Returns (nearest node of that
-    map, ``source``'s predicted pose in the map's frame), or None.
-    """
-    if not gap or not atlas.trajectory:
-        return None
-    graph = atlas.graph
-    before = next(
-        (s for s in reversed(atlas.trajectory) if abs(s.timestamp - gap["timestamp"]) < 1e-6),
-        None,
-    )
-    if before is None or before.node_id not in graph.nodes or source not in graph.nodes:
-        return None
-    old = graph.nodes[before.node_id]
-    if old.map_id not in others or graph.nodes[source].map_id != atlas.current_map:
-        return None
-    at_loss = old.pose @ before.relative_pose
-    new_to_old = at_loss @ np.asarray(gap["motion"]) @ np.linalg.inv(gap["frame_pose"])
-    guess = new_to_old @ graph.nodes[source].pose
-    ids = [k for k, n in graph.nodes.items() if n.map_id == old.map_id]
-    xyz = np.array([graph.nodes[k].pose[:3, 3] for k in ids])
-    target = ids[int(np.argmin(np.linalg.norm(xyz - guess[:3, 3], axis=1)))]
-    return target, guess
+    def _overlap(self, pose: np.ndarray, points: np.ndarray) -> float:
+        scan = voxel_thin(points, self.voxel)
+        d, _ = self.tree.query(transform(pose, scan), distance_upper_bound=self.inlier_distance)
+        return float(np.mean(np.isfinite(d)))
 
 
 class MapClosuresRelocalizer:
