@@ -104,16 +104,34 @@ def test_a_blank_scan_is_flagged_and_leaves_the_map_alone() -> None:
 def test_a_corridor_is_degenerate() -> None:
     poses = [se2(0.3 * k, 0.0, 0.0) for k in range(4)]
     room = run(KissIcpTracker(KissTrackerParams()), measurements(ROOM, PATH[:4]))
-    corridor = run(KissIcpTracker(KissTrackerParams()), measurements(CORRIDOR, poses))
+    # without the corridor prior, the odometry does not fill the free direction
+    no_prior = KissTrackerParams(corridor_prior=False)
+    corridor = run(KissIcpTracker(no_prior), measurements(CORRIDOR, poses))
     assert all(r["min_eigenvalue"] > 0.05 for r in room[1:])
     # Along the corridor only the noise of the wall normals informs x: 1 cm of noise on 0.3 m
     # voxels leaves about 1e-3 after one scan and 4e-4 after three.
     assert all(r["min_eigenvalue"] < 1e-3 for r in corridor[1:])
     assert [r["reason"] for r in corridor[2:]] == ["degenerate"] * 2
-    strict = KissTrackerParams(checks={"min_eigenvalue": 2e-3})
+    # nor without odometry (the constant-velocity model, at rest here: nothing to fill it with)
+    blind = run(KissIcpTracker(KissTrackerParams()), measurements(CORRIDOR, poses, odometry=False))
+    assert blind[-1]["reason"] == "degenerate"
+    strict = KissTrackerParams(corridor_prior=False, checks={"min_eigenvalue": 2e-3})
     results = run(KissIcpTracker(strict), measurements(CORRIDOR, poses))
     assert results[0]["flag"]
     assert [r["reason"] for r in results[1:]] == ["degenerate"] * 3
+
+
+def test_a_corridor_with_odometry_is_tracked_on_the_wheels_along_it() -> None:
+    """With odometry, the corridor prior gives the free direction to the prediction: the
+    degenerate registration is then no loss, and the pose along the corridor is right."""
+    poses = [se2(0.3 * k, 0.0, 0.0) for k in range(6)]
+    results = run(KissIcpTracker(KissTrackerParams()), measurements(CORRIDOR, poses))
+    assert all(r["min_eigenvalue"] < 1e-3 for r in results[2:])
+    assert all(r["flag"] for r in results), [r["reason"] for r in results]
+    errors = [
+        np.linalg.norm(r["pose"][:2, 3] - p[:2, 3]) for r, p in zip(results, poses, strict=True)
+    ]
+    assert max(errors) < 0.02, errors
 
 
 def test_a_kidnapping_is_flagged() -> None:

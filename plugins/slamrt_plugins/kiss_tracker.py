@@ -314,7 +314,10 @@ class KissIcpTracker:
                 relative = rigid_inverse(reference_pose) @ pose
                 value = conflict(image, self._image, relative, *margins)
                 share = value if share is None else min(share, value)
-        return check_alignment(self.stats, source, pose, guess, odometry, self.voxel, checks, share)
+        filled = self.lines is not None and self.params.corridor_prior
+        return check_alignment(
+            self.stats, source, pose, guess, odometry, self.voxel, checks, share, filled
+        )
 
     def _publish(
         self, ctx: Any, m: Any, result: CheckResult, delta: np.ndarray, points: np.ndarray

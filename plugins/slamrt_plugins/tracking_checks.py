@@ -27,7 +27,11 @@ points near some wall (measured on Intel); the last few scans only explain the r
 
 The rule (:func:`decide`), thresholds in :class:`CheckParams`:
 
-1. ``inlier_ratio < min_inlier_ratio`` (0.11), or degenerate: fail;
+1. ``inlier_ratio < min_inlier_ratio`` (0.11): fail; degenerate: fail, unless odometry is
+   present and the tracker took the prediction along the free direction (the 2D corridor
+   prior, ``prior_fills_degenerate``): a corridor is then tracked on the wheels along it and
+   the rules below decide (a clean Intel frame in a corridor was flagged degenerate whenever
+   the registration's rounding changed: frame 440 with another BLAS kernel, 866 before);
 2. conflict above ``max_conflict`` (0.25): fail, whatever the overlap;
 3. a correction of the odometry prediction above ``odometry_translation`` + ``odometry_
    translation_rate`` x distance (0.2 m + 0.1 m/m) or ``odometry_rotation_deg`` + rate x angle
@@ -291,11 +295,15 @@ def check_alignment(
     voxel_size: float,
     params: CheckParams,
     conflict: float | None = None,
+    prior_fills_degenerate: bool = False,
 ) -> CheckResult:
     """Run every check on ``source`` (body frame) registered at ``pose`` (map frame).
 
     ``conflict`` is the free-space conflict of the frame at ``pose`` with the last accepted
     scan (:mod:`slamrt_plugins.free_space`), None where it is not measured (3D, first frame).
+    ``prior_fills_degenerate``: along a direction the scan leaves free, the pose is the
+    prediction's (the 2D tracker's corridor prior); with odometry, a degenerate registration
+    is then left to the other checks.
     """
     if len(source) < params.min_points:
         return CheckResult(False, "too_few_points")
@@ -322,7 +330,7 @@ def check_alignment(
     if dim == 3 and ratio < params.min_inlier_ratio_3d:
         result.reason = "low_inlier_ratio"
     else:
-        result.reason = decide(result, pose, guess, odometry, params)
+        result.reason = decide(result, pose, guess, odometry, params, prior_fills_degenerate)
     result.ok = result.reason == "ok"
     return result
 
@@ -348,12 +356,14 @@ def decide(
     guess: np.ndarray,
     odometry: np.ndarray | None,
     params: CheckParams,
+    prior_fills_degenerate: bool = False,
 ) -> str:
     """The reason a measured registration fails, or ``ok`` (the rule of the module docstring)."""
     ratio, conflict = result.inlier_ratio, result.conflict
     if ratio < params.min_inlier_ratio:
         return "low_inlier_ratio"
-    if result.min_eigenvalue < params.min_eigenvalue:
+    filled = prior_fills_degenerate and odometry is not None
+    if result.min_eigenvalue < params.min_eigenvalue and not filled:
         return "degenerate"
     if conflict is not None and conflict > params.max_conflict:
         return "free_space_conflict"
