@@ -80,7 +80,12 @@ def test_step_record_and_trace_line(tmp_path):
     context.flags["initialized"] = True
     record = engine.step(synthetic_measurement(0))
     assert record.exited == ["Init"] and record.entered == ["Idle"]
-    assert record.actions == ["preprocessor.process", "tracker.reset", "tracker.track"]
+    assert record.actions == [
+        "preprocessor.process",
+        "tracker.reset",
+        "loop_validator.reset",
+        "tracker.track",
+    ]
     assert [t.as_dict() for t in record.transitions] == [
         {"source": "Init", "event": None, "targets": ["Idle"]},
         {"source": "Idle", "event": "measurement", "targets": []},
