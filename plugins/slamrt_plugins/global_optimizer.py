@@ -43,6 +43,29 @@ from slamrt_plugins.map_consistency import (
 )
 
 
+def localized_tracking(board: Mapping[str, Any], tracking: Any, frame: int) -> Any:
+    """The tracking result with the loop validator's localized pose of this frame, if any.
+
+    While ``Localized`` the tracker's frame drifts from the known map; the validator keeps the
+    pose on it (``ctx.blackboard["localized"]["pose"]``, in the loaded node's frame). The
+    sensor test compares the scan with the map at that pose: at the tracker's own, drift of a
+    right map read as a wrong one (Intel, another BLAS kernel: 113 frames after the load, the
+    agreement at the tracked pose was 0.1-0.2 with the tracker's inliers at 0.6-0.9, and a
+    right pool was removed).
+    """
+    localized = board.get("localized")
+    if (
+        not isinstance(tracking, Mapping)
+        or not isinstance(localized, Mapping)
+        or localized.get("frame") != frame
+        or localized.get("frame_id") != tracking.get("frame_id")
+        or localized.get("node_id") != tracking.get("frame_node")
+        or localized.get("pose") is None
+    ):
+        return tracking
+    return dict(tracking, pose=np.asarray(localized["pose"], dtype=float))
+
+
 class GlobalOptimizerParams(BaseModel):
     """Parameters of the ``posegraph`` global optimizer."""
 
@@ -135,7 +158,9 @@ class PoseGraphOptimizer:
         tracking = ctx.blackboard.get("tracking")
         if inserted is not None:  # entry of Localized: the tracking result predates the load
             self.agreement.reset(tracking)
-        sensor_bad = self.agreement.update(atlas, tracking, self._version)
+        sensor_bad = self.agreement.update(
+            atlas, localized_tracking(ctx.blackboard, tracking, ctx.frame), self._version
+        )
         consistent = self._verdict.consistent and not sensor_bad
         self._publish(ctx, consistent, sensor_bad, inserted)
         return {"consistent_map": consistent}

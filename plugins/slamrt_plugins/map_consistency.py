@@ -30,7 +30,8 @@ those maps (known ground; the rest is new ground, no evidence), the share within
 ``min_agreement`` *and* the tracker's inlier ratio against its loaded map is below
 ``max_inlier_ratio``, while it tracks (``ok``) or only that ratio failed (``low_inlier_ratio``:
 its pose is then the odometry prediction). ``frames`` such frames in a row are evidence; one is
-enough within ``lost_after_load`` frames of the load when the tracker lost the loaded map: the
+enough within ``lost_after_load`` frames of the load when the tracker lost the loaded map,
+whatever the agreement (a corridor wall lies near half the points of a wrong scan): the
 chart would otherwise go to ``Idle`` and keep the closure (on Intel a single wrong pool claiming
 an 8 m displacement bent 60 odometry edges with none above its quantile). Only a load that a
 closure of the graph explains counts (one touching the loaded local maps). Measured on Intel
@@ -282,8 +283,11 @@ class MapAgreement:
             low = agreement < self.params.min_agreement and tracker < self.params.max_inlier_ratio
             self.streak = self.streak + 1 if low else 0
             lost = tracking.get("reason") == "low_inlier_ratio"
-            if low and lost and self._since_load <= self.params.lost_after_load:
-                self.streak = max(self.streak, self.params.frames)  # the load itself was wrong
+            if lost and self._since_load <= self.params.lost_after_load:
+                # the load itself was wrong: a right pool puts the tracker where its scans
+                # match the loaded map (Intel, a wrong pool: inliers 0.06 on the next frame,
+                # while half of the scan lay near some corridor wall of the map, agreement 0.53)
+                self.streak = max(self.streak, self.params.frames)
         if dim == 2 and self.params.see_through:
             share = self.seen_through(atlas, node, tracking)
             self.last_through = share
