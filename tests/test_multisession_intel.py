@@ -119,8 +119,10 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     summary = json.loads((folder / "two" / "summary.json").read_text())
     assert summary["maps"] <= 1 + _losses_after(entered, localized[0]), "the sessions never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
-    # measured: step 16 with the default config (29 before the relocalizer followed its pool's
-    # hypotheses, 53 with the relocalizer alone, 145 before the point-to-line tracker)
+    # measured: step 16 with the default config, 16-17 over ten perturbed runs (tracker noise
+    # 0.10-0.16, OpenBLAS kernels; 16-23 when places were verified on one local map each side,
+    # 29 before the relocalizer followed its pool's hypotheses, 53 with the relocalizer alone,
+    # 145 before the point-to-line tracker)
     assert localized[0] <= 20
 
 
@@ -131,9 +133,9 @@ def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
         estimate = read_tum(run_dir / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
-    # measured with the default config and SuperLU: 0.136 m vs the single run's 0.140 m (0.97x;
-    # 1.16x before the relocalizer followed its pool's hypotheses); with the relocalizer alone
-    # (no loop closing) it was 1.21 vs 0.93 m (1.30x)
+    # measured with the default config and SuperLU: 0.143 m vs the single run's 0.140 m (1.02x;
+    # 1.24x with OpenBLAS's Prescott kernel, 1.16x before the relocalizer followed its pool's
+    # hypotheses); with the relocalizer alone (no loop closing) it was 1.21 vs 0.93 m (1.30x)
     two, single = error(folder / "two"), error(single_run)
     print(f"relations {two:.3f} m vs single run {single:.3f} m")
     assert two <= 1.2 * single

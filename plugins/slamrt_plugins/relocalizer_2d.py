@@ -98,6 +98,9 @@ class Relocalizer2DParams(BaseModel):
     match_points: int = Field(80, ge=10, description="Query points matched at most.")
     min_score: float = Field(0.5, ge=0.0, le=1.0, description="Matches below are dropped.")
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    verify_neighbours: int = Field(
+        2, ge=0, description="Local maps each side of a place its ICP verification matches on."
+    )
     hold_localized: bool = Field(
         False, description="Keep able_to_relocalize while still on the relocalized ground."
     )
@@ -274,9 +277,10 @@ class GlobalRelocalizer2D:
     def _plan(self, atlas: Any, others: list[int], source: int, frame: int) -> None:
         p = self.params
         query = query_cloud(atlas, source, p.query_maps - 1)
-        self._source, self._queried_at = source, frame
         if len(query) < p.min_query_points:
+            self._source = None  # the local map is still filling: try again next frame
             return
+        self._source, self._queried_at = source, frame
         self._query = query
         self.stats["queries"] += 1
         d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
@@ -294,7 +298,13 @@ class GlobalRelocalizer2D:
         fresh = [(source, node, angle, m, None) for _, node, angle, m in ranked[: p.candidates]]
         prior = self._prior_job(atlas, others, source)
         follow = self._follow_jobs(atlas, source)
-        self.jobs = ([prior] if prior else []) + follow + (fresh + self.jobs)[: 2 * p.candidates]
+        jobs = ([prior] if prior else []) + follow + (fresh + self.jobs)[: 2 * p.candidates]
+        seen: set[tuple[int, int]] = set()
+        self.jobs = []
+        for job in jobs:  # one match per pair: the first (a prior, else the newest) stays
+            if (job[0], job[1]) not in seen:
+                seen.add((job[0], job[1]))
+                self.jobs.append(job)
 
     def _follow_jobs(self, atlas: Any, source: int) -> list[tuple]:
         """Match jobs where the pool's hypotheses place the new query node.
@@ -306,7 +316,10 @@ class GlobalRelocalizer2D:
         map instead of waiting for the place ranking to offer it; a wrong one predicts a place
         where the match fails, or whose candidate the consensus rejects as before (it checks
         every pair through the odometry of both maps). One job per hypothesis, newest first,
-        at most ``follow``.
+        at most ``follow``; a hypothesis is followed once (``followed`` on its pool entry): one
+        whose prediction failed would otherwise take the budget from every later query while
+        it stays in the pool (Intel, after a map repair: 20 frames of follow jobs from one
+        wrong candidate while the place jobs waited).
         """
         if not self.params.follow:
             return []
@@ -316,6 +329,9 @@ class GlobalRelocalizer2D:
             s, t = c["source_node"], c["target_node"]
             if s == source or s not in graph.nodes or t not in graph.nodes or (s, t) in seen:
                 continue
+            if c.get("followed"):
+                continue
+            c["followed"] = True
             seen.add((s, t))
             here = np.linalg.inv(graph.nodes[s].pose) @ graph.nodes[source].pose  # s -> query
             guess = graph.nodes[t].pose @ np.linalg.inv(c["measurement"]) @ here
@@ -371,7 +387,9 @@ class GlobalRelocalizer2D:
             "score": found.score,
             "information": np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2]),
             "source_points": self._query,
-            "target_points": points_in_frame(atlas, neighbours(graph, target, 1), target),
+            "target_points": points_in_frame(
+                atlas, neighbours(graph, target, p.verify_neighbours), target
+            ),
             "travel": 1e6,
             "frame": frame,
         }
