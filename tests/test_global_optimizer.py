@@ -292,3 +292,22 @@ def test_a_scan_that_sees_through_a_mapped_wall_makes_the_map_inconsistent() -> 
     quiet = PoseGraphOptimizer(params)
     ctx.blackboard["tracking"]["frame_id"] = 2
     assert all(quiet.optimize(ctx)["consistent_map"] for _ in range(5))
+
+
+def test_the_sensor_test_reads_the_localized_pose_of_this_frame_only() -> None:
+    """While Localized the scan is compared with the map at the loop validator's pose on it;
+    a record of another frame, tracker frame or loaded node leaves the tracked pose."""
+    from slamrt_plugins.global_optimizer import localized_tracking
+
+    tracked, on_map = np.eye(4), np.eye(4)
+    on_map[:2, 3] = [0.4, -0.2]
+    tracking = {"pose": tracked, "frame_id": 3, "frame_node": 7, "reason": "ok"}
+    board = {"localized": {"frame": 12, "frame_id": 3, "node_id": 7, "pose": on_map}}
+    used = localized_tracking(board, tracking, 12)
+    np.testing.assert_allclose(used["pose"], on_map)
+    assert used["reason"] == "ok" and tracking["pose"] is tracked  # the input is left alone
+    for stale in ({"frame": 11}, {"frame_id": 2}, {"node_id": 8}, {"pose": None}):
+        record = dict(board["localized"], **stale)
+        assert localized_tracking({"localized": record}, tracking, 12) is tracking
+    assert localized_tracking({}, tracking, 12) is tracking
+    assert localized_tracking(board, None, 12) is None
