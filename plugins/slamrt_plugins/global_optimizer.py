@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt.errors import ComponentError, OptimizerError
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from slamrt.posegraph.optimize import OptimizeResult, Settings, optimize
+from slamrt_plugins.loops_common import localized_record
 from slamrt_plugins.map_consistency import (
     AgreementParams,
     MapAgreement,
@@ -53,15 +54,12 @@ def localized_tracking(board: Mapping[str, Any], tracking: Any, frame: int) -> A
     agreement at the tracked pose was 0.1-0.2 with the tracker's inliers at 0.6-0.9, and a
     right pool was removed).
     """
-    localized = board.get("localized")
-    if (
-        not isinstance(tracking, Mapping)
-        or not isinstance(localized, Mapping)
-        or localized.get("frame") != frame
-        or localized.get("frame_id") != tracking.get("frame_id")
-        or localized.get("node_id") != tracking.get("frame_node")
-        or localized.get("pose") is None
-    ):
+    if not isinstance(tracking, Mapping):
+        return tracking
+    localized = localized_record(
+        board, tracking.get("frame_id"), tracking.get("frame_node"), "pose"
+    )
+    if localized is None or localized.get("frame") != frame:
         return tracking
     return dict(tracking, pose=np.asarray(localized["pose"], dtype=float))
 

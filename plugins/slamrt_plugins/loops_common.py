@@ -6,11 +6,14 @@
   right when the merger continues from a loaded old node) and its neighbours on both sides;
 * *travel*: the graph distance between nodes, odometry edges weighted by their length and
   closure edges by a fixed small length (their uncertainty does not grow with the path), the
-  quantity search windows and consistency covariances grow with.
+  quantity search windows and consistency covariances grow with;
+* the loop validator's ``localized`` record of a tracker frame (:func:`localized_record`), read
+  by the map merger and the sensor consistency test.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -23,6 +26,26 @@ from slamrt.posegraph.graph import EdgeKind, PoseGraph
 def relative(graph: PoseGraph, a: int, b: int) -> np.ndarray:
     """Pose of node ``b`` in node ``a``'s frame, from the current estimates."""
     return np.linalg.inv(graph.nodes[a].pose) @ graph.nodes[b].pose
+
+
+def localized_record(
+    board: Mapping[str, Any], frame_id: Any, node: Any, key: str
+) -> Mapping[str, Any] | None:
+    """``ctx.blackboard["localized"]`` when it was written for tracker frame ``frame_id`` on
+    the loaded node ``node`` and holds ``key``, else None.
+
+    While ``Localized`` the loop validator keeps the robot's pose on the known map (``pose``,
+    in ``node``'s frame) as ``correction @ tracked`` (the tracker's frame drifts from that map).
+    """
+    record = board.get("localized")
+    if (
+        not isinstance(record, Mapping)
+        or record.get("frame_id") != frame_id
+        or record.get("node_id") != node
+        or record.get(key) is None
+    ):
+        return None
+    return record
 
 
 def local_map_of(atlas: Any, node_id: int) -> Any:

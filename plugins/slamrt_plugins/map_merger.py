@@ -41,6 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.atlas import TrajectorySample
 from slamrt.posegraph.graph import Edge, EdgeKind
+from slamrt_plugins.loops_common import localized_record
 from slamrt_plugins.tracking_checks import rigid_inverse, rotation_angle
 
 _EYE3 = np.eye(3)
@@ -164,13 +165,8 @@ def _localized_correction(board: Mapping[str, Any], result: Mapping[str, Any], n
     frame, the merger applies the same correction, so that the new local maps start where the
     robot was localized, not where the tracker's drifted frame puts it.
     """
-    localized = board.get("localized")
-    if (
-        isinstance(localized, Mapping)
-        and localized.get("frame_id") == result.get("frame_id")
-        and localized.get("node_id") == node
-        and localized.get("correction") is not None
-    ):
+    localized = localized_record(board, result.get("frame_id"), node, "correction")
+    if localized is not None:
         return np.asarray(localized["correction"], dtype=float).copy()
     return np.eye(4)
 

@@ -190,6 +190,7 @@ class GlobalRelocalizer2D:
         # (source, target, angle, map, guess or None): a place, or the odometry's prior
         self.jobs: list[tuple[int, int, float, int, np.ndarray | None]] = []
         self.validators: dict[int, ConsensusLoopValidator] = {}
+        self.followed: set[tuple[int, int]] = set()  # (query node, place) pairs followed once
         self._source: int | None = None
         self._queried_at = -(10**9)
         self._query: np.ndarray | None = None
@@ -244,7 +245,7 @@ class GlobalRelocalizer2D:
         note.update(
             accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
         )
-        self.jobs, self.validators = [], {}
+        self.jobs, self.validators, self.followed = [], {}, set()
         if self.params.hold_localized:
             p = self.params
             self.watch = LocalizedWatch(
@@ -299,12 +300,10 @@ class GlobalRelocalizer2D:
         prior = self._prior_job(atlas, others, source)
         follow = self._follow_jobs(atlas, source)
         jobs = ([prior] if prior else []) + follow + (fresh + self.jobs)[: 2 * p.candidates]
-        seen: set[tuple[int, int]] = set()
-        self.jobs = []
+        unique: dict[tuple[int, int], tuple] = {}
         for job in jobs:  # one match per pair: the first (a prior, else the newest) stays
-            if (job[0], job[1]) not in seen:
-                seen.add((job[0], job[1]))
-                self.jobs.append(job)
+            unique.setdefault((job[0], job[1]), job)
+        self.jobs = list(unique.values())
 
     def _follow_jobs(self, atlas: Any, source: int) -> list[tuple]:
         """Match jobs where the pool's hypotheses place the new query node.
@@ -316,23 +315,22 @@ class GlobalRelocalizer2D:
         map instead of waiting for the place ranking to offer it; a wrong one predicts a place
         where the match fails, or whose candidate the consensus rejects as before (it checks
         every pair through the odometry of both maps). One job per hypothesis, newest first,
-        at most ``follow``; a hypothesis is followed once (``followed`` on its pool entry): one
+        at most ``follow``; a hypothesis is followed once (``self.followed``): one
         whose prediction failed would otherwise take the budget from every later query while
         it stays in the pool (Intel, after a map repair: 20 frames of follow jobs from one
         wrong candidate while the place jobs waited).
         """
         if not self.params.follow:
             return []
-        graph, jobs, seen = atlas.graph, [], set()
+        graph, jobs = atlas.graph, []
         pool = [c for v in self.validators.values() for c in v.pool]
         for c in sorted(pool, key=lambda c: -c["frame"]):
             s, t = c["source_node"], c["target_node"]
-            if s == source or s not in graph.nodes or t not in graph.nodes or (s, t) in seen:
+            if s == source or s not in graph.nodes or t not in graph.nodes:
                 continue
-            if c.get("followed"):
+            if (s, t) in self.followed:
                 continue
-            c["followed"] = True
-            seen.add((s, t))
+            self.followed.add((s, t))
             here = np.linalg.inv(graph.nodes[s].pose) @ graph.nodes[source].pose  # s -> query
             guess = graph.nodes[t].pose @ np.linalg.inv(c["measurement"]) @ here
             map_id = graph.nodes[t].map_id
