@@ -246,3 +246,61 @@ def test_a_pool_hypothesis_is_followed_to_the_new_query_node() -> None:
     distances = {k: np.linalg.norm(graph.nodes[k].pose[:2, 3] - expected[:2, 3]) for k in first_ids}
     assert target == min(distances, key=distances.get)
     assert GlobalRelocalizer2D(Relocalizer2DParams(follow=0))._follow_jobs(atlas, newest) == []
+
+
+def scan(walls: np.ndarray, world_pose: np.ndarray) -> np.ndarray:
+    """The wall points within 8 m of ``world_pose``, in its frame (N, 3)."""
+    local = np.linalg.inv(world_pose)
+    xy = walls @ local[:2, :2].T + local[:2, 3]
+    xy = xy[np.hypot(xy[:, 0], xy[:, 1]) < 8.0][::2]
+    return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def test_places_are_centred_on_tracked_poses_between_the_anchors() -> None:
+    """Anchors 2 m apart with tracked poses every 0.5 m between them: a query centred 1 m from
+    the nearest anchor ranks the tracked pose it stands on first, and the guess it gives for
+    the query's frame is near the truth (the anchors alone are a metre off at best)."""
+    from slamrt_plugins.reloc_descriptor import DescriptorParams, polar_image
+    from slamrt_plugins.relocalizer_2d import _MapIndex, map_key
+
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.0, 10), np.eye(4))
+    graph = atlas.graph
+    for k in sorted(graph.nodes):
+        for step in (0.0, 0.5, 1.0, 1.5):
+            atlas.add_sample(float(k) + step, k, se2(step, 0.0, 0.0))
+    params = Relocalizer2DParams()
+    index = _MapIndex(atlas, 1, params, map_key(atlas, 1))
+    assert len(index.places) == 4 * len(graph.nodes)
+    here = se2(3.0 + 2.0 * 4 + 1.0, 4.0, math.radians(25.0))  # between anchors 4 and 5
+    d = DescriptorParams(
+        params.descriptor_radius, params.descriptor_rings, params.descriptor_sectors
+    )
+    score, node, at = index.rank(polar_image(scan(walls, here), d), 1)[0]
+    guess = graph.nodes[node].pose @ at
+    assert np.hypot(*(guess[:2, 3] - here[:2, 3])) < 0.3
+    turn = math.atan2(guess[1, 0], guess[0, 0]) - math.radians(25.0)
+    assert abs(math.remainder(turn, 2 * math.pi)) < math.radians(6.0)
+    only_anchors = _MapIndex(atlas, 1, Relocalizer2DParams(place_spacing=5.0), map_key(atlas, 1))
+    assert len(only_anchors.places) == len(graph.nodes)
+
+
+@pytest.mark.parametrize("live", [True, False])
+def test_the_newest_local_map_is_queried_from_its_scans_before_it_is_stored(live: bool) -> None:
+    """The map merger stores a local map's points every few frames: on the first frames of a
+    new map the live query (the tracked scans) can search while the stored one cannot."""
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    atlas.start_new_map()
+    lm = atlas.new_local_map(np.eye(4), np.zeros((0, 3)), 100.0)  # nothing stored yet
+    here = se2(5.0, 4.2, 0.1)
+    atlas.add_sample(100.0, lm.node_id, np.eye(4))
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(live_query=live))
+    ctx = context(atlas)
+    ctx.blackboard["tracking"] = {"ok": True, "timestamp": 100.0, "points": scan(walls, here)}
+    reloc.relocalize(ctx)
+    assert reloc.stats["queries"] == (1 if live else 0)
+    if live:
+        assert len(reloc._query) > 100

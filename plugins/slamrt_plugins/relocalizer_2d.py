@@ -48,10 +48,11 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
+from kiss_icp.voxelization import voxel_down_sample
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
-from slamrt_plugins.loops_common import neighbours, points_in_frame
+from slamrt_plugins.loops_common import neighbours, points_in_frame, predecessors
 from slamrt_plugins.reloc_common import (
     LocalizedWatch,
     TimeBudget,
@@ -64,6 +65,7 @@ from slamrt_plugins.reloc_common import (
 from slamrt_plugins.reloc_common import query_points as query_cloud
 from slamrt_plugins.reloc_descriptor import DescriptorParams, polar_image
 from slamrt_plugins.scan_matching import LikelihoodGrid, correlative_match, se2, thin_points
+from slamrt_plugins.tracking_checks import rigid_inverse
 
 
 def _consensus_defaults() -> LoopValidatorParams:
@@ -84,12 +86,19 @@ class Relocalizer2DParams(BaseModel):
     )
     query_maps: int = Field(2, ge=1, description="Local maps merged into the query.")
     query_every: int = Field(4, ge=1, description="Frames between queries from one node.")
+    live_query: bool = Field(
+        True, description="The newest local map in the query from its tracked scans, not stored."
+    )
+    live_voxel: float = Field(0.05, gt=0.0, description="Voxel of a live query's points, m.")
     min_query_points: int = Field(80, ge=10, description="Fewer query points: no search.")
     candidates: int = Field(3, ge=1, description="Places matched per query, best first.")
     descriptor_radius: float = Field(12.0, gt=0.0, description="Polar image radius, m.")
     descriptor_rings: int = Field(24, ge=2, description="Polar image rings.")
     descriptor_sectors: int = Field(72, ge=8, description="Polar image sectors.")
     place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
+    place_spacing: float = Field(
+        0.5, gt=0.0, description="Places along a local map: tracked poses this far apart, m."
+    )
     resolution: float = Field(0.1, gt=0.0, description="Likelihood grid cell, metres.")
     sigma: float = Field(0.15, gt=0.0, description="Likelihood fall-off, metres.")
     linear_window: float = Field(1.5, gt=0.0, description="Half-width of x, y search, m.")
@@ -130,35 +139,68 @@ class Relocalizer2DParams(BaseModel):
 
 
 class _MapIndex:
-    """Places (node images, as FFTs over sectors) and the likelihood grid of one earlier map."""
+    """Places (polar images, as FFTs over sectors) and the likelihood grid of one earlier map.
+
+    A place is centred on a tracked pose of the map (a trajectory sample, one per
+    ``place_spacing`` metres along each local map), not only on the anchors: a polar image
+    changes fast with the centre, and a robot driving on old ground passes near some earlier
+    pose but rarely within a metre of an anchor, which are ``distance`` apart (Intel, second
+    session: the place within 1.5 m of the robot ranked 8th to 35th among the anchors, first
+    or second among the tracked poses). The image of a place is its node's cloud (the local map
+    and ``place_neighbours`` each side) seen from the sample's pose.
+    """
 
     def __init__(self, atlas: Any, map_id: int, p: Relocalizer2DParams, key: Any) -> None:
         self.key = key
         graph = atlas.graph
-        self.nodes = sorted(k for k, n in graph.nodes.items() if n.map_id == map_id)
         d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
-        images = [
-            polar_image(points_in_frame(atlas, neighbours(graph, k, p.place_neighbours), k), d)
-            for k in self.nodes
-        ]
+        samples: dict[int, list[np.ndarray]] = {}
+        for sample in atlas.trajectory:
+            if sample.node_id in graph.nodes and graph.nodes[sample.node_id].map_id == map_id:
+                kept = samples.setdefault(sample.node_id, [np.eye(4)])
+                at = sample.relative_pose[:2, 3]
+                if min(np.linalg.norm(k[:2, 3] - at) for k in kept) >= p.place_spacing:
+                    kept.append(np.asarray(sample.relative_pose, dtype=float))
+        images, self.places = [], []
+        for k in sorted(k for k, n in graph.nodes.items() if n.map_id == map_id):
+            cloud = points_in_frame(atlas, neighbours(graph, k, p.place_neighbours), k)
+            for seen_from in samples.get(k, [np.eye(4)]):
+                images.append(polar_image(_moved(cloud, rigid_inverse(seen_from)), d))
+                self.places.append((k, seen_from))
         stack = np.stack(images) if images else np.zeros((0, d.rings, d.sectors))
         self.spectra = np.fft.rfft(stack, axis=2)
         self.norms = np.sqrt((stack**2).sum(axis=(1, 2))) + 1e-9
         self.grid = LikelihoodGrid(atlas.map_points(map_id), p.resolution, p.sigma, margin=1.0)
 
-    def rank(self, image: np.ndarray, count: int) -> list[tuple[float, int, float]]:
-        """The ``count`` best places as (similarity, node, rotation of the query in it)."""
-        if not self.nodes:
+    def rank(self, image: np.ndarray, count: int) -> list[tuple[float, int, np.ndarray]]:
+        """The ``count`` best places as (similarity, node, pose of the query centre in the node).
+
+        A node appears once, at its best place.
+        """
+        if not self.places:
             return []
         sectors = image.shape[1]
         spectrum = np.conj(np.fft.rfft(image, axis=1))[None]
         correlation = np.fft.irfft(self.spectra * spectrum, n=sectors, axis=2).sum(axis=1)
         shift = correlation.argmax(axis=1)
         score = correlation.max(axis=1) / (self.norms * (math.sqrt(float((image**2).sum())) + 1e-9))
-        order = np.argsort(-score)[:count]
-        return [
-            (float(score[i]), self.nodes[i], 2 * math.pi * int(shift[i]) / sectors) for i in order
-        ]
+        out: list[tuple[float, int, np.ndarray]] = []
+        seen: set[int] = set()
+        for i in np.argsort(-score):
+            node, seen_from = self.places[i]
+            if node in seen:
+                continue
+            seen.add(node)
+            angle = 2 * math.pi * int(shift[i]) / sectors
+            out.append((float(score[i]), node, seen_from @ se2(0.0, 0.0, angle)))
+            if len(out) >= count:
+                break
+        return out
+
+
+def _moved(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Points (N, 3) moved by a 4x4 pose."""
+    return points[:, :3] @ pose[:3, :3].T + pose[:3, 3] if len(points) else points
 
 
 def map_key(atlas: Any, map_id: int) -> tuple[int, float]:
@@ -194,6 +236,7 @@ class GlobalRelocalizer2D:
         self._source: int | None = None
         self._queried_at = -(10**9)
         self._query: np.ndarray | None = None
+        self._live: tuple[int | None, list[np.ndarray]] = (None, [])  # newest node, its scans
         self.watch: LocalizedWatch | None = None
         return {"able_to_relocalize": False}
 
@@ -202,6 +245,8 @@ class GlobalRelocalizer2D:
         atlas = ctx.atlas
         note: dict[str, Any] = {"searching": False, "jobs": len(self.jobs)}
         ctx.blackboard["relocalization"] = note
+        if self.params.live_query:
+            self._record(ctx)
         if self.watch is not None:
             held = self.watch.check(ctx)
             note["localized"] = held
@@ -275,9 +320,49 @@ class GlobalRelocalizer2D:
             self.budget.charge_units(1.0)
         return accepted
 
+    def _record(self, ctx: Any) -> None:
+        """Keep this frame's scan in its local map's frame while that map is the newest.
+
+        The map merger stores a local map's points every ``flush_every`` frames and when it is
+        closed: at the start of a session, or of a new map after a loss, the newest local map
+        has no stored points for its first frames, and a query from stored points waits for
+        them (Intel, second session: no query on the first three frames).
+        """
+        atlas, tracking = ctx.atlas, ctx.blackboard.get("tracking") or {}
+        if atlas is None or not tracking.get("ok") or not atlas.trajectory:
+            return
+        sample = atlas.trajectory[-1]
+        if sample.timestamp != (tracking.get("timestamp") or 0.0):
+            return  # the merger did not take this frame
+        node = sample.node_id
+        if node not in atlas.graph.nodes or atlas.graph.nodes[node].map_id != atlas.current_map:
+            return
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        scans = self._live[1] if self._live[0] == node else []
+        if len(points):
+            rel = np.asarray(sample.relative_pose, dtype=float)
+            scans.append(points[:, :3] @ rel[:3, :3].T + rel[:3, 3])
+        self._live = (node, scans)
+
+    def _centre(self, atlas: Any, source: int) -> np.ndarray:
+        """The newest tracked pose in ``source``'s frame (the anchor when there is none)."""
+        sample = atlas.trajectory[-1] if atlas.trajectory else None
+        if sample is None or sample.node_id != source:
+            return np.eye(4)
+        return np.asarray(sample.relative_pose, dtype=float)
+
+    def _query_points(self, atlas: Any, source: int) -> np.ndarray:
+        """The query cloud of ``source`` (see ``query_maps`` and ``live_query``)."""
+        p = self.params
+        node, scans = self._live
+        if not p.live_query or node != source or not scans:
+            return query_cloud(atlas, source, p.query_maps - 1)
+        before = points_in_frame(atlas, predecessors(atlas.graph, source, p.query_maps - 1), source)
+        return voxel_down_sample(np.concatenate([before, *scans]), self.params.live_voxel)
+
     def _plan(self, atlas: Any, others: list[int], source: int, frame: int) -> None:
         p = self.params
-        query = query_cloud(atlas, source, p.query_maps - 1)
+        query = self._query_points(atlas, source)
         if len(query) < p.min_query_points:
             self._source = None  # the local map is still filling: try again next frame
             return
@@ -285,18 +370,20 @@ class GlobalRelocalizer2D:
         self._query = query
         self.stats["queries"] += 1
         d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
-        image = polar_image(query, d)
+        centre = self._centre(atlas, source)  # the robot's pose in the query's frame
+        image = polar_image(_moved(query, rigid_inverse(centre)), d)
         ranked = []
         for map_id in others:
             key = map_key(atlas, map_id)
             index = self.indexes.get(map_id)
             if index is None or index.key != key:
                 index = self.indexes[map_id] = _MapIndex(atlas, map_id, p, key)
-            ranked += [
-                (s, node, angle, map_id) for s, node, angle in index.rank(image, p.candidates)
-            ]
+            for score, node, at in index.rank(image, p.candidates):
+                # the query centre at the place: the source node's guessed pose in the map
+                guess = atlas.graph.nodes[node].pose @ at @ rigid_inverse(centre)
+                ranked.append((score, node, guess, map_id))
         ranked.sort(key=lambda r: -r[0])
-        fresh = [(source, node, angle, m, None) for _, node, angle, m in ranked[: p.candidates]]
+        fresh = [(source, node, 0.0, m, guess) for _, node, guess, m in ranked[: p.candidates]]
         prior = self._prior_job(atlas, others, source)
         follow = self._follow_jobs(atlas, source)
         jobs = ([prior] if prior else []) + follow + (fresh + self.jobs)[: 2 * p.candidates]
