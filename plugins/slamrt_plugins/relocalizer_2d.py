@@ -87,7 +87,7 @@ class Relocalizer2DParams(BaseModel):
     query_maps: int = Field(2, ge=1, description="Local maps merged into the query.")
     query_every: int = Field(4, ge=1, description="Frames between queries from one node.")
     live_query: bool = Field(
-        True, description="The newest local map in the query from its tracked scans, not stored."
+        False, description="The newest local map in the query from its tracked scans, not stored."
     )
     live_voxel: float = Field(0.05, gt=0.0, description="Voxel of a live query's points, m.")
     min_query_points: int = Field(80, ge=10, description="Fewer query points: no search.")
@@ -326,7 +326,11 @@ class GlobalRelocalizer2D:
         The map merger stores a local map's points every ``flush_every`` frames and when it is
         closed: at the start of a session, or of a new map after a loss, the newest local map
         has no stored points for its first frames, and a query from stored points waits for
-        them (Intel, second session: no query on the first three frames).
+        them (Intel, second session: no query on the first three frames). Off by default:
+        the query of a node just started is then nearly the same cloud as its predecessor's,
+        so two "distinct" query nodes of the consensus carry one piece of evidence (Intel,
+        kidnapped, relocalizer alone: a pool of two such nodes merged the new map 17-21 m
+        off; with the stored query it merged right, 0.01-0.11 m, 15 frames later).
         """
         atlas, tracking = ctx.atlas, ctx.blackboard.get("tracking") or {}
         if atlas is None or not tracking.get("ok") or not atlas.trajectory:
