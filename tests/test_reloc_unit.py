@@ -304,3 +304,46 @@ def test_the_newest_local_map_is_queried_from_its_scans_before_it_is_stored(live
     assert reloc.stats["queries"] == (1 if live else 0)
     if live:
         assert len(reloc._query) > 100
+
+
+class _StubValidator:
+    """ICP overlaps by candidate name; verification passes unless told otherwise."""
+
+    def __init__(self, overlaps: dict[str, float], verifies: bool = True) -> None:
+        self.overlaps, self.verifies = overlaps, verifies
+
+    def fit(self, candidate):
+        return type("Fit", (), {"overlap": self.overlaps[candidate["name"]]})()
+
+    def verify(self, graph, candidate):
+        if not self.verifies:
+            return None
+        return dict(candidate, overlap=self.overlaps[candidate["name"]])
+
+
+@pytest.mark.parametrize(
+    ("found", "turned", "verifies", "expected"),
+    [
+        (0.95, 0.80, True, "found"),  # the placement fits clearly better than its half turn
+        (0.80, 0.95, True, "turned"),  # the half turn fits clearly better: it is taken
+        (0.80, 0.95, False, None),  # ... only if it passes verification itself
+        (0.85, 0.88, True, None),  # a tie: a symmetric corridor, the place is dropped
+        (0.85, 0.82, True, None),
+    ],
+)
+def test_a_placement_must_beat_its_half_turn(found, turned, verifies, expected) -> None:
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(half_turn_margin=0.05))
+    validator = _StubValidator({"found": found, "turned": turned}, verifies)
+    verified = {"name": "found", "overlap": found}
+    out = reloc._against_half_turn(
+        validator, None, verified, lambda match: {"name": match}, lambda: "turned"
+    )
+    assert (out["name"] if out else None) == expected
+    assert reloc.stats["half_turns"] == (0 if expected == "found" else 1)
+
+
+def test_without_a_half_turned_rival_the_placement_stands() -> None:
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams())
+    verified = {"name": "found", "overlap": 0.9}
+    out = reloc._against_half_turn(_StubValidator({}), None, verified, dict, lambda: None)
+    assert out is verified

@@ -114,6 +114,13 @@ class LoopValidatorParams(BaseModel):
     )
 
 
+def verification_target(points: np.ndarray) -> LineTarget:
+    """The ICP target :meth:`ConsensusLoopValidator.verify` builds from a candidate's target
+    points (a caller that verifies many candidates on one place may build it once and hand it
+    over as the candidate's ``target_line``)."""
+    return LineTarget(thin_points(points, 0.03))
+
+
 class ConsensusLoopValidator:
     """Accepts pools of mutually consistent, ICP-verified closures (see the module docstring)."""
 
@@ -186,27 +193,34 @@ class ConsensusLoopValidator:
         self._load(ctx, accepted)
         return {"able_to_localize": True}
 
-    def verify(self, graph: Any, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
-        """ICP from the candidate's pose and the odometry gate; the refined candidate or None."""
+    def fit(self, candidate: Mapping[str, Any]) -> Any:
+        """The ICP fit :meth:`verify` judges: the source points on the target's, from the
+        candidate's pose (an :class:`~slamrt_plugins.loops_icp.IcpResult`, not yet gated)."""
         p = self.params
-        if candidate["score"] < p.min_score:
-            return None
         source = thin_points(candidate["source_points"], 0.05)
-        target = LineTarget(thin_points(candidate["target_points"], 0.03))
-        start = np.linalg.inv(candidate["measurement"])  # source in target frame
-        fit = icp_point_to_line(
+        target = candidate.get("target_line") or verification_target(candidate["target_points"])
+        return icp_point_to_line(
             source,
             target,
-            start,
+            np.linalg.inv(candidate["measurement"]),
             p.icp_max_distance,
             p.inlier_distance,
             sigma=p.icp_sigma,
             information_points=p.information_points,
         )
+
+    def verify(self, graph: Any, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
+        """ICP from the candidate's pose and the odometry gate; the refined candidate or None."""
+        p = self.params
+        if candidate["score"] < p.min_score:
+            return None
+        start = np.linalg.inv(candidate["measurement"])  # source in target frame
+        fit = self.fit(candidate)
         shift, _ = pose_difference(start, fit.pose)
         if fit.overlap < p.min_overlap or fit.rmse > p.max_rmse or shift > p.max_icp_shift:
             return None
-        out = {k: v for k, v in candidate.items() if k not in ("source_points", "target_points")}
+        dropped = ("source_points", "target_points", "target_line")
+        out = {k: v for k, v in candidate.items() if k not in dropped}
         out.update(measurement=np.linalg.inv(fit.pose), information=fit.information)
         out.update(overlap=fit.overlap, rmse=fit.rmse, points=candidate["target_points"])
         s, t = out["source_node"], out["target_node"]

@@ -51,7 +51,11 @@ import numpy as np
 from kiss_icp.voxelization import voxel_down_sample
 from pydantic import BaseModel, ConfigDict, Field
 
-from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
+from slamrt_plugins.loop_validator import (
+    ConsensusLoopValidator,
+    LoopValidatorParams,
+    verification_target,
+)
 from slamrt_plugins.loops_common import neighbours, points_in_frame, predecessors
 from slamrt_plugins.reloc_common import (
     LocalizedWatch,
@@ -109,6 +113,11 @@ class Relocalizer2DParams(BaseModel):
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
     verify_neighbours: int = Field(
         2, ge=0, description="Local maps each side of a place its ICP verification matches on."
+    )
+    half_turn_margin: float | None = Field(
+        0.05,
+        ge=0.0,
+        description="ICP overlap a place must beat its half-turned rival by (None: no rival).",
     )
     hold_localized: bool = Field(
         False, description="Keep able_to_relocalize while still on the relocalized ground."
@@ -220,8 +229,10 @@ class GlobalRelocalizer2D:
     def __init__(self, params: Relocalizer2DParams, context: Any = None) -> None:
         self.params = params
         self.indexes: dict[int, _MapIndex] = {}
+        self._places: dict[int, tuple[Any, tuple[Any, Any]]] = {}  # node: (map key, place)
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
         self.stats["errors"] = self.stats["prior_jobs"] = self.stats["follow_jobs"] = 0
+        self.stats["half_turns"] = 0
         self.accepted: list[dict[str, Any]] = []
         self.reset(context)
 
@@ -233,6 +244,7 @@ class GlobalRelocalizer2D:
         self.jobs: list[tuple[int, int, float, int, np.ndarray | None]] = []
         self.validators: dict[int, ConsensusLoopValidator] = {}
         self.followed: set[tuple[int, int]] = set()  # (query node, place) pairs followed once
+        self.ambiguous: set[tuple[int, int]] = set()  # pairs whose half-turned rival tied
         self._source: int | None = None
         self._queried_at = -(10**9)
         self._query: np.ndarray | None = None
@@ -290,7 +302,7 @@ class GlobalRelocalizer2D:
         note.update(
             accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
         )
-        self.jobs, self.validators, self.followed = [], {}, set()
+        self.jobs, self.validators, self.followed, self.ambiguous = [], {}, set(), set()
         if self.params.hold_localized:
             p = self.params
             self.watch = LocalizedWatch(
@@ -448,6 +460,52 @@ class GlobalRelocalizer2D:
         self.stats["prior_jobs"] += 1
         return (source, target, 0.0, map_id, guess)
 
+    def _against_half_turn(
+        self,
+        validator: ConsensusLoopValidator,
+        graph: Any,
+        verified: dict[str, Any],
+        make: Any,
+        rival_match: Any,
+    ) -> dict[str, Any] | None:
+        """The verified candidate, its half-turned rival, or None when neither fits better.
+
+        A corridor seen from the other end looks the same: the query fits placed facing
+        either way, and the candidates of one placement agree with each other whichever it
+        is (each placement is one rigid move of the map), so the consensus cannot tell them
+        apart. The query turned half round about its centre is matched around the turned
+        pose, in a window twice as wide (along a corridor the first placement is loose), and
+        fitted by the validator's ICP. The placement whose overlap is ``half_turn_margin``
+        above the other's stays (the turned one only if it passes verification), and a tie
+        drops the place. In the simulated flat, driving back through the corridor, wrong
+        half-turned placements verified at 0.80 to 0.86 overlap where the right ones reached
+        0.91 to 1.0 (the correlative scores of the two tie there).
+        """
+        rival = rival_match()
+        if rival is None:
+            return verified
+        candidate = make(rival)
+        overlap = validator.fit(candidate).overlap
+        margin = self.params.half_turn_margin
+        if verified["overlap"] >= overlap + margin:
+            return verified
+        self.stats["half_turns"] += 1
+        if overlap >= verified["overlap"] + margin:  # the turned placement fits clearly better
+            return validator.verify(graph, candidate)
+        return None
+
+    def _verification_place(self, atlas: Any, target: int, key: Any) -> tuple[Any, Any]:
+        """The points and ICP target a candidate at ``target`` is verified on, built once per
+        state of its map (``key``): the same places are matched again and again."""
+        cached = self._places.get(target)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        ids = neighbours(atlas.graph, target, self.params.verify_neighbours)
+        points = points_in_frame(atlas, ids, target)
+        place = (points, verification_target(points))
+        self._places[target] = (key, place)
+        return place
+
     def _match(self, atlas: Any, job: tuple[int, int, float, int], frame: int) -> Any:
         p, graph = self.params, atlas.graph
         source, target, angle, map_id, prior = job
@@ -455,39 +513,50 @@ class GlobalRelocalizer2D:
             return None
         index = self.indexes[map_id]
         guess = prior if prior is not None else graph.nodes[target].pose @ se2(0.0, 0.0, angle)
-        found = correlative_match(
-            index.grid,
-            thin_points(self._query, 0.1, p.match_points),
-            guess,
-            p.linear_window,
-            math.radians(p.angular_window_deg),
-            math.radians(p.angular_step_deg),
-            p.min_score,
-        )
+        points = thin_points(self._query, 0.1, p.match_points)
+        window = (p.linear_window, math.radians(p.angular_window_deg))
+        step = math.radians(p.angular_step_deg)
+        found = correlative_match(index.grid, points, guess, *window, step, p.min_score)
         self.stats["matches"] += 1
         if found is None:
             return None
-        in_target = np.linalg.inv(graph.nodes[target].pose) @ found.pose  # source in target
-        step = math.radians(p.angular_step_deg)
-        candidate = {
-            "source_node": source,
-            "target_node": target,
-            "measurement": np.linalg.inv(in_target),
-            "score": found.score,
-            "information": np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2]),
-            "source_points": self._query,
-            "target_points": points_in_frame(
-                atlas, neighbours(graph, target, p.verify_neighbours), target
-            ),
-            "travel": 1e6,
-            "frame": frame,
-        }
+        place = self._verification_place(atlas, target, index.key)
+        anchor_inverse = np.linalg.inv(graph.nodes[target].pose)
+
+        def make(match: Any) -> dict[str, Any]:
+            in_target = anchor_inverse @ match.pose  # source in target
+            return {
+                "source_node": source,
+                "target_node": target,
+                "measurement": np.linalg.inv(in_target),
+                "score": match.score,
+                "information": np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2]),
+                "source_points": self._query,
+                "target_points": place[0],
+                "target_line": place[1],
+                "travel": 1e6,
+                "frame": frame,
+            }
+
+        def rival_match() -> Any:
+            centre = points.mean(axis=0)
+            turned = found.pose @ se2(2 * centre[0], 2 * centre[1], math.pi)  # q -> 2c - q
+            self.stats["matches"] += 1
+            wide = (2.0 * window[0], window[1])  # along a corridor the placement is loose
+            return correlative_match(index.grid, points, turned, *wide, step, p.min_score)
+
         validator = self.validators.get(map_id)
         if validator is None:
             validator = self.validators[map_id] = ConsensusLoopValidator(p.consensus)
         if any(c["source_node"] == source and c["target_node"] == target for c in validator.pool):
             return None  # the same pair again: no new evidence
-        verified = validator.verify(graph, candidate)
+        if (source, target) in self.ambiguous:
+            return None  # tied with its half turn: another try only samples the noise
+        verified = validator.verify(graph, make(found))
+        if verified is not None and p.half_turn_margin is not None:
+            verified = self._against_half_turn(validator, graph, verified, make, rival_match)
+            if verified is None:
+                self.ambiguous.add((source, target))
         if verified is None:
             return None
         self.stats["verified"] += 1

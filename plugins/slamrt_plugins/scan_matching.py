@@ -48,8 +48,10 @@ def thin_points(points: np.ndarray, cell: float, limit: int | None = None) -> np
     xy = np.asarray(points, dtype=float)[:, :2]
     if len(xy) == 0:
         return xy
-    keys = np.floor(xy / cell).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    cells = np.floor(xy / cell).astype(np.int64)
+    cells -= cells.min(axis=0)
+    keys = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]  # one int per cell
+    _, first = np.unique(keys, return_index=True)
     out = xy[np.sort(first)]
     if limit is not None and len(out) > limit:
         out = out[np.linspace(0, len(out) - 1, limit).astype(int)]
