@@ -356,8 +356,7 @@ class GlobalRelocalizer2D:
         points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
         scans = self._live[1] if self._live[0] == node else []
         if len(points):
-            rel = np.asarray(sample.relative_pose, dtype=float)
-            scans.append(points[:, :3] @ rel[:3, :3].T + rel[:3, 3])
+            scans.append(_moved(points, np.asarray(sample.relative_pose, dtype=float)))
         self._live = (node, scans)
 
     def _centre(self, atlas: Any, source: int) -> np.ndarray:
