@@ -221,3 +221,42 @@ def test_a_correction_for_another_frame_is_not_applied() -> None:
     atlas, truth = _resume_after_localized(localized_frame_id=7)
     sample = atlas.trajectory[-1]
     np.testing.assert_allclose(atlas.global_pose(sample)[:2, 3], truth[:2, 3] + [0.5, 0.0])
+
+
+def test_mapping_resumes_from_the_node_the_localized_samples_followed() -> None:
+    """Localized samples are stored relative to the known node nearest to the robot; mapping
+    goes on from that node (``sample_node``), not from the loaded one: the first sample after
+    Localized is on it, and the first new node hangs off it by an odometry edge, so a later
+    solve that moves the loaded node does not tear the trajectory apart at the resume."""
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    merger = LocalMapMerger(MapMergerParams())
+    feed(merger, ctx, [tracking(p, k) for k, p in enumerate(straight_path(30))])
+    graph = ctx.atlas.graph
+    assert sorted(graph.nodes) == [0, 1, 2]  # 7.25 m of path
+    drift = se2(0.5, 0.0, 0.0)
+    truth = se2(6.5, 0.0, 0.0)  # 6.5 m from node 0 (the loaded one), just past node 2
+    ctx.blackboard["localized"] = {
+        "active": False,
+        "frame_id": 1,
+        "node_id": 0,
+        "correction": np.linalg.inv(drift),
+        "sample_node": 2,
+    }
+    resumed = []
+    for k in range(14):  # then 3.25 m further on: one new local map
+        result = tracking(drift @ truth @ se2(0.25 * k, 0.0, 0.0), 40 + k, frame_id=1)
+        result["frame_node"] = 0
+        resumed.append(result)
+    feed(merger, ctx, resumed)
+    first = ctx.atlas.trajectory[30]
+    assert first.node_id == 2
+    np.testing.assert_allclose(ctx.atlas.global_pose(first), truth, atol=1e-9)
+    assert sorted(graph.nodes) == [0, 1, 2, 3]
+    new_edge = graph.edges[-1]
+    assert (new_edge.source, new_edge.target) == (2, 3)
+    expected = np.linalg.inv(graph.nodes[2].pose) @ graph.nodes[3].pose
+    np.testing.assert_allclose(new_edge.measurement, expected, atol=1e-9)
+    assert np.linalg.norm(new_edge.measurement[:2, 3]) < 3.5  # not 9 m back to node 0
+    for sample, result in zip(ctx.atlas.trajectory[30:], resumed, strict=True):
+        expected_pose = np.linalg.inv(drift) @ result["pose"]
+        np.testing.assert_allclose(ctx.atlas.global_pose(sample), expected_pose, atol=1e-9)

@@ -38,7 +38,8 @@ fitted to the known map (point-to-line ICP from the corrected pose) and the corr
 (known frame from tracker frame) updated when the fit is good. The pose on the known map goes
 to the samples and to ``ctx.blackboard["localized"] = {"active", "frame", "frame_id" (the
 tracker's), "node_id", "pose" (loaded node's frame), "correction" (4x4, pose = correction @
-tracker pose), "overlap"}`` (``active`` False, the last values kept, once Localized ends;
+tracker pose), "overlap", "sample_node" (the node the frame's sample is relative to)}``
+(``active`` False, the last values kept, once Localized ends;
 consumers of the tracker's pose in Localized should prefer this one). The validator
 keeps ``able_to_localize`` while the scan overlaps the known map (share of points within
 ``inlier_distance`` after a fit, 0.15 m between fits) and returns False after
@@ -348,6 +349,7 @@ class ConsensusLoopValidator:
             "pose": pose,
             "correction": self._correction.copy(),
             "overlap": self.overlap,
+            "sample_node": nearest,
         }
         if np.linalg.norm(here[:2, 3] - self._centre) > p.known_radius / 2:
             self._build_known(ctx.atlas, here)

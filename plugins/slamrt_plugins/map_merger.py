@@ -156,19 +156,30 @@ def adjoint(pose: np.ndarray, dim: int) -> np.ndarray:
     return out
 
 
-def _localized_correction(board: Mapping[str, Any], result: Mapping[str, Any], node: int):
-    """The loop validator's last correction of the tracked pose, if it was for this frame.
+def _localized_correction(
+    board: Mapping[str, Any], result: Mapping[str, Any], node: int
+) -> tuple[np.ndarray, int]:
+    """The loop validator's last correction of the tracked pose, if it was for this frame,
+    and the node mapping goes on from (identity and ``node`` otherwise).
 
     While ``Localized`` the tracker tracks in the loaded node's frame and extends its own map,
     so its pose drifts from the known map; the validator keeps the pose on the known map as
     ``correction @ tracked`` (``ctx.blackboard["localized"]``). When mapping resumes in that
     frame, the merger applies the same correction, so that the new local maps start where the
-    robot was localized, not where the tracker's drifted frame puts it.
+    robot was localized, not where the tracker's drifted frame puts it. It goes on from the
+    node the last localized sample was relative to (``sample_node``, the known node nearest to
+    the robot), not from the loaded node, which may be metres behind: an odometry edge from
+    the loaded node to the first new node spans that distance with one frame's confidence, and
+    the graph's later solves moved the new nodes away from the samples taken while localized
+    (Intel: a 0.55 m jump between two frames of a turn on the spot).
     """
     localized = localized_record(board, result.get("frame_id"), node, "correction")
     if localized is not None:
-        return np.asarray(localized["correction"], dtype=float).copy()
-    return np.eye(4)
+        anchor = localized.get("sample_node")
+        return np.asarray(localized["correction"], dtype=float).copy(), (
+            node if anchor is None else int(anchor)
+        )
+    return np.eye(4), node
 
 
 class LocalMapMerger:
@@ -211,10 +222,16 @@ class LocalMapMerger:
             self._frame_id = result["frame_id"]
             node = result.get("frame_node")
             if node is not None:
+                self._correction, anchor = _localized_correction(ctx.blackboard, result, node)
+                if anchor not in atlas.graph.nodes:
+                    anchor = node
                 self._local_map = next(
-                    (lm for lm in atlas.local_maps.values() if lm.node_id == node), None
+                    (lm for lm in atlas.local_maps.values() if lm.node_id == anchor), None
                 )
-                self._correction = _localized_correction(ctx.blackboard, result, node)
+                if self._local_map is not None and anchor != node:
+                    nodes = atlas.graph.nodes
+                    self._anchor_pose = rigid_inverse(nodes[node].pose) @ nodes[anchor].pose
+                    self._anchor_inverse = rigid_inverse(self._anchor_pose)
         pose = self._correction @ pose
         if self._local_map is None:
             self._open(atlas, pose, pose, timestamp, dim)
