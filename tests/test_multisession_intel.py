@@ -133,7 +133,8 @@ def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
         estimate = read_tum(run_dir / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
-    # measured with the default config and SuperLU: 0.143 m vs the single run's 0.140 m (1.02x;
+    # measured with the default config and SuperLU: 0.154 m vs the single run's 0.130 m (1.19x;
+    # the single run improved with the map merger's resume fix; before it 0.143 vs 0.140 m, 1.02x;
     # 1.24x with OpenBLAS's Prescott kernel, 1.16x before the relocalizer followed its pool's
     # hypotheses); with the relocalizer alone (no loop closing) it was 1.21 vs 0.93 m (1.30x)
     two, single = error(folder / "two"), error(single_run)

@@ -87,7 +87,7 @@ def test_kidnapping_under_the_default_config_is_as_accurate_as_the_uncut_run(
     """The kidnapped log under the default configuration, against the default uncut run, both
     scored on the relations with neither end among the removed scans (no run has a pose there;
     the evaluation would fill them in from odometry that shows no motion). Measured (SuperLU):
-    0.141 m vs 0.143 m (0.99x) on 2812 of the 2984 relations; Idle at the kidnapping, Core
+    0.141 m vs 0.132 m (1.07x) on 2812 of the 2984 relations; Idle at the kidnapping, Core
     (Mapping and Relocalize) on the next frame, one map at the end."""
     folder, log, relations = intel
     out = tmp_path / "kidnapped-default"

@@ -136,9 +136,9 @@ def test_intel_tracking_local_relations_at_or_below_gmapping(
 
 
 def test_intel_local_relations_at_or_below_gmapping(intel_run: Path, shared_data: Path):
-    """Issue 3's criterion on the default run (loop closing on): measured 0.0738 m (SuperLU,
-    the default install) against GMapping's 0.0746 m; 0.068-0.074 m over tracker noise
-    settings 0.10-0.14."""
+    """Issue 3's criterion on the default run (loop closing on): measured 0.0640 m (SuperLU,
+    the default install) against GMapping's 0.0746 m; 0.065-0.071 m over nine kernel and
+    tracker noise variants."""
     ours, gmapping, count = _local_relations(intel_run, shared_data)
     assert count >= 90
     assert ours <= gmapping, (ours, gmapping)
@@ -154,9 +154,9 @@ def _exact_relations(run: Path, shared_data: Path) -> tuple[Any, Any]:
 def test_intel_default_run_closes_loops_into_one_consistent_map(intel_run: Path, shared_data: Path):
     """Loop closing under the default chart: one map, Localized visited, relations near GMapping.
 
-    Measured on all 127 exactly matched relations (SuperLU, the default install): 0.0816 m
-    against GMapping's 0.0721 m, loop relations 0.105 m (GMapping 0.065; 14 m without loop
-    closing); over tracker noise settings 0.10-0.14: 0.073, 0.083, 0.082, 0.076, 0.077 m, all
+    Measured on all 127 exactly matched relations (SuperLU, the default install): 0.0720 m
+    against GMapping's 0.0721 m, loop relations 0.096 m (GMapping 0.065; 14 m without loop
+    closing); over tracker noise settings 0.10-0.14: 0.070, 0.067, 0.072, 0.073, 0.073 m, all
     one map (CHOLMOD: see the README).
     """
     ours, _ = _exact_relations(intel_run, shared_data)
@@ -170,12 +170,10 @@ def test_intel_default_run_closes_loops_into_one_consistent_map(intel_run: Path,
     assert sum(e.kind == EdgeKind.LOOP for e in atlas.graph.edges) >= 20
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 4 target not met: all exactly matched relations 0.0816 m on the default run "
-    "against GMapping's 0.0721 m (0.073-0.083 m over tracker noise settings 0.10-0.14)",
-)
 def test_intel_exact_relations_at_or_below_gmapping(intel_run: Path, shared_data: Path):
+    """Issue 4's criterion: measured 0.0720 m on the default run (SuperLU) against GMapping's
+    0.0721 m, a hair's breadth; over nine variants (three OpenBLAS kernels, tracker noise
+    0.10-0.14) 0.067-0.094 m, median 0.073 m (see the README)."""
     ours, gmapping = _exact_relations(intel_run, shared_data)
     assert ours.exact_trans_mean <= gmapping.exact_trans_mean, (ours, gmapping)
 
