@@ -9,8 +9,9 @@ import tempfile
 import pytest
 from typer.testing import CliRunner
 
-from slamrt.bench.tracker import bench_sequence, lockstep_once
+from slamrt.bench.tracker import VARIANTS, bench_sequence, lockstep_once
 from slamrt.cli import app
+from slamrt.config import TRACKING_ONLY_TOML, parse_config
 from slamrt.io.lidar3d import generate_sequence
 from slamrt.io.sources import open_source
 
@@ -54,3 +55,16 @@ def test_lockstep_times_both_loops_on_every_frame():
     result = bench_sequence("s", frames, repeats=3)
     assert len(result["runs_ratio"]) == 3
     assert result["ratio"] == statistics.median(result["runs_ratio"])
+
+
+def test_breakdown_benches_the_tracker_with_its_checks_off():
+    """``--breakdown``: a variant's config really switches the checks off, and the checks'
+    cost follows from the two ratios."""
+    frames = generate_frames(12)
+    result = bench_sequence("s", frames, repeats=1, breakdown=True)
+    assert set(result["variants"]) == {"checks_off"}  # 3D: no line refinement to switch off
+    off = result["variants"]["checks_off"]
+    assert off["frames"] == 12 and off["ratio"] > 0.0
+    assert result["check_cost"] == pytest.approx(1.0 - result["ratio"] / off["ratio"])
+    config = parse_config(TRACKING_ONLY_TOML + "\n" + VARIANTS["checks_off"][0], path="<t>")
+    assert config.components.tracker.params.checks.enabled is False

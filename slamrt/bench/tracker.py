@@ -18,6 +18,12 @@ slows both alike, which two whole-sequence runs one after the other do not ensur
 
 Each fps is the median over the runs; ``ratio`` is the median over the runs of each run's
 slamrt fps / bare fps (target >= 0.9).
+
+With ``--breakdown`` the same lockstep also runs with parts of the tracker switched off, to
+show what the ratio is made of: ``checks_off`` (``[components.tracker.checks] enabled =
+false``: KISS-ICP's registration taken as it is), and in 2D ``refine_off`` (no point-to-line
+refinement) and ``checks_refine_off`` (neither). ``check_cost`` is ``1 - ratio /
+checks_off ratio``: the share of the frame rate the checks take (issue target: at most 0.2).
 Sequences: the real Intel log (when ``../shared/data`` is beside the project, or given with
 ``--intel``) and a generated 3D LiDAR lap (``slamrt.io.lidar3d``).
 """
@@ -62,14 +68,28 @@ def _engine(config: Any, dimension: int) -> tuple[Engine, Any]:
     return engine, components
 
 
-def lockstep_once(frames: list[Measurement], dimension: int) -> tuple[float, float]:
+# --breakdown: TOML added to the tracking-only config; the 2D-only ones switch off line_refine
+VARIANTS: dict[str, tuple[str, bool]] = {
+    "checks_off": ("[components.tracker.checks]\nenabled = false\n", False),
+    "refine_off": ("[components.tracker]\nline_refine = false\n", True),
+    "checks_refine_off": (
+        "[components.tracker]\nline_refine = false\n[components.tracker.checks]\nenabled = false\n",
+        True,
+    ),
+}
+
+
+def lockstep_once(
+    frames: list[Measurement], dimension: int, extra_toml: str = ""
+) -> tuple[float, float]:
     """Seconds of slamrt's engine and of a bare ``KissICP.register_frame`` loop on ``frames``,
     stepped frame by frame in lockstep (see the module docstring).
 
     The bare loop gets the same points, the KISS-ICP config the tracker builds
     (``KissIcpTracker.kiss_config``) and the same odometry prior (``last_delta``).
+    ``extra_toml`` is appended to the tracking-only config (``--breakdown``'s variants).
     """
-    config = parse_config(TRACKING_ONLY_TOML, path="<bench tracker>")
+    config = parse_config(TRACKING_ONLY_TOML + "\n" + extra_toml, path="<bench tracker>")
     engine, components = _engine(config, dimension)
     timer = time.perf_counter
     empty = np.zeros(0)
@@ -94,14 +114,32 @@ def lockstep_once(frames: list[Measurement], dimension: int) -> tuple[float, flo
     return ours, bare
 
 
-def bench_sequence(name: str, frames: list[Measurement], repeats: int) -> dict[str, Any]:
-    """Median fps of slamrt and of bare KISS-ICP on ``frames`` and the median ratio."""
+def bench_sequence(
+    name: str, frames: list[Measurement], repeats: int, breakdown: bool = False
+) -> dict[str, Any]:
+    """Median fps of slamrt and of bare KISS-ICP on ``frames`` and the median ratio; with
+    ``breakdown``, the same for each variant of :data:`VARIANTS` and the checks' cost."""
     if not frames:
         raise SlamrtError(f"bench tracker: sequence {name!r} has no frames")
     dimension = frames[0].dimension
+    result = _bench_variant(frames, dimension, repeats, "")
+    if breakdown:
+        variants = {
+            key: _bench_variant(frames, dimension, repeats, toml)
+            for key, (toml, planar_only) in VARIANTS.items()
+            if dimension == 2 or not planar_only
+        }
+        result["variants"] = variants
+        result["check_cost"] = 1.0 - result["ratio"] / variants["checks_off"]["ratio"]
+    return result
+
+
+def _bench_variant(
+    frames: list[Measurement], dimension: int, repeats: int, extra_toml: str
+) -> dict[str, Any]:
     ours, bare, ratios = [], [], []
     for _ in range(repeats):
-        seconds, bare_seconds = lockstep_once(frames, dimension)
+        seconds, bare_seconds = lockstep_once(frames, dimension, extra_toml)
         ours.append(len(frames) / seconds)
         bare.append(len(frames) / bare_seconds)
         ratios.append(bare_seconds / seconds)
@@ -116,7 +154,9 @@ def bench_sequence(name: str, frames: list[Measurement], repeats: int) -> dict[s
     }
 
 
-def run_bench(intel: Path | None, frames_3d: int, repeats: int) -> dict[str, Any]:
+def run_bench(
+    intel: Path | None, frames_3d: int, repeats: int, breakdown: bool = False
+) -> dict[str, Any]:
     """Bench every available sequence; ``ratio`` is the lowest ratio over them."""
     sequences: dict[str, list[Measurement]] = {}
     if intel is not None and intel.is_file():
@@ -124,7 +164,7 @@ def run_bench(intel: Path | None, frames_3d: int, repeats: int) -> dict[str, Any
     with tempfile.TemporaryDirectory() as tmp:
         generate_sequence(tmp, frames=frames_3d, seed=0)
         sequences["synthetic_3d"] = list(open_source(tmp, "kitti"))
-    results = {name: bench_sequence(name, f, repeats) for name, f in sequences.items()}
+    results = {name: bench_sequence(name, f, repeats, breakdown) for name, f in sequences.items()}
     return {
         "ratio": min(r["ratio"] for r in results.values()),
         "repeats": repeats,
@@ -143,9 +183,15 @@ def register(bench_app: typer.Typer) -> None:
         frames_3d: Annotated[int, typer.Option("--frames-3d", help="3D frames.")] = 200,
         repeats: Annotated[int, typer.Option("--repeats", help="Runs per figure.")] = 3,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+        breakdown: Annotated[
+            bool,
+            typer.Option(
+                "--breakdown", help="Also with the checks (and 2D refinement) off: their cost."
+            ),
+        ] = False,
     ) -> None:
         """Frames per second of slamrt's tracking and mapping vs bare KISS-ICP, same frames."""
-        result = run_bench(intel or DEFAULT_INTEL, frames_3d, repeats)
+        result = run_bench(intel or DEFAULT_INTEL, frames_3d, repeats, breakdown)
         if as_json:
             typer.echo(json.dumps(result))
             return
@@ -154,4 +200,8 @@ def register(bench_app: typer.Typer) -> None:
                 f"{name}: {r['frames']} frames, slamrt {r['slamrt_fps']:.0f} fps, "
                 f"bare KISS-ICP {r['bare_fps']:.0f} fps, ratio {r['ratio']:.2f}"
             )
+            for key, v in r.get("variants", {}).items():
+                typer.echo(f"  {key}: ratio {v['ratio']:.2f}")
+            if "check_cost" in r:
+                typer.echo(f"  checks cost {r['check_cost']:.0%} of the frame rate (target <= 20%)")
         typer.echo(f"lowest ratio: {result['ratio']:.2f} (target >= 0.9)")
