@@ -24,7 +24,9 @@ continues on the loaded node (``frame_node``) whose frame the tracker now tracks
 loop validator localized the robot in that frame (``Localized``), its last correction of the
 tracked pose is applied from then on (the tracker's own frame drifted from the known map while
 it was localized; without it, mapping resumed up to a metre off and the odometry edge to the
-first new node carried that error with one frame's confidence).
+first new node carried that error with one frame's confidence), and mapping goes on from the
+node the last localized sample was stored against (``sample_node``, the known node nearest to
+the robot) rather than from the loaded node.
 ``new_map`` starts a new map of the atlas (``atlas.start_new_map()``) unless the current one has
 no node yet (a map the map store just started for a loaded session, or the very first one).
 """
