@@ -69,13 +69,12 @@ def _engine(config: Any, dimension: int) -> tuple[Engine, Any]:
 
 
 # --breakdown: TOML added to the tracking-only config; the 2D-only ones switch off line_refine
+_CHECKS_OFF = "[components.tracker.checks]\nenabled = false\n"
+_REFINE_OFF = "[components.tracker]\nline_refine = false\n"
 VARIANTS: dict[str, tuple[str, bool]] = {
-    "checks_off": ("[components.tracker.checks]\nenabled = false\n", False),
-    "refine_off": ("[components.tracker]\nline_refine = false\n", True),
-    "checks_refine_off": (
-        "[components.tracker]\nline_refine = false\n[components.tracker.checks]\nenabled = false\n",
-        True,
-    ),
+    "checks_off": (_CHECKS_OFF, False),
+    "refine_off": (_REFINE_OFF, True),
+    "checks_refine_off": (_REFINE_OFF + _CHECKS_OFF, True),
 }
 
 
