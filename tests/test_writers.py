@@ -170,6 +170,23 @@ def test_state_visits_from_trace() -> None:
     assert (summary["maps"], summary["nodes"], summary["closures"]) == (2, 3, 1)
 
 
+def test_state_visits_pass_through_and_self_transition() -> None:
+    # Step 1: Repairing -> RepairCheck -> Idle in one step (RepairCheck is passed through);
+    # step 3: Idle is left and entered again (a self-transition).
+    trace = [
+        {"step": 0, "time": 0.0, "wall": 0.0, "exited": [], "entered": ["Repairing"]},
+        {"step": 1, "time": 1.0, "wall": 1.0, "exited": ["Repairing", "RepairCheck"],
+         "entered": ["RepairCheck", "Idle"]},
+        {"step": 2, "time": 2.0, "wall": 2.0, "exited": [], "entered": []},
+        {"step": 3, "time": 3.0, "wall": 3.0, "exited": ["Idle"], "entered": ["Idle"]},
+        {"step": 4, "time": 9.0, "wall": 4.0, "exited": [], "entered": []},
+    ]  # fmt: skip
+    visits = state_visits(trace)
+    assert visits["RepairCheck"] == {"visits": 1, "duration_s": 0.0, "wall_s": 0.0}
+    assert visits["Repairing"]["duration_s"] == 1.0
+    assert visits["Idle"] == {"visits": 2, "duration_s": 8.0, "wall_s": 3.0}
+
+
 def test_write_results(tmp_path: Path) -> None:
     written = write_results(tmp_path / "out", room_atlas(), component_times={"tracker": 0.5})
     names = {p.name for p in (tmp_path / "out").iterdir()}

@@ -116,7 +116,9 @@ def state_visits(trace: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, floa
 
     ``duration_s`` uses the measurement clock (``time``; states entered before the first
     measurement count from it), ``wall_s`` the engine's (``wall``); states still active at the
-    end of the trace are closed at its last step.
+    end of the trace are closed at its last step. A state both entered and exited in one step
+    that was not active before it (a pass-through, such as ``RepairCheck`` on its way to
+    ``Idle``) counts a visit with no time.
     """
     visits: dict[str, dict[str, float]] = {}
     active: dict[str, list[float | None]] = {}  # state -> [entry time, entry wall]
@@ -137,12 +139,15 @@ def state_visits(trace: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, floa
             for started in active.values():
                 if started[0] is None:
                     started[0] = now[0]
-        for state in record.get("exited", []):
-            if state in active:
-                close(state)
+        exited = record.get("exited", [])
+        held = {state for state in exited if state in active}  # active when the step began
+        for state in held:
+            close(state)
         for state in record.get("entered", []):
             entry = visits.setdefault(state, {"visits": 0, "duration_s": 0.0, "wall_s": 0.0})
             entry["visits"] += 1
+            if state in exited and state not in held:
+                continue  # entered and left within the step's microsteps: no time in it
             active[state] = list(now)
     for state in list(active):
         close(state)
