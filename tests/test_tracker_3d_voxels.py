@@ -1,8 +1,10 @@
-"""The 3D check grid's closed-form eigen-analysis agrees with LAPACK, double eigenvalues too."""
+"""The 3D check grid's closed-form eigen-analysis, and the checks' smallest eigenvalue, agree with
+LAPACK, double eigenvalues too."""
 
 from __future__ import annotations
 
 import numpy as np
+from slamrt_plugins.tracking_checks import smallest_eigenvalue
 from slamrt_plugins.voxel_stats import _UPPER, VoxelStats, symmetric_3x3
 
 
@@ -47,3 +49,15 @@ def test_rows_of_a_floor_and_a_wall() -> None:
     assert rows[:, -1].tolist() == [1.0, 1.0]  # both planar
     np.testing.assert_allclose(np.abs(rows[:, 9:12]), np.eye(3)[[2, 0]], atol=1e-9)
     np.testing.assert_allclose(rows, stats.table, atol=1e-12)  # the rows made at lookup
+
+
+def test_smallest_eigenvalue_matches_lapack() -> None:
+    rng = np.random.default_rng(7)
+    for size in (3, 6):
+        for _ in range(50):
+            a = rng.normal(size=(size, size + 2))
+            m = a @ a.T
+            m[0, :] *= 1e-3  # badly conditioned, as a corridor's information is
+            m[:, 0] *= 1e-3
+            expected = np.linalg.eigvalsh(m)[0]
+            assert abs(smallest_eigenvalue(m) - expected) <= 1e-9 * np.abs(m).max()

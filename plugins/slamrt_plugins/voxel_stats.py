@@ -18,9 +18,8 @@ from collections import deque
 
 import numpy as np
 
-_BITS = 21
-_OFFSET = 1 << (_BITS - 1)
-_MASK = (1 << _BITS) - 1
+_RADIX = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)
+_THIRDS = np.array([0.0, 2.0 * np.pi / 3.0])  # the eigenvalue angles: largest, smallest
 # 3D: the upper triangle (xx, xy, xz, yy, yz, zz) as index pairs, its place in a flat 3x3, the
 # flat 3x3 built from it, and the weights of a quadratic form over it
 _I = np.array([0, 0, 0, 1, 1, 2])
@@ -28,12 +27,14 @@ _J = np.array([0, 1, 2, 1, 2, 2])
 _UPPER = np.array([0, 1, 2, 4, 5, 8])
 _FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
 _WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0, 2.0, 1.0])
-# closed-form eigenvectors: the diagonal, the row pairs whose cross products are tried, the
-# index rotations of a cross product and two axes
+# the closed-form normal's fallback (a double smallest eigenvalue): the diagonal, the index
+# rotations of a cross product and two axes
 _DIAGONAL = np.arange(3)
-_PAIR_A, _PAIR_B = np.array([0, 0, 1]), np.array([1, 2, 2])
 _NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])
 _X, _Z = np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]])
+# the adjugate's upper triangle (00, 01, 02, 11, 12, 22): its diagonal, and each column's rows
+_ADJ_DIAGONAL = np.array([0, 3, 5])
+_ADJ_COLUMNS = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
 
 
 def symmetric_3x3(
@@ -76,23 +77,36 @@ def symmetric_3x3(
     det = da * (dd * df - e * e) - b * (b * df - e * c) + c * (b * e - dd * c)
     half_det = 0.5 * det / np.maximum(p, 1e-100) ** 3
     phi = np.arccos(np.clip(half_det, -1.0, 1.0)) * (1.0 / 3.0)
-    large = q + 2.0 * p * np.cos(phi)
-    small = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    # the null vector of M = C - small I: the longest cross product of two of its rows
-    m = u[_FULL].T.reshape(-1, 3, 3)
-    m[:, _DIAGONAL, _DIAGONAL] -= small[:, None]
-    x, y = m[:, _PAIR_A], m[:, _PAIR_B]  # (n, 3 row pairs, 3)
-    cross = x[..., _NEXT] * y[..., _LAST] - x[..., _LAST] * y[..., _NEXT]
-    lengths = np.einsum("npk,npk->np", cross, cross)
-    best = lengths.argmax(axis=1)
-    index = np.arange(len(m))
-    longest = lengths[index, best]
-    normal[:] = cross[index, best] / np.sqrt(np.maximum(longest, 1e-300))[:, None]
-    weak = longest <= 1e-12 * np.einsum("nij,nij->n", m, m) ** 2
+    phi = np.cos(phi + _THIRDS[:, None])  # (2, n): the largest, then the smallest
+    phi *= 2.0 * p
+    phi += q
+    large, small = phi
+    # The null vector of M = C - small I. Where small is a single eigenvalue, M has rank 2 and
+    # its adjugate is a multiple of n n^T: each column is the cross product of two rows of M,
+    # parallel to n; the one with the largest diagonal entry is taken (1-D arrays throughout:
+    # a (n, 3, 3) stack and its fancy indexing cost twice as much here).
+    ma, md, mf = a - small, d - small, f - small
+    adj = np.empty((6, len(a)))  # upper triangle of adj(M): 00, 01, 02, 11, 12, 22
+    np.subtract(md * mf, e * e, out=adj[0])
+    np.subtract(c * e, b * mf, out=adj[1])
+    np.subtract(b * e, c * md, out=adj[2])
+    np.subtract(ma * mf, c * c, out=adj[3])
+    np.subtract(b * c, ma * e, out=adj[4])
+    np.subtract(ma * md, b * b, out=adj[5])
+    diagonal = adj[_ADJ_DIAGONAL]
+    best = diagonal.argmax(axis=0)
+    index = np.arange(len(a))
+    column = adj[_ADJ_COLUMNS[best].T, index]  # (3, n): column ``best`` of adj(M)
+    squared = (column * column).sum(axis=0)
+    np.divide(column, np.sqrt(np.maximum(squared, 1e-300)), out=normal.T)
+    # rank 1 (a double smallest eigenvalue) or 0: adj(M) is (nearly) zero against |M|^2
+    scale = ma * ma + md * md + mf * mf + 2.0 * (b * b + c * c + e * e)
+    weak = squared <= 1e-12 * scale * scale
     if wanted is not None:
         weak &= wanted
     if weak.any():  # M has rank 1 (or 0): its longest row is the largest eigenvalue's axis
-        rows = m[weak]
+        rows = u[_FULL][:, weak].T.reshape(-1, 3, 3)
+        rows[:, _DIAGONAL, _DIAGONAL] -= small[weak, None]
         norms = np.einsum("npk,npk->np", rows, rows)
         axis = rows[np.arange(len(rows)), norms.argmax(axis=1)]
         other = np.where(np.abs(axis[:, 2:3]) ** 2 < 0.81 * norms.max(axis=1)[:, None], _Z, _X)
@@ -128,6 +142,10 @@ class VoxelStats:
         self.noise = float(noise)
         self.max_planarity = float(max_planarity)
         self._pairs = [(i, j) for i in range(dim) for j in range(i, dim)]
+        self._pair_index = (
+            np.array([i for i, _ in self._pairs]),
+            np.array([j for _, j in self._pairs]),
+        )
         self.width = 2 * dim + len(self._pairs) + 1
         # the window of :meth:`push`: 2D scans (a few hundred points: one sort of them all costs
         # less than merging), else each scan's summary (thousands of points: summarised once)
@@ -168,9 +186,8 @@ class VoxelStats:
         cells = np.floor(points[:, : self.dim] * (1.0 / self.voxel_size))
         if self.dim == 2:  # two int32 cells read as one int64
             return np.ascontiguousarray(cells, dtype=np.int32).view(np.int64)[:, 0]
-        cells = cells.astype(np.int64) + _OFFSET
-        high = (cells[:, 0] << (2 * _BITS)) | ((cells[:, 1] & _MASK) << _BITS)
-        return high | (cells[:, 2] & _MASK)
+        # x 2^42 + y 2^21 + z: one key per cell while |y|, |z| < 2^20 cells (1000 km at 1 m)
+        return cells.astype(np.int64) @ _RADIX
 
     def build(self, points: np.ndarray) -> None:
         """Replace the grid by the voxels of ``points`` (N, 3) (the window is left alone)."""
@@ -186,12 +203,12 @@ class VoxelStats:
         keys = self._key(points)
         order = np.argsort(keys)
         keys = keys[order]
-        p = points[order, :dim]
+        p = np.take(points[:, :dim], order, axis=0)
         features = np.empty((len(p), 1 + dim + len(self._pairs)))
         features[:, 0] = 1.0
         features[:, 1 : 1 + dim] = p
-        for column, (i, j) in enumerate(self._pairs, start=1 + dim):
-            np.multiply(p[:, i], p[:, j], out=features[:, column])
+        first, second = self._pair_index
+        np.multiply(p[:, first], p[:, second], out=features[:, 1 + dim :])
         return self._reduce(keys, features)
 
     @staticmethod
