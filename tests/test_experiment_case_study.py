@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
@@ -90,24 +89,21 @@ def test_pictures_and_markdown(study):
     assert text.count("\n|") >= 6 and "Our State Machine" in text and "(paper: " in text
 
 
+@pytest.fixture(scope="module")
+def full_study(tmp_path_factory):
+    return run_case_study(tmp_path_factory.mktemp("full-case-study")).to_json()
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 6 target not met: slam 11/15 (row 6: the aliased relocalization after the "
-    "dark stretch comes 45 frames into step 7; rows 7-8: the one-frame repair; row 9), and "
-    "srrg_mapper2d 13/15; this test keeps the bar of the day before (slam 12)",
-)
-def test_full_case_study_table2(tmp_path: Path):
-    study = run_case_study(tmp_path)
-    doc = study.to_json()
+def test_full_case_study_table2(full_study):
+    """The bar of today on the full case study (seed 0). Measured: slam 12/15 (rows 7 and 8:
+    the repair takes one frame, 4 frames before the end of step 7, so Idle and Core come in
+    step 7 too; row 9: a loop closure in room 2 on the way out gives Localized, which ends in
+    the corridor, before the relocalization in room 1), baselines 13-15."""
+    doc = full_study
     assert len(doc["steps"]) == 15
-    print(markdown(study))
     for name, info in doc["charts"].items():
         print(name, info["matched"], info["topologically_correct"])
-    # Measured (seed 0): slam 12/15 (rows 7 and 8: the repair takes one frame, 4 frames
-    # before the end of step 7, so Idle and Core come in step 7 too; row 9: a loop closure in
-    # room 2 on the way out gives Localized, which ends in the corridor, before the
-    # relocalization in room 1), baselines 13-15.
     slam = doc["charts"]["slam"]
     assert slam["matched"] >= 12 and slam["topologically_correct"]
     assert all(slam["matches"][i] for i in (2, 6, 12)), slam["names"]  # the relocalizations
@@ -115,6 +111,18 @@ def test_full_case_study_table2(tmp_path: Path):
     assert slam["names"][9][-1] == "Localized"  # relocalized in room 1, the maps merged
     for name in CHARTS[1:]:
         assert doc["charts"][name]["matched"] >= 13, (name, doc["charts"][name]["names"])
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 6's target is not met: slam matches 12 of 15 rows (rows 7-8: the one-frame "
+    "repair; row 9: the loop closure on the way out of room 2); strict, so that reaching "
+    "15/15 turns this into a failure that asks for the mark to go",
+)
+def test_full_case_study_slam_column_is_the_papers(full_study):
+    slam = full_study["charts"]["slam"]
+    assert slam["matched"] == 15, slam["names"]
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +143,7 @@ def test_full_kidnap_fig10(kidnap_study):
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    strict=False,
+    strict=True,
     reason="the paper's claim, not met since the relocalizer checks the half-turned placement: "
     "the SRRG-like chart (a new map when lost, merged back by the same relocalizer) now merges "
     "both kidnappings right on the built-in scenario (1 map, 48 nodes); it has no repair, so "

@@ -173,7 +173,7 @@ def test_intel_default_run_closes_loops_into_one_consistent_map(intel_run: Path,
 
 @pytest.mark.xfail(
     solver_name() == "cholmod",
-    strict=False,
+    strict=True,
     reason="issue 4's target is met with SuperLU (the default install: 0.0720 m against "
     "GMapping's 0.0721 m), not with CHOLMOD (the sparse extra: 0.0763 m); see the README",
 )
