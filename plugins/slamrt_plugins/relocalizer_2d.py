@@ -23,6 +23,12 @@ average, ``burst_matches`` at most at once):
    map: ICP verification, then a pool over time accepted only when enough candidates from
    different query nodes agree with each other through the odometry of both maps, and no
    disjoint set agrees as well (perceptual aliasing).
+4. *Check the maps* (``max_map_conflict``, off by default until measured on Intel; the
+   experiments turn it on): a pool is a rigid placement of the whole current map, and a wrong
+   one (a corridor with doors at a regular spacing) agrees with itself as well as a right one.
+   The merge it implies is refused when it puts more than ``max_map_conflict`` of either map's
+   points in the other's free space (:mod:`slamrt_plugins.map_agreement`); the target's pool
+   is dropped and the search goes on.
 
 On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
 "relocalization"}`` (the global optimizer merges the maps through them) and
@@ -57,6 +63,7 @@ from slamrt_plugins.loop_validator import (
     verification_target,
 )
 from slamrt_plugins.loops_common import neighbours, points_in_frame, predecessors
+from slamrt_plugins.map_agreement import free_space_conflict, merge_transform
 from slamrt_plugins.reloc_common import (
     LocalizedWatch,
     TimeBudget,
@@ -118,6 +125,13 @@ class Relocalizer2DParams(BaseModel):
         0.05,
         ge=0.0,
         description="ICP overlap a place must beat its half-turned rival by (None: no rival).",
+    )
+    max_map_conflict: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="Refuse a pool whose merge puts more than this share of either map's "
+        "points in the other's free space (None: no map check).",
     )
     hold_localized: bool = Field(
         False, description="Keep able_to_relocalize while still on the relocalized ground."
@@ -232,7 +246,7 @@ class GlobalRelocalizer2D:
         self._places: dict[int, tuple[Any, tuple[Any, Any]]] = {}  # node: (map key, place)
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
         self.stats["errors"] = self.stats["prior_jobs"] = self.stats["follow_jobs"] = 0
-        self.stats["half_turns"] = 0
+        self.stats["half_turns"] = self.stats["map_conflicts"] = 0
         self.accepted: list[dict[str, Any]] = []
         self.reset(context)
 
@@ -290,6 +304,8 @@ class GlobalRelocalizer2D:
             return {"able_to_relocalize": False}
         if accepted is None:
             return {"able_to_relocalize": False}
+        if self._conflicts(atlas, accepted, note):
+            return {"able_to_relocalize": False}
         if "accepted_closures" in ctx.blackboard:  # a loop pool is pending: hand over next time
             self._pending = accepted
             return {"able_to_relocalize": False}
@@ -314,6 +330,24 @@ class GlobalRelocalizer2D:
                 p.localized_distance,
             )
         return {"able_to_relocalize": True}
+
+    def _conflicts(self, atlas: Any, accepted: list[dict[str, Any]], note: dict[str, Any]) -> bool:
+        """Whether the pool's merge lays the maps over each other in conflict (see
+        :mod:`slamrt_plugins.map_agreement`); such a pool is dropped with its target's pool."""
+        limit = self.params.max_map_conflict
+        if limit is None:
+            return False
+        graph, first = atlas.graph, accepted[0]
+        source_map = graph.nodes[first["source_node"]].map_id
+        target_map = graph.nodes[first["target_node"]].map_id
+        share = free_space_conflict(atlas, source_map, target_map, merge_transform(atlas, first))
+        note["map_conflict"] = share
+        if share <= limit:
+            return False
+        self.stats["map_conflicts"] += 1
+        self.validators.pop(target_map, None)
+        self._pending = None
+        return True
 
     def _work(self, ctx: Any, others: list[int], started: float) -> list[dict[str, Any]] | None:
         pending = getattr(self, "_pending", None)

@@ -75,9 +75,12 @@ class ChartRun:
 #: were seen too, but never three from two query nodes) and its pool kept 450 frames (in room
 #: 1 the right matches of two query nodes came 267-391 frames apart, so a 150-frame pool never
 #: held both and the robot never relocalized there); the relocalizer holds
-#: Localized while the robot stays on the relocalized ground, and the
-#: optimizer's sensor test also looks for scans that see through the map (both off by default
-#: until measured on Intel).
+#: Localized while the robot stays on the relocalized ground, refuses a pool whose merge puts
+#: more than 5% of either map's points in the other's free space (right merges measured at most
+#: 1.7% over seeds 0-15 of both scenarios, the aliased corridor merge of the case study 0.3-0.8%,
+#: the wrong merge of kidnap seed 29, 10 m along the corridor, 12%; Intel's right ones 1.7-3.2%),
+#: and the optimizer's sensor test also looks for scans that see through the map (all three off
+#: by default until measured on Intel further).
 EXPERIMENT_TOML = """
 [components.loop_detector]
 plugin = "grid2d"
@@ -91,6 +94,7 @@ linear_window = 2.5
 matches_per_frame = 1.0
 candidates = 5
 hold_localized = true
+max_map_conflict = 0.05
 
 [components.relocalizer.consensus]
 min_score = 0.5
