@@ -37,6 +37,21 @@ _ADJ_DIAGONAL = np.array([0, 3, 5])
 _ADJ_COLUMNS = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
 
 
+def _adjugate(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, e: np.ndarray, f: np.ndarray
+) -> np.ndarray:
+    """(6, n) upper triangle (00, 01, 02, 11, 12, 22) of the adjugate of each symmetric matrix
+    ``[[a, b, c], [b, d, e], [c, e, f]]``."""
+    adj = np.empty((6, len(a)))
+    np.subtract(d * f, e * e, out=adj[0])
+    np.subtract(c * e, b * f, out=adj[1])
+    np.subtract(b * e, c * d, out=adj[2])
+    np.subtract(a * f, c * c, out=adj[3])
+    np.subtract(b * c, a * e, out=adj[4])
+    np.subtract(a * d, b * b, out=adj[5])
+    return adj
+
+
 def symmetric_3x3(
     upper: np.ndarray,
     noise: float,
@@ -61,13 +76,7 @@ def symmetric_3x3(
     u = np.ascontiguousarray(upper.T)
     a, b, c, d, e, f = u
     ra, rd, rf = a + noise, d + noise, f + noise
-    co = np.empty((6, len(a)))
-    np.subtract(rd * rf, e * e, out=co[0])
-    np.subtract(c * e, b * rf, out=co[1])
-    np.subtract(b * e, c * rd, out=co[2])
-    np.subtract(ra * rf, c * c, out=co[3])
-    np.subtract(b * c, ra * e, out=co[4])
-    np.subtract(ra * rd, b * b, out=co[5])
+    co = _adjugate(ra, b, c, rd, e, rf)
     co /= ra * co[0] + b * co[1] + c * co[2]
     inverse[:] = co.T
     # eigenvalues by the trigonometric method
@@ -86,13 +95,7 @@ def symmetric_3x3(
     # parallel to n; the one with the largest diagonal entry is taken (1-D arrays throughout:
     # a (n, 3, 3) stack and its fancy indexing cost twice as much here).
     ma, md, mf = a - small, d - small, f - small
-    adj = np.empty((6, len(a)))  # upper triangle of adj(M): 00, 01, 02, 11, 12, 22
-    np.subtract(md * mf, e * e, out=adj[0])
-    np.subtract(c * e, b * mf, out=adj[1])
-    np.subtract(b * e, c * md, out=adj[2])
-    np.subtract(ma * mf, c * c, out=adj[3])
-    np.subtract(b * c, ma * e, out=adj[4])
-    np.subtract(ma * md, b * b, out=adj[5])
+    adj = _adjugate(ma, b, c, md, e, mf)
     diagonal = adj[_ADJ_DIAGONAL]
     best = diagonal.argmax(axis=0)
     index = np.arange(len(a))
