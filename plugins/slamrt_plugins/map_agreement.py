@@ -44,15 +44,16 @@ class _Grid:
         self.free = np.zeros(shape, dtype=bool)
         self.wall = np.zeros(shape, dtype=bool)
 
-    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Row and column indices of the cells of ``xy`` that lie inside the window."""
         ij = np.floor((xy - self.origin) / self.resolution).astype(np.int64)
         inside = (ij >= 0).all(axis=1) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
-        return ij[inside, 0], ij[inside, 1], inside
+        return ij[inside, 0], ij[inside, 1]
 
     def trace(self, chunks: list[tuple[np.ndarray, np.ndarray]], margin: float) -> None:
         points = np.concatenate([p for _, p in chunks])
         anchors = np.concatenate([np.broadcast_to(a, p.shape) for a, p in chunks])
-        i, j, _ = self.cells(points)
+        i, j = self.cells(points)
         self.wall[i, j] = True
         # one ray per (anchor, wall cell): local maps hold several points a cell
         keys = np.column_stack([np.floor(points / self.resolution), anchors])
@@ -70,7 +71,7 @@ class _Grid:
             count = int(np.searchsorted(-free, -reach, side="left"))  # rays longer than reach
             if not count:
                 break
-            i, j, _ = self.cells(anchors[:count] + direction[:count] * reach)
+            i, j = self.cells(anchors[:count] + direction[:count] * reach)
             self.free[i, j] = True
         # walls within the margin are not contradicted by a point next to them
         cells = max(1, int(round(margin / self.resolution)))
@@ -84,7 +85,7 @@ class _Grid:
         """The share of ``points`` whose cell is free here, with no wall near."""
         if not len(points):
             return 0.0
-        i, j, _ = self.cells(points)
+        i, j = self.cells(points)
         conflict = self.free[i, j] & ~self.wall[i, j]
         return float(np.count_nonzero(conflict)) / len(points)
 

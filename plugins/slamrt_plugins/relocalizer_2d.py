@@ -346,7 +346,6 @@ class GlobalRelocalizer2D:
             return False
         self.stats["map_conflicts"] += 1
         self.validators.pop(target_map, None)
-        self._pending = None
         return True
 
     def _work(self, ctx: Any, others: list[int], started: float) -> list[dict[str, Any]] | None:
