@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
+from slamrt_plugins.loop_validator import (
+    ConsensusLoopValidator,
+    LoopValidatorParams,
+    distinct_sources,
+)
 
 from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
@@ -78,6 +82,26 @@ def test_a_consistent_pool_is_accepted_and_loads_the_best_local_map() -> None:
     sensor = nodes[10].pose @ se2(0.5, 0.0, 0.0)  # the current frame's pose
     np.testing.assert_allclose(nodes[2].pose @ load["pose"], sensor, atol=0.03)
     assert validator.stats["accepted_pools"] == 1
+
+
+def test_distinct_sources_counts_query_nodes_that_share_no_local_map() -> None:
+    assert distinct_sources([8, 9, 10], 1) == 3
+    assert distinct_sources([8, 9, 10], 2) == 2  # 8 and 10
+    assert distinct_sources([8, 9, 9], 2) == 1
+    assert distinct_sources([12, 8, 10, 9], 3) == 2  # 8 and 12 (greedy from the smallest)
+    assert distinct_sources([], 2) == 0
+
+
+@pytest.mark.parametrize(("spacing", "accepted"), [(1, True), (2, False)])
+def test_neighbouring_query_nodes_are_one_source_when_their_queries_overlap(
+    spacing: int, accepted: bool
+) -> None:
+    """Three right candidates from query nodes 9 and 10 only: two sources with spacing 1,
+    one with spacing 2 (each query then holds its node's local map and its predecessor's)."""
+    ctx = build()
+    validator = ConsensusLoopValidator(LoopValidatorParams(source_spacing=spacing))
+    batches = [[candidate(ctx, s, t, False)] for s, t in ((9, 1), (10, 2), (10, 1))]
+    assert feed(validator, ctx, batches)[-1] is accepted
 
 
 def test_two_disagreeing_hypotheses_are_rejected() -> None:

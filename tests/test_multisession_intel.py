@@ -97,18 +97,80 @@ def test_a_start_outside_the_old_map_merges_only_on_known_ground(shared_data, tm
     assert summary["maps"] <= 1 + _losses_after(entered, merge)
     assert summary["edges_by_kind"]["relocalization"] >= 3
     # and the merge is right: each relocalization closure against the reference (evaluation)
-    atlas = MapStore(out / "atlas").load()
+    for closure, off in _closure_errors(out / "atlas", reference).items():
+        assert off < 0.3, (closure, off)
+
+
+def _closure_errors(atlas_dir, reference) -> dict[tuple[int, int], float]:
+    """Each relocalization closure of the saved atlas: how far (m) its measured relative pose
+    is from the reference poses' (evaluation only)."""
+    atlas = MapStore(atlas_dir).load()
     by_time = {round(t, 4): pose for t, pose in reference}
 
     def truth(node: int) -> np.ndarray:
         stamp = atlas.graph.nodes[node].timestamp
         return by_time[min(by_time, key=lambda t: abs(t - stamp))]
 
+    errors = {}
     for edge in atlas.graph.edges:
         if edge.kind == EdgeKind.RELOCALIZATION:
             expected = np.linalg.inv(truth(edge.source)) @ truth(edge.target)
             off = np.linalg.norm(expected[:2, 3] - edge.measurement[:2, 3])
-            assert off < 0.3, (edge.source, edge.target, off)
+            errors[(edge.source, edge.target)] = float(off)
+    return errors
+
+
+@pytest.fixture(scope="module")
+def first_600(shared_data, tmp_path_factory):
+    """Session 1 on scans 0-599 (default configuration) and the rest of the log as session 2."""
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    if not log.is_file():
+        pytest.skip(f"{log} not found")
+    folder = tmp_path_factory.mktemp("split600")
+    first = split_log(log, folder / "s1.log", 0, 600)
+    split_log(log, folder / "s2.log", 600, 10**6)
+    run(first, output_dir=folder / "one", plot=False)
+    return log, folder
+
+
+@pytest.mark.parametrize(
+    "independent",
+    [
+        True,
+        pytest.param(
+            False,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="default: two neighbouring query nodes (one local map in both queries) "
+                "make the pool, and session 2 merges 25-28 m off, turned 90 degrees",
+            ),
+        ),
+    ],
+)
+def test_a_session_that_starts_among_look_alike_places_merges_right(
+    first_600, tmp_path, independent: bool
+) -> None:
+    """Session 2 starts at scan 600, where its first local maps fit an earlier place turned 90
+    degrees. The relocalizer's consensus needs two query nodes: counted as distinct only when
+    their queries share no local map (``independent_sources``), the session merges later
+    (step 71 when measured) and right; counted by node id (the default), it merged at step 8
+    on the candidates of nodes 87 and 88, 25-28 m off."""
+    log, folder = first_600
+    config = tmp_path / "reloc.toml"
+    flag = "true" if independent else "false"
+    config.write_text(f"[components.relocalizer.planar]\nindependent_sources = {flag}\n")
+    out = tmp_path / "two"
+    run(
+        folder / "s2.log",
+        output_dir=out,
+        config=config,
+        plot=False,
+        atlas_dir=folder / "one" / "atlas",
+    )
+    errors = _closure_errors(out / "atlas", CarmenLog(log).reference_poses())
+    print(f"relocalization closures, metres off: {sorted(errors.values())}")
+    assert len(errors) >= 3, "session 2 never merged with session 1's map"
+    assert max(errors.values()) < 0.3, errors
 
 
 def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> None:
@@ -119,11 +181,27 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     summary = json.loads((folder / "two" / "summary.json").read_text())
     assert summary["maps"] <= 1 + _losses_after(entered, localized[0]), "the sessions never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
-    # measured: step 16 with the default config, 16-17 over ten perturbed runs (tracker noise
-    # 0.10-0.16, OpenBLAS kernels; 16-23 when places were verified on one local map each side,
-    # 29 before the relocalizer followed its pool's hypotheses, 53 with the relocalizer alone,
-    # 145 before the point-to-line tracker)
-    assert localized[0] <= 20
+    # measured with the default config: step 16 with OpenBLAS's SkylakeX, Cooperlake,
+    # Sandybridge and Prescott kernels, 21 with Haswell and Zen (the default on an AMD EPYC;
+    # 25 there with the relocalizer's earlier budget of 0.5 matches a frame: the right places
+    # of the third query tie with their half turns and are dropped, and the pool needs query
+    # nodes 71 and 72, the second made at frame 20); 16-17 over ten perturbed runs on one
+    # kernel (tracker noise 0.10-0.16); 29 before the relocalizer followed its pool's
+    # hypotheses, 53 with the relocalizer alone, 145 before the point-to-line tracker
+    assert localized[0] <= 21
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue target not met: the first query nodes hold a few scans of a corridor "
+    "(flat place scores; the right places rank 4th and 5th), the first right match comes "
+    "from the fourth query node",
+)
+def test_second_session_relocalizes_within_a_few_frames(sessions) -> None:
+    folder, _, _ = sessions
+    entered = entered_sequence(folder / "two" / "trace.jsonl")
+    localized = [s for s, states in entered if "Localized" in states]
+    assert localized and localized[0] <= 6  # tracking starts at step 2: four frames later
 
 
 def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
@@ -133,7 +211,8 @@ def test_two_sessions_are_as_accurate_as_one(sessions) -> None:
         estimate = read_tum(run_dir / "trajectory.tum")
         return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
-    # measured with the default config and SuperLU: 0.154 m vs the single run's 0.130 m (1.19x;
+    # measured with the default config and SuperLU: 0.132 m vs 0.128 m (1.03x) with a match
+    # budget of 1.0 a frame (Haswell kernel); with 0.5: 0.154 m vs the single run's 0.130 m (1.19x;
     # the single run improved with the map merger's resume fix; before it 0.143 vs 0.140 m, 1.02x;
     # 1.24x with OpenBLAS's Prescott kernel, 1.16x before the relocalizer followed its pool's
     # hypotheses); with the relocalizer alone (no loop closing) it was 1.21 vs 0.93 m (1.30x)

@@ -124,6 +124,20 @@ def test_the_same_ground_in_another_frame_is_found_and_handed_over() -> None:
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}  # only on the frame of success
 
 
+@pytest.mark.parametrize(
+    ("independent", "query_maps", "spacing", "expected"),
+    [(False, 2, 1, 1), (True, 2, 1, 2), (True, 3, 1, 3), (True, 1, 4, 4)],
+)
+def test_independent_sources_count_query_nodes_whose_queries_share_no_local_map(
+    independent: bool, query_maps: int, spacing: int, expected: int
+) -> None:
+    params = Relocalizer2DParams(query_maps=query_maps, independent_sources=independent)
+    params.consensus.source_spacing = spacing
+    reloc = GlobalRelocalizer2D(params)
+    assert reloc.consensus.source_spacing == expected
+    assert params.consensus.source_spacing == spacing  # the user's settings are left as given
+
+
 def test_a_failing_search_is_noted_and_mapping_goes_on(monkeypatch) -> None:
     walls = world()
     atlas = Atlas(dimension=2)

@@ -96,6 +96,12 @@ class LoopValidatorParams(BaseModel):
     closure_sigma_deg: float = Field(1.0, gt=0.0, description="Noise floor of a closure, deg.")
     min_consistent: int = Field(3, ge=1, description="Consistent candidates a pool needs.")
     min_sources: int = Field(2, ge=1, description="Distinct query nodes a pool needs.")
+    source_spacing: int = Field(
+        1,
+        ge=1,
+        description="Query nodes count as distinct sources only this many node ids apart (a "
+        "query of several local maps shares them with its neighbours' queries).",
+    )
     pool_frames: int = Field(150, ge=1, description="Frames a candidate stays in the pool.")
     closure_length: float = Field(1.0, ge=0.0, description="Travel of a closure edge, m.")
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
@@ -113,6 +119,17 @@ class LoopValidatorParams(BaseModel):
     max_localized_distance: float = Field(
         5.0, gt=0.0, description="Distance from the nearest known node that ends Localized, m."
     )
+
+
+def distinct_sources(nodes: list[int], spacing: int) -> int:
+    """The most of ``nodes`` (query node ids) that are pairwise at least ``spacing`` apart:
+    the independent pieces of evidence when each query spans ``spacing`` consecutive local
+    maps (greedy from the smallest id, which is optimal on a line)."""
+    count, last = 0, None
+    for node in sorted(set(nodes)):
+        if last is None or node - last >= spacing:
+            count, last = count + 1, node
+    return count
 
 
 def verification_target(points: np.ndarray) -> LineTarget:
@@ -261,8 +278,8 @@ class ConsensusLoopValidator:
             for j in range(i + 1, n):
                 adjacent[i, j] = adjacent[j, i] = self.consistent(graph, pool[i], pool[j])
         best = max_clique(adjacent)
-        sources = {pool[i]["source_node"] for i in best}
-        if len(best) < p.min_consistent or len(sources) < p.min_sources:
+        sources = distinct_sources([pool[i]["source_node"] for i in best], p.source_spacing)
+        if len(best) < p.min_consistent or sources < p.min_sources:
             return None
         rest = [i for i in range(n) if i not in best]
         if rest:

@@ -22,7 +22,12 @@ average, ``burst_matches`` at most at once):
    place, to a :class:`~slamrt_plugins.loop_validator.ConsensusLoopValidator` kept per target
    map: ICP verification, then a pool over time accepted only when enough candidates from
    different query nodes agree with each other through the odometry of both maps, and no
-   disjoint set agrees as well (perceptual aliasing).
+   disjoint set agrees as well (perceptual aliasing). With ``independent_sources`` (off by
+   default) query nodes count as different only when their queries share no local map: on
+   Intel, a second session from scan 600 merged 25-28 m off, turned 90 degrees, on the
+   candidates of two neighbouring nodes whose queries held the same local map; with it on, it
+   merged right 63 frames later. It stays off: in the simulated case study (variant 20) it
+   held back the merge of the room-3 map until the power-off, and the map ended wrong.
 4. *Check the maps* (``max_map_conflict``, off by default until measured on Intel; the
    experiments turn it on): a pool is a rigid placement of the whole current map, and a wrong
    one (a corridor with doors at a regular spacing) agrees with itself as well as a right one.
@@ -89,7 +94,7 @@ class Relocalizer2DParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     matches_per_frame: float = Field(
-        0.5, gt=0.0, description="Budget: place matches per frame on average (about 30 ms each)."
+        1.0, gt=0.0, description="Budget: place matches per frame on average (about 30 ms each)."
     )
     burst_matches: float = Field(6.0, gt=0.0, description="Budget: most matches in one frame.")
     timeout_ms: float = Field(
@@ -120,6 +125,11 @@ class Relocalizer2DParams(BaseModel):
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
     verify_neighbours: int = Field(
         2, ge=0, description="Local maps each side of a place its ICP verification matches on."
+    )
+    independent_sources: bool = Field(
+        False,
+        description="The consensus counts query nodes as distinct only when their queries "
+        "share no local map (source_spacing at least query_maps).",
     )
     half_turn_margin: float | None = Field(
         0.05,
@@ -242,6 +252,11 @@ class GlobalRelocalizer2D:
 
     def __init__(self, params: Relocalizer2DParams, context: Any = None) -> None:
         self.params = params
+        consensus = params.consensus
+        if params.independent_sources:  # the query of node n spans n - query_maps + 1 .. n
+            spacing = max(consensus.source_spacing, params.query_maps)
+            consensus = consensus.model_copy(update={"source_spacing": spacing})
+        self.consensus = consensus
         self.indexes: dict[int, _MapIndex] = {}
         self._places: dict[int, tuple[Any, tuple[Any, Any]]] = {}  # node: (map key, place)
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
@@ -579,7 +594,7 @@ class GlobalRelocalizer2D:
 
         validator = self.validators.get(map_id)
         if validator is None:
-            validator = self.validators[map_id] = ConsensusLoopValidator(p.consensus)
+            validator = self.validators[map_id] = ConsensusLoopValidator(self.consensus)
         if any(c["source_node"] == source and c["target_node"] == target for c in validator.pool):
             return None  # the same pair again: no new evidence
         if (source, target) in self.ambiguous:
