@@ -49,6 +49,21 @@ def test_run_without_data_runs_the_case_study_sessions(tmp_path):
     assert result.exit_code == 0, result.output + repr(result.exception)
     check_demo_output(tmp_path, result.output, 4)
     assert "simulating" not in result.output  # the data found in OUT/demo-data was reused
+    # the components as the experiments tune them for the simulator
+    assert "the experiments' configuration" in result.output
+    used = (tmp_path / "session-0" / "config.toml").read_text()
+    assert "see_through = true" in used and "max_map_conflict = 0.05" in used
+
+
+def test_run_without_data_takes_the_given_config(tmp_path):
+    simulate_into(short_case_study(), tmp_path / "demo-data")
+    config = tmp_path / "mine.toml"
+    config.write_text("[components.relocalizer.planar]\nmatches_per_frame = 0.25\n")
+    result = runner.invoke(app, ["run", "-o", str(tmp_path), "-q", "--config", str(config)])
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    assert "the experiments' configuration" not in result.output
+    used = (tmp_path / "session-0" / "config.toml").read_text()
+    assert "matches_per_frame = 0.25" in used and "see_through = true" not in used
 
 
 @pytest.mark.slow

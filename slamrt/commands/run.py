@@ -50,13 +50,15 @@ def _summary_line(result: RunResult) -> str:
     )
 
 
-def _demo(output: Path, console: Console, run_one: Any, chart: str | None) -> None:
+def _demo(output: Path, console: Console, run_one: Any, chart: str | None, tuned: bool) -> None:
     """The built-in default: the case study (Table II) under the chart, both sessions."""
     from slamrt.experiments.demo import run_demo
 
     def log(text: str) -> None:
         console.print(text, soft_wrap=True, markup=False, highlight=False)
 
+    if tuned:
+        log("components: the experiments' configuration for the simulator (--config: another)")
     results = run_demo(output, run_one, log, chart)
     for k, result in enumerate(results):
         log(f"session {k}: {_summary_line(result)}")
@@ -96,6 +98,13 @@ def register(app: typer.Typer) -> None:
         """Map (and localize) with the chart's modal logic; writes trajectory, trace, map."""
         console = Console(stderr=True)
         stop = StopRequest()
+        settings: Any = config
+        if data is None and config is None:
+            # the simulated case study: the components as the experiments tune them for the
+            # simulator (the default ones do not catch its designed corridor aliasing)
+            from slamrt.experiments.runner import experiment_config
+
+            settings = experiment_config()
 
         def run_one(source: Path, out: Path, start_atlas: Path | None) -> RunResult:
             progress = Progress(
@@ -124,7 +133,7 @@ def register(app: typer.Typer) -> None:
                 result = run(
                     source,
                     output_dir=out,
-                    config=config,
+                    config=settings,
                     chart=chart,
                     data_format=data_format,
                     atlas_dir=start_atlas,
@@ -137,7 +146,7 @@ def register(app: typer.Typer) -> None:
             return result
 
         if data is None:
-            _demo(output, console, run_one, chart)
+            _demo(output, console, run_one, chart, config is None)
             return
         result = run_one(data, output, atlas)
         console.print(_summary_line(result))
