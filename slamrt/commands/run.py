@@ -99,7 +99,8 @@ def register(app: typer.Typer) -> None:
         console = Console(stderr=True)
         stop = StopRequest()
         settings: Any = config
-        if data is None and config is None:
+        tuned = data is None and config is None
+        if tuned:
             # the simulated case study: the components as the experiments tune them for the
             # simulator (the default ones do not catch its designed corridor aliasing)
             from slamrt.experiments.runner import experiment_config
@@ -146,7 +147,7 @@ def register(app: typer.Typer) -> None:
             return result
 
         if data is None:
-            _demo(output, console, run_one, chart, config is None)
+            _demo(output, console, run_one, chart, tuned)
             return
         result = run_one(data, output, atlas)
         console.print(_summary_line(result))
