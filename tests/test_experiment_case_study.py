@@ -152,3 +152,18 @@ def test_full_kidnap_fig10(kidnap_study):
 def test_full_kidnap_fig10_srrg_map_is_wrong(kidnap_study):
     _, charts = kidnap_study
     assert not charts["srrg_mapper2d"]["topologically_correct"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [32, 48])
+def test_queries_that_fit_two_maps_merge_into_the_right_one(seed: int) -> None:
+    """Sweep variants of the case study where, driving back along the corridor by door B, the
+    queries fitted both the old map (right) and the map the repair split off, by door C (the
+    designed aliasing). Counted as independent evidence, the door-C pool was complete first
+    and won (16.7 m off) while each earlier map had its own consensus; decided against the
+    other map's set of the same queries, the map is right."""
+    from slamrt.experiments.sweep import SweepTask, run_task
+
+    result = run_task(SweepTask(load_scenario("case_study"), seed, "slam", None, None))
+    assert result["error"] is None
+    assert result["correct"], result["reasons"]

@@ -104,6 +104,31 @@ def test_neighbouring_query_nodes_are_one_source_when_their_queries_overlap(
     assert feed(validator, ctx, batches)[-1] is accepted
 
 
+@pytest.mark.parametrize(
+    ("rival_sources", "accepted"),
+    [((8, 9, 10), False), ((9, 10), True), ((3, 4, 5), True), ((), True)],
+)
+def test_a_rival_set_of_the_same_query_nodes_holds_the_decision_back(
+    rival_sources: tuple[int, ...], accepted: bool
+) -> None:
+    """A consistent set of candidates of the same query nodes in another map (the
+    relocalizer's validators are one per earlier map, and a query lies in one place) as large
+    as the pool's best set holds the decision back and keeps the pool; a smaller rival, or
+    one of other query nodes (another part of the current map), does not."""
+    ctx = build()
+    graph = ctx.atlas.graph
+    validator = ConsensusLoopValidator(LoopValidatorParams())
+    for s, t in ((8, 0), (9, 1), (10, 2)):
+        verified = validator.verify(graph, candidate(ctx, s, t, False))
+        assert verified is not None
+        validator.pool.append(dict(verified, frame=0))
+    rival = [{"source_node": s, "target_node": 3} for s in rival_sources]
+    assert len(validator.best_set(graph)) == 3 and len(validator.pool) == 3
+    decided = validator.decide(graph, [rival])
+    assert (decided is not None) is accepted
+    assert len(validator.pool) == (0 if accepted else 3)
+
+
 def test_two_disagreeing_hypotheses_are_rejected() -> None:
     ctx = build()
     params = LoopValidatorParams(gate_sigma=5.0, gate_sigma_deg=20.0)  # a weak odometry gate

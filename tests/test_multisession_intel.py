@@ -141,8 +141,8 @@ def first_600(shared_data, tmp_path_factory):
             False,
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="default: two neighbouring query nodes (one local map in both queries) "
-                "make the pool, and session 2 merges 25-28 m off, turned 90 degrees",
+                reason="counted by node id, two neighbouring query nodes (one local map in both "
+                "queries) make the pool, and session 2 merges 25-28 m off, turned 90 degrees",
             ),
         ),
     ],
@@ -152,9 +152,10 @@ def test_a_session_that_starts_among_look_alike_places_merges_right(
 ) -> None:
     """Session 2 starts at scan 600, where its first local maps fit an earlier place turned 90
     degrees. The relocalizer's consensus needs two query nodes: counted as distinct only when
-    their queries share no local map (``independent_sources``), the session merges later
-    (step 71 when measured) and right; counted by node id (the default), it merged at step 8
-    on the candidates of nodes 87 and 88, 25-28 m off."""
+    their queries share no local map (``independent_sources``, the default), the session
+    merges later (step 47 when measured) and right; counted by node id (the default until
+    this was measured), it merged at step 8 on the candidates of nodes 87 and 88, 25-28 m
+    off."""
     log, folder = first_600
     config = tmp_path / "reloc.toml"
     flag = "true" if independent else "false"
@@ -181,21 +182,22 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     summary = json.loads((folder / "two" / "summary.json").read_text())
     assert summary["maps"] <= 1 + _losses_after(entered, localized[0]), "the sessions never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
-    # measured with the default config: step 16 with OpenBLAS's SkylakeX, Cooperlake,
-    # Sandybridge and Prescott kernels, 21 with Haswell and Zen (the default on an AMD EPYC;
-    # 25 there with the relocalizer's earlier budget of 0.5 matches a frame: the right places
-    # of the third query tie with their half turns and are dropped, and the pool needs query
-    # nodes 71 and 72, the second made at frame 20); 16-17 over ten perturbed runs on one
-    # kernel (tracker noise 0.10-0.16); 29 before the relocalizer followed its pool's
-    # hypotheses, 53 with the relocalizer alone, 145 before the point-to-line tracker
-    assert localized[0] <= 21
+    # measured with the default config: step 25 with Haswell and Zen kernels (the default on
+    # an AMD EPYC): the right places of the third query tie with their half turns and are
+    # dropped, and query nodes 71 and 72, whose queries share local map 71, are one source
+    # (independent_sources); counted by node id, they made the pool at step 21 (16 with
+    # OpenBLAS's SkylakeX, Cooperlake, Sandybridge and Prescott kernels), and the same count
+    # merged a session from scan 600 25-28 m off; 29 before the relocalizer followed its
+    # pool's hypotheses, 53 with the relocalizer alone, 145 before the point-to-line tracker
+    assert localized[0] <= 25
 
 
 @pytest.mark.xfail(
     strict=True,
     reason="issue target not met: the first query nodes hold a few scans of a corridor "
     "(flat place scores; the right places rank 4th and 5th), the first right match comes "
-    "from the fourth query node",
+    "from the session's fifth local map and the consensus needs a second one whose query "
+    "shares no local map with it",
 )
 def test_second_session_relocalizes_within_a_few_frames(sessions) -> None:
     folder, _, _ = sessions
@@ -235,3 +237,32 @@ def test_a_corrupt_atlas_is_refused_before_the_data(sessions, tmp_path) -> None:
             atlas_dir=broken,
         )
     assert not (tmp_path / "out" / "trace.jsonl").exists()
+
+
+def test_a_pool_over_long_chains_holds_no_closure_metres_off(
+    shared_data, tmp_path, intel_default_run
+) -> None:
+    """Session 1 on scans 0-749, session 2 from scan 750. A pool of two right candidates and a
+    third 6.5 m off, 20 m along both maps from them, was accepted while the cycle model
+    lumped both chains' spans together (chi2 9.3 against 11.34; relations 0.477 m, 3.7x the
+    single run); with each chain's heading drift on its own lever it is rejected (chi2 36)."""
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    relations = shared_data / "intel" / "intel.relations"
+    if not log.is_file() or not relations.is_file():
+        pytest.skip(f"{log} or {relations} not found")
+    first = split_log(log, tmp_path / "s1.log", 0, 750)
+    second = split_log(log, tmp_path / "s2.log", 750, 10**6)
+    run(first, output_dir=tmp_path / "one", plot=False)
+    out = tmp_path / "two"
+    run(second, output_dir=out, plot=False, atlas_dir=tmp_path / "one" / "atlas")
+    errors = _closure_errors(out / "atlas", CarmenLog(log).reference_poses())
+    print(f"relocalization closures, metres off: {sorted(errors.values())}")
+    assert len(errors) >= 3, "session 2 never merged with session 1's map"
+    assert max(errors.values()) < 0.3, errors
+
+    def error(run_dir) -> float:
+        estimate = read_tum(run_dir / "trajectory.tum")
+        reference = read_relations(relations)
+        return score_relations(estimate, reference, time_offset=INTEL_TIME_OFFSET).trans_mean
+
+    assert error(out) <= 1.2 * error(intel_default_run)

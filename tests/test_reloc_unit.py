@@ -93,6 +93,20 @@ def test_a_3d_atlas_is_left_alone() -> None:
     }
 
 
+def grow_until_relocalized(
+    reloc: GlobalRelocalizer2D, ctx: SlamContext, walls: np.ndarray, second: list[np.ndarray]
+) -> bool:
+    """Up to 30 frames of the current map growing along ``second`` (a node every third frame,
+    in ``OFFSET``'s frame); whether the relocalizer succeeded on one of them."""
+    for frame in range(30):
+        ctx.frame = frame
+        if frame % 3 == 2 and frame // 3 + 1 < len(second):
+            add_node(ctx.atlas, walls, second[frame // 3 + 1], OFFSET)
+        if reloc.relocalize(ctx)["able_to_relocalize"]:
+            return True
+    return False
+
+
 def test_the_same_ground_in_another_frame_is_found_and_handed_over() -> None:
     walls = world()
     atlas = Atlas(dimension=2)
@@ -101,15 +115,7 @@ def test_the_same_ground_in_another_frame_is_found_and_handed_over() -> None:
     add_map(atlas, walls, second[:1], OFFSET)
     reloc = GlobalRelocalizer2D(Relocalizer2DParams(matches_per_frame=3.0))
     ctx = context(atlas)
-    found = False
-    for frame in range(30):  # the second map grows by a node every third frame
-        ctx.frame = frame
-        if frame % 3 == 2 and frame // 3 + 1 < len(second):
-            add_node(atlas, walls, second[frame // 3 + 1], OFFSET)
-        if reloc.relocalize(ctx)["able_to_relocalize"]:
-            found = True
-            break
-    assert found, reloc.stats
+    assert grow_until_relocalized(reloc, ctx, walls, second), reloc.stats
     accepted = ctx.blackboard["accepted_closures"]
     assert accepted["kind"] == "relocalization" and len(accepted["pool"]) >= 3
     graph = atlas.graph
@@ -122,6 +128,39 @@ def test_the_same_ground_in_another_frame_is_found_and_handed_over() -> None:
     load = ctx.blackboard["load_local_map"]
     assert load["node_id"] in graph.nodes and len(load["points"]) > 100
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}  # only on the frame of success
+
+
+def test_a_pool_is_decided_against_the_other_maps_pools_of_the_same_queries(
+    monkeypatch,
+) -> None:
+    """Two earlier maps hold the same ground (as two maps of look-alike places would): the
+    current map's queries fit both, one validator per map. Each decision sees the other
+    map's consistent set as a rival, after the query's matches against it have run; the pool
+    accepted is larger than every rival of the same query nodes."""
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    add_map(atlas, walls, path((3, 4), 0.1, 12), se2(-4.0, 6.0, math.radians(-70.0)))
+    second = path((4, 4.3), 0.1, 10)
+    add_map(atlas, walls, second[:1], OFFSET)
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(matches_per_frame=3.0, candidates=6))
+    decisions = []
+    decide = ConsensusLoopValidator.decide
+
+    def spy(self, graph, rivals=()):
+        pending = [job for job in reloc.jobs if job[0] in {c["source_node"] for c in self.pool}]
+        out = decide(self, graph, rivals)
+        decisions.append((out, [len(r) for r in rivals], pending))
+        return out
+
+    monkeypatch.setattr(ConsensusLoopValidator, "decide", spy)
+    grow_until_relocalized(reloc, context(atlas), walls, second)
+    assert any(rivals for _, rivals, _ in decisions), "the other map's pool was never a rival"
+    accepted = [(out, rivals, pending) for out, rivals, pending in decisions if out]
+    assert len(accepted) == 1, "the two maps look alike: one of them still wins on evidence"
+    out, rivals, pending = accepted[0]
+    assert all(len(out) > size for size in rivals)
+    assert not pending  # the query's matches against the other map had run
 
 
 @pytest.mark.parametrize(

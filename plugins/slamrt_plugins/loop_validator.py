@@ -53,7 +53,7 @@ taken yet: there is no relocalizer contract for them; that call only sees loop c
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -61,7 +61,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.errors import ComponentError
 from slamrt_plugins.loops_common import neighbours, points_in_frame, relative, travel
-from slamrt_plugins.loops_consistency import ChainNoise, chi2, max_clique
+from slamrt_plugins.loops_consistency import ChainNoise, chi2, cycle_chains, max_clique
 from slamrt_plugins.loops_icp import LineTarget, icp_point_to_line, pose_difference
 from slamrt_plugins.scan_matching import thin_points, transform_xy
 
@@ -257,30 +257,48 @@ class ConsensusLoopValidator:
             @ np.linalg.inv(b["measurement"])
             @ relative(graph, sb, sa)
         )
-        length = self.params.closure_length
-        moved = travel(graph, ta, length).get(tb, 1e6) + travel(graph, sb, length).get(sa, 1e6)
-        nodes = graph.nodes
-        lever = np.linalg.norm(nodes[ta].pose[:2, 3] - nodes[tb].pose[:2, 3]) + np.linalg.norm(
-            nodes[sa].pose[:2, 3] - nodes[sb].pose[:2, 3]
-        )
-        return (
-            chi2(error, self.noise.covariance(moved, float(lever), 2)) <= self.params.chi2_threshold
-        )
+        chains = cycle_chains(graph, a, b, self.params.closure_length, 2)
+        covariance = self.noise.cycle_covariance(chains, 2)
+        return chi2(error, covariance) <= self.params.chi2_threshold
 
-    def decide(self, graph: Any) -> list[dict[str, Any]] | None:
-        """The accepted pool (a consistent set) or None; clears the pool when it decides."""
-        p, pool = self.params, self.pool
-        if len(pool) < p.min_consistent:
-            return None
-        n = len(pool)
+    def _adjacency(self, graph: Any) -> np.ndarray:
+        n = len(self.pool)
         adjacent = np.eye(n, dtype=bool)
         for i in range(n):
             for j in range(i + 1, n):
-                adjacent[i, j] = adjacent[j, i] = self.consistent(graph, pool[i], pool[j])
+                adjacent[i, j] = adjacent[j, i] = self.consistent(graph, self.pool[i], self.pool[j])
+        return adjacent
+
+    def best_set(self, graph: Any) -> list[dict[str, Any]]:
+        """The pool's largest set of mutually consistent candidates (the pool is kept)."""
+        if not self.pool:
+            return []
+        return [self.pool[i] for i in max_clique(self._adjacency(graph))]
+
+    def decide(
+        self, graph: Any, rivals: Sequence[Sequence[Mapping[str, Any]]] = ()
+    ) -> list[dict[str, Any]] | None:
+        """The accepted pool (a consistent set) or None; clears the pool when it decides.
+
+        ``rivals``: consistent sets of candidates of the same query nodes that this pool's
+        graph cannot check (a relocalizer keeps one validator per earlier map, and one query
+        cannot lie in two maps at once); a rival sharing a query node with the best set and
+        as large as it holds the decision back, the pool kept, until more evidence splits them.
+        """
+        p, pool = self.params, self.pool
+        if len(pool) < p.min_consistent:
+            return None
+        adjacent = self._adjacency(graph)
+        n = len(pool)
         best = max_clique(adjacent)
         sources = distinct_sources([pool[i]["source_node"] for i in best], p.source_spacing)
         if len(best) < p.min_consistent or sources < p.min_sources:
             return None
+        ours = {pool[i]["source_node"] for i in best}
+        for rival in rivals:
+            if len(rival) >= len(best) and ours & {c["source_node"] for c in rival}:
+                self.stats["contested"] = self.stats.get("contested", 0) + 1
+                return None
         rest = [i for i in range(n) if i not in best]
         if rest:
             other = max_clique(adjacent[np.ix_(rest, rest)])

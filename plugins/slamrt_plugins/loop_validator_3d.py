@@ -28,6 +28,7 @@ from pydantic import BaseModel, Field
 
 from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
 from slamrt_plugins.loops_common import points_in_frame, relative, travel
+from slamrt_plugins.loops_consistency import cycle_chains
 from slamrt_plugins.loops_icp_3d import (
     ChainNoise3D,
     PlaneTarget,
@@ -144,13 +145,8 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
             @ np.linalg.inv(b["measurement"])
             @ relative(graph, sb, sa)
         )
-        length = self.params.closure_length
-        moved = travel(graph, ta, length).get(tb, 1e6) + travel(graph, sb, length).get(sa, 1e6)
-        nodes = graph.nodes
-        lever = np.linalg.norm(nodes[ta].pose[:3, 3] - nodes[tb].pose[:3, 3]) + np.linalg.norm(
-            nodes[sa].pose[:3, 3] - nodes[sb].pose[:3, 3]
-        )
-        covariance = self.noise3.covariance(moved, float(lever), 2)
+        chains = cycle_chains(graph, a, b, self.params.closure_length, 3)
+        covariance = self.noise3.cycle_covariance(chains, 2)
         return chi2_6(error, covariance) <= self.params.chi2_threshold
 
     def _build_known(self, atlas: Any, here: np.ndarray) -> None:

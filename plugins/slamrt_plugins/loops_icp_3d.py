@@ -21,6 +21,7 @@ The 3D counterparts of :mod:`slamrt_plugins.loops_icp` and :mod:`slamrt_plugins.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,7 @@ from kiss_icp.voxelization import voxel_down_sample
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from slamrt_plugins.loops_consistency import cycle_variances
 from slamrt_plugins.loops_icp import IcpResult
 
 
@@ -178,6 +180,13 @@ class ChainNoise3D:
         rot = self.rotation_per_metre * travel + closures * self.closure_rotation**2
         trans = self.translation_per_metre * travel + closures * self.closure_translation**2
         trans += rot * lever**2
+        return np.diag([trans] * 3 + [rot] * 3)
+
+    def cycle_covariance(self, chains: Sequence[tuple[float, float]], closures: int) -> np.ndarray:
+        """Covariance (6x6) of a cycle of graph chains, (travel, span) each, and ``closures``
+        closures: each chain's rotation drift on its own lever, as
+        :meth:`slamrt_plugins.loops_consistency.ChainNoise.cycle_covariance`."""
+        trans, rot = cycle_variances(self, chains, closures)
         return np.diag([trans] * 3 + [rot] * 3)
 
 

@@ -22,12 +22,14 @@ average, ``burst_matches`` at most at once):
    place, to a :class:`~slamrt_plugins.loop_validator.ConsensusLoopValidator` kept per target
    map: ICP verification, then a pool over time accepted only when enough candidates from
    different query nodes agree with each other through the odometry of both maps, and no
-   disjoint set agrees as well (perceptual aliasing). With ``independent_sources`` (off by
-   default) query nodes count as different only when their queries share no local map: on
-   Intel, a second session from scan 600 merged 25-28 m off, turned 90 degrees, on the
-   candidates of two neighbouring nodes whose queries held the same local map; with it on, it
-   merged right 63 frames later. It stays off: in the simulated case study (variant 20) it
-   held back the merge of the room-3 map until the power-off, and the map ended wrong.
+   disjoint set agrees as well (perceptual aliasing). Query nodes count as different only
+   when their queries share no local map (``independent_sources``, on by default): a query
+   holds ``query_maps`` consecutive local maps, so two neighbouring nodes' candidates are
+   one piece of evidence counted twice (Intel, a second session from scan 600, counted by
+   node id: merged 25-28 m off, turned 90 degrees, at step 8; counted as independent
+   evidence: merged right at step 47). It costs a few frames where the double count happened
+   to be right (a second session from scan 450: step 25 instead of 21; from 300: 28 instead
+   of 25).
 4. *Check the maps* (``max_map_conflict``, off by default until measured on Intel; the
    experiments turn it on): a pool is a rigid placement of the whole current map, and a wrong
    one (a corridor with doors at a regular spacing) agrees with itself as well as a right one.
@@ -127,7 +129,7 @@ class Relocalizer2DParams(BaseModel):
         2, ge=0, description="Local maps each side of a place its ICP verification matches on."
     )
     independent_sources: bool = Field(
-        False,
+        True,
         description="The consensus counts query nodes as distinct only when their queries "
         "share no local map (source_spacing at least query_maps).",
     )
@@ -272,6 +274,7 @@ class GlobalRelocalizer2D:
         # (source, target, angle, map, guess or None): a place, or the odometry's prior
         self.jobs: list[tuple[int, int, float, int, np.ndarray | None]] = []
         self.validators: dict[int, ConsensusLoopValidator] = {}
+        self._held: set[int] = set()  # maps whose decision waits for rival matches
         self.followed: set[tuple[int, int]] = set()  # (query node, place) pairs followed once
         self.ambiguous: set[tuple[int, int]] = set()  # pairs whose half-turned rival tied
         self._source: int | None = None
@@ -334,6 +337,7 @@ class GlobalRelocalizer2D:
             accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
         )
         self.jobs, self.validators, self.followed, self.ambiguous = [], {}, set(), set()
+        self._held = set()
         if self.params.hold_localized:
             p = self.params
             self.watch = LocalizedWatch(
@@ -378,6 +382,9 @@ class GlobalRelocalizer2D:
         while self.jobs and self.budget.available() and accepted is None:
             accepted = self._match(atlas, self.jobs.pop(0), ctx.frame)
             self.budget.charge_units(1.0)
+            for map_id in sorted(self._held):
+                if accepted is None and map_id in self.validators:
+                    accepted = self._decide(atlas.graph, map_id)
         return accepted
 
     def _record(self, ctx: Any) -> None:
@@ -611,4 +618,27 @@ class GlobalRelocalizer2D:
         validator.pool = [
             c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
         ]
-        return validator.decide(graph)
+        return self._decide(graph, map_id)
+
+    def _decide(self, graph: Any, map_id: int) -> list[dict[str, Any]] | None:
+        """``map_id``'s pool decided against the other maps' pools (its rivals).
+
+        One query cannot lie in two maps: the consistent set another map's validator holds
+        for the same query nodes is a rival hypothesis (look-alike places in two maps; the
+        simulated flat's corridor by door B, mapped in one map, and by door C, in another).
+        While a query's matches against another map are still waiting in the jobs, the
+        decision is held until they have run, so that the map matched first does not win by
+        its order alone.
+        """
+        validator = self.validators[map_id]
+        sources = {c["source_node"] for c in validator.pool}
+        if any(job[3] != map_id and job[0] in sources for job in self.jobs):
+            self._held.add(map_id)
+            return None
+        self._held.discard(map_id)
+        rivals = [
+            v.best_set(graph)
+            for m, v in self.validators.items()
+            if m != map_id and len(v.pool) >= self.consensus.min_consistent
+        ]
+        return validator.decide(graph, rivals)
