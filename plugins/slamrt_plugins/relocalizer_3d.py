@@ -28,7 +28,8 @@ is repeatable):
    ConsensusLoopValidator3D` kept per target map: point-to-plane ICP verification, then a
    pool over time accepted only when enough candidates from different query nodes agree with
    each other through the odometry of both maps, and no disjoint set agrees as well
-   (perceptual aliasing).
+   (perceptual aliasing), neither in its own pool nor among the same query nodes'
+   candidates in another map's (decided after the query is matched in every map).
 
 On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
 "relocalization"}`` (the global optimizer merges the maps through them) and
@@ -320,6 +321,7 @@ class MapClosuresRelocalizer:
         p, graph = self.params, atlas.graph
         r = p.density_map_resolution
         information = np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3)
+        touched: list[int] = []
         for inliers, target, pose in jobs:
             self.stats["matches"] += 1
             map_id = graph.nodes[target].map_id
@@ -349,7 +351,18 @@ class MapClosuresRelocalizer:
             validator.pool = [
                 c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
             ]
-            accepted = validator.decide(graph)
+            if map_id not in touched:
+                touched.append(map_id)
+        # decided once the query has been matched in every map, each pool against the other
+        # maps' consistent sets of the same queries (one query lies in one place; see the 2D
+        # relocalizer's _decide)
+        for map_id in touched:
+            rivals = [
+                v.best_set(graph)
+                for m, v in self.validators.items()
+                if m != map_id and len(v.pool) >= p.consensus.min_consistent
+            ]
+            accepted = self.validators[map_id].decide(graph, rivals)
             if accepted is not None:
                 return accepted
         return None
