@@ -29,7 +29,10 @@ average, ``burst_matches`` at most at once):
    node id: merged 25-28 m off, turned 90 degrees, at step 8; counted as independent
    evidence: merged right at step 47). It costs a few frames where the double count happened
    to be right (a second session from scan 450: step 25 instead of 21; from 300: 28 instead
-   of 25).
+   of 25). Each pool is decided against the other maps' consistent sets of the same query
+   nodes, once the query's matches against them have run (``_decide``): one query lies in
+   one place, and look-alike places mapped in two maps would otherwise go to the map whose
+   pool was complete first.
 4. *Check the maps* (``max_map_conflict``, off by default until measured on Intel; the
    experiments turn it on): a pool is a rigid placement of the whole current map, and a wrong
    one (a corridor with doors at a regular spacing) agrees with itself as well as a right one.
