@@ -182,22 +182,24 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     summary = json.loads((folder / "two" / "summary.json").read_text())
     assert summary["maps"] <= 1 + _losses_after(entered, localized[0]), "the sessions never merged"
     assert summary["edges_by_kind"]["relocalization"] >= 3
-    # measured with the default config: step 25 with Haswell and Zen kernels (the default on
-    # an AMD EPYC): the right places of the third query tie with their half turns and are
-    # dropped, and query nodes 71 and 72, whose queries share local map 71, are one source
-    # (independent_sources); counted by node id, they made the pool at step 21 (16 with
-    # OpenBLAS's SkylakeX, Cooperlake, Sandybridge and Prescott kernels), and the same count
-    # merged a session from scan 600 25-28 m off; 29 before the relocalizer followed its
-    # pool's hypotheses, 53 with the relocalizer alone, 145 before the point-to-line tracker
-    assert localized[0] <= 25
+    # measured with the default config: step 21 with OpenBLAS's Haswell (the default on an
+    # AMD EPYC), SkylakeX, Sandybridge and Prescott kernels. Query nodes 71 and 72, whose
+    # queries share local map 71, are one source (independent_sources): 25 with Haswell while
+    # a tie with the half turn dropped node 70's right places (kept since the tie is judged
+    # again at half the inlier distance, half_turn_fine); counted by node id, 21 (16 with
+    # SkylakeX), and the same count merged a session from scan 600 25-28 m off; 29 before the
+    # relocalizer followed its pool's hypotheses, 53 with the relocalizer alone, 145 before
+    # the point-to-line tracker
+    assert localized[0] <= 21
 
 
 @pytest.mark.xfail(
     strict=True,
     reason="issue target not met: the first query nodes hold a few scans of a corridor "
-    "(flat place scores; the right places rank 4th and 5th), the first right match comes "
-    "from the session's fifth local map and the consensus needs a second one whose query "
-    "shares no local map with it",
+    "(flat place scores; the right places rank 4th and 5th), the first right matches come "
+    "from the session's fourth local map (frame 11) and the consensus needs a second one "
+    "whose query shares no local map with it (frame 20; with independent evidence step 12 "
+    "is the earliest possible)",
 )
 def test_second_session_relocalizes_within_a_few_frames(sessions) -> None:
     folder, _, _ = sessions

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from slamrt_plugins.loop_validator import ConsensusLoopValidator
+from slamrt_plugins.loop_validator import ConsensusLoopValidator, LoopValidatorParams
 from slamrt_plugins.relocalizer_2d import GlobalRelocalizer2D, Relocalizer2DParams
 from slamrt_plugins.scan_matching import se2
 
@@ -360,13 +360,21 @@ def test_the_newest_local_map_is_queried_from_its_scans_before_it_is_stored(live
 
 
 class _StubValidator:
-    """ICP overlaps by candidate name; verification passes unless told otherwise."""
+    """ICP overlaps by candidate name (``fine``: at a smaller inlier distance); verification
+    passes unless told otherwise."""
 
-    def __init__(self, overlaps: dict[str, float], verifies: bool = True) -> None:
-        self.overlaps, self.verifies = overlaps, verifies
+    params = LoopValidatorParams()
 
-    def fit(self, candidate):
-        return type("Fit", (), {"overlap": self.overlaps[candidate["name"]]})()
+    def __init__(
+        self, overlaps: dict[str, float], verifies: bool = True, fine: dict | None = None
+    ) -> None:
+        self.overlaps, self.verifies, self.fine = overlaps, verifies, fine or {}
+
+    def fit(self, candidate, inlier_distance=None):
+        if inlier_distance is None:
+            return type("Fit", (), {"overlap": self.overlaps[candidate["name"]]})()
+        # the fine judgement fits the placement its measurement says
+        return type("Fit", (), {"overlap": self.fine[candidate["measurement"]]})()
 
     def verify(self, graph, candidate):
         if not self.verifies:
@@ -375,24 +383,39 @@ class _StubValidator:
 
 
 @pytest.mark.parametrize(
-    ("found", "turned", "verifies", "expected"),
+    ("found", "turned", "fine", "verifies", "expected"),
     [
-        (0.95, 0.80, True, "found"),  # the placement fits clearly better than its half turn
-        (0.80, 0.95, True, "turned"),  # the half turn fits clearly better: it is taken
-        (0.80, 0.95, False, None),  # ... only if it passes verification itself
-        (0.85, 0.88, True, None),  # a tie: a symmetric corridor, the place is dropped
-        (0.85, 0.82, True, None),
+        (0.95, 0.80, None, True, "found"),  # the placement fits clearly better than its turn
+        (0.80, 0.95, None, True, "turned"),  # the half turn fits clearly better: it is taken
+        (0.80, 0.95, None, False, None),  # ... only if it passes verification itself
+        (0.85, 0.88, (0.60, 0.58), True, None),  # a tie, at the fine distance too: dropped
+        (0.85, 0.82, (0.50, 0.52), True, None),
+        (0.76, 0.73, (0.57, 0.51), True, "found"),  # a tie the fine distance settles
+        (0.76, 0.73, (0.45, 0.56), True, "turned"),
+        (0.76, 0.73, (0.45, 0.56), False, None),
     ],
 )
-def test_a_placement_must_beat_its_half_turn(found, turned, verifies, expected) -> None:
+def test_a_placement_must_beat_its_half_turn(found, turned, fine, verifies, expected) -> None:
     reloc = GlobalRelocalizer2D(Relocalizer2DParams(half_turn_margin=0.05))
-    validator = _StubValidator({"found": found, "turned": turned}, verifies)
-    verified = {"name": "found", "overlap": found}
+    fines = {"found": fine[0], "turned": fine[1]} if fine else {}
+    validator = _StubValidator({"found": found, "turned": turned}, verifies, fines)
+    verified = {"name": "found", "overlap": found, "measurement": "found"}
+    out = reloc._against_half_turn(
+        validator, None, verified, lambda m: {"name": m, "measurement": m}, lambda: "turned"
+    )
+    assert (out["name"] if out else None) == expected
+    assert reloc.stats["half_turns"] == (0 if found >= turned + 0.05 else 1)
+    assert reloc.stats.get("fine_half_turns", 0) == (1 if fine else 0)
+
+
+def test_without_the_fine_judgement_a_tie_drops_the_place() -> None:
+    reloc = GlobalRelocalizer2D(Relocalizer2DParams(half_turn_fine=None))
+    validator = _StubValidator({"found": 0.76, "turned": 0.73}, True, {"found": 0.9, "turned": 0.1})
+    verified = {"name": "found", "overlap": 0.76, "measurement": None}
     out = reloc._against_half_turn(
         validator, None, verified, lambda match: {"name": match}, lambda: "turned"
     )
-    assert (out["name"] if out else None) == expected
-    assert reloc.stats["half_turns"] == (0 if expected == "found" else 1)
+    assert out is None and "fine_half_turns" not in reloc.stats
 
 
 def test_without_a_half_turned_rival_the_placement_stands() -> None:

@@ -211,9 +211,10 @@ class ConsensusLoopValidator:
         self._load(ctx, accepted)
         return {"able_to_localize": True}
 
-    def fit(self, candidate: Mapping[str, Any]) -> Any:
+    def fit(self, candidate: Mapping[str, Any], inlier_distance: float | None = None) -> Any:
         """The ICP fit :meth:`verify` judges: the source points on the target's, from the
-        candidate's pose (an :class:`~slamrt_plugins.loops_icp.IcpResult`, not yet gated)."""
+        candidate's pose (an :class:`~slamrt_plugins.loops_icp.IcpResult`, not yet gated);
+        its overlap counts points within ``inlier_distance`` (default: the parameter's)."""
         p = self.params
         source = thin_points(candidate["source_points"], 0.05)
         target = candidate.get("target_line") or verification_target(candidate["target_points"])
@@ -222,7 +223,7 @@ class ConsensusLoopValidator:
             target,
             np.linalg.inv(candidate["measurement"]),
             p.icp_max_distance,
-            p.inlier_distance,
+            p.inlier_distance if inlier_distance is None else inlier_distance,
             sigma=p.icp_sigma,
             information_points=p.information_points,
         )

@@ -141,6 +141,13 @@ class Relocalizer2DParams(BaseModel):
         ge=0.0,
         description="ICP overlap a place must beat its half-turned rival by (None: no rival).",
     )
+    half_turn_fine: float | None = Field(
+        0.5,
+        gt=0.0,
+        le=1.0,
+        description="A tie with the half turn is judged again with the overlap's inlier "
+        "distance times this (None: a tie drops the place).",
+    )
     max_map_conflict: float | None = Field(
         None,
         ge=0.0,
@@ -533,8 +540,14 @@ class GlobalRelocalizer2D:
         apart. The query turned half round about its centre is matched around the turned
         pose, in a window twice as wide (along a corridor the first placement is loose), and
         fitted by the validator's ICP. The placement whose overlap is ``half_turn_margin``
-        above the other's stays (the turned one only if it passes verification), and a tie
-        drops the place. In the simulated flat, driving back through the corridor, wrong
+        above the other's stays (the turned one only if it passes verification). A tie is
+        judged again with the overlap counted at ``half_turn_fine`` of the inlier distance
+        (the right placement fits the walls at the sensor's noise, a look-alike only
+        roughly), and a tie there too drops the place (Intel, a second session from scan
+        450: node 70's right places tied with their half turns at 0.76 against 0.73 and
+        0.78 against 0.74, and at half the distance fitted 0.57 against 0.51 and 0.59
+        against 0.53; kept, the session relocalizes at step 21 instead of 25). In the
+        simulated flat, driving back through the corridor, wrong
         half-turned placements verified at 0.80 to 0.86 overlap where the right ones reached
         0.91 to 1.0 (the correlative scores of the two tie there).
         """
@@ -548,6 +561,18 @@ class GlobalRelocalizer2D:
             return verified
         self.stats["half_turns"] += 1
         if overlap >= verified["overlap"] + margin:  # the turned placement fits clearly better
+            return validator.verify(graph, candidate)
+        if self.params.half_turn_fine is None:
+            return None
+        # a tie at the inlier distance of verification: the right placement fits the walls
+        # at the scale of the sensor's noise, a symmetric look-alike only roughly
+        fine = validator.params.inlier_distance * self.params.half_turn_fine
+        placed = validator.fit(dict(candidate, measurement=verified["measurement"]), fine)
+        turned = validator.fit(candidate, fine)
+        self.stats["fine_half_turns"] = self.stats.get("fine_half_turns", 0) + 1
+        if placed.overlap >= turned.overlap + margin:
+            return verified
+        if turned.overlap >= placed.overlap + margin:
             return validator.verify(graph, candidate)
         return None
 
