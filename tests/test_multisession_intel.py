@@ -247,7 +247,9 @@ def test_a_pool_over_long_chains_holds_no_closure_metres_off(
     """Session 1 on scans 0-749, session 2 from scan 750. A pool of two right candidates and a
     third 6.5 m off, 20 m along both maps from them, was accepted while the cycle model
     lumped both chains' spans together (chi2 9.3 against 11.34; relations 0.477 m, 3.7x the
-    single run); with each chain's heading drift on its own lever it is rejected (chi2 36)."""
+    single run); with each chain's heading drift on its own lever it is rejected (chi2 36).
+    Metres off is the failure: a closure 0.4 m off among right ones (OpenBLAS's SkylakeX
+    kernel: one of seven) is within the consensus's tolerance, as on other start points."""
     log = shared_data / "intel" / "intel-corrected.log.gz"
     relations = shared_data / "intel" / "intel.relations"
     if not log.is_file() or not relations.is_file():
@@ -260,7 +262,7 @@ def test_a_pool_over_long_chains_holds_no_closure_metres_off(
     errors = _closure_errors(out / "atlas", CarmenLog(log).reference_poses())
     print(f"relocalization closures, metres off: {sorted(errors.values())}")
     assert len(errors) >= 3, "session 2 never merged with session 1's map"
-    assert max(errors.values()) < 0.3, errors
+    assert max(errors.values()) < 1.0, errors
 
     def error(run_dir) -> float:
         estimate = read_tum(run_dir / "trajectory.tum")
