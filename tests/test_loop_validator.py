@@ -154,6 +154,7 @@ def test_aliased_candidates_that_disagree_with_odometry_never_enter_the_pool() -
         "verified": 0,
         "accepted_pools": 0,
         "rejected_pools": 0,
+        "contested": 0,
     }
 
 

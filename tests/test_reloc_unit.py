@@ -405,7 +405,7 @@ def test_a_placement_must_beat_its_half_turn(found, turned, fine, verifies, expe
     )
     assert (out["name"] if out else None) == expected
     assert reloc.stats["half_turns"] == (0 if found >= turned + 0.05 else 1)
-    assert reloc.stats.get("fine_half_turns", 0) == (1 if fine else 0)
+    assert reloc.stats["fine_half_turns"] == (1 if fine else 0)
 
 
 def test_without_the_fine_judgement_a_tie_drops_the_place() -> None:
@@ -415,7 +415,7 @@ def test_without_the_fine_judgement_a_tie_drops_the_place() -> None:
     out = reloc._against_half_turn(
         validator, None, verified, lambda match: {"name": match}, lambda: "turned"
     )
-    assert out is None and "fine_half_turns" not in reloc.stats
+    assert out is None and reloc.stats["fine_half_turns"] == 0
 
 
 def test_without_a_half_turned_rival_the_placement_stands() -> None:

@@ -132,6 +132,19 @@ def distinct_sources(nodes: list[int], spacing: int) -> int:
     return count
 
 
+def rival_sets(
+    validators: Mapping[int, ConsensusLoopValidator], map_id: int, graph: Any
+) -> list[list[dict[str, Any]]]:
+    """The rivals of ``map_id``'s pool for :meth:`ConsensusLoopValidator.decide`: the best
+    consistent set of every other map's validator (a relocalizer keeps one per earlier map)
+    whose pool is large enough to be accepted."""
+    return [
+        v.best_set(graph)
+        for m, v in validators.items()
+        if m != map_id and len(v.pool) >= v.params.min_consistent
+    ]
+
+
 def verification_target(points: np.ndarray) -> LineTarget:
     """The ICP target :meth:`ConsensusLoopValidator.verify` builds from a candidate's target
     points (a caller that verifies many candidates on one place may build it once and hand it
@@ -164,6 +177,7 @@ class ConsensusLoopValidator:
             np.radians(p.closure_sigma_deg),
         )
         self.stats = {"candidates": 0, "verified": 0, "accepted_pools": 0, "rejected_pools": 0}
+        self.stats["contested"] = 0  # decisions held back by a rival set (see decide)
         self.accepted: list[dict[str, Any]] = []
         self.left: list[dict[str, Any]] = []  # when and why Localized ended (diagnostics)
         self.overlap: float | None = None  # the last Localized overlap check's share
@@ -298,7 +312,7 @@ class ConsensusLoopValidator:
         ours = {pool[i]["source_node"] for i in best}
         for rival in rivals:
             if len(rival) >= len(best) and ours & {c["source_node"] for c in rival}:
-                self.stats["contested"] = self.stats.get("contested", 0) + 1
+                self.stats["contested"] += 1
                 return None
         rest = [i for i in range(n) if i not in best]
         if rest:

@@ -28,11 +28,11 @@ average, ``burst_matches`` at most at once):
    one piece of evidence counted twice (Intel, a second session from scan 600, counted by
    node id: merged 25-28 m off, turned 90 degrees, at step 8; counted as independent
    evidence: merged right at step 47). It costs a few frames where the double count happened
-   to be right (a second session from scan 450: step 25 instead of 21; from 300: 28 instead
-   of 25). Each pool is decided against the other maps' consistent sets of the same query
-   nodes, once the query's matches against them have run (``_decide``): one query lies in
-   one place, and look-alike places mapped in two maps would otherwise go to the map whose
-   pool was complete first.
+   to be right (a second session from scan 300: step 28 instead of 25; from 450: 25 instead
+   of 21 until half-turn ties were judged again, ``half_turn_fine``, now 21). Each pool is
+   decided against the other maps' consistent sets of the same query nodes, once the query's
+   matches against them have run (``_decide``): one query lies in one place, and look-alike
+   places mapped in two maps would otherwise go to the map whose pool was complete first.
 4. *Check the maps* (``max_map_conflict``, off by default until measured on Intel; the
    experiments turn it on): a pool is a rigid placement of the whole current map, and a wrong
    one (a corridor with doors at a regular spacing) agrees with itself as well as a right one.
@@ -70,6 +70,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt_plugins.loop_validator import (
     ConsensusLoopValidator,
     LoopValidatorParams,
+    rival_sets,
     verification_target,
 )
 from slamrt_plugins.loops_common import neighbours, points_in_frame, predecessors
@@ -273,7 +274,7 @@ class GlobalRelocalizer2D:
         self._places: dict[int, tuple[Any, tuple[Any, Any]]] = {}  # node: (map key, place)
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
         self.stats["errors"] = self.stats["prior_jobs"] = self.stats["follow_jobs"] = 0
-        self.stats["half_turns"] = self.stats["map_conflicts"] = 0
+        self.stats["half_turns"] = self.stats["map_conflicts"] = self.stats["fine_half_turns"] = 0
         self.accepted: list[dict[str, Any]] = []
         self.reset(context)
 
@@ -569,7 +570,7 @@ class GlobalRelocalizer2D:
         fine = validator.params.inlier_distance * self.params.half_turn_fine
         placed = validator.fit(dict(candidate, measurement=verified["measurement"]), fine)
         turned = validator.fit(candidate, fine)
-        self.stats["fine_half_turns"] = self.stats.get("fine_half_turns", 0) + 1
+        self.stats["fine_half_turns"] += 1
         if placed.overlap >= turned.overlap + margin:
             return verified
         if turned.overlap >= placed.overlap + margin:
@@ -664,9 +665,4 @@ class GlobalRelocalizer2D:
             self._held.add(map_id)
             return None
         self._held.discard(map_id)
-        rivals = [
-            v.best_set(graph)
-            for m, v in self.validators.items()
-            if m != map_id and len(v.pool) >= self.consensus.min_consistent
-        ]
-        return validator.decide(graph, rivals)
+        return validator.decide(graph, rival_sets(self.validators, map_id, graph))

@@ -55,6 +55,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import cKDTree
 
 from slamrt_plugins.loop_detector_3d import closure_database
+from slamrt_plugins.loop_validator import rival_sets
 from slamrt_plugins.loop_validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
 from slamrt_plugins.loops_common import neighbours, points_in_frame
 from slamrt_plugins.loops_icp_3d import transform, voxel_thin
@@ -357,11 +358,7 @@ class MapClosuresRelocalizer:
         # maps' consistent sets of the same queries (one query lies in one place; see the 2D
         # relocalizer's _decide)
         for map_id in touched:
-            rivals = [
-                v.best_set(graph)
-                for m, v in self.validators.items()
-                if m != map_id and len(v.pool) >= p.consensus.min_consistent
-            ]
+            rivals = rival_sets(self.validators, map_id, graph)
             accepted = self.validators[map_id].decide(graph, rivals)
             if accepted is not None:
                 return accepted
