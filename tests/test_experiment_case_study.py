@@ -147,11 +147,50 @@ def test_full_kidnap_fig10(kidnap_study):
     reason="the paper's claim, not met since the relocalizer checks the half-turned placement: "
     "the SRRG-like chart (a new map when lost, merged back by the same relocalizer) now merges "
     "both kidnappings right on the built-in scenario (1 map, 48 nodes); it has no repair, so "
-    "it fails only where a wrong merge happens",
+    "it fails only where a wrong merge happens (as on kidnap_aliased, tested below)",
 )
 def test_full_kidnap_fig10_srrg_map_is_wrong(kidnap_study):
     _, charts = kidnap_study
     assert not charts["srrg_mapper2d"]["topologically_correct"]
+
+
+@pytest.fixture(scope="module")
+def aliased_kidnap(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fig10-aliased")
+    return run_kidnap(folder, scenario="kidnap_aliased").to_json()["charts"]
+
+
+@pytest.mark.slow
+def test_aliased_kidnap_only_the_chart_with_a_repair_undoes_the_merge(aliased_kidnap):
+    """The stress test ``kidnap_aliased`` (E1 furnished as W1): after the second kidnapping
+    the relocalizer merges E1 onto W1. slam.scxml is Localized there, sees the mismatch from
+    the hallway (Corrupted Map), repairs and ends right; the SRRG-like chart makes the same
+    merge and has no repair (measured: 48 of 48 nodes off, up to 14 m); the Cartographer-like
+    chart never notices the kidnappings. Seed 0 only: over variants slam is right on 11 of 20
+    (see the strict xfail below)."""
+    east = aliased_kidnap["slam"]["states"][5]  # "Robot explores the east wing"
+    assert "Localized" in east and "Corrupted Map" in east, east
+    assert east.index("Localized") < east.index("Corrupted Map")
+    assert aliased_kidnap["slam"]["topologically_correct"], aliased_kidnap["slam"]["reasons"]
+    assert "Relocalization" in aliased_kidnap["srrg_mapper2d"]["states"][5]
+    assert not aliased_kidnap["srrg_mapper2d"]["topologically_correct"]
+    assert not aliased_kidnap["cartographer"]["topologically_correct"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="known defect: in 9 of 20 kidnap_aliased variants the robot leaves the relocalized "
+    "ground (into E2, unknown in the map) before the sensor test has five frames of evidence "
+    "against the merge (up to 39 map points seen through, 40 needed); in Mapping there is no "
+    "sensor test, and hallway closures fitted to the wrong merge confirm it (20 m off)",
+)
+def test_aliased_kidnap_variant_2_is_repaired() -> None:
+    from slamrt.experiments.sweep import SweepTask, run_task
+
+    result = run_task(SweepTask(load_scenario("kidnap_aliased"), 2, "slam", None, None))
+    assert result["error"] is None
+    assert result["correct"], result["reasons"]
 
 
 @pytest.mark.slow

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from slamrt.errors import ConfigError
-from slamrt.sim.scenario import load_scenario
+from slamrt.sim.scenario import find_builtin, load_scenario
 from slamrt.sim.world import load_world
 from slamrt.sim.yamlio import load_yaml
 
@@ -171,3 +171,31 @@ def test_builtin_scenarios_load() -> None:
     assert case.steps[14].power_on is not None
     kidnap = load_scenario("kidnap")
     assert sum(s.kidnap is not None for s in kidnap.steps) == 2
+
+
+def _furniture(world, x0: float, x1: float, y0: float, y1: float, dx: float = 0.0) -> set:
+    """The wall segments whose midpoints lie strictly inside the rectangle, moved by ``dx``."""
+    out = set()
+    for a, b in zip(world.a, world.b, strict=True):
+        mid = (a + b) / 2
+        if x0 < mid[0] < x1 and y0 < mid[1] < y1:
+            ends = [(round(p[0] + dx, 6), round(p[1], 6)) for p in (a, b)]
+            out.add(tuple(sorted(ends)))
+    return out
+
+
+def test_aliased_building_repeats_w1_in_e1_and_nothing_else() -> None:
+    """The stress-test world is the Fig. 10 building with W1's furniture, moved 20 m east, in
+    E1 (its header's claim); every other wall is the building's. (The pillars along the
+    hallway's south wall stand at y 8.7-9, on the rooms' side: left out as y > 8.5.)"""
+    plain = load_world(find_builtin("building", "world"))
+    aliased = load_world(find_builtin("building_aliased", "world"))
+    w1 = _furniture(aliased, 0, 10, 0, 8.5, dx=20.0)
+    assert w1 and _furniture(aliased, 20, 30, 0, 8.5) == w1
+    assert _furniture(plain, 20, 30, 0, 8.5) != w1
+    outside = _furniture(aliased, -1, 31, -1, 21) - _furniture(aliased, 20, 30, 0, 8.5)
+    assert outside == _furniture(plain, -1, 31, -1, 21) - _furniture(plain, 20, 30, 0, 8.5)
+    scenario = load_scenario("kidnap_aliased")
+    assert scenario.world.name == "building_aliased"
+    drop = [s.kidnap for s in scenario.steps if s.kidnap is not None][-1]
+    assert 20 < drop.x < 30 and 0 < drop.y < 9  # the second drop is in E1
