@@ -166,8 +166,7 @@ def test_aliased_kidnap_only_the_chart_with_a_repair_undoes_the_merge(aliased_ki
     the relocalizer merges E1 onto W1. slam.scxml is Localized there, sees the mismatch from
     the hallway (Corrupted Map), repairs and ends right; the SRRG-like chart makes the same
     merge and has no repair (measured: 48 of 48 nodes off, up to 14 m); the Cartographer-like
-    chart never notices the kidnappings. Seed 0 only: over variants slam is right on 11 of 20
-    (see the strict xfail below)."""
+    chart never notices the kidnappings."""
     east = aliased_kidnap["slam"]["states"][5]  # "Robot explores the east wing"
     assert "Localized" in east and "Corrupted Map" in east, east
     assert east.index("Localized") < east.index("Corrupted Map")
@@ -178,14 +177,34 @@ def test_aliased_kidnap_only_the_chart_with_a_repair_undoes_the_merge(aliased_ki
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [2, 4])
+def test_aliased_kidnap_variants_are_repaired_with_the_free_space_test(seed: int) -> None:
+    """kidnap_aliased variants that end wrong without the walls-in-free-space test (off in the
+    experiment config, on in docs/configs/experiments-free-space.toml): on 2 the
+    robot left the relocalized ground (into E2) before the seen-through test had five frames
+    (at most 39 map points seen through in a frame, 40 needed), and hallway closures that fit
+    the wrong merge, 20 m off, confirmed it. On 4 the merge came in the hallway, so the
+    query's own hallway local map held the end wall that gives it away: the test leaves the
+    robot's own newest local maps out."""
+    from pathlib import Path
+
+    from slamrt.experiments.sweep import SweepTask, run_task
+
+    config = Path(__file__).resolve().parents[1] / "docs/configs/experiments-free-space.toml"
+    task = SweepTask(load_scenario("kidnap_aliased"), seed, "slam", None, str(config))
+    result = run_task(task)
+    assert result["error"] is None
+    assert result["correct"], result["reasons"]
+
+
+@pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="known defect: in 9 of 20 kidnap_aliased variants the robot leaves the relocalized "
-    "ground (into E2, unknown in the map) before the sensor test has five frames of evidence "
-    "against the merge (up to 39 map points seen through, 40 needed); in Mapping there is no "
-    "sensor test, and hallway closures fitted to the wrong merge confirm it (20 m off)",
+    reason="known limit of the experiment config (the walls-in-free-space test off): on 9 of 20 "
+    "kidnap_aliased variants the robot leaves the wrongly relocalized ground before the "
+    "seen-through test has five frames of evidence, and Mapping runs no sensor test",
 )
-def test_aliased_kidnap_variant_2_is_repaired() -> None:
+def test_aliased_kidnap_variant_2_without_the_free_space_test() -> None:
     from slamrt.experiments.sweep import SweepTask, run_task
 
     result = run_task(SweepTask(load_scenario("kidnap_aliased"), 2, "slam", None, None))

@@ -73,3 +73,20 @@ def test_run_without_data_full_case_study(tmp_path):
     assert "simulating the case study" in result.output
     check_demo_output(tmp_path, result.output, 15)
     assert "Robot enters dark area" in result.output
+
+
+def test_the_free_space_config_is_the_experiments_with_one_switch_on():
+    """docs/configs/experiments-free-space.toml must not drift from the experiment config:
+    loaded, it differs from it in the sensor test's ``free_space`` only."""
+    from pathlib import Path
+
+    from slamrt.config.load import load_config
+    from slamrt.experiments.runner import experiment_config
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "configs" / "experiments-free-space.toml"
+    shipped = load_config(path).model_dump()
+    base = experiment_config().model_dump()
+    agreement = base["components"]["global_optimizer"]["params"]["agreement"]
+    assert agreement["free_space"] is False
+    agreement["free_space"] = True
+    assert shipped == base

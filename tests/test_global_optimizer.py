@@ -235,11 +235,26 @@ def test_entry_point_is_registered() -> None:
     assert "posegraph" in names
 
 
-def raycast(sensor: tuple[float, float], half_wall: bool) -> np.ndarray:
-    """A 360-beam scan (sensor frame, no rotation) of ``room_atlas``'s room from ``sensor``."""
+def localized_frame(pose: np.ndarray, scan: np.ndarray, frame_id: int = 1) -> dict:
+    """A tracking result of a frame tracked well while localized on node 0."""
+    return {
+        "ok": True,
+        "reason": "ok",
+        "pose": pose,
+        "points": scan,
+        "frame_node": 0,
+        "inlier_ratio": 0.9,
+        "frame_id": frame_id,
+    }
+
+
+def raycast(sensor: tuple[float, float], half_wall: bool, extra: tuple = ()) -> np.ndarray:
+    """A 360-beam scan (sensor frame, no rotation) of ``room_atlas``'s room from ``sensor``,
+    with ``extra`` wall segments that the map does not have."""
     segments = [((0, 0), (10, 0)), ((10, 0), (10, 6)), ((10, 6), (0, 6)), ((0, 6), (0, 0))]
     if half_wall:
         segments.append(((4, 0), (4, 3)))
+    segments.extend(extra)
     origin = np.asarray(sensor, dtype=float)
     points = []
     for angle in np.radians(np.arange(0.0, 360.0, 1.0)):
@@ -270,15 +285,8 @@ def test_a_scan_that_sees_through_a_mapped_wall_makes_the_map_inconsistent() -> 
     pose = np.linalg.inv(node.pose) @ se2.to_matrix(0.0, 6.5, 1.5)  # sensor in node 0's frame
 
     def frame(scan: np.ndarray, frame_id: int = 1) -> bool:
-        ctx.blackboard["tracking"] = {
-            "ok": True,
-            "reason": "ok",
-            "pose": pose,
-            "points": scan,
-            "frame_node": 0,
-            "inlier_ratio": 0.9,  # the tracker is happy: only the map's own points can tell
-            "frame_id": frame_id,
-        }
+        # the tracker is happy (inliers 0.9): only the map's own points can tell
+        ctx.blackboard["tracking"] = localized_frame(pose, scan, frame_id)
         return optimizer.optimize(ctx)["consistent_map"]
 
     seen = raycast((6.5, 1.5), half_wall=True)
@@ -292,6 +300,51 @@ def test_a_scan_that_sees_through_a_mapped_wall_makes_the_map_inconsistent() -> 
     quiet = PoseGraphOptimizer(params)
     ctx.blackboard["tracking"]["frame_id"] = 2
     assert all(quiet.optimize(ctx)["consistent_map"] for _ in range(5))
+
+
+def test_a_scan_that_sees_a_wall_in_the_maps_free_space_makes_the_map_inconsistent() -> None:
+    """The other side of the seen-through test: a wall where the map's rays passed (the end
+    of a hallway that the map knows to go on) is evidence, though the scan's other points agree
+    and its new wall, far from every map point, is new ground to the agreement."""
+    atlas = room_atlas()
+    params = GlobalOptimizerParams()
+    params.agreement.exclude_recent_nodes = 0
+    params.agreement.free_space = True
+    params.agreement.see_through_frames = 3
+    optimizer = PoseGraphOptimizer(params)
+    ctx = SlamContext(atlas=atlas)
+    pose = np.linalg.inv(atlas.graph.nodes[0].pose) @ se2.to_matrix(0.0, 6.5, 1.5)
+
+    def frame(scan: np.ndarray) -> bool:
+        ctx.blackboard["tracking"] = localized_frame(pose, scan)
+        return optimizer.optimize(ctx)["consistent_map"]
+
+    seen = raycast((6.5, 1.5), half_wall=True)
+    assert all(frame(seen) for _ in range(5))
+    assert ctx.blackboard["consistency"]["free_space_points"] == 0
+    blocked = raycast((6.5, 1.5), half_wall=True, extra=(((8.0, 1.5), (8.0, 4.5)),))
+    assert [frame(blocked) for _ in range(4)] == [True, True, False, False]
+    assert ctx.blackboard["consistency"]["free_space_points"] >= 40
+    assert ctx.blackboard["consistency"]["agreement"] > 0.7
+
+
+def test_the_robots_own_newest_local_maps_are_those_of_its_chain() -> None:
+    """After a kidnapping the robot's chain starts afresh (no odometry edge to the old one):
+    its own newest local maps are the new chain's, not the old map's newest."""
+    from slamrt_plugins.map_consistency import own_recent_nodes
+
+    graph = PoseGraph(2)
+    for k in range(8):
+        graph.add_node(se2.to_matrix(0.0, float(k), 0.0))
+    info = np.eye(3)
+    for a, b in ((0, 1), (1, 2), (2, 3), (3, 4), (5, 6), (6, 7)):  # 5-7: after a kidnapping
+        graph.add_edge(Edge(a, b, se2.to_matrix(0.0, 1.0, 0.0), info))
+    graph.add_edge(Edge(7, 2, se2.to_matrix(0.0, 0.0, 0.0), info, EdgeKind.RELOCALIZATION, pool=0))
+    assert own_recent_nodes(graph, 5) == {5, 6, 7}
+    assert own_recent_nodes(graph, 2) == {6, 7}
+    assert own_recent_nodes(graph, 0) == set()
+    graph.add_edge(Edge(4, 5, se2.to_matrix(0.0, 1.0, 0.0), info))  # one chain after all
+    assert own_recent_nodes(graph, 5) == {3, 4, 5, 6, 7}
 
 
 def test_the_sensor_test_reads_the_localized_pose_of_this_frame_only() -> None:

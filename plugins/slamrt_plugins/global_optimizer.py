@@ -277,6 +277,7 @@ class PoseGraphOptimizer:
             "seen_through": self.agreement.last_through,
             "seen_through_frames": self.agreement.through,
             "seen_through_points": self.agreement.last_through_points,
+            "free_space_points": self.agreement.last_free_points,
             "localized_node": (board.get("tracking") or {}).get("frame_node"),
             "newest_pool": inserted if inserted is not None else previous.get("newest_pool"),
             "residual_params": self.params.residuals,

@@ -81,13 +81,30 @@ class _Grid:
                 wall |= np.roll(np.roll(self.wall, di, axis=0), dj, axis=1)
         self.wall = wall
 
+    def count_in_free(self, points: np.ndarray) -> int:
+        """How many of ``points`` lie in a free cell here, with no wall near."""
+        if not len(points):
+            return 0
+        i, j = self.cells(points)
+        return int(np.count_nonzero(self.free[i, j] & ~self.wall[i, j]))
+
     def share_in_free(self, points: np.ndarray) -> float:
         """The share of ``points`` whose cell is free here, with no wall near."""
         if not len(points):
             return 0.0
-        i, j = self.cells(points)
-        conflict = self.free[i, j] & ~self.wall[i, j]
-        return float(np.count_nonzero(conflict)) / len(points)
+        return self.count_in_free(points) / len(points)
+
+
+def traced_grid(
+    chunks: list[tuple[np.ndarray, np.ndarray]], resolution: float = 0.1, wall_margin: float = 0.3
+) -> _Grid:
+    """Free and wall cells of the (anchor xy, points xy) chunks over their own window."""
+    everything = np.concatenate([p for _, p in chunks] + [a[None] for a, _ in chunks])
+    low = everything.min(axis=0) - 1.0
+    shape = tuple(np.ceil((everything.max(axis=0) + 1.0 - low) / resolution).astype(int) + 1)
+    grid = _Grid(low, shape, resolution)
+    grid.trace(chunks, wall_margin)
+    return grid
 
 
 def free_space_conflict(

@@ -53,6 +53,26 @@ least ``see_through_points``, were seen through disagrees; ``see_through_frames`
 row are evidence (the paper's step 7:
 "Entering the room, the robot recognizes a mismatch between its expectation and the current
 observation"). Off by default: not yet measured on Intel (the experiments turn it on).
+
+**Walls in free space** (2D, ``free_space``), the other side of the same ray model: a scan
+point where the map's rays passed (the end wall of a hallway that the map knows to go on)
+is new ground to the agreement, far from every map point, yet it contradicts the map. Free
+space is traced (:func:`slamrt_plugins.map_agreement.traced_grid`) from each anchor to the
+points of the local maps of the loaded node's map anchored within ``see_through_radius``,
+except the robot's own newest (:func:`own_recent_nodes`: the last ``exclude_recent_nodes``
+of the odometry chain it is on), which would hide the conflict where a wrong relocalization
+placed them with the robot. Only cells ``free_space_inset`` inside the free space count (away
+from walls and from cells no ray reached: a face seen edge-on lies in cells the rays grazed),
+and only points farther than ``free_space_margin`` from a map wall. A frame with at least
+``free_space_points`` such points disagrees, counted in the same ``see_through_frames`` row as
+the seen-through frames. Measured on the simulated experiments: right localizations at most
+3 points a frame (case study, rooms 1 and 2); wrong ones (``kidnap_aliased``, E1 relocalized
+onto W1) 10-14 within a second of the hallway's east end wall coming into view where W's
+hallway goes on, more after. Without the inset the right ones reached 11-17 (grazed faces in
+room 1); with the robot's own newest local maps in, a wrong one hid (0 points on variant 4:
+the query's hallway local map holds that end wall). Off by default, and off in the
+experiments' config too: it repairs the case study's aliased merge at door C, 9 s before the
+seen-through test does, and that costs case-study variants downstream (README).
 """
 
 from __future__ import annotations
@@ -62,12 +82,14 @@ from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+from scipy.ndimage import binary_erosion
 from scipy.spatial import cKDTree
 from scipy.stats import chi2 as chi2_dist
 
 from slamrt.posegraph.consistency import check_consistency
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from slamrt.posegraph.problem import Problem
+from slamrt_plugins.map_agreement import traced_grid
 
 
 class ResidualParams(BaseModel):
@@ -227,6 +249,18 @@ class AgreementParams(BaseModel):
     see_through_frames: int = Field(
         5, ge=1, description="Frames in a row seen through that are evidence."
     )
+    free_space: bool = Field(
+        False, description="Run the walls-in-free-space test (2D; on in the simulated experiments)."
+    )
+    free_space_points: int = Field(
+        10, ge=1, description="Scan points in the map's free space that make a frame bad."
+    )
+    free_space_margin: float = Field(
+        0.3, gt=0.0, description="A scan point this near a map wall is not in free space, m."
+    )
+    free_space_inset: float = Field(
+        0.2, ge=0.0, description="Free space counts this far inside its edge only, m."
+    )
     exclude_recent_nodes: int = Field(
         5, ge=0, description="Newest local maps left out of the comparison."
     )
@@ -247,6 +281,7 @@ class MapAgreement:
         self.last: float | None = None
         self.last_through: float | None = None
         self.last_through_points = 0
+        self.last_free_points: int | None = None
         self._frame_id: Any = None
         self._since_load = 0
         self._ignored: Any = None
@@ -254,10 +289,13 @@ class MapAgreement:
         self._tree: cKDTree | None = None
         self._thin: np.ndarray | None = None
         self._thin_key: Any = None
+        self._free_grid: Any = None
+        self._free_key: Any = None
 
     def reset(self, tracking: dict[str, Any] | None = None) -> None:
         """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
         self.streak, self.last, self.through, self.last_through = 0, None, 0, None
+        self.last_free_points = None
         if tracking:
             self._ignored = tracking.get("frame_id")
 
@@ -288,12 +326,21 @@ class MapAgreement:
                 # match the loaded map (Intel, a wrong pool: inliers 0.06 on the next frame,
                 # while half of the scan lay near some corridor wall of the map, agreement 0.53)
                 self.streak = max(self.streak, self.params.frames)
-        if dim == 2 and self.params.see_through:
-            share = self.seen_through(atlas, node, tracking)
-            self.last_through = share
-            if share is not None:
-                bad = share > self.params.max_see_through
-                bad = bad or self.last_through_points >= self.params.see_through_points
+        p = self.params
+        if dim == 2 and (p.see_through or p.free_space):
+            bad: bool | None = None  # None: neither test had enough to judge
+            if p.see_through:
+                share = self.seen_through(atlas, node, tracking)
+                self.last_through = share
+                if share is not None:
+                    bad = share > p.max_see_through
+                    bad = bad or self.last_through_points >= p.see_through_points
+            if p.free_space:
+                count = self.in_free_space(atlas, node, tracking, version)
+                self.last_free_points = count
+                if count is not None:
+                    bad = bool(bad) or count >= p.free_space_points
+            if bad is not None:
                 self.through = self.through + 1 if bad else 0
         return self._evidence()
 
@@ -336,6 +383,56 @@ class MapAgreement:
         through = window[map_bin][tested] > map_range[tested] + p.see_through_margin
         self.last_through_points = int(through.sum())
         return float(np.mean(through))
+
+    def in_free_space(
+        self, atlas: Any, node: int, tracking: dict[str, Any], version: int
+    ) -> int | None:
+        """Scan points in free space of the map near the robot, no map wall within
+        ``free_space_margin`` (None: no map near; 2D only)."""
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        if len(points) == 0:
+            return None
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        grid = self._free_space_grid(atlas, node, pose[:2, 3], version)
+        if grid is None:
+            return None
+        return grid.count_in_free(points[:, :2] @ pose[:2, :2].T + pose[:2, 3])
+
+    def _free_space_grid(self, atlas: Any, node: int, here: np.ndarray, version: int) -> Any:
+        """Free and wall cells traced from the local maps of the loaded node's map anchored
+        within ``see_through_radius`` of ``here``, but for the robot's own newest ones
+        (:func:`own_recent_nodes`): they would hide a conflict where they were placed wrong
+        with the robot, as the query's local maps are by a wrong relocalization."""
+        p, nodes = self.params, atlas.graph.nodes
+        map_id = nodes[node].map_id
+        own = own_recent_nodes(atlas.graph, p.exclude_recent_nodes)
+        chosen = sorted(
+            (
+                (lm.node_id, lm)
+                for lm in atlas.local_maps.values()
+                if lm.node_id in nodes
+                and lm.node_id not in own
+                and nodes[lm.node_id].map_id == map_id
+                and np.linalg.norm(nodes[lm.node_id].pose[:2, 3] - here) < p.see_through_radius
+                and len(lm.points)
+            ),
+            key=lambda pair: pair[0],
+        )
+        key = (tuple(k for k, _ in chosen), version, len(atlas.graph.edges))
+        if key != self._free_key:
+            chunks = []
+            for k, lm in chosen:
+                pose = nodes[k].pose
+                xy = np.asarray(lm.points)[:, :2] @ pose[:2, :2].T + pose[:2, 3]
+                chunks.append((pose[:2, 3], xy))
+            grid = traced_grid(chunks, p.see_through_cell, p.free_space_margin) if chunks else None
+            cells = int(round(p.free_space_inset / p.see_through_cell))
+            if grid is not None and cells:  # away from walls and from never-traced cells
+                clear = grid.free & ~grid.wall
+                grid.free = binary_erosion(clear, np.ones((2 * cells + 1,) * 2, dtype=bool))
+            self._free_grid = grid
+            self._free_key = key
+        return self._free_grid
 
     def _explained(self, graph: PoseGraph, node: int) -> bool:
         """Whether a closure edge touches the local maps around the loaded ``node``."""
@@ -403,6 +500,16 @@ class MapAgreement:
             self._tree = cKDTree(cloud) if chunks else None
             self._key = key
         return self._tree
+
+
+def own_recent_nodes(graph: PoseGraph, count: int) -> set[int]:
+    """The newest ``count`` nodes of the odometry chain of the newest node: the local maps the
+    robot built last, since it last started a map (a kidnapping or a tracking failure starts
+    a chain with no odometry edge to the old one), not the old map's newest nodes."""
+    if count <= 0 or not graph.nodes:
+        return set()
+    chain = odometry_neighbourhood(graph, max(graph.nodes), count)
+    return set(sorted(chain)[-count:])
 
 
 def odometry_neighbourhood(graph: PoseGraph, node: int, hops: int) -> set[int]:

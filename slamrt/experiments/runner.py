@@ -80,7 +80,8 @@ class ChartRun:
 #: 1.7% over seeds 0-15 of both scenarios, the aliased corridor merge of the case study 0.3-0.8%,
 #: the wrong merge of kidnap seed 29, 10 m along the corridor, 12%; Intel's right ones 1.7-3.2%),
 #: and the optimizer's sensor test also looks for scans that see through the map (all three off
-#: by default until measured on Intel further).
+#: by default until measured on Intel further). Its walls-in-free-space test stays off here
+#: too: ``docs/configs/experiments-free-space.toml`` is this config with it on (see README).
 EXPERIMENT_TOML = """
 [components.loop_detector]
 plugin = "grid2d"
