@@ -186,8 +186,9 @@ def _furniture(world, x0: float, x1: float, y0: float, y1: float, dx: float = 0.
 
 def test_aliased_building_repeats_w1_in_e1_and_nothing_else() -> None:
     """The stress-test world is the Fig. 10 building with W1's furniture, moved 20 m east, in
-    E1 (its header's claim); every other wall is the building's. (The pillars along the
-    hallway's south wall stand at y 8.7-9, on the rooms' side: left out as y > 8.5.)"""
+    E1 (its header's claim); every other wall is the building's, and the scenario is
+    kidnap.yaml's in that world (the two copies cannot drift apart unnoticed). The pillars
+    along the hallway's south wall stand at y 8.7-9, on the rooms' side: left out as y > 8.5."""
     plain = load_world(find_builtin("building", "world"))
     aliased = load_world(find_builtin("building_aliased", "world"))
     w1 = _furniture(aliased, 0, 10, 0, 8.5, dx=20.0)
@@ -195,7 +196,15 @@ def test_aliased_building_repeats_w1_in_e1_and_nothing_else() -> None:
     assert _furniture(plain, 20, 30, 0, 8.5) != w1
     outside = _furniture(aliased, -1, 31, -1, 21) - _furniture(aliased, 20, 30, 0, 8.5)
     assert outside == _furniture(plain, -1, 31, -1, 21) - _furniture(plain, 20, 30, 0, 8.5)
-    scenario = load_scenario("kidnap_aliased")
+    scenario, plain_scenario = load_scenario("kidnap_aliased"), load_scenario("kidnap")
     assert scenario.world.name == "building_aliased"
+    # the story is kidnap.yaml's, step for step, robot and sensors too: only the world differs
+    assert scenario.steps == plain_scenario.steps
+    assert (scenario.robot, scenario.laser2d, scenario.odometry, scenario.seed) == (
+        plain_scenario.robot,
+        plain_scenario.laser2d,
+        plain_scenario.odometry,
+        plain_scenario.seed,
+    )
     drop = [s.kidnap for s in scenario.steps if s.kidnap is not None][-1]
     assert 20 < drop.x < 30 and 0 < drop.y < 9  # the second drop is in E1

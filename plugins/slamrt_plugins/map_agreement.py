@@ -95,13 +95,25 @@ class _Grid:
         return self.count_in_free(points) / len(points)
 
 
-def traced_grid(
-    chunks: list[tuple[np.ndarray, np.ndarray]], resolution: float = 0.1, wall_margin: float = 0.3
-) -> _Grid:
-    """Free and wall cells of the (anchor xy, points xy) chunks over their own window."""
+def _window(
+    chunks: list[tuple[np.ndarray, np.ndarray]], resolution: float
+) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Origin and shape of a grid holding every anchor and point of ``chunks``, 1 m spare."""
     everything = np.concatenate([p for _, p in chunks] + [a[None] for a, _ in chunks])
     low = everything.min(axis=0) - 1.0
     shape = tuple(np.ceil((everything.max(axis=0) + 1.0 - low) / resolution).astype(int) + 1)
+    return low, shape
+
+
+def traced_grid(
+    chunks: list[tuple[np.ndarray, np.ndarray]],
+    resolution: float = 0.1,
+    wall_margin: float = 0.3,
+    window: tuple[np.ndarray, tuple[int, ...]] | None = None,
+) -> _Grid:
+    """Free and wall cells of the (anchor xy, points xy) chunks, over ``window`` (origin,
+    shape) or their own."""
+    low, shape = window if window is not None else _window(chunks, resolution)
     grid = _Grid(low, shape, resolution)
     grid.trace(chunks, wall_margin)
     return grid
@@ -122,16 +134,8 @@ def free_space_conflict(
     target = _chunks(atlas, target_map, np.eye(4))
     if not source or not target:
         return 0.0
-    everything = np.concatenate(
-        [p for _, p in source + target] + [a[None] for a, _ in source + target]
-    )
-    low = everything.min(axis=0) - 1.0
-    shape = tuple(np.ceil((everything.max(axis=0) + 1.0 - low) / resolution).astype(int) + 1)
-    grids = []
-    for chunks in (source, target):
-        grid = _Grid(low, shape, resolution)
-        grid.trace(chunks, wall_margin)
-        grids.append(grid)
+    window = _window(source + target, resolution)
+    grids = [traced_grid(chunks, resolution, wall_margin, window) for chunks in (source, target)]
     source_points = np.concatenate([p for _, p in source])
     target_points = np.concatenate([p for _, p in target])
     return max(grids[1].share_in_free(source_points), grids[0].share_in_free(target_points))

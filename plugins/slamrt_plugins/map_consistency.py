@@ -250,7 +250,9 @@ class AgreementParams(BaseModel):
         5, ge=1, description="Frames in a row seen through that are evidence."
     )
     free_space: bool = Field(
-        False, description="Run the walls-in-free-space test (2D; on in the simulated experiments)."
+        False,
+        description="Run the walls-in-free-space test (2D; off in the experiments too, see "
+        "docs/configs/experiments-free-space.toml).",
     )
     free_space_points: int = Field(
         10, ge=1, description="Scan points in the map's free space that make a frame bad."
