@@ -285,3 +285,33 @@ def test_localized_ends_when_tracking_fails_or_the_tracker_reloads() -> None:
     other = dict(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), frame_id=8)
     assert run_localized(ctx, validator, [tracked(np.eye(4), WORLD, 0), other]) == [True, False]
     assert validator.left[-1]["reason"] == "tracker_frame_changed"
+
+
+def localized_offsets(gate: float | None, frames: int, jump_at: int) -> list[float]:
+    """Distances (m) of the localized samples from the truth when, from frame ``jump_at`` on,
+    every scan says the robot is 0.2 m from where the (right) tracker puts it."""
+    ctx, validator, node, tracked = localized(LoopValidatorParams(max_fit_move=gate))
+    origin = ctx.atlas.graph.nodes[node].pose
+    samples = len(ctx.atlas.trajectory)
+    moved = WORLD + np.array([0.2, 0.0])  # seen from the truth: the robot 0.2 m to the west
+    truths = [se2(-0.02 * k, 0.01 * k, 0.0) for k in range(frames)]
+    results = [tracked(t, WORLD if k < jump_at else moved, k) for k, t in enumerate(truths)]
+    assert all(run_localized(ctx, validator, results))
+    return [
+        float(np.linalg.norm(ctx.atlas.global_pose(s)[:2, 3] - (origin @ t)[:2, 3]))
+        for s, t in zip(ctx.atlas.trajectory[samples:], truths, strict=True)
+    ]
+
+
+def test_a_localized_fit_that_jumps_away_from_the_tracked_motion_waits_for_lasting_evidence():
+    """Leaving the known map along a corridor, fits snapped 0.2 m back onto the ends of the
+    known walls while the tracker was right. With ``max_fit_move`` a fit that moves the pose
+    further than the last fit's uncertainty and the tracker's drift allow is not used; the
+    uncertainty grows with each fit, so a disagreement that lasts is taken in the end."""
+    frames, jump_at = 160, 10
+    ungated = localized_offsets(None, frames, jump_at)
+    gated = localized_offsets(16.27, frames, jump_at)
+    assert max(ungated[:jump_at]) < 0.03 and max(gated[:jump_at]) < 0.03
+    assert min(ungated[jump_at + 5 : jump_at + 20]) > 0.17  # the first fit after it moved
+    assert max(gated[jump_at : jump_at + 50]) < 0.03  # ten fits later, still on the truth
+    assert min(gated[-10:]) > 0.17  # the lasting evidence was accepted

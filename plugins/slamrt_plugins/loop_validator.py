@@ -35,10 +35,12 @@ anchored within ``known_radius`` of the robot, in the loaded node's frame (rebui
 current node poses when the robot has moved ``known_radius / 2``). The tracker extends its
 own map and its frame drifts from the graph; every ``localize_every`` frames the scan is
 fitted to the known map (point-to-line ICP from the corrected pose) and the correction
-(known frame from tracker frame) updated when the fit is good. The pose on the known map goes
-to the samples and to ``ctx.blackboard["localized"] = {"active", "frame", "frame_id" (the
-tracker's), "node_id", "pose" (loaded node's frame), "correction" (4x4, pose = correction @
-tracker pose), "overlap", "sample_node" (the node the frame's sample is relative to)}``
+(known frame from tracker frame) updated when the fit is good (and, with ``max_fit_move``, when
+its move is plausible under the pose's uncertainty and the tracker's drift). The pose on the
+known map goes to the samples and to ``ctx.blackboard["localized"] = {"active", "frame",
+"frame_id" (the tracker's), "node_id", "pose" (loaded node's frame), "correction" (4x4,
+pose = correction @ tracker pose), "overlap", "sample_node" (the node the frame's sample is
+relative to)}``
 (``active`` False, the last values kept, once Localized ends;
 consumers of the tracker's pose in Localized should prefer this one). The validator
 keeps ``able_to_localize`` while the scan overlaps the known map (share of points within
@@ -63,7 +65,7 @@ from slamrt.errors import ComponentError
 from slamrt_plugins.loops_common import neighbours, points_in_frame, relative, travel
 from slamrt_plugins.loops_consistency import ChainNoise, chi2, cycle_chains, max_clique
 from slamrt_plugins.loops_icp import LineTarget, icp_point_to_line, pose_difference
-from slamrt_plugins.scan_matching import thin_points, transform_xy
+from slamrt_plugins.scan_matching import se2_params, thin_points, transform_xy
 
 
 class LoopValidatorParams(BaseModel):
@@ -118,6 +120,19 @@ class LoopValidatorParams(BaseModel):
     )
     max_localized_distance: float = Field(
         5.0, gt=0.0, description="Distance from the nearest known node that ends Localized, m."
+    )
+    max_fit_move: float | None = Field(
+        None,
+        gt=0.0,
+        description="Localized fits whose move from the predicted pose exceeds this chi2 "
+        "(3 dof; under the fit's covariance plus the pose's, see _plausible_move) are not "
+        "used (None: every good fit is used).",
+    )
+    fit_drift_sigma: float = Field(
+        0.01, gt=0.0, description="The tracker's drift between two localized fits, m (std)."
+    )
+    fit_drift_sigma_deg: float = Field(
+        0.5, gt=0.0, description="The tracker's drift between two localized fits, deg (std)."
     )
 
 
@@ -191,6 +206,7 @@ class ConsensusLoopValidator:
         self._known: LineTarget | None = None
         self._centre = np.zeros(2)
         self._correction, self._since = np.eye(4), 0
+        self._uncertainty = self._load_uncertainty()
         self._low = 0
         return {"able_to_localize": False}
 
@@ -351,6 +367,7 @@ class ConsensusLoopValidator:
         }
         self._loaded, self._frame_id, self._low = target, None, 0
         self._correction, self._since = np.eye(4), p.localize_every
+        self._uncertainty = self._load_uncertainty()
         self._build_known(atlas, atlas.graph.nodes[target].pose @ pose)
 
     def _build_known(self, atlas: Any, here: np.ndarray) -> None:
@@ -414,7 +431,7 @@ class ConsensusLoopValidator:
         The tracker's frame drifts from the graph as it extends its own map; the pose on the
         known map is ``_correction @ tracked``, the correction refined by point-to-line ICP of
         the scan against the known map every ``localize_every`` frames (kept when the fit is
-        good and moves less than ``max_icp_shift``).
+        good, moves less than ``max_icp_shift`` and passes :meth:`_plausible_move`).
         """
         p = self.params
         pose = self._correction @ tracked
@@ -425,16 +442,48 @@ class ConsensusLoopValidator:
         self._since += 1
         if self._since >= p.localize_every:
             self._since = 0
+            drift = [p.fit_drift_sigma**2] * 2 + [np.radians(p.fit_drift_sigma_deg) ** 2]
+            self._uncertainty = self._uncertainty + np.diag(drift)
             fit = icp_point_to_line(xy, self._known, pose, p.icp_max_distance, p.inlier_distance)
             shift, _ = pose_difference(pose, fit.pose)
             if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
-                if shift <= p.max_icp_shift:
+                if shift <= p.max_icp_shift and self._plausible_move(pose, fit):
                     self._correction = fit.pose @ np.linalg.inv(tracked)
                     self.overlap = fit.overlap
                     return fit.pose
         d, _ = self._known.tree.query(transform_xy(pose, xy), distance_upper_bound=0.15)
         self.overlap = float(np.mean(np.isfinite(d)))
         return pose
+
+    def _load_uncertainty(self) -> np.ndarray:
+        """Covariance (x, y, theta) of the pose loaded at an acceptance: a closure's noise."""
+        p = self.params
+        return np.diag([p.closure_sigma**2] * 2 + [np.radians(p.closure_sigma_deg) ** 2])
+
+    def _plausible_move(self, pose: np.ndarray, fit: Any) -> bool:
+        """Whether the fit's move from the predicted ``pose`` is within ``max_fit_move``.
+
+        The tracker is accurate from frame to frame, so the pose on the known map is known to
+        the uncertainty of the last accepted fit (or of the loaded pose) grown by the tracker's
+        drift since (``fit_drift_sigma`` per fit); a fit that moves the pose much further has
+        jumped (leaving the known stretch of a corridor, fits snapped 0.2 m back along it,
+        twice, while the tracker was right: mapping resumed 0.44 m off). The move is scored under
+        that uncertainty plus the fit's own covariance (its information inverted, in the known
+        map's frame); an accepted fit narrows the uncertainty (a Kalman update), a refused one
+        leaves it grown, so a lasting disagreement is accepted in the end."""
+        p = self.params
+        if p.max_fit_move is None:
+            return True
+        try:
+            information = fit.information + 1e-9 * np.eye(3)
+            covariance = np.linalg.inv(information) + self._uncertainty
+            move = np.asarray(se2_params(fit.pose @ np.linalg.inv(pose)))
+            if float(move @ np.linalg.solve(covariance, move)) > p.max_fit_move:
+                return False
+            self._uncertainty = np.linalg.inv(np.linalg.inv(self._uncertainty) + information)
+        except np.linalg.LinAlgError:
+            return False
+        return True
 
     def _leave(self, ctx: Any, reason: str) -> bool:
         self.left.append({"frame": ctx.frame, "reason": reason, "node": self._loaded})
