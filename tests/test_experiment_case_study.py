@@ -179,20 +179,16 @@ def test_aliased_kidnap_only_the_chart_with_a_repair_undoes_the_merge(aliased_ki
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [2, 4])
 def test_aliased_kidnap_variants_are_repaired_with_the_free_space_test(seed: int) -> None:
-    """kidnap_aliased variants that end wrong without the walls-in-free-space test (off in the
-    experiment config, on in docs/configs/experiments-free-space.toml): on 2 the
+    """kidnap_aliased variants that end wrong without the walls-in-free-space test (on in the
+    experiment config, off in docs/configs/experiments-without-free-space.toml): on 2 the
     robot left the relocalized ground (into E2) before the seen-through test had five frames
     (at most 39 map points seen through in a frame, 40 needed), and hallway closures that fit
     the wrong merge, 20 m off, confirmed it. On 4 the merge came in the hallway, so the
     query's own hallway local map held the end wall that gives it away: the test leaves the
     robot's own newest local maps out."""
-    from pathlib import Path
-
     from slamrt.experiments.sweep import SweepTask, run_task
 
-    config = Path(__file__).resolve().parents[1] / "docs/configs/experiments-free-space.toml"
-    task = SweepTask(load_scenario("kidnap_aliased"), seed, "slam", None, str(config))
-    result = run_task(task)
+    result = run_task(SweepTask(load_scenario("kidnap_aliased"), seed, "slam", None, None))
     assert result["error"] is None
     assert result["correct"], result["reasons"]
 
@@ -200,14 +196,34 @@ def test_aliased_kidnap_variants_are_repaired_with_the_free_space_test(seed: int
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="known limit of the experiment config (the walls-in-free-space test off): on 9 of 20 "
-    "kidnap_aliased variants the robot leaves the wrongly relocalized ground before the "
-    "seen-through test has five frames of evidence, and Mapping runs no sensor test",
+    reason="known limit without the walls-in-free-space test: on kidnap_aliased variants the "
+    "robot leaves the wrongly relocalized ground before the seen-through test has five frames "
+    "of evidence, and Mapping runs no sensor test",
 )
 def test_aliased_kidnap_variant_2_without_the_free_space_test() -> None:
+    from pathlib import Path
+
     from slamrt.experiments.sweep import SweepTask, run_task
 
-    result = run_task(SweepTask(load_scenario("kidnap_aliased"), 2, "slam", None, None))
+    name = "docs/configs/experiments-without-free-space.toml"
+    config = Path(__file__).resolve().parents[1] / name
+    task = SweepTask(load_scenario("kidnap_aliased"), 2, "slam", None, str(config))
+    result = run_task(task)
+    assert result["error"] is None
+    assert result["correct"], result["reasons"]
+
+
+@pytest.mark.slow
+def test_case_study_variant_0_resumes_mapping_where_the_robot_is_after_the_early_repair() -> None:
+    """With the walls-in-free-space test the aliased corridor merge of case study variant 0 is
+    repaired 9 s earlier, at door C, so the map after the repair starts in the doorway; driving
+    out of room 2 the robot is Localized on it, and leaving its known stretch of corridor two
+    fits of the scan snapped 0.2 m back along the corridor while the tracker was right:
+    mapping resumed 0.44 m off (83% of the points on walls, 90% needed). The fits that jump
+    further than the tracker's drift allows are not used (``max_fit_move``)."""
+    from slamrt.experiments.sweep import SweepTask, run_task
+
+    result = run_task(SweepTask(load_scenario("case_study"), 0, "slam", None, None))
     assert result["error"] is None
     assert result["correct"], result["reasons"]
 

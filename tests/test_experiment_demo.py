@@ -53,6 +53,7 @@ def test_run_without_data_runs_the_case_study_sessions(tmp_path):
     assert "the experiments' configuration" in result.output
     used = (tmp_path / "session-0" / "config.toml").read_text()
     assert "see_through = true" in used and "max_map_conflict = 0.05" in used
+    assert "free_space = true" in used and "max_fit_move = 16.27" in used
 
 
 def test_run_without_data_takes_the_given_config(tmp_path):
@@ -75,18 +76,19 @@ def test_run_without_data_full_case_study(tmp_path):
     assert "Robot enters dark area" in result.output
 
 
-def test_the_free_space_config_is_the_experiments_with_one_switch_on():
-    """docs/configs/experiments-free-space.toml must not drift from the experiment config:
-    loaded, it differs from it in the sensor test's ``free_space`` only."""
+def test_the_config_without_free_space_is_the_experiments_with_one_switch_off():
+    """docs/configs/experiments-without-free-space.toml must not drift from the experiment
+    config: loaded, it differs from it in the sensor test's ``free_space`` only."""
     from pathlib import Path
 
     from slamrt.config.load import load_config
     from slamrt.experiments.runner import experiment_config
 
-    path = Path(__file__).resolve().parents[1] / "docs" / "configs" / "experiments-free-space.toml"
+    name = "experiments-without-free-space.toml"
+    path = Path(__file__).resolve().parents[1] / "docs" / "configs" / name
     shipped = load_config(path).model_dump()
     base = experiment_config().model_dump()
     agreement = base["components"]["global_optimizer"]["params"]["agreement"]
-    assert agreement["free_space"] is False
-    agreement["free_space"] = True
+    assert agreement["free_space"] is True
+    agreement["free_space"] = False
     assert shipped == base

@@ -251,8 +251,8 @@ class AgreementParams(BaseModel):
     )
     free_space: bool = Field(
         False,
-        description="Run the walls-in-free-space test (2D; off in the experiments too, see "
-        "docs/configs/experiments-free-space.toml).",
+        description="Run the walls-in-free-space test (2D; on in the experiments, see "
+        "slamrt/experiments/runner.py).",
     )
     free_space_points: int = Field(
         10, ge=1, description="Scan points in the map's free space that make a frame bad."

@@ -79,15 +79,19 @@ class ChartRun:
 #: more than 5% of either map's points in the other's free space (right merges measured at most
 #: 1.7% over seeds 0-15 of both scenarios, the aliased corridor merge of the case study 0.3-0.8%,
 #: the wrong merge of kidnap seed 29, 10 m along the corridor, 12%; Intel's right ones 1.7-3.2%),
-#: and the optimizer's sensor test also looks for scans that see through the map (all three off
-#: by default until measured on Intel further). Its walls-in-free-space test stays off here
-#: too: ``docs/configs/experiments-free-space.toml`` is this config with it on (see README).
+#: and the optimizer's sensor test also looks for scans that see through the map and for walls
+#: in the map's free space (``docs/configs/experiments-without-free-space.toml`` is this config
+#: with the latter off, see README); while Localized, a fit of the scan to the known map that
+#: jumps further than the tracker's drift allows is not used (``max_fit_move``: leaving a
+#: corridor's known stretch, fits snapped 0.2 m back along it). All of these are off by
+#: default until measured on Intel further.
 EXPERIMENT_TOML = """
 [components.loop_detector]
 plugin = "grid2d"
 
 [components.loop_validator]
 plugin = "consensus"
+max_fit_move = 16.27
 
 [components.relocalizer]
 plugin = "global2d"
@@ -106,6 +110,7 @@ pool_frames = 450
 
 [components.global_optimizer.agreement]
 see_through = true
+free_space = true
 """
 
 
