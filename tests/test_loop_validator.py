@@ -304,8 +304,8 @@ def localized_offsets(gate: float | None, frames: int, jump_at: int) -> list[flo
 
 
 def test_a_localized_fit_that_jumps_away_from_the_tracked_motion_waits_for_lasting_evidence():
-    """Leaving the known map along a corridor, fits snapped 0.2 m back onto the ends of the
-    known walls while the tracker was right. With ``max_fit_move`` a fit that moves the pose
+    """Leaving the known stretch of a corridor, fits snapped 0.2 m back along it while the
+    tracker was right. With ``max_fit_move`` a fit that moves the pose
     further than the last fit's uncertainty and the tracker's drift allow is not used; the
     uncertainty grows with each fit, so a disagreement that lasts is taken in the end."""
     frames, jump_at = 160, 10

@@ -136,6 +136,11 @@ class LoopValidatorParams(BaseModel):
     )
 
 
+def planar_covariance(sigma: float, sigma_deg: float) -> np.ndarray:
+    """Diagonal (x, y, theta) covariance of ``sigma`` metres and ``sigma_deg`` degrees."""
+    return np.diag([sigma**2, sigma**2, np.radians(sigma_deg) ** 2])
+
+
 def distinct_sources(nodes: list[int], spacing: int) -> int:
     """The most of ``nodes`` (query node ids) that are pairwise at least ``spacing`` apart:
     the independent pieces of evidence when each query spans ``spacing`` consecutive local
@@ -442,8 +447,8 @@ class ConsensusLoopValidator:
         self._since += 1
         if self._since >= p.localize_every:
             self._since = 0
-            drift = [p.fit_drift_sigma**2] * 2 + [np.radians(p.fit_drift_sigma_deg) ** 2]
-            self._uncertainty = self._uncertainty + np.diag(drift)
+            drift = planar_covariance(p.fit_drift_sigma, p.fit_drift_sigma_deg)
+            self._uncertainty = self._uncertainty + drift
             fit = icp_point_to_line(xy, self._known, pose, p.icp_max_distance, p.inlier_distance)
             shift, _ = pose_difference(pose, fit.pose)
             if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
@@ -457,8 +462,7 @@ class ConsensusLoopValidator:
 
     def _load_uncertainty(self) -> np.ndarray:
         """Covariance (x, y, theta) of the pose loaded at an acceptance: a closure's noise."""
-        p = self.params
-        return np.diag([p.closure_sigma**2] * 2 + [np.radians(p.closure_sigma_deg) ** 2])
+        return planar_covariance(self.params.closure_sigma, self.params.closure_sigma_deg)
 
     def _plausible_move(self, pose: np.ndarray, fit: Any) -> bool:
         """Whether the fit's move from the predicted ``pose`` is within ``max_fit_move``.
