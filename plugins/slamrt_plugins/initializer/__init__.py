@@ -1,0 +1,1 @@
+"""The initializer role: waits for the first measurements a tracker can start from."""

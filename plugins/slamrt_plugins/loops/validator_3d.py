@@ -1,0 +1,198 @@
+"""The consensus loop validator for 3D atlases: point-to-plane ICP, 6-dof consistency.
+
+:class:`ConsensusLoopValidator3D` is :class:`slamrt_plugins.loops.validator.ConsensusLoopValidator`
+(same operations, flag, pool, decision, blackboard contract and Localized behaviour) with the
+planar parts replaced for 3D point clouds (:mod:`slamrt_plugins.geometry.icp3d`):
+
+* ``verify``: the candidate is refined by point-to-plane ICP from its pose (clouds thinned to
+  ``voxel``); it must overlap (``min_overlap``, counted on the source's non-horizontal
+  points), fit (``max_rmse``), stay near the detector's pose (``max_icp_shift``) and agree
+  with the graph within the gate's uncertainty (6-dof chi2 below ``chi2_threshold``, whose
+  default is the 99% bound for 6 dof). The refined candidate has a 6x6 information
+  (x, y, z, rx, ry, rz), the graph's order;
+* ``consistent``: the cycle of two closures through the graph, as a 6-dof error;
+* Localized: the known map is a :class:`~slamrt_plugins.geometry.icp3d.PlaneTarget`, the scan
+  is fitted to it by point-to-plane ICP.
+
+With a 2D atlas each method runs the planar validator's (with this class's parameters, whose
+defaults are 3D ones: give a 2D run the planar validator).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from slamrt_plugins.geometry.icp3d import (
+    ChainNoise3D,
+    PlaneTarget,
+    chi2_6,
+    icp_point_to_plane,
+    pose_difference_3d,
+    structure_mask,
+    transform,
+    voxel_thin,
+)
+from slamrt_plugins.loops.consistency import cycle_chains
+from slamrt_plugins.loops.graph import points_in_frame, relative, travel
+from slamrt_plugins.loops.validator import ConsensusLoopValidator, LoopValidatorParams
+
+
+def evenly(points: np.ndarray, limit: int) -> np.ndarray:
+    """At most ``limit`` of ``points``, evenly spread over their order."""
+    if len(points) <= limit:
+        return points
+    return points[np.linspace(0, len(points) - 1, limit).astype(int)]
+
+
+class LoopValidator3DParams(LoopValidatorParams):
+    """Parameters of the 3D consensus validator (the planar ones, 3D defaults)."""
+
+    min_score: float = Field(0.0, ge=0.0, description="Candidates scored below are dropped.")
+    icp_max_distance: float = Field(1.0, gt=0.0, description="ICP's first pairing distance, m.")
+    inlier_distance: float = Field(0.15, gt=0.0, description="Overlap pairing distance, m.")
+    min_overlap: float = Field(0.5, ge=0.0, le=1.0, description="Least ICP overlap ratio.")
+    max_rmse: float = Field(0.08, gt=0.0, description="Largest point-to-plane RMS residual, m.")
+    max_icp_shift: float = Field(0.6, gt=0.0, description="Largest ICP move from the match, m.")
+    chi2_threshold: float = Field(16.81, gt=0.0, description="Cycle chi2 bound (6 dof, 99%).")
+    information_points: int = Field(100, ge=1, description="Points the information counts.")
+    voxel: float = Field(0.15, gt=0.0, description="Thinning voxel of the ICP clouds, m.")
+    verify_points: int = Field(
+        3000, ge=50, description="Source points an ICP verification fits at most."
+    )
+    localize_voxel: float = Field(
+        0.3, gt=0.0, description="Localized: thinning voxel of the scan fitted to the map, m."
+    )
+    localize_points: int = Field(
+        800, ge=50, description="Localized: scan points fitted to the known map at most."
+    )
+    localize_iterations: int = Field(
+        12, ge=1, description="Localized: ICP iterations (it starts from the tracked pose)."
+    )
+
+
+class ConsensusLoopValidator3D(ConsensusLoopValidator):
+    """Pools of mutually consistent, point-to-plane verified 3D closures (module docstring)."""
+
+    Params: ClassVar[type[BaseModel]] = LoopValidator3DParams
+    planar: ClassVar[bool] = False  # it handles 2D atlases as the planar one does
+
+    def __init__(self, params: LoopValidator3DParams, context: Any = None) -> None:
+        super().__init__(params, context)
+        p = params
+        self.noise3 = ChainNoise3D(
+            p.odometry_sigma**2,
+            np.radians(p.odometry_sigma_deg) ** 2,
+            p.closure_sigma,
+            np.radians(p.closure_sigma_deg),
+        )
+        self.gate3 = ChainNoise3D(
+            p.gate_sigma**2,
+            np.radians(p.gate_sigma_deg) ** 2,
+            p.closure_sigma,
+            np.radians(p.closure_sigma_deg),
+        )
+        self._voxel = p.voxel
+
+    def verify(self, graph: Any, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
+        """Point-to-plane ICP from the candidate's pose and the 6-dof gate (module docstring)."""
+        if graph.dimension == 2:
+            return super().verify(graph, candidate)
+        p = self.params
+        if candidate["score"] < p.min_score:
+            return None
+        source = voxel_thin(candidate["source_points"], self._voxel)
+        target_cloud = voxel_thin(candidate["target_points"], self._voxel)
+        if len(source) < 50 or len(target_cloud) < 50:
+            return None
+        source = evenly(source, p.verify_points)
+        target = PlaneTarget(target_cloud)
+        start = np.linalg.inv(candidate["measurement"])  # source in target frame
+        fit = icp_point_to_plane(
+            source,
+            target,
+            start,
+            p.icp_max_distance,
+            p.inlier_distance,
+            sigma=p.icp_sigma,
+            information_points=p.information_points,
+            structure=structure_mask(source),
+        )
+        shift, _ = pose_difference_3d(start, fit.pose)
+        if fit.overlap < p.min_overlap or fit.rmse > p.max_rmse or shift > p.max_icp_shift:
+            return None
+        out = {k: v for k, v in candidate.items() if k not in ("source_points", "target_points")}
+        out.update(measurement=np.linalg.inv(fit.pose), information=fit.information)
+        out.update(overlap=fit.overlap, rmse=fit.rmse, points=candidate["target_points"])
+        s, t = out["source_node"], out["target_node"]
+        moved = travel(graph, s, p.closure_length).get(t, 1e6)
+        error = out["measurement"] @ relative(graph, t, s)
+        if chi2_6(error, self.gate3.covariance(moved, 0.0, 1)) > p.chi2_threshold:
+            return None
+        return out
+
+    def consistent(self, graph: Any, a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+        """Whether closures ``a`` and ``b`` close their cycle through the graph (6 dof)."""
+        if graph.dimension == 2:
+            return super().consistent(graph, a, b)
+        sa, ta, sb, tb = a["source_node"], a["target_node"], b["source_node"], b["target_node"]
+        error = (
+            a["measurement"]
+            @ relative(graph, ta, tb)
+            @ np.linalg.inv(b["measurement"])
+            @ relative(graph, sb, sa)
+        )
+        chains = cycle_chains(graph, a, b, self.params.closure_length, 3)
+        covariance = self.noise3.cycle_covariance(chains, 2)
+        return chi2_6(error, covariance) <= self.params.chi2_threshold
+
+    def _build_known(self, atlas: Any, here: np.ndarray) -> None:
+        if atlas.dimension == 2:
+            return super()._build_known(atlas, here)
+        graph, loaded = atlas.graph, atlas.graph.nodes[self._loaded]
+        centre = here[:2, 3]
+        known = [
+            n.id
+            for n in graph.nodes.values()
+            if n.map_id == loaded.map_id
+            and np.linalg.norm(n.pose[:2, 3] - centre) < self.params.known_radius
+        ]
+        cloud = voxel_thin(points_in_frame(atlas, known, self._loaded), self._voxel)
+        self._known = PlaneTarget(cloud) if len(cloud) >= 50 else None
+        self._centre = centre
+        return None
+
+    def _localize(self, ctx: Any, tracked: np.ndarray, points: Any) -> np.ndarray:
+        if ctx.atlas.dimension == 2:
+            return super()._localize(ctx, tracked, points)
+        p = self.params
+        pose = self._correction @ tracked
+        scan = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=float)
+        xyz = voxel_thin(scan, p.localize_voxel) if len(scan) else np.zeros((0, 3))
+        xyz = evenly(xyz, p.localize_points)
+        if self._known is None or len(xyz) < 50:
+            self.overlap = 0.0
+            return pose
+        self._since += 1
+        if self._since >= p.localize_every:
+            self._since = 0
+            fit = icp_point_to_plane(
+                xyz,
+                self._known,
+                pose,
+                p.icp_max_distance,
+                p.inlier_distance,
+                iterations=p.localize_iterations,
+            )
+            shift, _ = pose_difference_3d(pose, fit.pose)
+            if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
+                if shift <= p.max_icp_shift:
+                    self._correction = fit.pose @ np.linalg.inv(tracked)
+                    self.overlap = fit.overlap
+                    return fit.pose
+        d, _ = self._known.tree.query(transform(pose, xyz), distance_upper_bound=p.inlier_distance)
+        self.overlap = float(np.mean(np.isfinite(d)))
+        return pose

@@ -1,0 +1,1 @@
+"""The map store role: saves and loads the atlas."""

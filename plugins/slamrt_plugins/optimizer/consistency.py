@@ -1,0 +1,539 @@
+"""Is the map consistent? Two tests behind ``consistent_map``: graph residuals and the sensor.
+
+**Residuals** (:func:`assess_residuals`, the paper's "uneven distribution of the residual errors
+in the graph after optimization"), on an optimized graph. Each closure's chi2 (gtsam
+convention) is divided by ``chi2_scale``, each odometry edge's by ``odometry_scale``, and tested
+against chi-square quantiles of ``dof`` = 3 (2D) or 6 (3D) degrees of freedom, tails
+Bonferroni-corrected by the number of tests:
+
+* every closure at ``edge_p``; every pool's sum at ``pool_p`` for ``dof x edges``
+  (``slamrt.posegraph.consistency``);
+* DCS weight: a pool whose mean ``min(1, 2 phi / (phi + chi2))^2`` is below ``min_pool_weight``
+  is one the robust kernel rejected;
+* spread: with ``min_pools_for_spread`` pools or more, a pool whose chi2 per dof exceeds
+  ``spread_factor`` times the others' median and ``spread_floor``;
+* every odometry edge at ``odometry_p`` (a wrong pool the kernel accepted bends odometry).
+
+Defaults measured on Intel (the tracker's and merger's information; closures made from the
+GMapping reference): right pools reached 1.74 times the pool quantile at ``chi2_scale`` 5, hence
+10; wrong pools (old places claimed 1 m from recent ones) reach chi2 per dof in the thousands.
+A test of the whole graph's chi2 against its redundancy was dropped: right closures reached
+1.02-1.33 times its 0.999 quantile (the odometry information is over-confident).
+
+**Sensor** (:class:`MapAgreement`, the paper's "the local map in which the system is tracking
+does not correspond to the measurements"): while localized, the tracked scan, placed in the map
+frame, is compared with the local maps within ``hops`` odometry edges of the loaded node
+(farther ones may be off by drift no closure removed yet), the ``exclude_recent_nodes`` newest
+left out (built from the scans being checked). Among scan points within ``known_radius`` of
+those maps (known ground; the rest is new ground, no evidence), the share within
+``inlier_radius`` is the agreement. A frame disagrees when the agreement is below
+``min_agreement`` *and* the tracker's inlier ratio against its loaded map is below
+``max_inlier_ratio``, while it tracks (``ok``) or only that ratio failed (``low_inlier_ratio``:
+its pose is then the odometry prediction). ``frames`` such frames in a row are evidence; one is
+enough within ``lost_after_load`` frames of the load when the tracker lost the loaded map,
+whatever the agreement (a corridor wall lies near half the points of a wrong scan): the
+chart would otherwise go to ``Idle`` and keep the closure (on Intel a single wrong pool claiming
+an 8 m displacement bent 60 odometry edges with none above its quantile). Only a load that a
+closure of the graph explains counts (one touching the loaded local maps). Measured on Intel
+with the ``consensus`` validator, all of whose pools were right: after about 10 frames in
+Localized the tracker drifted from the loaded map (0.2 m, 8 degrees), bringing the agreement
+alone to 0.3-0.46 while the tracker's inlier ratio mostly stayed above 0.5: both must drop.
+
+**Seen through** (2D): the agreement only counts scan points near the map, so a robot that
+looks into a room unlike the one the map has there sees mostly "new ground" and agrees; the
+tracker, extending its own map, keeps its inliers. The map's own points are the evidence:
+a map point (of the same local maps, thinned to ``see_through_cell``) on a bearing where the
+scan's nearest return within ``see_through_bearing_deg`` is more than ``see_through_margin``
+beyond it was seen through: the beam passed where the map has a wall. The map points are those
+of every local map of the loaded node's map anchored within ``see_through_radius`` of the
+robot (the newest ``exclude_recent_nodes`` left out): a room the map knows well is known there
+even when the loaded local maps saw little of it. A frame with at least
+``min_known_points`` such tested map points of which more than ``max_see_through``, or at
+least ``see_through_points``, were seen through disagrees; ``see_through_frames`` of them in a
+row are evidence (the paper's step 7:
+"Entering the room, the robot recognizes a mismatch between its expectation and the current
+observation"). Off by default: not yet measured on Intel (the experiments turn it on).
+
+**Walls in free space** (2D, ``free_space``), the other side of the same ray model: a scan
+point where the map's rays passed (the end wall of a hallway that the map knows to go on)
+is new ground to the agreement, far from every map point, yet it contradicts the map. Free
+space is traced (:func:`slamrt_plugins.geometry.free_space_grid.traced_grid`) from each anchor to
+the
+points of the local maps of the loaded node's map anchored within ``see_through_radius``,
+except the robot's own newest (:func:`own_recent_nodes`: the last ``exclude_recent_nodes``
+of the odometry chain it is on), which would hide the conflict where a wrong relocalization
+placed them with the robot. Only cells ``free_space_inset`` inside the free space count (away
+from walls and from cells no ray reached: a face seen edge-on lies in cells the rays grazed),
+and only points farther than ``free_space_margin`` from a map wall. A frame with at least
+``free_space_points`` such points disagrees, counted in the same ``see_through_frames`` row as
+the seen-through frames. Measured on the simulated experiments: right localizations at most
+3 points a frame (case study, rooms 1 and 2); wrong ones (``kidnap_aliased``, E1 relocalized
+onto W1) 10-14 within a second of the hallway's east end wall coming into view where W's
+hallway goes on, more after. Without the inset the right ones reached 11-17 (grazed faces in
+room 1); with the robot's own newest local maps in, a wrong one hid (0 points on variant 4:
+the query's hallway local map holds that end wall). Off by default, and off in the
+experiments' config too: it repairs the case study's aliased merge at door C, 9 s before the
+seen-through test does, and that costs case-study variants downstream (README).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.ndimage import binary_erosion
+from scipy.spatial import cKDTree
+from scipy.stats import chi2 as chi2_dist
+
+from slamrt.posegraph.consistency import check_consistency
+from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
+from slamrt.posegraph.problem import Problem
+from slamrt_plugins.geometry.free_space_grid import traced_grid
+
+
+class ResidualParams(BaseModel):
+    """Thresholds of the residual test (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    edge_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-closure chi-square quantile.")
+    pool_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-pool chi-square quantile.")
+    bonferroni: bool = Field(True, description="Divide tail probabilities by the test count.")
+    chi2_scale: float = Field(
+        10.0, gt=0.0, description="Closure chi2 is divided by this first (front-end confidence)."
+    )
+    min_pool_weight: float = Field(
+        0.3, ge=0.0, le=1.0, description="Mean DCS weight below which a pool is an outlier."
+    )
+    dcs_phi: float = Field(10.0, gt=0.0, description="phi of the DCS weight test.")
+    spread_factor: float = Field(
+        20.0, gt=1.0, description="Pool chi2/dof over the others' median that is an outlier."
+    )
+    spread_floor: float = Field(
+        25.0, ge=0.0, description="chi2/dof (after chi2_scale) a spread outlier exceeds."
+    )
+    min_pools_for_spread: int = Field(3, ge=2, description="Pools needed for the spread test.")
+    odometry_p: float = Field(
+        0.999, gt=0.0, lt=1.0, description="Per-odometry-edge chi-square quantile."
+    )
+    odometry_scale: float = Field(
+        15.0, gt=0.0, description="Odometry chi2 is divided by this first (front-end confidence)."
+    )
+
+
+@dataclass
+class ResidualVerdict:
+    """The residual test's verdict; ``pools`` maps pool id -> its figures."""
+
+    consistent: bool
+    reasons: list[str] = field(default_factory=list)
+    pools: dict[int, dict[str, Any]] = field(default_factory=dict)
+    closure_chi2: float = 0.0
+    odometry_chi2: float = 0.0
+    worst_odometry_ratio: float = 0.0
+
+    def suspects(self) -> list[int]:
+        """Pool ids, the most suspicious first (failed tests, low weight, high chi2/dof)."""
+
+        def key(pid: int) -> tuple[bool, float, float]:
+            p = self.pools[pid]
+            return (not p["outlier"], p["weight"], -p["chi2_per_dof"])
+
+        return sorted(self.pools, key=key)
+
+
+def assess_residuals(graph: PoseGraph, params: ResidualParams) -> ResidualVerdict:
+    """Test the closures and odometry of an optimized ``graph`` (see the module docstring)."""
+    closures = [n for n, e in enumerate(graph.edges) if e.kind != EdgeKind.ODOMETRY]
+    if not closures:
+        return ResidualVerdict(True)
+    problem = Problem(graph)
+    chi = problem.edge_chi2(problem.state_of(graph)) / params.chi2_scale
+    scaled = graph
+    if params.chi2_scale != 1.0:  # the library test reads information: scale a shallow copy
+        scaled = PoseGraph(graph.dimension, graph.nodes, [], graph.fixed)
+        scaled.edges = [_scaled(e, params.chi2_scale) for e in graph.edges]
+    report = check_consistency(
+        scaled, edge_p=params.edge_p, pool_p=params.pool_p, bonferroni=params.bonferroni
+    )
+    dof = graph.dof
+    verdict = ResidualVerdict(True, closure_chi2=float(chi[closures].sum()) * params.chi2_scale)
+    members: dict[int, list[int]] = {}
+    for n in closures:
+        pool = graph.edges[n].pool
+        members.setdefault(pool if pool is not None else -1 - n, []).append(n)
+    for pid, rows in members.items():
+        s = chi[rows]
+        stats = report.per_pool[pid]
+        weight = float(np.mean(np.minimum(1.0, 2 * params.dcs_phi / (params.dcs_phi + s)) ** 2))
+        verdict.pools[pid] = {
+            "edges": len(rows),
+            "chi2": float(s.sum()),
+            "chi2_per_dof": float(s.sum()) / (dof * len(rows)),
+            "ratio": max(stats.ratio, stats.worst_edge_ratio),
+            "weight": weight,
+            "outlier": not stats.consistent or weight < params.min_pool_weight,
+        }
+    per_dof = {pid: p["chi2_per_dof"] for pid, p in verdict.pools.items()}
+    if len(per_dof) >= params.min_pools_for_spread:
+        for pid, value in per_dof.items():
+            others = float(np.median([v for k, v in per_dof.items() if k != pid]))
+            if value > params.spread_floor and value > params.spread_factor * max(others, 1e-12):
+                verdict.pools[pid]["outlier"] = True
+                verdict.reasons.append(f"pool {pid}: chi2/dof {value:.3g} vs median {others:.3g}")
+    for pid, p in verdict.pools.items():
+        if p["outlier"] and not any(r.startswith(f"pool {pid}:") for r in verdict.reasons):
+            verdict.reasons.append(
+                f"pool {pid}: chi2 ratio {p['ratio']:.3g}, mean DCS weight {p['weight']:.3g}"
+            )
+    odometry = [n for n, e in enumerate(graph.edges) if e.kind == EdgeKind.ODOMETRY]
+    if odometry:
+        tail = (1.0 - params.odometry_p) / (len(odometry) if params.bonferroni else 1)
+        odo = chi[odometry] * params.chi2_scale / params.odometry_scale
+        worst = float(odo.max()) / float(chi2_dist.isf(tail, dof))
+        verdict.odometry_chi2 = float(chi[odometry].sum()) * params.chi2_scale
+        verdict.worst_odometry_ratio = worst
+        if worst > 1.0:
+            verdict.reasons.append(f"odometry edge chi2 ratio {worst:.3g}")
+    verdict.consistent = not verdict.reasons
+    return verdict
+
+
+def _scaled(edge: Edge, scale: float) -> Edge:
+    return Edge(
+        edge.source, edge.target, edge.measurement, edge.information / scale, edge.kind, edge.pool
+    )
+
+
+class AgreementParams(BaseModel):
+    """Thresholds of the sensor test (see the module docstring); None: by data dimension."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(True, description="Run the sensor test while localized.")
+    inlier_radius: float | None = Field(
+        None, gt=0.0, description="A scan point this close to the map agrees, m (0.3 / 1.0)."
+    )
+    known_radius: float | None = Field(
+        None, gt=0.0, description="A scan point this close to the map is on known ground (1 / 3)."
+    )
+    min_known_points: int = Field(30, ge=1, description="Known-ground points a frame needs.")
+    min_agreement: float = Field(0.4, ge=0.0, le=1.0, description="Agreement a frame needs.")
+    max_inlier_ratio: float = Field(
+        0.5, ge=0.0, le=1.0, description="Tracker inlier ratio below which it sees the mismatch."
+    )
+    frames: int = Field(3, ge=1, description="Disagreeing frames in a row that are evidence.")
+    lost_after_load: int = Field(
+        2, ge=0, description="Frames after a load in which one lost, disagreeing frame is enough."
+    )
+    see_through: bool = Field(
+        False, description="Run the seen-through test (2D; on in the simulated experiments)."
+    )
+    see_through_margin: float = Field(
+        0.5, gt=0.0, description="A return this much beyond a map point sees through it, m."
+    )
+    see_through_bearing_deg: float = Field(
+        1.5, gt=0.0, description="Half-width of the bearing window of a map point, deg."
+    )
+    see_through_radius: float = Field(
+        8.0, gt=0.0, description="Local maps anchored this near the robot are tested, m."
+    )
+    see_through_cell: float = Field(0.1, gt=0.0, description="Map points thinned to this, m.")
+    max_see_through: float = Field(
+        0.2, ge=0.0, le=1.0, description="Share of tested map points seen through that is bad."
+    )
+    see_through_points: int = Field(
+        40, ge=1, description="Map points seen through that are bad whatever their share."
+    )
+    see_through_frames: int = Field(
+        5, ge=1, description="Frames in a row seen through that are evidence."
+    )
+    free_space: bool = Field(
+        False,
+        description="Run the walls-in-free-space test (2D; on in the experiments, see "
+        "slamrt/experiments/runner.py).",
+    )
+    free_space_points: int = Field(
+        10, ge=1, description="Scan points in the map's free space that make a frame bad."
+    )
+    free_space_margin: float = Field(
+        0.3, gt=0.0, description="A scan point this near a map wall is not in free space, m."
+    )
+    free_space_inset: float = Field(
+        0.2, ge=0.0, description="Free space counts this far inside its edge only, m."
+    )
+    exclude_recent_nodes: int = Field(
+        5, ge=0, description="Newest local maps left out of the comparison."
+    )
+    hops: int = Field(
+        3, ge=0, description="Local maps within this many odometry edges of the loaded node."
+    )
+
+
+class MapAgreement:
+    """Counts frames whose scan disagrees with the local maps the robot is localized in."""
+
+    COUNTED = ("ok", "low_inlier_ratio")
+
+    def __init__(self, params: AgreementParams) -> None:
+        self.params = params
+        self.streak = 0
+        self.through = 0  # frames in a row that saw through the map
+        self.last: float | None = None
+        self.last_through: float | None = None
+        self.last_through_points = 0
+        self.last_free_points: int | None = None
+        self._frame_id: Any = None
+        self._since_load = 0
+        self._ignored: Any = None
+        self._key: Any = None
+        self._tree: cKDTree | None = None
+        self._thin: np.ndarray | None = None
+        self._thin_key: Any = None
+        self._free_grid: Any = None
+        self._free_key: Any = None
+
+    def reset(self, tracking: dict[str, Any] | None = None) -> None:
+        """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
+        self.streak, self.last, self.through, self.last_through = 0, None, 0, None
+        self.last_free_points = None
+        if tracking:
+            self._ignored = tracking.get("frame_id")
+
+    def update(self, atlas: Any, tracking: dict[str, Any] | None, version: int) -> bool:
+        """Look at one tracking result; True when the scans contradict the loaded local maps."""
+        node = None if not tracking else tracking.get("frame_node")
+        if not self.params.enabled or node is None or node not in atlas.graph.nodes:
+            self.reset()
+            return False
+        frame_id = tracking.get("frame_id")
+        if frame_id == self._ignored or not self._explained(atlas.graph, node):
+            return False
+        if frame_id != self._frame_id:  # a new load: new evidence
+            self.streak, self._frame_id, self._since_load, self.through = 0, frame_id, 0, 0
+        self._since_load += 1
+        if tracking.get("reason") not in self.COUNTED:
+            return self._evidence()
+        dim = 2 if atlas.dimension == 2 else 3
+        agreement = self.agreement(atlas, node, tracking, version, dim)
+        self.last = agreement
+        if agreement is not None:
+            tracker = float(tracking.get("inlier_ratio") or 0.0)
+            low = agreement < self.params.min_agreement and tracker < self.params.max_inlier_ratio
+            self.streak = self.streak + 1 if low else 0
+            lost = tracking.get("reason") == "low_inlier_ratio"
+            if lost and self._since_load <= self.params.lost_after_load:
+                # the load itself was wrong: a right pool puts the tracker where its scans
+                # match the loaded map (Intel, a wrong pool: inliers 0.06 on the next frame,
+                # while half of the scan lay near some corridor wall of the map, agreement 0.53)
+                self.streak = max(self.streak, self.params.frames)
+        p = self.params
+        if dim == 2 and (p.see_through or p.free_space):
+            bad: bool | None = None  # None: neither test had enough to judge
+            if p.see_through:
+                share = self.seen_through(atlas, node, tracking)
+                self.last_through = share
+                if share is not None:
+                    bad = share > p.max_see_through
+                    bad = bad or self.last_through_points >= p.see_through_points
+            if p.free_space:
+                count = self.in_free_space(atlas, node, tracking, version)
+                self.last_free_points = count
+                if count is not None:
+                    bad = bool(bad) or count >= p.free_space_points
+            if bad is not None:
+                self.through = self.through + 1 if bad else 0
+        return self._evidence()
+
+    def _evidence(self) -> bool:
+        p = self.params
+        return self.streak >= p.frames or self.through >= p.see_through_frames
+
+    def seen_through(self, atlas: Any, node: int, tracking: dict[str, Any]) -> float | None:
+        """Share of the map points the scan's beams passed (None: too few tested; 2D only)."""
+        p = self.params
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        if len(points) == 0:
+            return None
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        thin = self._through_map(atlas, node, pose[:2, 3])
+        if thin is None:
+            return None
+        rel = (thin - pose[:2, 3]) @ pose[:2, :2]  # map points in the sensor frame
+        scan_range = np.hypot(points[:, 0], points[:, 1])
+        if not len(scan_range) or scan_range.max() <= 0:
+            return None
+        map_range = np.hypot(rel[:, 0], rel[:, 1])
+        near = (map_range > 0.3) & (map_range < scan_range.max())
+        rel, map_range = rel[near], map_range[near]
+        if len(rel) == 0:
+            return None
+        bins = max(8, int(round(180.0 / p.see_through_bearing_deg)))
+        width = 2 * np.pi / bins
+        scan_bin = np.floor((np.arctan2(points[:, 1], points[:, 0]) + np.pi) / width).astype(int)
+        nearest = np.full(bins, np.inf)
+        np.minimum.at(nearest, scan_bin % bins, scan_range)
+        window = np.minimum(np.minimum(nearest, np.roll(nearest, 1)), np.roll(nearest, -1))
+        has = np.zeros(bins, dtype=bool)
+        has[scan_bin % bins] = True
+        covered = has & np.roll(has, 1) & np.roll(has, -1)
+        map_bin = np.floor((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) / width).astype(int) % bins
+        tested = covered[map_bin]
+        if int(tested.sum()) < p.min_known_points:
+            return None
+        through = window[map_bin][tested] > map_range[tested] + p.see_through_margin
+        self.last_through_points = int(through.sum())
+        return float(np.mean(through))
+
+    def in_free_space(
+        self, atlas: Any, node: int, tracking: dict[str, Any], version: int
+    ) -> int | None:
+        """Scan points in free space of the map near the robot, no map wall within
+        ``free_space_margin`` (None: no map near; 2D only)."""
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        if len(points) == 0:
+            return None
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        grid = self._free_space_grid(atlas, node, pose[:2, 3], version)
+        if grid is None:
+            return None
+        return grid.count_in_free(points[:, :2] @ pose[:2, :2].T + pose[:2, 3])
+
+    def _free_space_grid(self, atlas: Any, node: int, here: np.ndarray, version: int) -> Any:
+        """Free and wall cells traced from the local maps of the loaded node's map anchored
+        within ``see_through_radius`` of ``here``, but for the robot's own newest ones
+        (:func:`own_recent_nodes`): they would hide a conflict where they were placed wrong
+        with the robot, as the query's local maps are by a wrong relocalization."""
+        p, nodes = self.params, atlas.graph.nodes
+        map_id = nodes[node].map_id
+        own = own_recent_nodes(atlas.graph, p.exclude_recent_nodes)
+        chosen = sorted(
+            (
+                (lm.node_id, lm)
+                for lm in atlas.local_maps.values()
+                if lm.node_id in nodes
+                and lm.node_id not in own
+                and nodes[lm.node_id].map_id == map_id
+                and np.linalg.norm(nodes[lm.node_id].pose[:2, 3] - here) < p.see_through_radius
+                and len(lm.points)
+            ),
+            key=lambda pair: pair[0],
+        )
+        key = (tuple(k for k, _ in chosen), version, len(atlas.graph.edges))
+        if key != self._free_key:
+            chunks = []
+            for k, lm in chosen:
+                pose = nodes[k].pose
+                xy = np.asarray(lm.points)[:, :2] @ pose[:2, :2].T + pose[:2, 3]
+                chunks.append((pose[:2, 3], xy))
+            grid = traced_grid(chunks, p.see_through_cell, p.free_space_margin) if chunks else None
+            cells = int(round(p.free_space_inset / p.see_through_cell))
+            if grid is not None and cells:  # away from walls and from never-traced cells
+                clear = grid.free & ~grid.wall
+                grid.free = binary_erosion(clear, np.ones((2 * cells + 1,) * 2, dtype=bool))
+            self._free_grid = grid
+            self._free_key = key
+        return self._free_grid
+
+    def _explained(self, graph: PoseGraph, node: int) -> bool:
+        """Whether a closure edge touches the local maps around the loaded ``node``."""
+        near = odometry_neighbourhood(graph, node, self.params.hops)
+        return any(
+            e.kind != EdgeKind.ODOMETRY and (e.source in near or e.target in near)
+            for e in graph.edges
+        )
+
+    def agreement(
+        self, atlas: Any, node: int, tracking: dict[str, Any], version: int, dim: int
+    ) -> float | None:
+        """Share of the scan's known-ground points that lie on the map (None: too few known)."""
+        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        if len(points) == 0:
+            return None
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        world = points @ pose[:3, :3].T + pose[:3, 3]
+        tree = self._map_tree(atlas, node, version, dim)
+        if tree is None:
+            return None
+        known_r = self.params.known_radius or (1.0 if dim == 2 else 3.0)
+        inlier_r = self.params.inlier_radius or (0.3 if dim == 2 else 1.0)
+        distance, _ = tree.query(world[:, :dim], distance_upper_bound=known_r)
+        known = distance < known_r
+        if int(known.sum()) < self.params.min_known_points:
+            return None
+        return float(np.mean(distance[known] < inlier_r))
+
+    def _through_map(self, atlas: Any, node: int, here: np.ndarray) -> np.ndarray | None:
+        """Thinned points (map frame, 2D) of the local maps near ``here`` (see the docstring)."""
+        p, nodes = self.params, atlas.graph.nodes
+        key = (node, tuple(np.round(here, 0)), len(atlas.local_maps), len(atlas.graph.edges))
+        if key != self._thin_key:
+            map_id = nodes[node].map_id
+            recent = (
+                set(sorted(nodes)[-p.exclude_recent_nodes :]) if p.exclude_recent_nodes else set()
+            )
+            chunks = [
+                lm.points[:, :2] @ nodes[lm.node_id].pose[:2, :2].T + nodes[lm.node_id].pose[:2, 3]
+                for lm in atlas.local_maps.values()
+                if lm.node_id in nodes
+                and nodes[lm.node_id].map_id == map_id
+                and lm.node_id not in recent
+                and np.linalg.norm(nodes[lm.node_id].pose[:2, 3] - here) < p.see_through_radius
+                and len(lm.points)
+            ]
+            self._thin = _thin(np.concatenate(chunks), p.see_through_cell) if chunks else None
+            self._thin_key = key
+        return self._thin
+
+    def _map_tree(self, atlas: Any, node: int, version: int, dim: int) -> cKDTree | None:
+        key = (node, version, len(atlas.local_maps), len(atlas.graph.edges))
+        if key != self._key:
+            nodes = atlas.graph.nodes
+            keep = odometry_neighbourhood(atlas.graph, node, self.params.hops)
+            if self.params.exclude_recent_nodes:
+                keep -= set(sorted(nodes)[-self.params.exclude_recent_nodes :])
+            chunks = [
+                lm.points @ nodes[lm.node_id].pose[:3, :3].T + nodes[lm.node_id].pose[:3, 3]
+                for lm in atlas.local_maps.values()
+                if lm.node_id in keep and len(lm.points)
+            ]
+            cloud = np.concatenate(chunks)[:, :dim] if chunks else np.zeros((0, dim))
+            self._tree = cKDTree(cloud) if chunks else None
+            self._key = key
+        return self._tree
+
+
+def own_recent_nodes(graph: PoseGraph, count: int) -> set[int]:
+    """The newest ``count`` nodes of the odometry chain of the newest node: the local maps the
+    robot built last, since it last started a map (a kidnapping or a tracking failure starts
+    a chain with no odometry edge to the old one), not the old map's newest nodes."""
+    if count <= 0 or not graph.nodes:
+        return set()
+    chain = odometry_neighbourhood(graph, max(graph.nodes), count)
+    return set(sorted(chain)[-count:])
+
+
+def odometry_neighbourhood(graph: PoseGraph, node: int, hops: int) -> set[int]:
+    """Nodes within ``hops`` odometry edges of ``node`` (the local maps it was built among)."""
+    near = {node}
+    frontier = {node}
+    for _ in range(hops):
+        frontier = {
+            other
+            for e in graph.edges
+            if e.kind == EdgeKind.ODOMETRY and (e.source in frontier or e.target in frontier)
+            for other in (e.source, e.target)
+        } - near
+        near |= frontier
+    return near
+
+
+def _thin(points: np.ndarray, cell: float) -> np.ndarray:
+    """One point per ``cell``-sized square (the first in order)."""
+    if len(points) == 0:
+        return points
+    keys = np.floor(points / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return points[np.sort(first)]

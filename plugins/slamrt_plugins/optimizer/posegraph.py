@@ -1,0 +1,299 @@
+"""The built-in global optimizer: inserts accepted closures, optimizes the atlas, judges the map.
+
+``optimize`` (entry of and every measurement in ``Localized``; after a repair):
+
+1. takes ``ctx.blackboard["accepted_closures"]`` (written by the loop validator: ``{"pool":
+   [{source_node, target_node, measurement (4x4, target in source frame), score,
+   information}, ...], "kind": "loop" | "relocalization"}``), inserts its closures as edges of
+   kind LOOP / RELOCALIZATION under a new pool id (``graph.next_pool_id()``) and clears it. A
+   closure between two maps first merges them (:meth:`slamrt.atlas.Atlas.merge_maps`; the newer
+   map moves into the older one's frame, placed by the pool's best-scored closure). Each merge
+   is recorded in ``ctx.blackboard["merges"]`` (pool, maps, moved nodes, transform) so that
+   map repair can split the maps again;
+2. optimizes the graph (Levenberg-Marquardt from the current poses, robust kernel on closures,
+   DCS by default) when it changed since the last solve (nodes, edges or pools), else skips it;
+   node poses are updated in place, local maps and trajectory follow their anchors;
+3. sets ``consistent_map`` = residual test (when it fails after the warm-started solve, the
+   graph is solved again from a chordal initialisation, kept if its cost is lower, and tested
+   again: a warm start can stall after a merge) and sensor test of
+   :mod:`slamrt_plugins.optimizer.consistency` (both must pass). The evidence goes to
+   ``ctx.blackboard["consistency"]`` (verdict, reasons, per-pool figures, agreement, the
+   residual parameters, which map repair reuses, and the newest pool).
+
+``refine`` (``Final``): a batch optimization of the whole graph with more iterations, from the
+current poses and from a chordal initialisation; the lower robust cost wins.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt.errors import ComponentError, OptimizerError
+from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
+from slamrt.posegraph.optimize import OptimizeResult, Settings, optimize
+from slamrt_plugins.loops.graph import localized_record
+from slamrt_plugins.optimizer.consistency import (
+    AgreementParams,
+    MapAgreement,
+    ResidualParams,
+    assess_residuals,
+)
+
+
+def localized_tracking(board: Mapping[str, Any], tracking: Any, frame: int) -> Any:
+    """The tracking result with the loop validator's localized pose of this frame, if any.
+
+    While ``Localized`` the tracker's frame drifts from the known map; the validator keeps the
+    pose on it (``ctx.blackboard["localized"]["pose"]``, in the loaded node's frame). The
+    sensor test compares the scan with the map at that pose: at the tracker's own, drift of a
+    right map read as a wrong one (Intel, another BLAS kernel: 113 frames after the load, the
+    agreement at the tracked pose was 0.1-0.2 with the tracker's inliers at 0.6-0.9, and a
+    right pool was removed).
+    """
+    if not isinstance(tracking, Mapping):
+        return tracking
+    localized = localized_record(
+        board, tracking.get("frame_id"), tracking.get("frame_node"), "pose"
+    )
+    if localized is None or localized.get("frame") != frame:
+        return tracking
+    return dict(tracking, pose=np.asarray(localized["pose"], dtype=float))
+
+
+class GlobalOptimizerParams(BaseModel):
+    """Parameters of the ``posegraph`` global optimizer."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kernel: str = Field("dcs", description="Robust kernel on closure edges: none, huber or dcs.")
+    kernel_parameter: float | None = Field(
+        None,
+        gt=0.0,
+        description="Huber threshold or DCS phi (default 3 / 50: the front end is over-confident).",
+    )
+    l2_first: bool = Field(True, description="Solve without kernel before the kernel solve.")
+    method: str = Field("lm", description="lm (Levenberg-Marquardt) or gn (Gauss-Newton).")
+    max_iterations: int = Field(30, ge=1, description="Iterations of an incremental solve.")
+    refine_iterations: int = Field(200, ge=1, description="Iterations of the final batch solve.")
+    refine_chordal: bool = Field(True, description="Final: also try a chordal initialisation.")
+    retry_chordal: bool = Field(
+        True, description="An inconsistent verdict is checked again from a chordal start."
+    )
+    residuals: ResidualParams = Field(
+        default_factory=ResidualParams, description="Residual test of consistent_map."
+    )
+    agreement: AgreementParams = Field(
+        default_factory=AgreementParams, description="Sensor test of consistent_map."
+    )
+
+
+def graph_signature(graph: PoseGraph) -> tuple[int, int, tuple[int, ...]]:
+    """What decides whether a solve is needed: node and edge counts and the pool ids."""
+    return len(graph.nodes), len(graph.edges), tuple(sorted(graph.pools()))
+
+
+def solve(graph: PoseGraph, params: GlobalOptimizerParams, **kwargs: Any) -> OptimizeResult | None:
+    """Optimize ``graph`` in place with the configured method and kernel; None without edges.
+
+    With ``l2_first`` and a kernel, a plain least-squares solve comes first: from a drifted
+    estimate a right closure's chi2 is in the thousands and DCS would switch it off; the kernel
+    then judges each closure against a graph that has absorbed the loops.
+    """
+    if not graph.edges:
+        return None
+    iterations = kwargs.pop("iterations", params.max_iterations)
+    settings = Settings(max_iterations=iterations)
+    common = {"method": params.method, "settings": settings}
+    if params.kernel != "none" and params.l2_first:
+        optimize(graph, kernel="none", **common, **kwargs)
+        kwargs.pop("init", None)
+    parameter = params.kernel_parameter
+    if parameter is None and params.kernel in ("dcs", "huber"):
+        parameter = 50.0 if params.kernel == "dcs" else 3.0
+    return optimize(graph, kernel=params.kernel, kernel_parameter=parameter, **common, **kwargs)
+
+
+class PoseGraphOptimizer:
+    """Inserts closures, keeps the atlas graph optimized and reports ``consistent_map``."""
+
+    role: ClassVar[str] = "global_optimizer"
+    operations: ClassVar[tuple[str, ...]] = ("optimize", "refine")
+    flags: ClassVar[Mapping[str, bool]] = {"consistent_map": True}
+    Params: ClassVar[type[BaseModel]] = GlobalOptimizerParams
+
+    def __init__(self, params: GlobalOptimizerParams, context: Any = None) -> None:
+        self.params = params
+        self.agreement = MapAgreement(params.agreement)
+        self._signature: Any = None
+        self._version = 0  # bumped whenever node poses change
+        self._verdict = assess_residuals(PoseGraph(), params.residuals)
+        self._repair_seen: Any = None
+        self.last_result: OptimizeResult | None = None
+
+    def optimize(self, ctx: Any) -> Mapping[str, bool]:
+        """Insert accepted closures, optimize if the graph changed, judge consistency."""
+        atlas = ctx.atlas
+        if atlas is None:
+            raise ComponentError("global_optimizer.optimize needs ctx.atlas (an Atlas)")
+        inserted = self.insert_closures(ctx)
+        repair = ctx.blackboard.get("repair")
+        if repair is not None and repair.get("serial") != self._repair_seen:
+            self._repair_seen = repair.get("serial")
+            self.agreement.reset(ctx.blackboard.get("tracking"))  # until the tracker reloads
+        graph = atlas.graph
+        if graph_signature(graph) != self._signature:
+            if any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
+                self.last_result = self._solve(graph)
+                self._version += 1
+            self._verdict = assess_residuals(graph, self.params.residuals)
+            if not self._verdict.consistent and self.params.retry_chordal:
+                self._retry_chordal(graph)
+            self._signature = graph_signature(graph)
+        tracking = ctx.blackboard.get("tracking")
+        if inserted is not None:  # entry of Localized: the tracking result predates the load
+            self.agreement.reset(tracking)
+        sensor_bad = self.agreement.update(
+            atlas, localized_tracking(ctx.blackboard, tracking, ctx.frame), self._version
+        )
+        consistent = self._verdict.consistent and not sensor_bad
+        self._publish(ctx, consistent, sensor_bad, inserted)
+        return {"consistent_map": consistent}
+
+    def refine(self, ctx: Any) -> Mapping[str, bool]:
+        """Final batch refinement: more iterations, and a chordal start when it does better."""
+        graph = ctx.atlas.graph if ctx.atlas is not None else None
+        if graph is None or not any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
+            return {"consistent_map": self._verdict.consistent}
+        iterations = self.params.refine_iterations
+        best = self._solve(graph, iterations=iterations)
+        if self.params.refine_chordal:
+            trial = _copy(graph)
+            try:
+                chordal = solve(trial, self.params, iterations=iterations, init="chordal")
+            except OptimizerError:
+                chordal = None
+            if chordal is not None and best is not None and chordal.final_cost < best.final_cost:
+                for k, node in trial.nodes.items():
+                    graph.nodes[k].pose = node.pose
+                best = chordal
+        self.last_result = best
+        self._version += 1
+        self._verdict = assess_residuals(graph, self.params.residuals)
+        self._signature = graph_signature(graph)
+        self._publish(ctx, self._verdict.consistent, False, None)
+        return {"consistent_map": self._verdict.consistent}
+
+    def _retry_chordal(self, graph: PoseGraph) -> None:
+        """Before calling the map inconsistent, make sure the warm start was not the problem."""
+        trial = _copy(graph)
+        try:
+            result = solve(trial, self.params, init="chordal")
+        except OptimizerError:
+            return
+        verdict = assess_residuals(trial, self.params.residuals)
+        last = self.last_result
+        if result is not None and (last is None or result.final_cost < last.final_cost):
+            for k, node in trial.nodes.items():
+                graph.nodes[k].pose = node.pose
+            self.last_result, self._verdict = result, verdict
+            self._version += 1
+
+    def insert_closures(self, ctx: Any) -> int | None:
+        """Move the validator's accepted pool into the graph; returns its pool id (or None)."""
+        accepted = ctx.blackboard.pop("accepted_closures", None)
+        if not accepted or not accepted.get("pool"):
+            return None
+        atlas, graph = ctx.atlas, ctx.atlas.graph
+        kind = (
+            EdgeKind.RELOCALIZATION if accepted.get("kind") == "relocalization" else EdgeKind.LOOP
+        )
+        closures = [c for c in accepted["pool"] if self._valid(c, graph)]
+        if not closures:
+            return None
+        pool = graph.next_pool_id()
+        merges = ctx.blackboard.setdefault("merges", [])
+        for c in sorted(closures, key=lambda c: -float(c.get("score", 0.0))):
+            a, b = graph.nodes[c["source_node"]], graph.nodes[c["target_node"]]
+            if a.map_id == b.map_id:
+                continue
+            older, newer = (
+                (a, b) if min(_ids(graph, a.map_id)) < min(_ids(graph, b.map_id)) else (b, a)
+            )
+            z = np.asarray(c["measurement"], dtype=float)
+            rel = z if older is a else np.linalg.inv(z)  # newer node in older node's frame
+            transform = older.pose @ rel @ np.linalg.inv(newer.pose)
+            moved = _ids(graph, newer.map_id)
+            merges.append(
+                {
+                    "pool": pool,
+                    "target": older.map_id,
+                    "source": newer.map_id,
+                    "nodes": moved,
+                    "transform": transform,
+                }
+            )
+            atlas.merge_maps(older.map_id, newer.map_id, transform)
+        for c in closures:
+            info = np.asarray(c["information"], dtype=float)
+            edge = Edge(
+                int(c["source_node"]),
+                int(c["target_node"]),
+                np.asarray(c["measurement"], dtype=float).copy(),
+                0.5 * (info + info.T),
+                kind,
+                pool,
+            )
+            graph.add_edge(edge)
+        return pool
+
+    def _valid(self, closure: Mapping[str, Any], graph: PoseGraph) -> bool:
+        ok = closure.get("source_node") in graph.nodes and closure.get("target_node") in graph.nodes
+        info = np.asarray(closure.get("information", np.zeros(0)), dtype=float)
+        return bool(ok and info.shape == (graph.dof, graph.dof) and np.all(np.isfinite(info)))
+
+    def _solve(self, graph: PoseGraph, **kwargs: Any) -> OptimizeResult | None:
+        try:
+            return solve(graph, self.params, **kwargs)
+        except OptimizerError as exc:
+            raise ComponentError(f"global_optimizer: {exc}") from exc
+
+    def _publish(self, ctx: Any, consistent: bool, sensor_bad: bool, inserted: int | None) -> None:
+        board = ctx.blackboard
+        previous = board.get("consistency") or {}
+        v = self._verdict
+        board["consistency"] = {
+            "consistent": consistent,
+            "residual_consistent": v.consistent,
+            "sensor_consistent": not sensor_bad,
+            "reasons": list(v.reasons) + (["scans disagree with the map"] if sensor_bad else []),
+            "pools": v.pools,
+            "closure_chi2": v.closure_chi2,
+            "agreement": self.agreement.last,
+            "disagreeing_frames": self.agreement.streak,
+            "seen_through": self.agreement.last_through,
+            "seen_through_frames": self.agreement.through,
+            "seen_through_points": self.agreement.last_through_points,
+            "free_space_points": self.agreement.last_free_points,
+            "localized_node": (board.get("tracking") or {}).get("frame_node"),
+            "newest_pool": inserted if inserted is not None else previous.get("newest_pool"),
+            "residual_params": self.params.residuals,
+            "optimizer": self.params,
+        }
+
+
+def _ids(graph: PoseGraph, map_id: int) -> list[int]:
+    return sorted(k for k, n in graph.nodes.items() if n.map_id == map_id)
+
+
+def _copy(graph: PoseGraph) -> PoseGraph:
+    """A copy whose node poses can change without touching ``graph``; edges are shared."""
+    out = PoseGraph(graph.dimension, fixed=set(graph.fixed))
+    out.nodes = {
+        k: type(n)(n.id, n.pose.copy(), n.map_id, n.timestamp) for k, n in graph.nodes.items()
+    }
+    out.edges = list(graph.edges)
+    return out

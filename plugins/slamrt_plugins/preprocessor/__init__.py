@@ -1,0 +1,1 @@
+"""The preprocessor role: cleans each raw measurement before the chart sees it."""

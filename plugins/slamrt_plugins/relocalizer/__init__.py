@@ -1,0 +1,1 @@
+"""The relocalizer role: the current map localized globally in earlier, unmerged maps."""

@@ -1,0 +1,412 @@
+"""The built-in tracker: KISS-ICP frame-to-map registration that knows when it has failed.
+
+``KissICP.register_frame`` writes every frame into its map, right or wrong. This tracker drives
+KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registration, voxel
+map) so that it can check the registration (:mod:`slamrt_plugins.tracker.checks`) *before*
+the map, the threshold model and the velocity model are updated: a failed frame leaves them
+untouched and only moves the pose by the prior (odometry, else constant velocity); a failed 2D
+frame is registered again from a few other starts first. In 2D each registration is refined
+point-to-line against the last accepted scans (:mod:`slamrt_plugins.tracker.line_refine`):
+KISS-ICP's
+point-to-point fit leaves the heading of a 180-beam scan 0.8 degrees off (median, Intel), the
+refinement 0.33; along a corridor, which the lines leave free, the prediction decides
+(``corridor_prior``). The checks' own window of recent scans
+does take a failed frame that could be registered, so that one frame of new ground does not
+leave the following ones without a reference; a kidnapping is flagged on its first frame.
+
+The tracker works in one continuous frame, the frame of the current map of the atlas, until
+``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
+points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
+
+* ``ok`` (bool), ``reason`` (``ok``, ``first_frame``, ``too_few_points``, ``low_inlier_ratio``,
+  ``degenerate``, ``free_space_conflict``, ``odometry_disagreement``, ``no_measurement``);
+* ``pose``: 4x4 pose of the sensor in the tracker's frame (the prediction when not ok);
+* ``delta``: 4x4 motion since the previous frame's pose;
+* ``information``: dof x dof information of the pose (body frame, right perturbation; x, y,
+  yaw in 2D; x, y, z, rx, ry, rz in 3D): ``J^T J / n * min(n, information_points) / sigma^2``
+  with ``sigma = information_sigma``; a diagonal fallback when there is no registration;
+* ``inlier_ratio``, ``min_eigenvalue`` (of ``J^T J / n``), ``conflict`` (free-space conflict,
+  None when not measured), ``frame``, ``timestamp``;
+* ``points``: the frame's downsampled points in the sensor frame (for the map merger);
+* ``frame_id``: increases on every ``reset`` and ``load_local_map``; ``frame_node``: the graph
+  node whose frame ``load_local_map`` was given, else None;
+* ``gap``: after a ``reset`` that followed a loss, once a frame is accepted in the new frame:
+  ``{"timestamp"`` (the last frame accepted before the loss), ``"motion"`` (4x4, the odometry
+  chained from that frame to the first one accepted after it), ``"frame_timestamp"``,
+  ``"frame_pose"`` (that first frame's pose in the new frame), ``"frame_id"}``: where the
+  wheels say the new frame lies in the old one (a relocalizer's prior; a robot carried away
+  shows no wheel motion, so it is a hint, never a link). None without odometry, before the
+  first loss and after ``load_local_map``.
+
+``load_local_map`` reads ``ctx.blackboard["load_local_map"]`` (else ``["relocalization"]``): a
+dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) and optionally
+``node_id`` (the graph node whose frame F is) and ``timestamp`` (the time of the frame ``pose``
+is the sensor pose of; when it is one of the last frames tracked, not the newest, the motion
+tracked since is added: a relocalizer that runs before the tracker in a step finds the pose of
+the previous frame). Tracking continues in F.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from kiss_icp.config import load_config
+from kiss_icp.mapping import get_voxel_hash_map
+from kiss_icp.preprocess import get_preprocessor
+from kiss_icp.registration import get_registration
+from kiss_icp.threshold import get_threshold_estimator
+from kiss_icp.voxelization import voxel_down_sample
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt.errors import ComponentError
+from slamrt_plugins.tracker.checks import (
+    CheckParams,
+    CheckResult,
+    check_alignment,
+    rigid_inverse,
+)
+from slamrt_plugins.tracker.free_space import RangeImage, conflict
+from slamrt_plugins.tracker.line_refine import LineWindow
+from slamrt_plugins.tracker.voxel_stats import VoxelStats
+
+_ONES = np.ones(3)
+_RETRIED = ("low_inlier_ratio", "free_space_conflict", "odometry_disagreement")
+
+
+class KissTrackerParams(BaseModel):
+    """Parameters of the ``kiss_icp`` tracker (None: a default chosen by the data dimension)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    voxel_size: float | None = Field(
+        None, gt=0.0, description="KISS-ICP map voxel, metres (default 0.1 in 2D, 1.0 in 3D)."
+    )
+    max_range: float | None = Field(
+        None, gt=0.0, description="Points beyond are dropped, metres (default 30 in 2D, 100 3D)."
+    )
+    min_range: float = Field(0.0, ge=0.0, description="Points closer are dropped, metres.")
+    deskew: bool = Field(False, description="Motion-compensate with per-point times (3D only).")
+    max_points_per_voxel: int = Field(20, ge=1, description="Map points kept per voxel.")
+    max_iterations: int = Field(500, ge=1, description="ICP iterations at most.")
+    convergence: float = Field(1e-4, gt=0.0, description="ICP convergence criterion.")
+    threads: int = Field(1, ge=0, description="Registration threads (0: all cores).")
+    initial_threshold: float = Field(2.0, gt=0.0, description="Initial adaptive threshold, m.")
+    min_motion: float = Field(0.1, ge=0.0, description="Motion below which the threshold rests.")
+    use_odometry: bool = Field(True, description="Use the odometry increment as initial guess.")
+    prune_every: int = Field(
+        10, ge=1, description="Accepted frames between dropping map voxels beyond max_range."
+    )
+    information_sigma: float = Field(
+        0.12, gt=0.0, description="Point noise (m) that scales the registration information."
+    )
+    information_points: int = Field(
+        30, ge=1, description="Cap on the point count the information is scaled by."
+    )
+    line_refine: bool = Field(
+        True, description="2D: refine KISS-ICP's pose point-to-line against recent scans."
+    )
+    line_window: int = Field(5, ge=1, description="Accepted scans the 2D refinement fits to.")
+    line_min_eigenvalue: float = Field(
+        0.1, gt=0.0, description="2D refinement: weaker directions (per point) are left free."
+    )
+    corridor_prior: bool = Field(
+        True, description="2D refinement: free directions take the prediction's (odometry) value."
+    )
+    checks: CheckParams = Field(default_factory=CheckParams, description="Tracking checks.")
+
+
+class KissIcpTracker:
+    """Tracks the sensor in a KISS-ICP voxel map and reports ``able_to_track``."""
+
+    role: ClassVar[str] = "tracker"
+    operations: ClassVar[tuple[str, ...]] = ("track", "reset", "load_local_map")
+    flags: ClassVar[Mapping[str, bool]] = {"able_to_track": False}
+    Params: ClassVar[type[BaseModel]] = KissTrackerParams
+
+    def __init__(self, params: KissTrackerParams, context: Any = None) -> None:
+        self.params = params
+        self.dim: int | None = None
+        self.frame_id = 0
+        self.frame_node: int | None = None
+        # the odometry across a loss (see ``gap`` in the module docstring); kept over resets
+        self.gap: dict[str, Any] | None = None
+        self._last_ok: float | None = None
+        self._since_ok: np.ndarray | None = np.eye(4)
+        self._gap_from: float | None = None
+
+    def kiss_config(self, dimension: int) -> Any:
+        """The KISS-ICP config this tracker builds for data of ``dimension`` (2 or 3)."""
+        p = self.params
+        planar = dimension == 2
+        config = load_config(None)
+        config.data.max_range = p.max_range or (30.0 if planar else 100.0)
+        config.data.min_range = p.min_range
+        config.data.deskew = p.deskew
+        config.mapping.voxel_size = p.voxel_size or (0.1 if planar else 1.0)
+        config.mapping.max_points_per_voxel = p.max_points_per_voxel
+        config.registration.max_num_iterations = p.max_iterations
+        config.registration.convergence_criterion = p.convergence
+        config.registration.max_num_threads = p.threads
+        config.adaptive_threshold.initial_threshold = p.initial_threshold
+        config.adaptive_threshold.min_motion_th = p.min_motion
+        return config
+
+    def _build(self, dimension: int) -> None:
+        p = self.params
+        self.dim = 2 if dimension == 2 else 3
+        config = self.config = self.kiss_config(self.dim)
+        self.voxel = float(config.mapping.voxel_size)
+        self.preprocessor = get_preprocessor(config)
+        self.registration = get_registration(config)
+        self.threshold = get_threshold_estimator(config)
+        self.local_map = get_voxel_hash_map(config)
+        self._unpruned = 0  # accepted frames since the map last dropped its far voxels
+        checks = p.checks
+        planar = self.dim == 2
+        scale = checks.voxel_scale if planar else checks.voxel_scale_3d
+        spread = checks.inlier_distance_scale if planar else checks.inlier_distance_scale_3d
+        self.stats = VoxelStats(
+            self.voxel * scale,
+            self.dim,
+            (spread * self.voxel) ** 2,
+            p.checks.max_planarity,
+            p.checks.window,  # the last scans (map frame)
+        )
+        refine = self.dim == 2 and p.line_refine
+        self.lines = (  # accepted scans, map frame
+            LineWindow(p.line_window, min_eigenvalue=p.line_min_eigenvalue) if refine else None
+        )
+        self.pose = np.eye(4)
+        self.velocity = np.eye(4)
+        self.recent: deque[tuple[float, np.ndarray]] = deque(maxlen=8)  # (timestamp, pose)
+        self.reference: tuple[RangeImage, np.ndarray] | None = None  # last accepted 2D scan
+        self.latest: tuple[RangeImage, np.ndarray] | None = None  # last registered 2D scan
+        self._image: RangeImage | None = None
+        dof = 3 if self.dim == 2 else 6
+        fallback = np.full(dof, 1.0 / p.information_sigma**2)
+        fallback[dof // 2 if dof == 6 else 2 :] = 1.0 / np.radians(1.0) ** 2
+        self.fallback_information = np.diag(fallback)
+
+    def track(self, ctx: Any) -> Mapping[str, bool]:
+        """Register the current measurement; update the map only if the checks pass."""
+        m = ctx.measurement
+        if m is None:
+            self._publish(ctx, None, CheckResult(False, "no_measurement"), self.pose, np.zeros(0))
+            return {"able_to_track": False}
+        result, pose, guess, half, source = self.register(m)
+        aligned = None  # the frame's map points in the tracker's frame
+        delta = rigid_inverse(self.pose) @ pose
+        if result.ok:
+            if result.reason == "ok":
+                self.threshold.update_model_deviation(rigid_inverse(guess) @ pose)
+            aligned = half @ pose[:3, :3].T + pose[:3, 3]
+            self._update_map(aligned, pose)
+            self.velocity = delta
+            if self.lines is not None and len(half):
+                self.lines.add(aligned)
+        if self._image is not None and result.reason != "too_few_points":
+            self.latest = (self._image, pose)
+            if result.ok:
+                self.reference = self.latest
+        if self.params.checks.enabled and result.reason != "too_few_points":
+            # The checks' window takes failed frames too (one frame of new ground must not
+            # leave the next ones without a reference); KISS-ICP's map only accepted ones.
+            self.stats.push(aligned if aligned is not None else half @ pose[:3, :3].T + pose[:3, 3])
+        self.pose = pose
+        self.recent.append((float(m.timestamp), pose))
+        self._follow_gap(m, result.ok, pose)
+        self._publish(ctx, m, result, delta, half)
+        return {"able_to_track": result.ok}
+
+    def register(self, m: Any) -> tuple[CheckResult, np.ndarray, np.ndarray, np.ndarray, Any]:
+        """Register ``m`` against the map and check it, changing nothing.
+
+        Returns:
+            ``(result, pose, guess, half, source)``: the check, the registered pose (the
+            prediction when the frame cannot be registered), the prediction, the frame
+            downsampled for the map and the points registered (sensor frame).
+        """
+        if self.dim is None:
+            self._build(m.dimension)
+        p = self.params
+        points = np.asarray(m.points, dtype=np.float64)
+        times = np.asarray(m.point_times) if p.deskew else np.zeros(0)
+        odometry = m.odometry if p.use_odometry else None
+        prior = odometry if odometry is not None else self.velocity
+        if p.deskew and len(points):
+            frame = self.preprocessor.preprocess(points, times, prior)
+        else:  # what KISS-ICP's preprocessor does without deskew, in a third of its time
+            frame = self._within_range(points)
+        half = voxel_down_sample(frame, self.voxel * 0.5) if len(frame) else frame
+        source = voxel_down_sample(half, self.voxel * 1.5) if len(half) else half
+        guess = self.pose @ prior
+        free_space = self.dim == 2 and p.checks.enabled and p.checks.free_space and len(frame)
+        self._image = RangeImage(frame) if free_space else None
+        if len(source) < p.checks.min_points:
+            return CheckResult(False, "too_few_points"), guess, guess, half, source
+        if self.local_map.empty():
+            return CheckResult(True, "first_frame"), guess, guess, half, source
+        sigma = self.threshold.get_threshold()
+        pose = self._refine(half, self._align(source, guess, sigma), guess)
+        if not p.checks.enabled:
+            return CheckResult(True, "ok"), pose, guess, half, source
+        result = self._check(source, pose, guess, odometry)
+        if not result.ok and result.reason in _RETRIED and self._image is not None:
+            # Little overlap lets ICP slide off a right prediction or miss a heading error of
+            # the odometry: again from the prediction with a third of the reach, then turned.
+            for yaw, reach in [(0.0, 1.0)] + [(y, 3.0) for y in p.checks.retry_yaw_deg]:
+                turn = np.eye(4)
+                cos, sin = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+                turn[:2, :2] = [[cos, -sin], [sin, cos]]
+                start = guess @ turn
+                candidate = self._refine(half, self._align(source, start, sigma, reach), start)
+                retried = self._check(source, candidate, guess, odometry)
+                if retried.ok:
+                    result, pose = retried, candidate
+                    break
+        return result, pose, guess, half, source
+
+    def _update_map(self, points: np.ndarray, pose: np.ndarray) -> None:
+        """KISS-ICP's map update (``points`` already in the map frame), except that the voxels
+        beyond ``max_range`` of the sensor go every ``prune_every`` accepted frames, not every
+        frame: that pass over the whole map is a quarter of KISS-ICP's time per frame on Intel.
+        Meanwhile the map keeps voxels up to a few frames' motion beyond ``max_range``, which
+        only the farthest points of a frame can be matched to."""
+        self.local_map.add_points(points)
+        self._unpruned += 1
+        if self._unpruned >= self.params.prune_every:
+            self.local_map.remove_far_away_points(pose[:3, 3])
+            self._unpruned = 0
+
+    def _within_range(self, points: np.ndarray) -> np.ndarray:
+        """The points with ``min_range < |p| < max_range``, in order."""
+        squared = (points * points) @ _ONES  # twice as fast as einsum here
+        low, high = self.config.data.min_range, self.config.data.max_range
+        keep = (squared < high * high) & (squared > low * low)  # drops (0, 0, 0) too
+        return points if keep.all() else np.compress(keep, points, axis=0)
+
+    def _align(self, source: np.ndarray, start: np.ndarray, sigma: float, reach=3.0) -> np.ndarray:
+        align = self.registration.align_points_to_map  # KISS-ICP's own reach: 3 sigma
+        return align(source, self.local_map, start, reach * sigma, sigma * reach / 3.0)
+
+    def _refine(self, points: np.ndarray, pose: np.ndarray, prior: np.ndarray) -> np.ndarray:
+        """The 2D point-to-line refinement of ``pose`` (:mod:`slamrt_plugins.tracker.line_refine`);
+        along the directions the lines leave free the pose takes ``prior`` (the prediction)."""
+        if self.lines is None:
+            return pose
+        prior = prior if self.params.corridor_prior else None
+        return self.lines.refine(points, pose, prior=prior).pose
+
+    def _check(
+        self, source: np.ndarray, pose: np.ndarray, guess: np.ndarray, odometry: Any
+    ) -> CheckResult:
+        checks = self.params.checks
+        share = None
+        if self._image is not None and self.reference is not None:
+            margins = checks.free_space_margin, checks.free_space_margin_rate
+            scans = [self.reference]
+            if self.latest is not None and self.latest is not self.reference:
+                scans.append(self.latest)
+            for image, reference_pose in scans:
+                relative = rigid_inverse(reference_pose) @ pose
+                value = conflict(image, self._image, relative, *margins)
+                share = value if share is None else min(share, value)
+        filled = self.lines is not None and self.params.corridor_prior
+        return check_alignment(
+            self.stats, source, pose, guess, odometry, self.voxel, checks, share, filled
+        )
+
+    def _publish(
+        self, ctx: Any, m: Any, result: CheckResult, delta: np.ndarray, points: np.ndarray
+    ) -> None:
+        p = self.params
+        if result.information is not None:
+            scale = min(result.inliers, p.information_points) / p.information_sigma**2
+            information = result.information * scale
+        else:
+            information = self.fallback_information if self.dim else None
+        ctx.blackboard["tracking"] = {
+            "ok": result.ok,
+            "reason": result.reason,
+            "pose": self.pose.copy(),
+            "delta": delta,
+            "information": information,
+            "inlier_ratio": result.inlier_ratio,
+            "min_eigenvalue": result.min_eigenvalue,
+            "conflict": result.conflict,
+            "frame": ctx.frame,
+            "timestamp": m.timestamp if m is not None else None,
+            "points": points,
+            "frame_id": self.frame_id,
+            "frame_node": self.frame_node,
+            "gap": self.gap,
+        }
+
+    def _follow_gap(self, m: Any, ok: bool, pose: np.ndarray) -> None:
+        """Chain the odometry from the last accepted frame; close a gap on the first after it."""
+        odometry = m.odometry
+        moved = None
+        if self._since_ok is not None and odometry is not None:
+            moved = self._since_ok @ np.asarray(odometry, dtype=float)
+        if not ok:
+            self._since_ok = moved
+            return
+        if self._gap_from is not None:
+            self.gap = None
+            if moved is not None:
+                self.gap = {
+                    "timestamp": self._gap_from,
+                    "motion": moved,
+                    "frame_timestamp": float(m.timestamp),
+                    "frame_pose": pose.copy(),
+                    "frame_id": self.frame_id,
+                }
+            self._gap_from = None
+        self._last_ok, self._since_ok = float(m.timestamp), np.eye(4)
+
+    def reset(self, ctx: Any) -> Mapping[str, bool]:
+        """Forget the map and the motion; the next frame starts a new frame at the identity."""
+        self._gap_from, self.gap = self._last_ok, None
+        if self.dim is not None:
+            self._build(self.dim)
+        self.frame_id += 1
+        self.frame_node = None
+        return {"able_to_track": False}
+
+    def load_local_map(self, ctx: Any) -> None:
+        """Re-seed the map and the pose from the blackboard (see the module docstring)."""
+        payload = ctx.blackboard.get("load_local_map") or ctx.blackboard.get("relocalization")
+        if not isinstance(payload, Mapping) or "points" not in payload or "pose" not in payload:
+            raise ComponentError(
+                "tracker.load_local_map needs ctx.blackboard['load_local_map'] (or "
+                "['relocalization']) = {'points': (N, 3) array, 'pose': 4x4 array}"
+            )
+        points = np.asarray(payload["points"], dtype=np.float64).reshape(-1, 3)
+        pose = np.asarray(payload["pose"], dtype=np.float64).reshape(4, 4)
+        if self.dim is None:
+            atlas, measurement = ctx.atlas, ctx.measurement
+            dimension = getattr(atlas, "dimension", None) or getattr(measurement, "dimension", 3)
+            self._build(dimension or 3)
+        self.local_map.clear()
+        self.stats.clear()
+        if self.lines is not None:
+            self.lines.clear()
+            if len(points):
+                self.lines.add(points)
+        self.reference = self.latest = None
+        if len(points):
+            self.local_map.add_points(points)
+        self.stats.push(points)
+        stamp = payload.get("timestamp")
+        then = [p for t, p in self.recent if stamp is not None and abs(t - float(stamp)) < 1e-6]
+        if then and then[-1] is not self.pose:  # found for an earlier frame: add the motion since
+            pose = pose @ rigid_inverse(then[-1]) @ self.pose
+        self.recent.clear()
+        self.gap = self._gap_from = None
+        self.pose, self.frame_id = pose.copy(), self.frame_id + 1
+        self.frame_node = payload.get("node_id")
+        return None

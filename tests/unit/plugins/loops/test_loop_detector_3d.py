@@ -1,0 +1,287 @@
+"""The ``map_closures`` loop detector (3D) on the simulator's 3D LiDAR, and its contract.
+
+The end-to-end test drives two laps of the ``laps`` ring (``laps_world``) with the simulated
+16-ring LiDAR through the real pipeline (:class:`slamrt.session.Session`, the default chart):
+``map_closures`` detector, the 3D consensus validator ``consensus3d``, no relocalizer. Ground
+truth is read here only, to judge the accepted closures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from slamrt_plugins.loops.detector_3d import LoopDetector3DParams, MapClosuresLoopDetector
+from slamrt_plugins.loops.graph import neighbours
+
+from slamrt.atlas import Atlas, LocalMap
+from slamrt.posegraph.graph import Edge, EdgeKind
+from slamrt.session import Session
+from slamrt.sim.dataset import write_dataset
+from slamrt.sim.reader import SimSession
+from slamrt.sim.scenario import load_scenario
+
+# Indoor settings: local maps 3 m apart, 0.1 m points, a 5 cm density image (the hall is 12 m).
+CONFIG = """\
+chart = "slam"
+[components.map_merger]
+plugin = "local_maps"
+distance = 3.0
+voxel_size = 0.1
+[components.loop_detector]
+plugin = "map_closures"
+density_map_resolution = 0.05
+[components.loop_validator]
+plugin = "consensus3d"
+[components.relocalizer]
+plugin = "{relocalizer}"
+{extra}"""
+
+
+def truth_at(truth, t: float) -> np.ndarray:
+    return truth.poses[int(np.argmin(np.abs(truth.timestamps - t)))]
+
+
+def relative_error(measured: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """Translation (m) and rotation (deg) of ``measured^-1 truth``."""
+    e = np.linalg.inv(measured) @ truth
+    angle = np.degrees(np.arccos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    return float(np.linalg.norm(e[:3, 3])), float(angle)
+
+
+@dataclass
+class LoopRun:
+    session: Session
+    truth: object
+    detector: MapClosuresLoopDetector
+    validator: object
+
+
+@pytest.fixture(scope="module")
+def loop_run(tmp_path_factory: pytest.TempPathFactory) -> LoopRun:
+    tmp = tmp_path_factory.mktemp("loops3d")
+    scenario = load_scenario("laps")
+    steps = scenario.steps[:3]  # "Robot turns on", laps 1 and 2
+    scenario = replace(scenario, steps=(*steps[:-1], replace(steps[-1], stop=True)))
+    (folder,) = write_dataset(scenario, tmp / "data", sensor="lidar3d")
+    (tmp / "run.toml").write_text(CONFIG.format(relocalizer="fake", extra=""), encoding="utf-8")
+    session = Session.open(folder, output_dir=tmp / "slam", config=tmp / "run.toml")
+    while session.step() is not None:
+        pass
+    session.close()
+    truth = SimSession(folder).ground_truth()
+    return LoopRun(
+        session,
+        truth,
+        session.components.component("loop_detector"),
+        session.components.component("loop_validator"),
+    )
+
+
+def test_closures_after_a_lap_are_right(loop_run: LoopRun) -> None:
+    atlas = loop_run.session.context.atlas
+    graph = atlas.graph
+    loops = [e for e in graph.edges if e.kind == EdgeKind.LOOP]
+    print("detector", loop_run.detector.stats, "validator", loop_run.validator.stats)
+    assert loop_run.detector.stats["entries"] >= 10
+    assert loop_run.validator.stats["accepted_pools"] >= 1
+    assert len(loops) >= 3
+    assert len(atlas.map_ids()) == 1
+    errors = []
+    for pool in loop_run.validator.accepted:
+        for c in pool["pool"]:
+            s, t = graph.nodes[c["source_node"]], graph.nodes[c["target_node"]]
+            truth = np.linalg.inv(truth_at(loop_run.truth, s.timestamp)) @ truth_at(
+                loop_run.truth, t.timestamp
+            )
+            errors.append(relative_error(c["measurement"], truth))
+            # a closure after a lap: the two anchors were driven through a lap apart
+            assert abs(s.timestamp - t.timestamp) > 30.0
+    errors = np.array(errors)
+    print("closure errors (m, deg)", errors.round(3).tolist())
+    assert errors[:, 0].max() < 0.35 and errors[:, 1].max() < 3.0
+
+
+def test_no_candidate_between_graph_adjacent_nodes(loop_run: LoopRun) -> None:
+    graph = loop_run.session.context.atlas.graph
+    hops = loop_run.detector.params.exclude_recent
+    for e in graph.edges:
+        if e.kind == EdgeKind.LOOP:
+            assert e.target not in neighbours(graph, e.source, hops)
+    assert loop_run.detector.stats["candidates"] >= 3
+
+
+def test_the_closed_graph_stops_growing_and_the_trajectory_is_right(loop_run: LoopRun) -> None:
+    atlas = loop_run.session.context.atlas
+    # Localized on lap 2: fewer nodes than a lap and a half of 3 m local maps (27 m lap)
+    assert len(atlas.graph.nodes) < 20
+    times, poses = atlas.trajectory_poses()
+    truth = np.stack([truth_at(loop_run.truth, t) for t in times])
+    origin = truth[0] @ np.linalg.inv(poses[0])
+    error = np.linalg.norm((origin @ poses)[:, :3, 3] - truth[:, :3, 3], axis=1)
+    print(f"position error rmse {np.sqrt(np.mean(error**2)):.3f} m, max {error.max():.3f} m")
+    assert np.sqrt(np.mean(error**2)) < 0.3
+
+
+# -- the contract, on a synthetic atlas ---------------------------------------------------------
+
+
+def box_cloud(seed: int, n: int = 400) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.uniform([-5, -5, 0], [5, 5, 2], size=(n, 3))
+
+
+def chain_atlas(count: int, spacing: float = 3.0) -> Atlas:
+    """A straight 3D chain of ``count`` nodes, one local map each, odometry between them."""
+    atlas = Atlas(dimension=3, sensor="lidar3d")
+    for k in range(count):
+        pose = np.eye(4)
+        pose[0, 3] = spacing * k
+        node = atlas.graph.add_node(pose, timestamp=float(k))
+        atlas.local_maps[k] = LocalMap(k, node.id, box_cloud(k))
+        if k:
+            step = np.eye(4)
+            step[0, 3] = spacing
+            atlas.graph.add_edge(Edge(k - 1, k, step, np.eye(6)))
+    return atlas
+
+
+def closure(source_id: int, target_id: int, inliers: int = 8) -> SimpleNamespace:
+    return SimpleNamespace(
+        source_id=source_id, target_id=target_id, number_of_inliers=inliers, pose=np.eye(4)
+    )
+
+
+def test_candidates_exclude_proximal_linked_and_other_map_targets() -> None:
+    atlas = chain_atlas(12)  # nodes 3 m apart along x
+    det = MapClosuresLoopDetector(LoopDetector3DParams(exclude_recent=2, min_travel=8.0))
+    det.entries = list(range(12))
+    atlas.graph.add_edge(Edge(11, 0, np.eye(4), np.eye(6), EdgeKind.LOOP, 0))
+    det.entries.append(atlas.graph.add_node(np.eye(4), map_id=1).id)
+    cloud = box_cloud(99)
+    found = det.candidates(
+        atlas,
+        11,
+        cloud,
+        [closure(10, 11), closure(9, 11), closure(0, 11), closure(1, 11), closure(12, 11)]
+        + [closure(3, 11, 5), closure(8, 11, 9), closure(4, 11, 2)],
+        frame=7,
+    )
+    # 10, 9: within 2 hops; 0: linked already; 1: 4 m of travel through that closure;
+    # 12: another map; 4: too few inliers. Kept: 8 (9 m) and 3 (10 m), most inliers first.
+    assert [c["target_node"] for c in found] == [8, 3]
+    c = found[0]
+    assert c["source_node"] == 11 and c["score"] == 9 and c["frame"] == 7
+    assert c["measurement"].shape == (4, 4) and c["information"].shape == (6, 6)
+    assert c["source_points"] is cloud and c["target_points"].shape[1] == 3
+    assert c["travel"] == pytest.approx(9.0)
+    assert det.stats["excluded"] == 5
+
+
+def test_a_planar_atlas_is_passed_by() -> None:
+    det = MapClosuresLoopDetector(LoopDetector3DParams())
+    ctx = SimpleNamespace(atlas=Atlas(dimension=2), blackboard={}, frame=0)
+    det.detect(ctx)
+    assert ctx.blackboard["closure_candidates"] == [] and det.stats["entries"] == 0
+
+
+def test_entries_wait_for_the_time_budget_and_keep_their_order() -> None:
+    atlas = chain_atlas(6)
+    det = MapClosuresLoopDetector(LoopDetector3DParams(seconds_per_frame=1e-6, burst_seconds=1e-6))
+    ctx = SimpleNamespace(atlas=atlas, blackboard={}, frame=0)
+    det.detect(ctx)
+    assert det.entries == [0] and det.pending == [1, 2, 3, 4]  # the newest is still open
+    det.detect(ctx)
+    assert det.entries == [0]  # the credit is spent: nothing this frame
+    det.budget.burst = det.budget.credit = 10.0
+    det.detect(ctx)
+    assert det.entries == [0, 1, 2, 3, 4] and det.pending == []
+
+
+def test_the_auto_plugins_pick_the_component_by_dimension() -> None:
+    from slamrt_plugins.loops.by_dimension import (
+        AutoLoopDetector,
+        AutoLoopValidator,
+        AutoRelocalizer,
+    )
+    from slamrt_plugins.loops.detector_2d import GridLoopDetector2D
+    from slamrt_plugins.loops.validator import ConsensusLoopValidator
+    from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D
+    from slamrt_plugins.relocalizer.lidar3d import MapClosuresRelocalizer
+    from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D
+
+    from slamrt.components.registry import check_component_class
+
+    expected = {
+        AutoLoopDetector: (GridLoopDetector2D, MapClosuresLoopDetector),
+        AutoLoopValidator: (ConsensusLoopValidator, ConsensusLoopValidator3D),
+        AutoRelocalizer: (GlobalRelocalizer2D, MapClosuresRelocalizer),
+    }
+    for cls, (planar, lidar) in expected.items():
+        check_component_class(cls.role, cls)
+        for dimension, inner in ((2, planar), (3, lidar)):
+            ctx = SimpleNamespace(atlas=Atlas(dimension=dimension), blackboard={}, frame=0)
+            component = cls(cls.Params(), ctx)
+            assert type(component.inner()) is inner
+            assert component.params is not None and component.inner().params in (
+                component.params.planar,
+                component.params.lidar,
+            )
+    ctx = SimpleNamespace(atlas=Atlas(dimension=3), blackboard={}, frame=0)
+    detector = AutoLoopDetector(AutoLoopDetector.Params(), ctx)
+    detector.detect(ctx)
+    assert ctx.blackboard["closure_candidates"] == [] and detector.stats["entries"] == 0
+    lazy = AutoLoopValidator(AutoLoopValidator.Params(), None)  # no atlas yet: built on call
+    assert lazy.validate(SimpleNamespace(atlas=chain_atlas(2), blackboard={}, frame=0)) == {
+        "able_to_localize": False
+    }
+    assert type(lazy.inner()) is ConsensusLoopValidator3D and lazy.stats["candidates"] == 0
+
+
+def room_cloud(seed: int = 0, step: float = 0.1) -> np.ndarray:
+    """Floor, four walls, a pillar and a box of a 10 x 7 x 2.5 m room, every ``step`` metres."""
+    rng = np.random.default_rng(seed)
+
+    def grid(a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+        u, v = np.meshgrid(np.arange(0.0, a + 1e-9, step), np.arange(0.0, b + 1e-9, step))
+        return u.ravel(), v.ravel()
+
+    x, y = grid(10.0, 7.0)
+    parts = [np.column_stack([x, y, 0 * x])]  # floor
+    x, z = grid(10.0, 2.5)
+    parts += [np.column_stack([x, 0 * x + y0, z]) for y0 in (0.0, 7.0)]
+    y, z = grid(7.0, 2.5)
+    parts += [np.column_stack([0 * y + x0, y, z]) for x0 in (0.0, 10.0)]
+    a, z = grid(0.6, 2.5)
+    parts.append(np.column_stack([3.0 + a, 0 * a + 2.0, z]))  # a pillar's face
+    a, z = grid(1.5, 0.8)
+    parts.append(np.column_stack([0 * a + 7.0, 4.0 + a, z]))  # a box's side
+    cloud = np.concatenate(parts)
+    return cloud + rng.normal(0.0, 0.005, cloud.shape)
+
+
+def test_point_to_plane_icp_recovers_a_3d_offset() -> None:
+    from slamrt_plugins.geometry.icp3d import (
+        PlaneTarget,
+        icp_point_to_plane,
+        pose_difference_3d,
+        so3,
+        structure_mask,
+        transform,
+    )
+
+    truth = np.eye(4)  # source in target frame
+    truth[:3, :3] = so3([0.01, -0.02, 0.08])
+    truth[:3, 3] = [0.4, -0.3, 0.05]
+    target_cloud = room_cloud(0)
+    source = transform(np.linalg.inv(truth), room_cloud(1))  # the same room, seen from truth
+    structure = structure_mask(source)
+    assert 0.3 < structure.mean() < 0.9  # the floor is not structure
+    fit = icp_point_to_plane(source, PlaneTarget(target_cloud), np.eye(4), structure=structure)
+    shift, angle = pose_difference_3d(truth, fit.pose)
+    assert shift < 0.01 and np.degrees(angle) < 0.2
+    assert fit.overlap > 0.9 and fit.rmse < 0.02
+    assert fit.information.shape == (6, 6)
+    assert np.all(np.linalg.eigvalsh(0.5 * (fit.information + fit.information.T)) > 0)

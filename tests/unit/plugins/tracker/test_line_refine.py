@@ -1,0 +1,102 @@
+"""The 2D point-to-line refinement: it recovers a pose and does not slide along a corridor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from slamrt_plugins.tracker.line_refine import LineWindow, line_normals
+
+
+def pose2d(x: float, y: float, yaw_deg: float) -> np.ndarray:
+    pose = np.eye(4)
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    pose[:2, :2] = ((c, -s), (s, c))
+    pose[:2, 3] = (x, y)
+    return pose
+
+
+def walls(segments: list[tuple[tuple[float, float], tuple[float, float]]], step=0.05):
+    points = []
+    for (x0, y0), (x1, y1) in segments:
+        n = int(math.hypot(x1 - x0, y1 - y0) / step)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        points.append(np.column_stack([x0 + t[:, 0] * (x1 - x0), y0 + t[:, 0] * (y1 - y0)]))
+    out = np.concatenate(points)
+    return np.column_stack([out, np.zeros(len(out))])
+
+
+ROOM = [((-4, -3), (4, -3)), ((4, -3), (4, 3)), ((4, 3), (-4, 3)), ((-4, 3), (-4, -3)),
+        ((1, 1), (2, 1)), ((2, 1), (2, 2))]  # fmt: skip
+CORRIDOR = [((-20, -1), (20, -1)), ((-20, 1), (20, 1))]
+
+
+def body(world: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    return (world - pose[:3, 3]) @ pose[:3, :3]
+
+
+def test_normals_of_a_line_are_perpendicular_and_flat() -> None:
+    points = walls([((0, 0), (3, 0))])[:, :2]
+    normals, flatness = line_normals(points, 6)
+    assert np.allclose(np.abs(normals[:, 1]), 1.0, atol=1e-6)
+    assert flatness.max() < 1e-6
+
+
+def test_refinement_recovers_the_pose_from_a_perturbed_start() -> None:
+    rng = np.random.default_rng(1)
+    world = walls(ROOM)
+    window = LineWindow()
+    window.add(
+        world + np.column_stack([rng.normal(0, 0.005, (len(world), 2)), np.zeros(len(world))])
+    )
+    truth = pose2d(0.4, -0.2, 7.0)
+    scan = body(world[::2], truth)
+    start = pose2d(0.5, -0.1, 5.0)  # 14 cm and 2 degrees off
+    result = window.refine(scan, start)
+    error = np.linalg.inv(truth) @ result.pose
+    assert np.linalg.norm(error[:2, 3]) < 0.01
+    assert abs(math.degrees(math.atan2(error[1, 0], error[0, 0]))) < 0.1
+    assert result.matched > 0.9 * len(scan)
+    assert np.linalg.eigvalsh(result.information)[0] > 0.02
+
+
+def test_refinement_does_not_slide_along_a_corridor() -> None:
+    world = walls(CORRIDOR)
+    window = LineWindow()
+    window.add(world)
+    truth = pose2d(0.0, 0.0, 0.0)
+    scan = body(world[np.abs(world[:, 0]) < 8], truth)
+    start = pose2d(0.3, 0.1, 1.0)  # 0.3 m along the corridor, which the lines cannot see
+    result = window.refine(scan, start)
+    assert abs(result.pose[0, 3] - 0.3) < 1e-6  # left where the start put it
+    assert abs(result.pose[1, 3]) < 0.01  # across the corridor: corrected
+    assert abs(math.degrees(math.atan2(result.pose[1, 0], result.pose[0, 0]))) < 0.1
+
+
+def test_along_a_corridor_the_prior_decides() -> None:
+    """The direction the lines leave free takes the prior's value (the odometry's prediction:
+    KISS-ICP's point-to-point fit falls short along a corridor); across it the lines decide."""
+    world = walls(CORRIDOR)
+    window = LineWindow(min_eigenvalue=0.1)
+    window.add(world)
+    scan = body(world[np.abs(world[:, 0]) < 8], pose2d(0.0, 0.0, 0.0))
+    start = pose2d(0.3, 0.1, 1.0)  # where the point-to-point fit left it
+    prior = pose2d(0.05, 0.2, 0.5)  # the odometry: 5 cm along, and off across the corridor
+    result = window.refine(scan, start, prior=prior)
+    assert abs(result.pose[0, 3] - 0.05) < 1e-3  # along: the prior's value
+    assert abs(result.pose[1, 3]) < 0.01  # across: the lines', not the prior's 0.2
+    assert abs(math.degrees(math.atan2(result.pose[1, 0], result.pose[0, 0]))) < 0.1
+    room = walls(ROOM)
+    window = LineWindow(min_eigenvalue=0.1)
+    window.add(room)
+    start = pose2d(0.1, -0.05, 2.0)
+    free = window.refine(body(room, pose2d(0, 0, 0)), start)
+    held = window.refine(body(room, pose2d(0, 0, 0)), start, prior=pose2d(0.3, 0.3, 5.0))
+    np.testing.assert_allclose(held.pose, free.pose)  # no weak direction: the prior is unused
+
+
+def test_empty_window_returns_the_start() -> None:
+    start = pose2d(1.0, 2.0, 30.0)
+    result = LineWindow().refine(walls(ROOM), start)
+    assert result.matched == 0
+    assert np.allclose(result.pose, start)
