@@ -15,9 +15,9 @@ Example (a third-party distribution)::
     constant_velocity = "slamrt_example_plugin.tracker:ConstantVelocityTracker"
 
 The runtime never imports a plugin by module name: listing (``discover``) imports every
-registered class and records import errors instead of raising, ``load_plugin`` raises
-``PluginError`` for an unknown name (listing the installed ones), a broken import or a class
-that does not fulfil its role.
+registered class and records import errors instead of raising; ``load_plugin`` (components)
+and ``load_data_source`` raise ``PluginError`` for an unknown name (listing the installed
+ones), a broken import or a class that does not fulfil its role.
 """
 
 from __future__ import annotations
@@ -30,7 +30,13 @@ from importlib.metadata import EntryPoint, entry_points
 from pydantic import BaseModel
 
 from slamrt.components.flags import is_valid_flag_name
-from slamrt.components.roles import DATA_SOURCE_GROUP, ROLE_OPERATIONS, ROLES
+from slamrt.components.roles import (
+    DATA_SOURCE_GROUP,
+    ROLE_OPERATIONS,
+    ROLES,
+    Component,
+    DataSource,
+)
 from slamrt.errors import PluginError
 
 GROUP_PREFIX = "slamrt."
@@ -167,19 +173,32 @@ def check_data_source_class(cls: type, *, name: str = "") -> None:
         raise PluginError(f"{what} does not fulfil its role: " + "; ".join(problems))
 
 
-def load_plugin(role: str, name: str) -> type:
-    """Import the class registered as ``name`` for ``role`` and check it fulfils the role.
+def load_plugin(role: str, name: str) -> type[Component]:
+    """Import the class registered as ``name`` for component role ``role`` and check it
+    fulfils the role (data sources: :func:`load_data_source`).
 
     Raises:
         PluginError: unknown role or name (listing the installed ones), the class does not
             import, or it does not fulfil its role's interface.
     """
+    if role == "data_source":
+        raise PluginError(f"data source {name!r}: data sources load with load_data_source")
     ep = _find(role, name)
     cls = _import(role, ep)
-    if role == "data_source":
-        check_data_source_class(cls, name=name)
-    else:
-        check_component_class(role, cls, name=name)
+    check_component_class(role, cls, name=name)
+    return cls
+
+
+def load_data_source(name: str) -> type[DataSource]:
+    """Import the data source registered as ``name`` and check it fulfils ``DataSource``.
+
+    Raises:
+        PluginError: unknown name (listing the installed ones), the class does not import, or
+            it does not fulfil the ``DataSource`` protocol.
+    """
+    ep = _find("data_source", name)
+    cls = _import("data_source", ep)
+    check_data_source_class(cls, name=name)
     return cls
 
 

@@ -5,7 +5,9 @@ class attributes, its ``role``, the ``operations`` a chart may call (``role.oper
 ``flags`` it reports with their initial values, and a pydantic ``Params`` model of its
 parameters. It is constructed as ``Class(params, context)`` and every operation has the
 signature ``(self, ctx: SlamContext) -> Mapping[str, bool] | None``: the mapping holds updates
-of the flags the component declares, None means "no change".
+of the flags the component declares, None means "no change". Components hand each other the
+typed records of ``ctx.board`` (:mod:`slamrt.components.board`); each role's Protocol below
+says which it reads and writes, and ``docs/plugins.md`` shows how to write one.
 
 Data sources (group ``slamrt.data_source``) follow the smaller ``DataSource`` protocol.
 """
@@ -73,17 +75,25 @@ ROLE_FLAGS: Mapping[str, tuple[str, ...]] = MappingProxyType(
 
 
 class Component(Protocol):
-    """What every component class declares, whatever its role."""
+    """What every component class declares, whatever its role.
+
+    ``Class(params, context)`` builds it: ``params`` is an instance of its ``Params`` model,
+    ``context`` the run's ``SlamContext`` (every operation receives it again).
+    """
 
     role: ClassVar[str]
     operations: ClassVar[tuple[str, ...]]
     flags: ClassVar[Mapping[str, bool]]
     Params: ClassVar[type[BaseModel]]
 
+    def __init__(self, params: BaseModel, context: SlamContext) -> None: ...
+
 
 @runtime_checkable
 class Preprocessor(Component, Protocol):
-    """Cleans a raw measurement; ``process`` replaces ``ctx.measurement``. Called by the engine."""
+    """Cleans a raw measurement; ``process`` replaces ``ctx.measurement`` and writes
+    ``board.preprocess`` (a ``PreprocessReport``). Called by the engine before each measurement;
+    may read ``board.tracking`` (the previous frame's result)."""
 
     def process(self, ctx: SlamContext) -> FlagUpdates: ...
 
@@ -98,7 +108,12 @@ class Initializer(Component, Protocol):
 
 @runtime_checkable
 class Tracker(Component, Protocol):
-    """Pose of the robot in the current local map; reports ``able_to_track``."""
+    """Pose of the robot in the current local map; reports ``able_to_track``.
+
+    ``track`` writes ``board.tracking`` (a ``TrackingResult``) on every call; ``reset`` starts a
+    new frame; ``load_local_map`` continues in the frame of ``board.handover`` (a
+    ``MapHandover``) and raises when there is none.
+    """
 
     def track(self, ctx: SlamContext) -> FlagUpdates: ...
     def reset(self, ctx: SlamContext) -> FlagUpdates: ...
@@ -107,7 +122,11 @@ class Tracker(Component, Protocol):
 
 @runtime_checkable
 class MapMerger(Component, Protocol):
-    """Integrates a tracked measurement into the local map; starts new local maps."""
+    """Integrates a tracked measurement into the local map; starts new local maps.
+
+    ``merge`` reads ``board.tracking`` (and ``board.localized`` when mapping resumes in a loaded
+    frame) and grows ``ctx.atlas``; ``new_map`` starts a new, unconnected map.
+    """
 
     def merge(self, ctx: SlamContext) -> FlagUpdates: ...
     def new_map(self, ctx: SlamContext) -> FlagUpdates: ...
@@ -115,14 +134,20 @@ class MapMerger(Component, Protocol):
 
 @runtime_checkable
 class LoopDetector(Component, Protocol):
-    """Closure candidates between the current and earlier local maps (on the blackboard)."""
+    """Closure candidates between the current and earlier local maps: ``detect`` writes
+    ``board.closure_candidates`` (``ClosureCandidate``s, an empty list when none) on every call."""
 
     def detect(self, ctx: SlamContext) -> FlagUpdates: ...
 
 
 @runtime_checkable
 class LoopValidator(Component, Protocol):
-    """Accepts or rejects candidates by consensus of a pool; reports ``able_to_localize``."""
+    """Accepts or rejects candidates by consensus of a pool; reports ``able_to_localize``.
+
+    Reads ``board.closure_candidates``; on acceptance writes ``board.accepted`` (an
+    ``AcceptedClosures`` of kind ``EdgeKind.LOOP``) and ``board.handover``. While localized it
+    reads ``board.tracking`` and writes ``board.localized`` (a ``LocalizedPose``).
+    """
 
     def validate(self, ctx: SlamContext) -> FlagUpdates: ...
     def reset(self, ctx: SlamContext) -> FlagUpdates: ...
@@ -130,7 +155,13 @@ class LoopValidator(Component, Protocol):
 
 @runtime_checkable
 class Relocalizer(Component, Protocol):
-    """Global localization against earlier, unmerged maps; reports ``able_to_relocalize``."""
+    """Global localization against earlier, unmerged maps; reports ``able_to_relocalize``.
+
+    Writes ``board.relocalization`` (a ``RelocalizationStatus``) on every call; on success
+    ``board.accepted`` (kind ``EdgeKind.RELOCALIZATION``) and ``board.handover``, and empties
+    ``board.closure_candidates``; while ``board.accepted`` is not None a pool is pending and the
+    hand-over waits. Reads ``board.tracking`` (its ``gap`` is a prior).
+    """
 
     def relocalize(self, ctx: SlamContext) -> FlagUpdates: ...
     def reset(self, ctx: SlamContext) -> FlagUpdates: ...
@@ -138,7 +169,13 @@ class Relocalizer(Component, Protocol):
 
 @runtime_checkable
 class GlobalOptimizer(Component, Protocol):
-    """Optimizes the pose graph and checks its residuals; reports ``consistent_map``."""
+    """Optimizes the pose graph and checks its residuals; reports ``consistent_map``.
+
+    ``optimize`` takes ``board.take_accepted()`` and inserts its closures as one pool (maps it
+    merges are recorded in ``board.merges``), then writes ``board.consistency`` (a
+    ``ConsistencyReport``); it may read ``board.tracking``, ``board.localized`` and
+    ``board.repair``.
+    """
 
     def optimize(self, ctx: SlamContext) -> FlagUpdates: ...
     def refine(self, ctx: SlamContext) -> FlagUpdates: ...
@@ -146,7 +183,11 @@ class GlobalOptimizer(Component, Protocol):
 
 @runtime_checkable
 class MapRepair(Component, Protocol):
-    """Finds and removes the closure pool that corrupted the map; reports ``repaired``."""
+    """Finds and removes the closure pool that corrupted the map; reports ``repaired``.
+
+    Reads ``board.consistency`` and ``board.merges``; writes ``board.repair`` (a
+    ``RepairReport``) on every call.
+    """
 
     def repair(self, ctx: SlamContext) -> FlagUpdates: ...
 

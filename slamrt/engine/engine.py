@@ -4,7 +4,9 @@
 call component operations, then, per step: sets the measurement on the context, runs the
 preprocessor (if one is configured), delivers the ``measurement`` event, lets the machine take
 its eventless transitions, and records a :class:`~slamrt.engine.trace.StepRecord`. ``interrupt``
-(end of data, Ctrl-C), ``reset`` and custom events go through :meth:`Engine.send`.
+(end of data, Ctrl-C), ``reset`` and custom events go through :meth:`Engine.send`. Each
+measurement first clears the per-step records of the context's board
+(:meth:`slamrt.components.board.Board.begin_step`).
 
 A component that raises is never swallowed: the failure is recorded (an error record naming
 component, operation and frame) and raised as ``ComponentError`` - unless the chart handles
@@ -95,6 +97,7 @@ class Engine:
     def step(self, measurement: Measurement) -> StepRecord:
         """Deliver one measurement (preprocessor first) and run the chart to stability."""
         ctx = self.context
+        ctx.board.begin_step()
         ctx.measurement = measurement
         ctx.frame = measurement.index
         self._time = measurement.timestamp
@@ -194,7 +197,8 @@ class Engine:
 
     def _finish(self) -> StepRecord:
         rec = self._recorder
-        config = self._plan.configuration if self._plan_current() else self.configuration
+        plan = self._plan
+        config = plan.configuration if plan and self._plan_current() else self.configuration
         record = StepRecord(
             step=self._step,
             time=self._time,

@@ -21,8 +21,9 @@ a :class:`Plan` that reproduces exactly what the engine would do in that case:
 
 The plan is void (never fast) for charts it cannot mirror: trusted charts, charts that handle
 ``error.*``, use the ``*`` descriptor or ``<send>`` (events may wait in the machine's queue),
-and configurations with an unguarded eventless transition. ``tests/test_engine_fastpath.py``
-checks on random runs that both paths give the same traces.
+and configurations with an unguarded eventless transition.
+``tests/unit/engine/test_engine_fastpath.py`` checks on random runs that both paths give the
+same traces.
 """
 
 from __future__ import annotations
@@ -173,8 +174,8 @@ def select(plan: Plan, event: str = "measurement") -> Choice | None:
     chosen: list[Transition] = []
     ops: list[str] = []
     for chain in plan.chains:
-        for guard, t, t_ops in chain:
-            if guard is None or guard():
+        for check, t, t_ops in chain:
+            if check is None or check():
                 if t_ops is None:
                     return None
                 if t not in chosen:

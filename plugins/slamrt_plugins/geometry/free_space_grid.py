@@ -22,8 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from slamrt.atlas import Atlas
 
-def _chunks(atlas: Any, map_id: int, transform: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+
+def _chunks(
+    atlas: Atlas, map_id: int, transform: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """(anchor xy, points xy) of each local map of ``map_id``, moved by ``transform``."""
     out = []
     for lm in atlas.local_maps.values():
@@ -36,7 +40,7 @@ def _chunks(atlas: Any, map_id: int, transform: np.ndarray) -> list[tuple[np.nda
     return out
 
 
-class _Grid:
+class TracedGrid:
     """Free and wall cells of one map over a common window."""
 
     def __init__(self, origin: np.ndarray, shape: tuple[int, int], resolution: float) -> None:
@@ -97,30 +101,30 @@ class _Grid:
 
 def _window(
     chunks: list[tuple[np.ndarray, np.ndarray]], resolution: float
-) -> tuple[np.ndarray, tuple[int, ...]]:
+) -> tuple[np.ndarray, tuple[int, int]]:
     """Origin and shape of a grid holding every anchor and point of ``chunks``, 1 m spare."""
     everything = np.concatenate([p for _, p in chunks] + [a[None] for a, _ in chunks])
     low = everything.min(axis=0) - 1.0
-    shape = tuple(np.ceil((everything.max(axis=0) + 1.0 - low) / resolution).astype(int) + 1)
-    return low, shape
+    rows, cols = np.ceil((everything.max(axis=0) + 1.0 - low) / resolution).astype(int) + 1
+    return low, (int(rows), int(cols))
 
 
 def traced_grid(
     chunks: list[tuple[np.ndarray, np.ndarray]],
     resolution: float = 0.1,
     wall_margin: float = 0.3,
-    window: tuple[np.ndarray, tuple[int, ...]] | None = None,
-) -> _Grid:
+    window: tuple[np.ndarray, tuple[int, int]] | None = None,
+) -> TracedGrid:
     """Free and wall cells of the (anchor xy, points xy) chunks, over ``window`` (origin,
     shape) or their own."""
     low, shape = window if window is not None else _window(chunks, resolution)
-    grid = _Grid(low, shape, resolution)
+    grid = TracedGrid(low, shape, resolution)
     grid.trace(chunks, wall_margin)
     return grid
 
 
 def free_space_conflict(
-    atlas: Any,
+    atlas: Atlas,
     source_map: int,
     target_map: int,
     source_to_target: np.ndarray,
@@ -141,7 +145,7 @@ def free_space_conflict(
     return max(grids[1].share_in_free(source_points), grids[0].share_in_free(target_points))
 
 
-def merge_transform(atlas: Any, closure: dict[str, Any]) -> np.ndarray:
+def merge_transform(atlas: Atlas, closure: dict[str, Any]) -> np.ndarray:
     """The source map's frame in the target map's, from one relocalization closure
     (``measurement``: the target node in the source node's frame)."""
     graph = atlas.graph

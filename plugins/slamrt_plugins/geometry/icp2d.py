@@ -2,9 +2,9 @@
 
 :func:`icp_point_to_line` aligns source points (source frame) to target points (target frame)
 from an initial pose: target normals come from the principal axes of each target point's
-neighbours; each iteration pairs every source point with its nearest target point within
-``max_distance`` and takes a Gauss-Newton step on the point-to-line residuals with Huber
-weights. The result says how well the scans agree: the *overlap* (share of source points
+neighbours (:class:`LineTarget`); the iterations are those of
+:func:`slamrt_plugins.geometry.icp.icp` on point-to-line residuals, a step being
+(x, y, theta). The result says how well the scans agree: the *overlap* (share of source points
 paired within ``inlier_distance`` at the end), the RMS point-to-line residual of those, and an
 information matrix of the pose.
 
@@ -17,24 +17,11 @@ points from claiming millimetre precision.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.spatial import cKDTree
 
-from slamrt_plugins.geometry.scan_matching import se2, se2_params, transform_xy
-
-
-@dataclass
-class IcpResult:
-    """A point-to-line ICP outcome."""
-
-    pose: np.ndarray
-    overlap: float
-    rmse: float
-    inliers: int
-    information: np.ndarray
-    iterations: int
+from slamrt_plugins.geometry.icp import IcpModel, IcpResult, icp
+from slamrt_plugins.geometry.lie import se2, transform_xy
 
 
 class LineTarget:
@@ -52,6 +39,30 @@ class LineTarget:
         self.normals = vectors[:, :, 0]  # eigenvector of the smallest eigenvalue
         flat = values[:, 0] / np.maximum(values[:, 1], 1e-12)
         self.valid = (flat < max_flatness) & (k >= 3)
+
+    @property
+    def points(self) -> np.ndarray:
+        """The target points (N, 2)."""
+        return self.xy
+
+
+def _line_jacobian(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """d residual / d (x, y, theta) of point-to-line residuals, perturbation on the left."""
+    return np.column_stack([n[:, 0], n[:, 1], -p[:, 1] * n[:, 0] + p[:, 0] * n[:, 1]])
+
+
+def _se2_step(step: np.ndarray) -> np.ndarray:
+    return se2(step[0], step[1], step[2])
+
+
+POINT_TO_LINE = IcpModel(
+    dof=3,
+    translation_dof=2,
+    min_pairs=10,
+    move=transform_xy,
+    jacobian=_line_jacobian,
+    update=_se2_step,
+)
 
 
 def icp_point_to_line(
@@ -79,47 +90,15 @@ def icp_point_to_line(
         information_points: cap on the number of points the information is scaled by.
     """
     xy = np.asarray(source, dtype=float)[:, :2]
-    pose = np.asarray(initial, dtype=float).copy()
-    distance = max_distance
-    done = 0
-    for _ in range(iterations):
-        done += 1
-        moved = transform_xy(pose, xy)
-        d, idx = target.tree.query(moved, distance_upper_bound=distance)
-        ok = np.isfinite(d)
-        ok[ok] &= target.valid[idx[ok]]
-        if ok.sum() < 10:
-            break
-        p, n = moved[ok], target.normals[idx[ok]]
-        r = np.einsum("ij,ij->i", p - target.xy[idx[ok]], n)
-        jac = np.column_stack([n[:, 0], n[:, 1], -p[:, 1] * n[:, 0] + p[:, 0] * n[:, 1]])
-        w = np.where(np.abs(r) <= huber, 1.0, huber / np.maximum(np.abs(r), 1e-12))
-        h = jac.T @ (jac * w[:, None]) + 1e-9 * np.eye(3)
-        step = -np.linalg.solve(h, jac.T @ (w * r))
-        pose = se2(step[0], step[1], step[2]) @ pose
-        distance = max(3.0 * inlier_distance, 0.7 * distance)
-        if np.abs(step[:2]).max() < 1e-4 and abs(step[2]) < 1e-5:
-            break
-    moved = transform_xy(pose, xy)
-    d, idx = target.tree.query(moved, distance_upper_bound=inlier_distance)
-    ok = np.isfinite(d)
-    inliers = int(ok.sum())
-    overlap = inliers / max(len(xy), 1)
-    good = ok.copy()
-    good[ok] &= target.valid[idx[ok]]
-    if good.sum() >= 3:
-        p, n = moved[good], target.normals[idx[good]]
-        r = np.einsum("ij,ij->i", p - target.xy[idx[good]], n)
-        rmse = float(np.sqrt(np.mean(r**2)))
-        jac = np.column_stack([n[:, 0], n[:, 1], -p[:, 1] * n[:, 0] + p[:, 0] * n[:, 1]])
-        count = len(r)
-        information = jac.T @ jac / count * min(count, information_points) / sigma**2
-    else:
-        rmse, information = float("inf"), np.zeros((3, 3))
-    return IcpResult(pose, overlap, rmse, inliers, information, done)
-
-
-def pose_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Translation (m) and absolute rotation (rad) of ``a^-1 b`` for planar poses."""
-    x, y, theta = se2_params(np.linalg.inv(a) @ b)
-    return float(np.hypot(x, y)), abs(theta)
+    return icp(
+        POINT_TO_LINE,
+        xy,
+        target,
+        initial,
+        max_distance,
+        inlier_distance,
+        iterations,
+        huber,
+        sigma,
+        information_points,
+    )

@@ -7,17 +7,20 @@ The 3D counterparts of :mod:`slamrt_plugins.geometry.icp2d` and
 * :class:`PlaneTarget`: target points (N, 3) with a KD-tree and a unit normal per point (PCA
   of its neighbours; points whose neighbourhood is not flat are not used as planes);
 * :func:`icp_point_to_plane`: aligns source points (source frame) onto a target from an
-  initial pose (source in target frame); Gauss-Newton on point-to-plane residuals with Huber
-  weights, the pairing distance shrinking from ``max_distance`` to ``3 inlier_distance``;
+  initial pose (source in target frame): the iterations of
+  :func:`slamrt_plugins.geometry.icp.icp` on point-to-plane residuals, a step being
+  (x, y, z, rx, ry, rz), the pairing distance shrinking from ``max_distance`` to
+  ``3 inlier_distance``;
 * the *overlap* of a fit counts only the source's *structure* points (those whose own normal
   is not vertical: walls, poles, objects), because the ground plane pairs within any inlier
   distance whatever the horizontal error, so it would vouch for a wrong fit on any flat floor;
 * information: ``J^T J / n * min(n, information_points) / sigma^2`` on (x, y, z, rx, ry, rz)
   for a perturbation of the source pose on the left in the target frame, which is (up to
   sign) the right perturbation of ``measurement = pose^-1``: the graph's 6x6 order;
-* :func:`log6`, :func:`chi2_6`, :class:`ChainNoise3D`: the error of a cycle as
-  (translation, rotation vector) and its covariance from the travel of the chains, as the
-  planar model of :class:`slamrt_plugins.loops.consistency.ChainNoise` with every axis.
+* :func:`chi2_6`, :class:`ChainNoise3D`: the error of a cycle as (translation, rotation
+  vector: :func:`slamrt_plugins.geometry.lie.log6`) and its covariance from the travel of the
+  chains, as the planar model of :class:`slamrt_plugins.loops.consistency.ChainNoise` with
+  every axis.
 """
 
 from __future__ import annotations
@@ -28,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 from kiss_icp.voxelization import voxel_down_sample
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
-from slamrt_plugins.geometry.icp2d import IcpResult
+from slamrt_plugins.geometry.icp import IcpModel, IcpResult, icp
+from slamrt_plugins.geometry.lie import log6, so3, transform
 from slamrt_plugins.loops.consistency import cycle_variances
 
 
@@ -40,11 +43,6 @@ def voxel_thin(points: np.ndarray, voxel: float) -> np.ndarray:
     if len(pts) == 0:
         return pts
     return np.asarray(voxel_down_sample(pts, voxel), dtype=np.float64)
-
-
-def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Points (N, 3) moved by a 4x4 pose."""
-    return np.asarray(points, dtype=float)[:, :3] @ pose[:3, :3].T + pose[:3, 3]
 
 
 def normals_of(points: np.ndarray, tree: cKDTree, neighbours: int) -> tuple[np.ndarray, np.ndarray]:
@@ -68,6 +66,11 @@ class PlaneTarget:
         self.normals, flat = normals_of(self.xyz, self.tree, neighbours)
         self.valid = (flat < max_flatness) & (len(self.xyz) >= 3)
 
+    @property
+    def points(self) -> np.ndarray:
+        """The target points (N, 3)."""
+        return self.xyz
+
 
 def structure_mask(
     points: np.ndarray, max_vertical: float = 0.8, neighbours: int = 10
@@ -80,9 +83,25 @@ def structure_mask(
     return np.abs(normals[:, 2]) < max_vertical
 
 
-def so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a rotation vector."""
-    return Rotation.from_rotvec(np.asarray(w, dtype=float)).as_matrix()
+def _plane_jacobian(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """d residual / d (x, y, z, rx, ry, rz) of point-to-plane residuals, on the left."""
+    return np.hstack([n, np.cross(p, n)])
+
+
+def _se3_step(step: np.ndarray) -> np.ndarray:
+    update = np.eye(4)
+    update[:3, :3], update[:3, 3] = so3(step[3:]), step[:3]
+    return update
+
+
+POINT_TO_PLANE = IcpModel(
+    dof=6,
+    translation_dof=3,
+    min_pairs=20,
+    move=transform,
+    jacobian=_plane_jacobian,
+    update=_se3_step,
+)
 
 
 def icp_point_to_plane(
@@ -112,59 +131,19 @@ def icp_point_to_plane(
         structure: which source points the overlap counts (default: all).
     """
     xyz = np.asarray(source, dtype=float)[:, :3]
-    pose = np.asarray(initial, dtype=float).copy()
-    distance = max_distance
-    done = 0
-    for _ in range(iterations):
-        done += 1
-        moved = transform(pose, xyz)
-        d, idx = target.tree.query(moved, distance_upper_bound=distance)
-        ok = np.isfinite(d)
-        ok[ok] &= target.valid[idx[ok]]
-        if ok.sum() < 20:
-            break
-        p, n = moved[ok], target.normals[idx[ok]]
-        r = np.einsum("ij,ij->i", p - target.xyz[idx[ok]], n)
-        jac = np.hstack([n, np.cross(p, n)])
-        w = np.where(np.abs(r) <= huber, 1.0, huber / np.maximum(np.abs(r), 1e-12))
-        h = jac.T @ (jac * w[:, None]) + 1e-9 * np.eye(6)
-        step = -np.linalg.solve(h, jac.T @ (w * r))
-        update = np.eye(4)
-        update[:3, :3], update[:3, 3] = so3(step[3:]), step[:3]
-        pose = update @ pose
-        distance = max(3.0 * inlier_distance, 0.7 * distance)
-        if np.abs(step[:3]).max() < 1e-4 and np.abs(step[3:]).max() < 1e-5:
-            break
-    moved = transform(pose, xyz)
-    d, idx = target.tree.query(moved, distance_upper_bound=inlier_distance)
-    ok = np.isfinite(d)
-    counted = np.ones(len(xyz), dtype=bool) if structure is None else np.asarray(structure)
-    inliers = int((ok & counted).sum())
-    overlap = inliers / max(int(counted.sum()), 1)
-    good = ok.copy()
-    good[ok] &= target.valid[idx[ok]]
-    if good.sum() >= 6:
-        p, n = moved[good], target.normals[idx[good]]
-        r = np.einsum("ij,ij->i", p - target.xyz[idx[good]], n)
-        rmse = float(np.sqrt(np.mean(r**2)))
-        jac = np.hstack([n, np.cross(p, n)])
-        count = len(r)
-        information = jac.T @ jac / count * min(count, information_points) / sigma**2
-    else:
-        rmse, information = float("inf"), np.zeros((6, 6))
-    return IcpResult(pose, overlap, rmse, inliers, information, done)
-
-
-def log6(pose: np.ndarray) -> np.ndarray:
-    """``(x, y, z, rx, ry, rz)`` of a pose: translation as is, rotation vector (small errors)."""
-    w = Rotation.from_matrix(np.asarray(pose, dtype=float)[:3, :3]).as_rotvec()
-    return np.concatenate([np.asarray(pose, dtype=float)[:3, 3], w])
-
-
-def pose_difference_3d(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Translation (m) and rotation angle (rad) of ``a^-1 b``."""
-    e = log6(np.linalg.inv(a) @ b)
-    return float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+    return icp(
+        POINT_TO_PLANE,
+        xyz,
+        target,
+        initial,
+        max_distance,
+        inlier_distance,
+        iterations,
+        huber,
+        sigma,
+        information_points,
+        structure,
+    )
 
 
 @dataclass(frozen=True)

@@ -22,25 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-
-def se2(x: float, y: float, theta: float) -> np.ndarray:
-    """The 4x4 pose of a planar pose ``(x, y, theta)``."""
-    pose = np.eye(4)
-    c, s = math.cos(theta), math.sin(theta)
-    pose[:2, :2] = ((c, -s), (s, c))
-    pose[:2, 3] = (x, y)
-    return pose
-
-
-def se2_params(pose: np.ndarray) -> tuple[float, float, float]:
-    """``(x, y, theta)`` of a 4x4 planar pose."""
-    return float(pose[0, 3]), float(pose[1, 3]), math.atan2(pose[1, 0], pose[0, 0])
-
-
-def transform_xy(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Points (N, 2+) moved by a planar pose, as (N, 2)."""
-    xy = np.asarray(points, dtype=float)[:, :2]
-    return xy @ pose[:2, :2].T + pose[:2, 3]
+from slamrt_plugins.geometry.lie import se2, se2_params, transform_xy
 
 
 def thin_points(points: np.ndarray, cell: float, limit: int | None = None) -> np.ndarray:

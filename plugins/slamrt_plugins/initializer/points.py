@@ -9,10 +9,12 @@ at least ``min_points`` points spread over at least ``min_extent`` metres.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt.components.context import SlamContext
 
 
 class InitializerParams(BaseModel):
@@ -35,11 +37,11 @@ class PointsInitializer:
     flags: ClassVar[Mapping[str, bool]] = {"initialized": False}
     Params: ClassVar[type[BaseModel]] = InitializerParams
 
-    def __init__(self, params: InitializerParams, context: Any = None) -> None:
+    def __init__(self, params: InitializerParams, context: SlamContext | None = None) -> None:
         self.params = params
         self._valid_run = 0
 
-    def initialize(self, ctx: Any) -> Mapping[str, bool]:
+    def initialize(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Count this measurement towards the start; report whether the system can start."""
         measurement = ctx.measurement
         if measurement is not None and self._is_valid(measurement.points):
@@ -48,7 +50,7 @@ class PointsInitializer:
             self._valid_run = 0
         return {"initialized": self._valid_run >= self.params.frames}
 
-    def reset(self, ctx: Any) -> Mapping[str, bool]:
+    def reset(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Forget what was seen; the system must initialize again."""
         self._valid_run = 0
         return {"initialized": False}

@@ -30,7 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from slamrt_plugins.loops.graph import planar_log, travel
+from slamrt.posegraph.graph import PoseGraph
+from slamrt_plugins.geometry.lie import planar_log
+from slamrt_plugins.loops.graph import travel
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ def cycle_variances(
 
 
 def cycle_chains(
-    graph: Any, a: Mapping[str, Any], b: Mapping[str, Any], length: float, dims: int
+    graph: PoseGraph, a: Mapping[str, Any], b: Mapping[str, Any], length: float, dims: int
 ) -> list[tuple[float, float]]:
     """(travel, span) of the two graph chains of the cycle of closures ``a`` and ``b``: target
     to target and source to source (travel 1e6 where the graph does not join them)."""

@@ -16,8 +16,8 @@ widened with ``travel``; wide windows are searched coarsely first (``coarse``), 
 around the coarse match (on Intel, KISS-ICP alone is about 6 m and 50 degrees off when it first
 comes back to its start after 71 m, hence the fast growth).
 
-Blackboard contract (written every call; an empty list when nothing was found):
-``ctx.blackboard["closure_candidates"]``: list of dicts with
+Board contract (written every call; an empty list when nothing was found):
+``ctx.board.closure_candidates``, a list of :class:`~slamrt.components.board.ClosureCandidate`:
 
 * ``source_node``, ``target_node``: graph node ids (never yet linked by this closure);
 * ``measurement``: 4x4 pose of the target node in the source node's frame;
@@ -33,11 +33,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamrt.atlas import Atlas
+from slamrt.components.board import ClosureCandidate
+from slamrt.components.context import SlamContext
+from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, correlative_match, thin_points
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
 
@@ -102,16 +106,16 @@ class GridLoopDetector2D:
     flags: ClassVar[Mapping[str, bool]] = {}
     Params: ClassVar[type[BaseModel]] = LoopDetector2DParams
 
-    def __init__(self, params: LoopDetector2DParams, context: Any = None) -> None:
+    def __init__(self, params: LoopDetector2DParams, context: SlamContext | None = None) -> None:
         self.params = params
         self._seen_local_maps = 0
         self.searches = 0
 
-    def detect(self, ctx: Any) -> None:
+    def detect(self, ctx: SlamContext) -> None:
         """Search candidates for the local map just closed, if one was closed since last call."""
-        ctx.blackboard["closure_candidates"] = []
+        ctx.board.closure_candidates = []
         atlas = ctx.atlas
-        if atlas is None or atlas.dimension != 2:  # a planar-laser detector: 3D atlases pass
+        if atlas is None or not is_planar(atlas.dimension):  # planar laser only: 3D atlases pass
             return None
         count = len(atlas.local_maps)
         if count <= self._seen_local_maps:
@@ -123,10 +127,10 @@ class GridLoopDetector2D:
         source = predecessors(graph, atlas.local_maps[newest].node_id, 1)
         if not source:
             return None
-        ctx.blackboard["closure_candidates"] = self.search(atlas, source[0], ctx.frame)
+        ctx.board.closure_candidates = self.search(atlas, source[0], ctx.frame)
         return None
 
-    def search(self, atlas: Any, source: int, frame: int = 0) -> list[dict[str, Any]]:
+    def search(self, atlas: Atlas, source: int, frame: int = 0) -> list[ClosureCandidate]:
         """Candidates from node ``source`` (its local map and the ones before it) to others."""
         p, graph = self.params, atlas.graph
         self.searches += 1
@@ -158,22 +162,22 @@ class GridLoopDetector2D:
                 chosen.append(node_id)
         out = []
         for target in chosen:
-            candidate = self.match(atlas, source, target, query, query_xy, distance)
+            candidate = self.match(atlas, source, target, query, query_xy, distance, frame)
             if candidate is not None:
-                candidate["frame"] = frame
                 out.append(candidate)
         return out
 
     def match(
         self,
-        atlas: Any,
+        atlas: Atlas,
         source: int,
         target: int,
         query: np.ndarray,
         query_xy: np.ndarray,
         distance: dict[int, float],
-    ) -> dict[str, Any] | None:
-        """Place the query on the target's grid; a candidate dict or None below ``min_score``."""
+        frame: int = 0,
+    ) -> ClosureCandidate | None:
+        """Place the query on the target's grid; a candidate or None below ``min_score``."""
         p, graph = self.params, atlas.graph
         target_ids = neighbours(graph, target, p.target_neighbours)
         target_points = points_in_frame(atlas, target_ids, target)
@@ -203,13 +207,14 @@ class GridLoopDetector2D:
             return None
         step = math.radians(p.angular_step_deg)
         information = np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2])
-        return {
-            "source_node": source,
-            "target_node": target,
-            "measurement": np.linalg.inv(found.pose),
-            "score": found.score,
-            "information": information,
-            "source_points": query,
-            "target_points": target_points,
-            "travel": moved,
-        }
+        return ClosureCandidate(
+            source_node=source,
+            target_node=target,
+            measurement=np.linalg.inv(found.pose),
+            score=found.score,
+            information=information,
+            source_points=query,
+            target_points=target_points,
+            travel=moved,
+            frame=frame,
+        )

@@ -23,8 +23,9 @@ maps is spread over frames. Entries are always processed in order (the database'
 0, 1, 2, ...). A failure inside ``map_closures`` is counted in ``stats["errors"]`` and the
 entry skipped.
 
-Blackboard contract (as :mod:`slamrt_plugins.loops.detector_2d`; written every call, an empty
-list when nothing was found): ``ctx.blackboard["closure_candidates"]``: list of dicts with
+Board contract (as :mod:`slamrt_plugins.loops.detector_2d`; written every call, an empty
+list when nothing was found): ``ctx.board.closure_candidates``, a list of
+:class:`~slamrt.components.board.ClosureCandidate` with
 
 * ``source_node`` (the entry's anchor), ``target_node`` (the earlier anchor): graph node ids,
   never yet linked by a closure;
@@ -35,8 +36,7 @@ list when nothing was found): ``ctx.blackboard["closure_candidates"]``: list of 
   validator replaces it by its ICP information);
 * ``source_points`` (N, 3) in the source frame (the entry's cloud), ``target_points`` (M, 3)
   in the target frame (the target's local map and ``target_neighbours`` on each side);
-* ``travel``: graph distance between the nodes, metres; ``frame``: ``ctx.frame``;
-  ``inliers``: the inlier count again.
+* ``travel``: graph distance between the nodes, metres; ``frame``: ``ctx.frame``.
 
 A 2D atlas is passed by (the ``grid2d`` detector serves planar laser data). Validate these
 candidates with the 3D consensus validator (:mod:`slamrt_plugins.loops.validator_3d`): the
@@ -58,7 +58,11 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from slamrt.posegraph.graph import EdgeKind
+from slamrt.atlas import Atlas
+from slamrt.components.board import ClosureCandidate
+from slamrt.components.context import SlamContext
+from slamrt.posegraph.graph import EdgeKind, PoseGraph
+from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
 from slamrt_plugins.relocalizer.common import TimeBudget
 
@@ -76,7 +80,7 @@ def closure_database(resolution: float, density_threshold: float, hamming: int) 
     return MapClosures(config)
 
 
-def closed_edges(graph: Any) -> set[tuple[int, int]]:
+def closed_edges(graph: PoseGraph) -> set[tuple[int, int]]:
     """Node pairs (both orders) already linked by a loop or relocalization edge."""
     out: set[tuple[int, int]] = set()
     for e in graph.edges:
@@ -130,7 +134,7 @@ class MapClosuresLoopDetector:
     flags: ClassVar[Mapping[str, bool]] = {}
     Params: ClassVar[type[BaseModel]] = LoopDetector3DParams
 
-    def __init__(self, params: LoopDetector3DParams, context: Any = None) -> None:
+    def __init__(self, params: LoopDetector3DParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.database: Any = None
         self.entries: list[int] = []  # database id -> anchor node id
@@ -140,25 +144,25 @@ class MapClosuresLoopDetector:
         self.stats = {"entries": 0, "closures": 0, "candidates": 0, "excluded": 0, "errors": 0}
         self.searches = 0
 
-    def detect(self, ctx: Any) -> None:
+    def detect(self, ctx: SlamContext) -> None:
         """Enter the local maps closed since the last call (budget allowing); their candidates."""
-        ctx.blackboard["closure_candidates"] = []
+        ctx.board.closure_candidates = []
         atlas = ctx.atlas
-        if atlas is None or atlas.dimension == 2:  # a LiDAR detector: planar atlases pass
+        if atlas is None or is_planar(atlas.dimension):  # a LiDAR detector: planar atlases pass
             return None
         self.budget.earn()
         self._queue(atlas)
-        out: list[dict[str, Any]] = []
+        out: list[ClosureCandidate] = []
         while self.pending and self.budget.available():
             node = self.pending.pop(0)
             started = time.perf_counter()
             if node in atlas.graph.nodes:
                 out += self.enter(atlas, node, ctx.frame)
             self.budget.charge(started)
-        ctx.blackboard["closure_candidates"] = out
+        ctx.board.closure_candidates = out
         return None
 
-    def _queue(self, atlas: Any) -> None:
+    def _queue(self, atlas: Atlas) -> None:
         """Queue the closed local maps of the current map not entered yet, oldest first."""
         graph = atlas.graph
         current = [
@@ -174,12 +178,12 @@ class MapClosuresLoopDetector:
                 self._entered.add(node)
                 self.pending.append(node)
 
-    def entry_points(self, atlas: Any, node: int) -> np.ndarray:
+    def entry_points(self, atlas: Atlas, node: int) -> np.ndarray:
         """The cloud of ``node``'s entry: its local map and ``query_maps - 1`` before it."""
         before = predecessors(atlas.graph, node, self.params.query_maps - 1)
         return points_in_frame(atlas, [node, *before], node)
 
-    def enter(self, atlas: Any, node: int, frame: int = 0) -> list[dict[str, Any]]:
+    def enter(self, atlas: Atlas, node: int, frame: int = 0) -> list[ClosureCandidate]:
         """Add ``node``'s entry to the database; the candidates its closures give."""
         p = self.params
         cloud = self.entry_points(atlas, node)
@@ -201,9 +205,9 @@ class MapClosuresLoopDetector:
         return self.candidates(atlas, node, cloud, closures, frame)
 
     def candidates(
-        self, atlas: Any, node: int, cloud: np.ndarray, closures: list[Any], frame: int
-    ) -> list[dict[str, Any]]:
-        """Turn ``map_closures`` closures of entry ``node`` into candidate dicts (filtered)."""
+        self, atlas: Atlas, node: int, cloud: np.ndarray, closures: list[Any], frame: int
+    ) -> list[ClosureCandidate]:
+        """Turn ``map_closures`` closures of entry ``node`` into candidates (filtered)."""
         p, graph = self.params, atlas.graph
         excluded = set(neighbours(graph, node, p.exclude_recent))
         distance = travel(graph, node, p.closure_length)
@@ -236,18 +240,17 @@ class MapClosuresLoopDetector:
         for inliers, target, pose in kept[: p.max_candidates]:
             ids = neighbours(graph, target, p.target_neighbours)
             out.append(
-                {
-                    "source_node": node,
-                    "target_node": target,
-                    "measurement": pose,  # target in source frame
-                    "score": inliers,
-                    "inliers": inliers,
-                    "information": information.copy(),
-                    "source_points": cloud,
-                    "target_points": points_in_frame(atlas, ids, target),
-                    "travel": min(distance.get(target, 1e6), 1e6),
-                    "frame": frame,
-                }
+                ClosureCandidate(
+                    source_node=node,
+                    target_node=target,
+                    measurement=pose,  # target in source frame
+                    score=inliers,
+                    information=information.copy(),
+                    source_points=cloud,
+                    target_points=points_in_frame(atlas, ids, target),
+                    travel=min(distance.get(target, 1e6), 1e6),
+                    frame=frame,
+                )
             )
         self.stats["candidates"] += len(out)
         return out

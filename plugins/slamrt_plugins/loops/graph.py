@@ -8,18 +8,22 @@
   closure edges by a fixed small length (their uncertainty does not grow with the path), the
   quantity search windows and consistency covariances grow with;
 * the loop validator's ``localized`` record of a tracker frame (:func:`localized_record`), read
-  by the map merger and the sensor consistency test.
+  by the map merger and the sensor consistency test;
+* an accepted pool of the validators' closure dicts as the board's record
+  (:func:`accepted_closures`), written by the loop validator and the relocalizers.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from slamrt.atlas import Atlas, LocalMap
+from slamrt.components.board import AcceptedClosures, Closure, LocalizedPose
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
 
 
@@ -29,26 +33,38 @@ def relative(graph: PoseGraph, a: int, b: int) -> np.ndarray:
 
 
 def localized_record(
-    board: Mapping[str, Any], frame_id: Any, node: Any, key: str
-) -> Mapping[str, Any] | None:
-    """``ctx.blackboard["localized"]`` when it was written for tracker frame ``frame_id`` on
-    the loaded node ``node`` and holds ``key``, else None.
+    localized: LocalizedPose | None, frame_id: int | None, node: int | None
+) -> LocalizedPose | None:
+    """``localized`` (``ctx.board.localized``) when it was written for tracker frame
+    ``frame_id`` on the loaded node ``node``, else None.
 
     While ``Localized`` the loop validator keeps the robot's pose on the known map (``pose``,
     in ``node``'s frame) as ``correction @ tracked`` (the tracker's frame drifts from that map).
     """
-    record = board.get("localized")
-    if (
-        not isinstance(record, Mapping)
-        or record.get("frame_id") != frame_id
-        or record.get("node_id") != node
-        or record.get(key) is None
-    ):
+    if localized is None or localized.frame_id != frame_id or localized.node_id != node:
         return None
-    return record
+    return localized
 
 
-def local_map_of(atlas: Any, node_id: int) -> Any:
+def accepted_closures(pool: Iterable[Mapping[str, Any]], kind: EdgeKind) -> AcceptedClosures:
+    """The board record of an accepted ``pool`` of closure dicts (``source_node``,
+    ``target_node``, ``measurement``, ``information``, optionally ``score``)."""
+    return AcceptedClosures(
+        tuple(
+            Closure(
+                source_node=c["source_node"],
+                target_node=c["target_node"],
+                measurement=c["measurement"],
+                information=c["information"],
+                score=c.get("score", 0.0),
+            )
+            for c in pool
+        ),
+        kind,
+    )
+
+
+def local_map_of(atlas: Atlas, node_id: int) -> LocalMap | None:
     """The local map anchored on ``node_id`` (None when there is none)."""
     for lm in atlas.local_maps.values():
         if lm.node_id == node_id:
@@ -56,7 +72,7 @@ def local_map_of(atlas: Any, node_id: int) -> Any:
     return None
 
 
-def points_in_frame(atlas: Any, node_ids: list[int], frame: int) -> np.ndarray:
+def points_in_frame(atlas: Atlas, node_ids: list[int], frame: int) -> np.ndarray:
     """The points of the local maps on ``node_ids`` in the frame of node ``frame`` (N, 3)."""
     by_node = {lm.node_id: lm for lm in atlas.local_maps.values()}
     chunks = []
@@ -115,8 +131,3 @@ def travel(graph: PoseGraph, source: int, closure_length: float = 1.0) -> dict[i
     matrix = csr_matrix((weights, (rows, cols)), shape=(len(ids), len(ids)))
     dist = dijkstra(matrix, directed=False, indices=index[source])
     return {k: float(dist[index[k]]) for k in ids if np.isfinite(dist[index[k]])}
-
-
-def planar_log(pose: np.ndarray) -> np.ndarray:
-    """``(x, y, theta)`` of a planar pose (translation as is; enough for small errors)."""
-    return np.array([pose[0, 3], pose[1, 3], np.arctan2(pose[1, 0], pose[0, 0])])

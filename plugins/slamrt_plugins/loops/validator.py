@@ -2,7 +2,7 @@
 
 ``validate`` runs on every measurement in Mapping and Localized.
 
-*Mapping.* Each new candidate of ``ctx.blackboard["closure_candidates"]`` (see
+*Mapping.* Each new candidate of ``ctx.board.closure_candidates`` (see
 :mod:`slamrt_plugins.loops.detector_2d`) is verified by point-to-line ICP from its pose
 (:mod:`slamrt_plugins.geometry.icp2d`): it must overlap (``min_overlap``), fit (``max_rmse``), stay
 near the matcher's pose (``max_icp_shift``) and agree with the graph within a generous
@@ -16,38 +16,22 @@ this undecided until its candidates age out is rejected.
 
 On acceptance the validator writes
 
-* ``ctx.blackboard["accepted_closures"] = {"pool": [candidate dicts], "kind": "loop"}``, each
-  dict with ``source_node``, ``target_node``, ``measurement`` (4x4, target in source frame,
-  ICP-refined), ``information`` (3x3, x y theta), ``score``, ``overlap``, ``rmse``; the global
-  optimizer inserts them as one pool (it assigns the pool id) and removes the key;
-* ``ctx.blackboard["load_local_map"] = {"points", "pose", "node_id", "node"}`` for
-  ``tracker.load_local_map``: the best target's local map with its neighbours and the local
-  maps anchored within ``load_radius`` (fewer tracking losses in Localized on Intel; points in
-  the target node's frame), the current sensor pose in that frame, the target node id;
+* ``ctx.board.accepted``, an :class:`~slamrt.components.board.AcceptedClosures` of kind
+  ``EdgeKind.LOOP`` whose closures have the ICP-refined ``measurement`` (target in source
+  frame), its ``information`` (3x3, x y theta) and the detector's ``score``; the global
+  optimizer inserts them as one pool (it assigns the pool id) and takes the record;
+* ``ctx.board.handover`` for ``tracker.load_local_map`` (the Localized mode's
+  entry, :meth:`~slamrt_plugins.loops.localized.LocalizedMode.enter`): the best target's local
+  map with its neighbours and the local maps anchored within ``load_radius`` (fewer tracking
+  losses in Localized on Intel);
 
 and returns ``{"able_to_localize": True}``.
 
 *Localized* (after an acceptance, while the tracker tracks in the loaded node's frame): the
-map merger is not called there, so the validator records each tracked frame as a trajectory
-sample relative to the nearest node of the loaded node's map (the graph does not grow while
-the robot drives on known ground, however long it drives). The known map is the local maps
-anchored within ``known_radius`` of the robot, in the loaded node's frame (rebuilt from the
-current node poses when the robot has moved ``known_radius / 2``). The tracker extends its
-own map and its frame drifts from the graph; every ``localize_every`` frames the scan is
-fitted to the known map (point-to-line ICP from the corrected pose) and the correction
-(known frame from tracker frame) updated when the fit is good (and, with ``max_fit_move``, when
-its move is plausible under the pose's uncertainty and the tracker's drift). The pose on the
-known map goes to the samples and to ``ctx.blackboard["localized"] = {"active", "frame",
-"frame_id" (the tracker's), "node_id", "pose" (loaded node's frame), "correction" (4x4,
-pose = correction @ tracker pose), "overlap", "sample_node" (the node the frame's sample is
-relative to)}``
-(``active`` False, the last values kept, once Localized ends;
-consumers of the tracker's pose in Localized should prefer this one). The validator
-keeps ``able_to_localize`` while the scan overlaps the known map (share of points within
-``inlier_distance`` after a fit, 0.15 m between fits) and returns False after
-``leave_after`` frames below ``min_localized_overlap``, when tracking fails or the tracker's
-frame changes, or when no node of the map is within ``max_localized_distance`` of the robot,
-so that Mapping resumes; ``left`` records when and why.
+validator hands each frame to its :class:`~slamrt_plugins.loops.localized.LocalizedMode`
+(trajectory samples on the known map, ``ctx.board.localized``, fits of the scan to
+the known map) and keeps ``able_to_localize`` while that mode lasts, so that Mapping resumes
+when it ends; ``left`` records when and why.
 
 *Relocalization* closures (the chart's extra ``validate`` when ``able_to_relocalize``) are not
 taken yet: there is no relocalizer contract for them; that call only sees loop candidates.
@@ -61,11 +45,17 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamrt.components.board import ClosureCandidate
+from slamrt.components.context import SlamContext
 from slamrt.errors import ComponentError
-from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line, pose_difference
-from slamrt_plugins.geometry.scan_matching import se2_params, thin_points, transform_xy
+from slamrt.posegraph.graph import EdgeKind
+from slamrt_plugins.by_dimension import is_planar
+from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line
+from slamrt_plugins.geometry.lie import pose_difference
+from slamrt_plugins.geometry.scan_matching import thin_points
 from slamrt_plugins.loops.consistency import ChainNoise, chi2, cycle_chains, max_clique
-from slamrt_plugins.loops.graph import neighbours, points_in_frame, relative, travel
+from slamrt_plugins.loops.graph import accepted_closures, relative, travel
+from slamrt_plugins.loops.localized import LocalizedMode
 
 
 class LoopValidatorParams(BaseModel):
@@ -136,11 +126,6 @@ class LoopValidatorParams(BaseModel):
     )
 
 
-def planar_covariance(sigma: float, sigma_deg: float) -> np.ndarray:
-    """Diagonal (x, y, theta) covariance of ``sigma`` metres and ``sigma_deg`` degrees."""
-    return np.diag([sigma**2, sigma**2, np.radians(sigma_deg) ** 2])
-
-
 def distinct_sources(nodes: list[int], spacing: int) -> int:
     """The most of ``nodes`` (query node ids) that are pairwise at least ``spacing`` apart:
     the independent pieces of evidence when each query spans ``spacing`` consecutive local
@@ -165,6 +150,25 @@ def rival_sets(
     ]
 
 
+def verification_input(candidate: ClosureCandidate) -> dict[str, Any]:
+    """A detector's candidate as the fields :meth:`ConsensusLoopValidator.verify` reads and
+    carries into the pool (``target_line`` only when the detector prepared one)."""
+    fields = {
+        "source_node": candidate.source_node,
+        "target_node": candidate.target_node,
+        "measurement": candidate.measurement,
+        "score": candidate.score,
+        "information": candidate.information,
+        "source_points": candidate.source_points,
+        "target_points": candidate.target_points,
+        "travel": candidate.travel,
+        "frame": candidate.frame,
+    }
+    if candidate.target_line is not None:
+        fields["target_line"] = candidate.target_line
+    return fields
+
+
 def verification_target(points: np.ndarray) -> LineTarget:
     """The ICP target :meth:`ConsensusLoopValidator.verify` builds from a candidate's target
     points (a caller that verifies many candidates on one place may build it once and hand it
@@ -180,8 +184,9 @@ class ConsensusLoopValidator:
     planar: ClassVar[bool] = True  # point-to-line ICP, 3x3 information: 2D atlases only
     flags: ClassVar[Mapping[str, bool]] = {"able_to_localize": False}
     Params: ClassVar[type[BaseModel]] = LoopValidatorParams
+    localized_mode: ClassVar[type[LocalizedMode]] = LocalizedMode  # the Localized behaviour
 
-    def __init__(self, params: LoopValidatorParams, context: Any = None) -> None:
+    def __init__(self, params: LoopValidatorParams, context: SlamContext | None = None) -> None:
         self.params = params
         p = params
         self.noise = ChainNoise(
@@ -199,36 +204,39 @@ class ConsensusLoopValidator:
         self.stats = {"candidates": 0, "verified": 0, "accepted_pools": 0, "rejected_pools": 0}
         self.stats["contested"] = 0  # decisions held back by a rival set (see decide)
         self.accepted: list[dict[str, Any]] = []
-        self.left: list[dict[str, Any]] = []  # when and why Localized ended (diagnostics)
-        self.overlap: float | None = None  # the last Localized overlap check's share
+        self.localized = self.localized_mode(params)
         self.reset(context)
 
-    def reset(self, ctx: Any) -> Mapping[str, bool]:
+    @property
+    def left(self) -> list[dict[str, Any]]:
+        """When and why Localized ended (diagnostics)."""
+        return self.localized.left
+
+    @property
+    def overlap(self) -> float | None:
+        """The last Localized overlap check's share."""
+        return self.localized.overlap
+
+    def reset(self, ctx: SlamContext | None) -> Mapping[str, bool]:
         """Forget the pool and the localized state."""
         self.pool: list[dict[str, Any]] = []
-        self._loaded: int | None = None
-        self._frame_id: int | None = None
-        self._known: LineTarget | None = None
-        self._centre = np.zeros(2)
-        self._correction, self._since = np.eye(4), 0
-        self._uncertainty = self._load_uncertainty()
-        self._low = 0
+        self.localized.stop()
         return {"able_to_localize": False}
 
-    def validate(self, ctx: Any) -> Mapping[str, bool]:
+    def validate(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Verify new candidates and decide on the pool; or check Localized (module docstring)."""
-        if self._loaded is not None:
-            return {"able_to_localize": self._still_localized(ctx)}
-        atlas, frame = ctx.atlas, ctx.frame
-        if self.planar and atlas.dimension != 2 and ctx.blackboard.get("closure_candidates"):
+        if self.localized.active:
+            return {"able_to_localize": self.localized.step(ctx)}
+        atlas, frame = ctx.require_atlas("loop_validator.validate"), ctx.frame
+        if self.planar and not is_planar(atlas.dimension) and ctx.board.closure_candidates:
             # planar ICP and 3x3 information: the optimizer would drop every closure of a 3D
             # graph while the pool still counted as accepted (Localized, no edge)
             raise ComponentError(
                 "loop_validator 'consensus' is planar; use 'consensus3d' (or 'auto') on 3D data"
             )
-        for candidate in ctx.blackboard.get("closure_candidates") or []:
+        for candidate in ctx.board.closure_candidates:
             self.stats["candidates"] += 1
-            verified = self.verify(atlas.graph, candidate)
+            verified = self.verify(atlas.graph, verification_input(candidate))
             if verified is not None:
                 self.stats["verified"] += 1
                 self.pool.append(dict(verified, frame=frame))
@@ -242,13 +250,13 @@ class ConsensusLoopValidator:
             return {"able_to_localize": False}
         self.stats["accepted_pools"] += 1
         self.accepted.append({"pool": accepted, "frame": frame})
-        ctx.blackboard["accepted_closures"] = {"pool": accepted, "kind": "loop"}
-        self._load(ctx, accepted)
+        ctx.board.accepted = accepted_closures(accepted, EdgeKind.LOOP)
+        self.localized.enter(ctx, accepted)
         return {"able_to_localize": True}
 
     def fit(self, candidate: Mapping[str, Any], inlier_distance: float | None = None) -> Any:
         """The ICP fit :meth:`verify` judges: the source points on the target's, from the
-        candidate's pose (an :class:`~slamrt_plugins.geometry.icp2d.IcpResult`, not yet gated);
+        candidate's pose (an :class:`~slamrt_plugins.geometry.icp.IcpResult`, not yet gated);
         its overlap counts points within ``inlier_distance`` (default: the parameter's)."""
         p = self.params
         source = thin_points(candidate["source_points"], 0.05)
@@ -344,155 +352,3 @@ class ConsensusLoopValidator:
                 return None
         self.pool = []
         return [pool[i] for i in best]
-
-    def _load(self, ctx: Any, accepted: list[dict[str, Any]]) -> None:
-        atlas, p = ctx.atlas, self.params
-        best = max(accepted, key=lambda c: (c["source_node"], c["overlap"]))
-        source, target = best["source_node"], best["target_node"]
-        sample = atlas.trajectory[-1] if atlas.trajectory else None
-        here = (
-            relative(atlas.graph, source, sample.node_id) @ sample.relative_pose
-            if sample
-            else np.eye(4)
-        )
-        pose = np.linalg.inv(best["measurement"]) @ here
-        ids = neighbours(atlas.graph, target, p.load_neighbours)
-        here_xy = atlas.graph.nodes[target].pose[:2, 3]
-        for n in atlas.graph.nodes.values():
-            near = np.linalg.norm(n.pose[:2, 3] - here_xy) < p.load_radius
-            if near and n.map_id == atlas.graph.nodes[target].map_id and n.id not in ids:
-                ids.append(n.id)
-        points = points_in_frame(atlas, ids, target)
-        ctx.blackboard["load_local_map"] = {
-            "points": points,
-            "pose": pose,
-            "node_id": target,
-            "node": target,
-            "timestamp": sample.timestamp if sample else None,
-        }
-        self._loaded, self._frame_id, self._low = target, None, 0
-        self._correction, self._since = np.eye(4), p.localize_every
-        self._uncertainty = self._load_uncertainty()
-        self._build_known(atlas, atlas.graph.nodes[target].pose @ pose)
-
-    def _build_known(self, atlas: Any, here: np.ndarray) -> None:
-        """The known map around ``here`` (loaded node's frame): local maps within known_radius."""
-        graph, loaded = atlas.graph, atlas.graph.nodes[self._loaded]
-        centre = here[:2, 3]
-        known = [
-            n.id
-            for n in graph.nodes.values()
-            if n.map_id == loaded.map_id
-            and np.linalg.norm(n.pose[:2, 3] - centre) < self.params.known_radius
-        ]
-        cloud = thin_points(points_in_frame(atlas, known, self._loaded), 0.03)
-        self._known = LineTarget(cloud) if len(cloud) >= 10 else None
-        self._centre = centre
-
-    def _nearest(self, graph: Any, here: np.ndarray) -> tuple[int, float]:
-        """The node of the loaded node's map nearest to the pose ``here``, and its distance."""
-        map_id = graph.nodes[self._loaded].map_id
-        ids = [n.id for n in graph.nodes.values() if n.map_id == map_id]
-        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
-        d = np.linalg.norm(xy - here[:2, 3], axis=1)
-        k = int(np.argmin(d))
-        return ids[k], float(d[k])
-
-    def _still_localized(self, ctx: Any) -> bool:
-        p, tracking = self.params, ctx.blackboard.get("tracking") or {}
-        if self._frame_id is None and tracking.get("frame_node") == self._loaded:
-            self._frame_id = tracking.get("frame_id")
-        inside = self._frame_id is not None and tracking.get("frame_id") == self._frame_id
-        if not tracking.get("ok") or not inside:
-            return self._leave(ctx, "tracking_lost" if inside else "tracker_frame_changed")
-        graph = ctx.atlas.graph
-        pose = self._localize(ctx, np.asarray(tracking["pose"]), tracking.get("points"))
-        here = graph.nodes[self._loaded].pose @ pose
-        nearest, distance = self._nearest(graph, here)
-        if distance > p.max_localized_distance:
-            return self._leave(ctx, "far_from_known_nodes")
-        relative_pose = np.linalg.inv(graph.nodes[nearest].pose) @ here
-        ctx.atlas.add_sample(tracking.get("timestamp") or 0.0, nearest, relative_pose)
-        ctx.blackboard["localized"] = {
-            "active": True,
-            "frame": ctx.frame,
-            "frame_id": self._frame_id,
-            "node_id": self._loaded,
-            "pose": pose,
-            "correction": self._correction.copy(),
-            "overlap": self.overlap,
-            "sample_node": nearest,
-        }
-        if np.linalg.norm(here[:2, 3] - self._centre) > p.known_radius / 2:
-            self._build_known(ctx.atlas, here)
-        self._low = self._low + 1 if self.overlap < p.min_localized_overlap else 0
-        if self._low >= p.leave_after:
-            return self._leave(ctx, "low_overlap")
-        return True
-
-    def _localize(self, ctx: Any, tracked: np.ndarray, points: Any) -> np.ndarray:
-        """The sensor pose on the known map (loaded frame); sets ``overlap``, ``_correction``.
-
-        The tracker's frame drifts from the graph as it extends its own map; the pose on the
-        known map is ``_correction @ tracked``, the correction refined by point-to-line ICP of
-        the scan against the known map every ``localize_every`` frames (kept when the fit is
-        good, moves less than ``max_icp_shift`` and passes :meth:`_plausible_move`).
-        """
-        p = self.params
-        pose = self._correction @ tracked
-        xy = thin_points(np.zeros((0, 2)) if points is None else np.asarray(points), 0.05)
-        if self._known is None or len(xy) < 10:
-            self.overlap = 0.0
-            return pose
-        self._since += 1
-        if self._since >= p.localize_every:
-            self._since = 0
-            drift = planar_covariance(p.fit_drift_sigma, p.fit_drift_sigma_deg)
-            self._uncertainty = self._uncertainty + drift
-            fit = icp_point_to_line(xy, self._known, pose, p.icp_max_distance, p.inlier_distance)
-            shift, _ = pose_difference(pose, fit.pose)
-            if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
-                if shift <= p.max_icp_shift and self._plausible_move(pose, fit):
-                    self._correction = fit.pose @ np.linalg.inv(tracked)
-                    self.overlap = fit.overlap
-                    return fit.pose
-        d, _ = self._known.tree.query(transform_xy(pose, xy), distance_upper_bound=0.15)
-        self.overlap = float(np.mean(np.isfinite(d)))
-        return pose
-
-    def _load_uncertainty(self) -> np.ndarray:
-        """Covariance (x, y, theta) of the pose loaded at an acceptance: a closure's noise."""
-        return planar_covariance(self.params.closure_sigma, self.params.closure_sigma_deg)
-
-    def _plausible_move(self, pose: np.ndarray, fit: Any) -> bool:
-        """Whether the fit's move from the predicted ``pose`` is within ``max_fit_move``.
-
-        The tracker is accurate from frame to frame, so the pose on the known map is known to
-        the uncertainty of the last accepted fit (or of the loaded pose) grown by the tracker's
-        drift since (``fit_drift_sigma`` per fit); a fit that moves the pose much further has
-        jumped (leaving the known stretch of a corridor, fits snapped 0.2 m back along it,
-        twice, while the tracker was right: mapping resumed 0.44 m off). The move is scored under
-        that uncertainty plus the fit's own covariance (its information inverted, in the known
-        map's frame); an accepted fit narrows the uncertainty (a Kalman update), a refused one
-        leaves it grown, so a lasting disagreement is accepted in the end."""
-        p = self.params
-        if p.max_fit_move is None:
-            return True
-        try:
-            information = fit.information + 1e-9 * np.eye(3)
-            covariance = np.linalg.inv(information) + self._uncertainty
-            move = np.asarray(se2_params(fit.pose @ np.linalg.inv(pose)))
-            if float(move @ np.linalg.solve(covariance, move)) > p.max_fit_move:
-                return False
-            self._uncertainty = np.linalg.inv(np.linalg.inv(self._uncertainty) + information)
-        except np.linalg.LinAlgError:
-            return False
-        return True
-
-    def _leave(self, ctx: Any, reason: str) -> bool:
-        self.left.append({"frame": ctx.frame, "reason": reason, "node": self._loaded})
-        localized = ctx.blackboard.get("localized")
-        if isinstance(localized, dict):  # the last correction stays, for whoever continues
-            localized["active"] = False
-        self._loaded, self._frame_id, self._known, self._low = None, None, None, 0
-        return False

@@ -1,7 +1,7 @@
 """The consensus loop validator for 3D atlases: point-to-plane ICP, 6-dof consistency.
 
 :class:`ConsensusLoopValidator3D` is :class:`slamrt_plugins.loops.validator.ConsensusLoopValidator`
-(same operations, flag, pool, decision, blackboard contract and Localized behaviour) with the
+(same operations, flag, pool, decision, board records and Localized behaviour) with the
 planar parts replaced for 3D point clouds (:mod:`slamrt_plugins.geometry.icp3d`):
 
 * ``verify``: the candidate is refined by point-to-plane ICP from its pose (clouds thinned to
@@ -11,8 +11,9 @@ planar parts replaced for 3D point clouds (:mod:`slamrt_plugins.geometry.icp3d`)
   default is the 99% bound for 6 dof). The refined candidate has a 6x6 information
   (x, y, z, rx, ry, rz), the graph's order;
 * ``consistent``: the cycle of two closures through the graph, as a 6-dof error;
-* Localized: the known map is a :class:`~slamrt_plugins.geometry.icp3d.PlaneTarget`, the scan
-  is fitted to it by point-to-plane ICP.
+* Localized (:class:`LocalizedMode3D`): the known map is a
+  :class:`~slamrt_plugins.geometry.icp3d.PlaneTarget`, the scan is fitted to it by
+  point-to-plane ICP.
 
 With a 2D atlas each method runs the planar validator's (with this class's parameters, whose
 defaults are 3D ones: give a 2D run the planar validator).
@@ -26,18 +27,22 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, Field
 
+from slamrt.atlas import Atlas
+from slamrt.components.context import SlamContext
+from slamrt.posegraph.graph import PoseGraph
+from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.geometry.icp3d import (
     ChainNoise3D,
     PlaneTarget,
     chi2_6,
     icp_point_to_plane,
-    pose_difference_3d,
     structure_mask,
-    transform,
     voxel_thin,
 )
+from slamrt_plugins.geometry.lie import pose_difference_3d, transform
 from slamrt_plugins.loops.consistency import cycle_chains
-from slamrt_plugins.loops.graph import points_in_frame, relative, travel
+from slamrt_plugins.loops.graph import relative, travel
+from slamrt_plugins.loops.localized import LocalizedMode
 from slamrt_plugins.loops.validator import ConsensusLoopValidator, LoopValidatorParams
 
 
@@ -74,13 +79,66 @@ class LoopValidator3DParams(LoopValidatorParams):
     )
 
 
+class LocalizedMode3D(LocalizedMode):
+    """The Localized mode on 3D clouds: the known map a point-to-plane target, the scan fitted
+    to it by point-to-plane ICP (a 2D atlas runs the planar mode's)."""
+
+    params: LoopValidator3DParams
+
+    def build_known(self, atlas: Atlas, here: np.ndarray) -> None:
+        """The known map around ``here`` as a plane target (thinned to ``voxel``)."""
+        if is_planar(atlas.dimension):
+            return super().build_known(atlas, here)
+        cloud = voxel_thin(self.known_cloud(atlas, here), self.params.voxel)
+        self._known = PlaneTarget(cloud) if len(cloud) >= 50 else None
+        return None
+
+    def localize(
+        self, ctx: SlamContext, tracked: np.ndarray, points: np.ndarray | None
+    ) -> np.ndarray:
+        """The sensor pose on the known map, fitted by point-to-plane ICP (see the planar one)."""
+        if ctx.atlas is None or is_planar(ctx.atlas.dimension):
+            return super().localize(ctx, tracked, points)
+        p = self.params
+        pose = self._correction @ tracked
+        scan = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=float)
+        xyz = voxel_thin(scan, p.localize_voxel) if len(scan) else np.zeros((0, 3))
+        xyz = evenly(xyz, p.localize_points)
+        known = self._known
+        if not isinstance(known, PlaneTarget) or len(xyz) < 50:
+            self.overlap = 0.0
+            return pose
+        self._since += 1
+        if self._since >= p.localize_every:
+            self._since = 0
+            fit = icp_point_to_plane(
+                xyz,
+                known,
+                pose,
+                p.icp_max_distance,
+                p.inlier_distance,
+                iterations=p.localize_iterations,
+            )
+            shift, _ = pose_difference_3d(pose, fit.pose)
+            if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
+                if shift <= p.max_icp_shift:
+                    self._correction = fit.pose @ np.linalg.inv(tracked)
+                    self.overlap = fit.overlap
+                    return fit.pose
+        d, _ = known.tree.query(transform(pose, xyz), distance_upper_bound=p.inlier_distance)
+        self.overlap = float(np.mean(np.isfinite(d)))
+        return pose
+
+
 class ConsensusLoopValidator3D(ConsensusLoopValidator):
     """Pools of mutually consistent, point-to-plane verified 3D closures (module docstring)."""
 
     Params: ClassVar[type[BaseModel]] = LoopValidator3DParams
+    params: LoopValidator3DParams
     planar: ClassVar[bool] = False  # it handles 2D atlases as the planar one does
+    localized_mode: ClassVar[type[LocalizedMode]] = LocalizedMode3D
 
-    def __init__(self, params: LoopValidator3DParams, context: Any = None) -> None:
+    def __init__(self, params: LoopValidator3DParams, context: SlamContext | None = None) -> None:
         super().__init__(params, context)
         p = params
         self.noise3 = ChainNoise3D(
@@ -97,9 +155,9 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
         )
         self._voxel = p.voxel
 
-    def verify(self, graph: Any, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
+    def verify(self, graph: PoseGraph, candidate: Mapping[str, Any]) -> dict[str, Any] | None:
         """Point-to-plane ICP from the candidate's pose and the 6-dof gate (module docstring)."""
-        if graph.dimension == 2:
+        if is_planar(graph.dimension):
             return super().verify(graph, candidate)
         p = self.params
         if candidate["score"] < p.min_score:
@@ -134,9 +192,9 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
             return None
         return out
 
-    def consistent(self, graph: Any, a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    def consistent(self, graph: PoseGraph, a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
         """Whether closures ``a`` and ``b`` close their cycle through the graph (6 dof)."""
-        if graph.dimension == 2:
+        if is_planar(graph.dimension):
             return super().consistent(graph, a, b)
         sa, ta, sb, tb = a["source_node"], a["target_node"], b["source_node"], b["target_node"]
         error = (
@@ -148,51 +206,3 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
         chains = cycle_chains(graph, a, b, self.params.closure_length, 3)
         covariance = self.noise3.cycle_covariance(chains, 2)
         return chi2_6(error, covariance) <= self.params.chi2_threshold
-
-    def _build_known(self, atlas: Any, here: np.ndarray) -> None:
-        if atlas.dimension == 2:
-            return super()._build_known(atlas, here)
-        graph, loaded = atlas.graph, atlas.graph.nodes[self._loaded]
-        centre = here[:2, 3]
-        known = [
-            n.id
-            for n in graph.nodes.values()
-            if n.map_id == loaded.map_id
-            and np.linalg.norm(n.pose[:2, 3] - centre) < self.params.known_radius
-        ]
-        cloud = voxel_thin(points_in_frame(atlas, known, self._loaded), self._voxel)
-        self._known = PlaneTarget(cloud) if len(cloud) >= 50 else None
-        self._centre = centre
-        return None
-
-    def _localize(self, ctx: Any, tracked: np.ndarray, points: Any) -> np.ndarray:
-        if ctx.atlas.dimension == 2:
-            return super()._localize(ctx, tracked, points)
-        p = self.params
-        pose = self._correction @ tracked
-        scan = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=float)
-        xyz = voxel_thin(scan, p.localize_voxel) if len(scan) else np.zeros((0, 3))
-        xyz = evenly(xyz, p.localize_points)
-        if self._known is None or len(xyz) < 50:
-            self.overlap = 0.0
-            return pose
-        self._since += 1
-        if self._since >= p.localize_every:
-            self._since = 0
-            fit = icp_point_to_plane(
-                xyz,
-                self._known,
-                pose,
-                p.icp_max_distance,
-                p.inlier_distance,
-                iterations=p.localize_iterations,
-            )
-            shift, _ = pose_difference_3d(pose, fit.pose)
-            if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
-                if shift <= p.max_icp_shift:
-                    self._correction = fit.pose @ np.linalg.inv(tracked)
-                    self.overlap = fit.overlap
-                    return fit.pose
-        d, _ = self._known.tree.query(transform(pose, xyz), distance_upper_bound=p.inlier_distance)
-        self.overlap = float(np.mean(np.isfinite(d)))
-        return pose

@@ -1,7 +1,7 @@
 """The built-in map merger: cuts the tracked stream into local maps and grows the pose graph.
 
-It reads ``ctx.blackboard["tracking"]`` (written by the tracker, see
-:mod:`slamrt_plugins.tracker.kiss_icp`) after each tracked frame and, for frames that are ``ok``:
+It reads ``ctx.board.tracking`` (a :class:`~slamrt.components.board.TrackingResult`) after
+each tracked frame and, for frames that are ``ok``:
 
 * starts a local map (an atlas node with a :class:`~slamrt.atlas.LocalMap`) at the first frame
   of a map and whenever the sensor is ``distance`` metres or ``rotation_deg`` degrees away from
@@ -23,8 +23,8 @@ or ``load_local_map``: ``frame_id`` changes), the next ok frame starts a new loc
 continues on the loaded node (``frame_node``) whose frame the tracker now tracks in; when the
 loop validator localized the robot in that frame (``Localized``), its last correction of the
 tracked pose is applied from then on (the tracker's own frame drifted from the known map while
-it was localized; without it, mapping resumed up to a metre off and the odometry edge to the
-first new node carried that error with one frame's confidence), and mapping goes on from the
+it was localized; without it, mapping resumes up to a metre off and the odometry edge to the
+first new node carries that error with one frame's confidence), and mapping goes on from the
 node the last localized sample was stored against (``sample_node``, the known node nearest to
 the robot) rather than from the loaded node.
 ``new_map`` starts a new map of the atlas (``atlas.start_new_map()``) unless the current one has
@@ -41,10 +41,13 @@ import numpy as np
 from kiss_icp.voxelization import voxel_down_sample
 from pydantic import BaseModel, ConfigDict, Field
 
-from slamrt.atlas import TrajectorySample
+from slamrt.atlas import Atlas, LocalMap, TrajectorySample
+from slamrt.components.board import LocalizedPose, TrackingResult
+from slamrt.components.context import SlamContext
+from slamrt.errors import ComponentError
 from slamrt.posegraph.graph import Edge, EdgeKind
+from slamrt_plugins.geometry.lie import adjoint, adjoints, rigid_inverse, rotation_angle
 from slamrt_plugins.loops.graph import localized_record
-from slamrt_plugins.tracker.checks import rigid_inverse, rotation_angle
 
 _EYE3 = np.eye(3)
 _REGULARISER = {3: 1e-9 * np.eye(3), 6: 1e-9 * np.eye(6)}  # added before inverting
@@ -54,23 +57,6 @@ def _voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
     """One int64 per voxel of edge ``voxel`` (21 bits per axis)."""
     cells = np.floor(points * (1.0 / voxel)).astype(np.int64) + (1 << 20)
     return (cells[:, 0] << 42) | ((cells[:, 1] & 0x1FFFFF) << 21) | (cells[:, 2] & 0x1FFFFF)
-
-
-def adjoints(poses: np.ndarray, dim: int) -> np.ndarray:
-    """:func:`adjoint` of each of a stack of poses (n, 4, 4)."""
-    rotation, t = poses[:, :3, :3], poses[:, :3, 3]
-    if dim == 2:
-        out = np.zeros((len(poses), 3, 3))
-        out[:, :2, :2] = rotation[:, :2, :2]
-        out[:, 0, 2], out[:, 1, 2], out[:, 2, 2] = t[:, 1], -t[:, 0], 1.0
-        return out
-    skew = np.zeros((len(poses), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
-    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = t[:, 2], -t[:, 1], t[:, 0]
-    out = np.zeros((len(poses), 6, 6))
-    out[:, :3, :3] = out[:, 3:, 3:] = rotation
-    out[:, :3, 3:] = skew @ rotation
-    return out
 
 
 def chained_covariance(
@@ -141,32 +127,38 @@ class MapMergerParams(BaseModel):
     )
     flush_every: int = Field(10, ge=1, description="Frames between refreshing the local map.")
 
+    def distance_for(self, dimension: int) -> float:
+        """``distance``, or its default for data of ``dimension`` (2 or 3)."""
+        return self.distance or (3.0 if dimension == 2 else 10.0)
 
-def adjoint(pose: np.ndarray, dim: int) -> np.ndarray:
-    """Adjoint of a pose on (x, y, yaw) in 2D or (x, y, z, rx, ry, rz) in 3D."""
-    rotation, t = pose[:3, :3], pose[:3, 3]
-    if dim == 2:
-        out = np.eye(3)
-        out[:2, :2] = rotation[:2, :2]
-        out[:2, 2] = (t[1], -t[0])
-        return out
-    skew = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
-    out = np.zeros((6, 6))
-    out[:3, :3] = rotation
-    out[:3, 3:] = skew @ rotation
-    out[3:, 3:] = rotation
-    return out
+    def rotation_deg_for(self, dimension: int) -> float:
+        """``rotation_deg``, or its default for data of ``dimension``."""
+        return self.rotation_deg or (60.0 if dimension == 2 else 90.0)
+
+    def voxel_size_for(self, dimension: int) -> float:
+        """``voxel_size``, or its default for data of ``dimension``."""
+        return self.voxel_size or (0.05 if dimension == 2 else 0.5)
+
+    def for_dimension(self, dimension: int) -> MapMergerParams:
+        """These parameters with ``distance``, ``rotation_deg`` and ``voxel_size`` set for 2D/3D."""
+        return self.model_copy(
+            update={
+                "distance": self.distance_for(dimension),
+                "rotation_deg": self.rotation_deg_for(dimension),
+                "voxel_size": self.voxel_size_for(dimension),
+            }
+        )
 
 
 def _localized_correction(
-    board: Mapping[str, Any], result: Mapping[str, Any], node: int
+    localized: LocalizedPose | None, result: TrackingResult, node: int
 ) -> tuple[np.ndarray, int]:
     """The loop validator's last correction of the tracked pose, if it was for this frame,
     and the node mapping goes on from (identity and ``node`` otherwise).
 
     While ``Localized`` the tracker tracks in the loaded node's frame and extends its own map,
     so its pose drifts from the known map; the validator keeps the pose on the known map as
-    ``correction @ tracked`` (``ctx.blackboard["localized"]``). When mapping resumes in that
+    ``correction @ tracked`` (``ctx.board.localized``). When mapping resumes in that
     frame, the merger applies the same correction, so that the new local maps start where the
     robot was localized, not where the tracker's drifted frame puts it. It goes on from the
     node the last localized sample was relative to (``sample_node``, the known node nearest to
@@ -175,12 +167,9 @@ def _localized_correction(
     the graph's later solves moved the new nodes away from the samples taken while localized
     (Intel: a 0.55 m jump between two frames of a turn on the spot).
     """
-    localized = localized_record(board, result.get("frame_id"), node, "correction")
-    if localized is not None:
-        anchor = localized.get("sample_node")
-        return np.asarray(localized["correction"], dtype=float).copy(), (
-            node if anchor is None else int(anchor)
-        )
+    record = localized_record(localized, result.frame_id, node)
+    if record is not None:
+        return np.asarray(record.correction, dtype=float).copy(), int(record.sample_node)
     return np.eye(4), node
 
 
@@ -192,17 +181,17 @@ class LocalMapMerger:
     flags: ClassVar[Mapping[str, bool]] = {}
     Params: ClassVar[type[BaseModel]] = MapMergerParams
 
-    def __init__(self, params: MapMergerParams, context: Any = None) -> None:
+    def __init__(self, params: MapMergerParams, context: SlamContext | None = None) -> None:
         self.params = params
         self._frame_id: int | None = None
         self._dim = 2
         self._forget()
 
     def _forget(self) -> None:
-        self._local_map: Any = None
+        self._local_map: LocalMap | None = None
         self._anchor_pose = np.eye(4)  # anchor in the tracker's frame
         self._anchor_inverse = np.eye(4)
-        self._keys = np.zeros(0, dtype=np.int64)  # sorted voxel keys of the stored points
+        self._keys: np.ndarray = np.zeros(0, dtype=np.int64)  # sorted voxel keys, stored points
         # this local map's frames since the anchor: poses in the anchor frame, information
         self._relatives: list[np.ndarray] = []
         self._informations: list[Any] = []
@@ -210,21 +199,21 @@ class LocalMapMerger:
         self._frames = 0
         self._correction = np.eye(4)  # tracked pose -> pose on the loaded map (see merge)
 
-    def merge(self, ctx: Any) -> None:
+    def merge(self, ctx: SlamContext) -> None:
         """Integrate the last tracked frame; start a new local map when far enough."""
-        result = ctx.blackboard.get("tracking")
-        if not result or not result["ok"]:
+        result = ctx.board.tracking
+        if result is None or not result.ok:
             return None
-        atlas = ctx.atlas
+        atlas = ctx.require_atlas("map_merger.merge")
         dim = self._dim = 2 if atlas.dimension == 2 else 3
-        pose, timestamp = result["pose"], result["timestamp"] or 0.0
-        if result["frame_id"] != self._frame_id:
+        pose, timestamp = result.pose, result.timestamp or 0.0
+        if result.frame_id != self._frame_id:
             self._close()
             self._forget()
-            self._frame_id = result["frame_id"]
-            node = result.get("frame_node")
+            self._frame_id = result.frame_id
+            node = result.frame_node
             if node is not None:
-                self._correction, anchor = _localized_correction(ctx.blackboard, result, node)
+                self._correction, anchor = _localized_correction(ctx.board.localized, result, node)
                 if anchor not in atlas.graph.nodes:
                     anchor = node
                 self._local_map = next(
@@ -239,32 +228,39 @@ class LocalMapMerger:
             self._open(atlas, pose, pose, timestamp, dim)
         relative = self._anchor_inverse @ pose
         self._relatives.append(relative)
-        self._informations.append(result["information"])
+        self._informations.append(result.information)
         if self._far(relative, dim):
             relative = self._cut(atlas, pose, relative, timestamp, dim)
-        points = np.asarray(result["points"])
+        points = np.asarray(result.points)
         if len(points):
             self._chunks.append(points @ relative[:3, :3].T + relative[:3, 3])
         atlas.trajectory.append(
-            TrajectorySample(timestamp, self._local_map.node_id, relative.copy(), "")
+            TrajectorySample(timestamp, self._current.node_id, relative.copy(), "")
         )
         self._frames += 1
         if self._frames % self.params.flush_every == 0:
             self._flush()
         return None
 
-    def new_map(self, ctx: Any) -> None:
+    def new_map(self, ctx: SlamContext) -> None:
         """Close the current local map; the next nodes go to a new, unconnected map."""
         self._close()
         self._forget()
-        atlas = ctx.atlas
+        atlas = ctx.require_atlas("map_merger.new_map")
         if atlas.current_map in atlas.map_ids():  # an empty current map is new already
             atlas.start_new_map()
         return None
 
+    @property
+    def _current(self) -> LocalMap:
+        """The open local map (``merge`` opens one before it is needed)."""
+        if self._local_map is None:
+            raise ComponentError("map_merger: no local map is open")
+        return self._local_map
+
     def _open(
         self,
-        atlas: Any,
+        atlas: Atlas,
         anchor_global: np.ndarray,
         anchor_tracked: np.ndarray,
         timestamp: float,
@@ -278,15 +274,15 @@ class LocalMapMerger:
         self._chunks = []
 
     def _far(self, relative: np.ndarray, dim: int) -> bool:
-        distance = self.params.distance or (3.0 if dim == 2 else 10.0)
-        rotation = math.radians(self.params.rotation_deg or (60.0 if dim == 2 else 90.0))
+        distance = self.params.distance_for(dim)
+        rotation = math.radians(self.params.rotation_deg_for(dim))
         moved = math.sqrt(float(relative[:3, 3] @ relative[:3, 3]))
         return bool(moved >= distance or rotation_angle(relative) >= rotation)
 
     def _cut(
-        self, atlas: Any, pose: np.ndarray, relative: np.ndarray, timestamp: float, dim: int
+        self, atlas: Atlas, pose: np.ndarray, relative: np.ndarray, timestamp: float, dim: int
     ) -> np.ndarray:
-        previous = self._local_map.node_id
+        previous = self._current.node_id
         covariance = chained_covariance(self._relatives, self._informations, dim)
         self._close()
         anchor_global = atlas.graph.nodes[previous].pose @ relative
@@ -294,7 +290,7 @@ class LocalMapMerger:
         information = np.linalg.inv(covariance + 1e-12 * np.eye(len(covariance)))
         information = 0.5 * (information + information.T)
         atlas.graph.add_edge(
-            Edge(previous, self._local_map.node_id, relative.copy(), information, EdgeKind.ODOMETRY)
+            Edge(previous, self._current.node_id, relative.copy(), information, EdgeKind.ODOMETRY)
         )
         return np.eye(4)
 
@@ -307,7 +303,7 @@ class LocalMapMerger:
         """
         if self._local_map is None or not self._chunks:
             return
-        voxel = self.params.voxel_size or (0.05 if self._dim == 2 else 0.5)
+        voxel = self.params.voxel_size_for(self._dim)
         pending = self._chunks[0] if len(self._chunks) == 1 else np.concatenate(self._chunks)
         self._chunks = []
         stored = self._local_map.points.reshape(-1, 3)

@@ -3,8 +3,8 @@
 ``repair`` tries the closure pools one at a time: on a copy of the graph without the pool, it
 re-optimizes from the pre-closure estimate (chained odometry, as the front end built it, so a
 wrong pool's pull does not linger) and runs the residual test of
-:mod:`slamrt_plugins.optimizer.consistency` (with the optimizer's parameters, read from
-``ctx.blackboard["consistency"]``, else its own). The first removal that makes the test pass is
+:mod:`slamrt_plugins.optimizer.residuals` (with the optimizer's parameters, read from
+``ctx.board.consistency``, else its own). The first removal that makes the test pass is
 applied to the atlas graph, which is re-optimized the same way; ``repaired`` is then True.
 
 Order of the trials: when the residuals are inconsistent, the pools the test blames first
@@ -16,7 +16,7 @@ the one that brought the robot there.
 
 A removed pool whose closures had merged two maps splits them again (:func:`split_maps`): the
 nodes cut off from the map's oldest node return to the map id and frame they had before the
-merge (``ctx.blackboard["merges"]``, written by the optimizer), or take a fresh map id when
+merge (``ctx.board.merges``, written by the optimizer), or take a fresh map id when
 there is no record (e.g. an atlas loaded from disk). When no single pool explains the
 inconsistency, nothing is removed and ``repaired`` is False (the chart stops). The trajectory
 samples recorded on the kept map's nodes after the split-off part began (the frames tracked on
@@ -24,25 +24,27 @@ the wrong ground while localized through the removed pool) move to the nearest n
 split-off part, at the same relative pose (:func:`move_samples`): they were tracked where that
 part's odometry puts them.
 
-The outcome goes to ``ctx.blackboard["repair"]``: ``repaired``, ``pool``, ``kind``, ``edges``
-(source, target pairs), ``chi2_before`` / ``chi2_after`` (closure chi2, gtsam convention),
-``tried`` (pool, consistent) pairs, ``split`` (map id changes), ``trigger`` and ``serial``.
+The outcome goes to ``ctx.board.repair``, a :class:`~slamrt.components.board.RepairReport`
+(``repaired``, ``pool``, ``kind``, ``edges``, ``chi2_before`` / ``chi2_after`` in the gtsam
+convention, ``tried``, ``split``, ``trigger``, ``serial``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from slamrt.errors import ComponentError
+from slamrt.atlas import Atlas
+from slamrt.components.board import ConsistencyReport, MergeRecord, RepairReport
+from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import PoseGraph
 from slamrt.posegraph.problem import components
-from slamrt_plugins.optimizer.consistency import ResidualParams, ResidualVerdict, assess_residuals
 from slamrt_plugins.optimizer.posegraph import GlobalOptimizerParams, _copy, solve
+from slamrt_plugins.optimizer.residuals import ResidualParams, ResidualVerdict, assess_residuals
 
 
 class MapRepairParams(BaseModel):
@@ -68,10 +70,11 @@ def _without(graph: PoseGraph, pool: int) -> PoseGraph:
     return out
 
 
-def split_maps(atlas: Any, merges: list[dict[str, Any]], pool: int) -> list[dict[str, Any]]:
+def split_maps(atlas: Atlas, merges: Sequence[MergeRecord], pool: int) -> list[dict[str, int]]:
     """Give each part of a map that lost its link a map id of its own; returns the changes."""
-    graph, changes = atlas.graph, []
-    records = [m for m in merges if m["pool"] == pool]
+    graph = atlas.graph
+    changes: list[dict[str, int]] = []
+    records = [m for m in merges if m.pool == pool]
     for comp in components(graph):
         map_ids = {graph.nodes[k].map_id for k in comp}
         for map_id in map_ids:
@@ -79,9 +82,9 @@ def split_maps(atlas: Any, merges: list[dict[str, Any]], pool: int) -> list[dict
             everyone = sorted(k for k, n in graph.nodes.items() if n.map_id == map_id)
             if everyone[0] in part:  # the part holding the map's oldest node keeps the id
                 continue
-            record = next((r for r in records if set(r["nodes"]) & set(part)), None)
-            if record is not None and record["target"] == map_id:
-                new_id, back = record["source"], np.linalg.inv(record["transform"])
+            record = next((r for r in records if set(r.nodes) & set(part)), None)
+            if record is not None and record.target == map_id:
+                new_id, back = record.source, np.linalg.inv(record.transform)
             else:
                 new_id, back = max(atlas.map_ids()) + 1, np.eye(4)
             for k in part:
@@ -93,7 +96,7 @@ def split_maps(atlas: Any, merges: list[dict[str, Any]], pool: int) -> list[dict
     return changes
 
 
-def move_samples(atlas: Any, before: dict[int, tuple[int, np.ndarray]]) -> int:
+def move_samples(atlas: Atlas, before: dict[int, tuple[int, np.ndarray]]) -> int:
     """Re-anchor the samples tracked through a removed pool (see the module docstring).
 
     Args:
@@ -133,53 +136,47 @@ class PoolRemovalRepair:
     flags: ClassVar[Mapping[str, bool]] = {"repaired": False}
     Params: ClassVar[type[BaseModel]] = MapRepairParams
 
-    def __init__(self, params: MapRepairParams, context: Any = None) -> None:
+    def __init__(self, params: MapRepairParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.serial = 0
 
-    def repair(self, ctx: Any) -> Mapping[str, bool]:
+    def repair(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Find, remove and report the bad pool (see the module docstring)."""
-        if ctx.atlas is None:
-            raise ComponentError("map_repair.repair needs ctx.atlas (an Atlas)")
-        atlas, graph = ctx.atlas, ctx.atlas.graph
-        evidence = ctx.blackboard.get("consistency") or {}
-        opt: GlobalOptimizerParams = evidence.get("optimizer") or self.params.optimizer
-        residual: ResidualParams = evidence.get("residual_params") or opt.residuals
+        atlas = ctx.require_atlas("map_repair.repair")
+        graph = atlas.graph
+        evidence = ctx.board.consistency
+        opt = self.params.optimizer
+        if evidence is not None and isinstance(evidence.optimizer, GlobalOptimizerParams):
+            opt = evidence.optimizer
+        residual = opt.residuals
+        if evidence is not None and isinstance(evidence.residual_params, ResidualParams):
+            residual = evidence.residual_params
         before = assess_residuals(graph, residual)
         trigger = "residuals" if not before.consistent else "sensor"
         order = self._order(graph, before, evidence, trigger)
         self.serial += 1
-        record: dict[str, Any] = {
-            "repaired": False,
-            "pool": None,
-            "kind": None,
-            "edges": [],
-            "trigger": trigger,
-            "chi2_before": before.closure_chi2,
-            "chi2_after": before.closure_chi2,
-            "tried": [],
-            "split": [],
-            "reasons_before": before.reasons,
-            "serial": self.serial,
-        }
-        ctx.blackboard["repair"] = record
+        record = RepairReport(
+            repaired=False,
+            trigger=trigger,
+            serial=self.serial,
+            chi2_before=before.closure_chi2,
+            chi2_after=before.closure_chi2,
+            reasons_before=before.reasons,
+        )
+        ctx.board.repair = record
         for pool in order[: self.params.max_trials]:
             trial, verdict = self._trial(graph, pool, opt, residual)
-            record["tried"].append((pool, verdict.consistent))
+            record.tried.append((pool, verdict.consistent))
             if verdict.consistent:
-                before = {k: (n.map_id, n.pose.copy()) for k, n in graph.nodes.items()}
+                poses = {k: (n.map_id, n.pose.copy()) for k, n in graph.nodes.items()}
                 removed = graph.remove_pool(pool)
                 for k, node in trial.nodes.items():
                     graph.nodes[k].pose = node.pose
-                record.update(
-                    repaired=True,
-                    pool=pool,
-                    kind=str(removed[0].kind),
-                    edges=[(e.source, e.target) for e in removed],
-                    chi2_after=verdict.closure_chi2,
-                )
-                record["split"] = split_maps(atlas, ctx.blackboard.get("merges", []), pool)
-                record["moved_samples"] = move_samples(atlas, before)
+                record.repaired, record.pool, record.kind = True, pool, str(removed[0].kind)
+                record.edges = [(e.source, e.target) for e in removed]
+                record.chi2_after = verdict.closure_chi2
+                record.split = split_maps(atlas, ctx.board.merges, pool)
+                record.moved_samples = move_samples(atlas, poses)
                 return {"repaired": True}
         return {"repaired": False}
 
@@ -197,13 +194,19 @@ class PoolRemovalRepair:
                 break
         return trial, verdict
 
-    def _order(self, graph: PoseGraph, before: Any, evidence: Mapping[str, Any], trigger: str):
+    def _order(
+        self,
+        graph: PoseGraph,
+        before: ResidualVerdict,
+        evidence: ConsistencyReport | None,
+        trigger: str,
+    ) -> list[int]:
         pools = graph.pools()
         newest_first = sorted(pools, reverse=True)
         if trigger == "residuals":
             blamed = [p for p in before.suspects() if before.pools[p]["outlier"]]
             return blamed + [p for p in newest_first if p not in blamed]
-        node = evidence.get("localized_node")
+        node = evidence.localized_node if evidence is not None else None
         if node is None or node not in graph.nodes:
             return newest_first
         map_id = graph.nodes[node].map_id

@@ -2,23 +2,23 @@
 
 ``optimize`` (entry of and every measurement in ``Localized``; after a repair):
 
-1. takes ``ctx.blackboard["accepted_closures"]`` (written by the loop validator: ``{"pool":
-   [{source_node, target_node, measurement (4x4, target in source frame), score,
-   information}, ...], "kind": "loop" | "relocalization"}``), inserts its closures as edges of
-   kind LOOP / RELOCALIZATION under a new pool id (``graph.next_pool_id()``) and clears it. A
+1. takes ``ctx.board.accepted`` (an :class:`~slamrt.components.board.AcceptedClosures`
+   written by the loop validator or a relocalizer), inserts its closures as edges of kind
+   LOOP / RELOCALIZATION under a new pool id (``graph.next_pool_id()``) and clears it. A
    closure between two maps first merges them (:meth:`slamrt.atlas.Atlas.merge_maps`; the newer
    map moves into the older one's frame, placed by the pool's best-scored closure). Each merge
-   is recorded in ``ctx.blackboard["merges"]`` (pool, maps, moved nodes, transform) so that
+   is recorded in ``ctx.board.merges`` (:class:`~slamrt.components.board.MergeRecord`) so that
    map repair can split the maps again;
 2. optimizes the graph (Levenberg-Marquardt from the current poses, robust kernel on closures,
    DCS by default) when it changed since the last solve (nodes, edges or pools), else skips it;
    node poses are updated in place, local maps and trajectory follow their anchors;
-3. sets ``consistent_map`` = residual test (when it fails after the warm-started solve, the
-   graph is solved again from a chordal initialisation, kept if its cost is lower, and tested
-   again: a warm start can stall after a merge) and sensor test of
-   :mod:`slamrt_plugins.optimizer.consistency` (both must pass). The evidence goes to
-   ``ctx.blackboard["consistency"]`` (verdict, reasons, per-pool figures, agreement, the
-   residual parameters, which map repair reuses, and the newest pool).
+3. sets ``consistent_map`` = residual test (:mod:`slamrt_plugins.optimizer.residuals`; when it
+   fails after the warm-started solve, the graph is solved again from a chordal initialisation,
+   kept if its cost is lower, and tested again: a warm start can stall after a merge) and
+   sensor test (:mod:`slamrt_plugins.optimizer.agreement`); both must pass. The evidence goes
+   to ``ctx.board.consistency`` (a :class:`~slamrt.components.board.ConsistencyReport`: verdict,
+   reasons, per-pool figures, agreement, the parameters, which map repair reuses, and the
+   newest pool).
 
 ``refine`` (``Final``): a batch optimization of the whole graph with more iterations, from the
 current poses and from a chordal initialisation; the lower robust cost wins.
@@ -27,41 +27,46 @@ current poses and from a chordal initialisation; the lower robust cost wins.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from dataclasses import replace
+from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamrt.components.board import (
+    Closure,
+    ConsistencyReport,
+    LocalizedPose,
+    MergeRecord,
+    TrackingResult,
+)
+from slamrt.components.context import SlamContext
 from slamrt.errors import ComponentError, OptimizerError
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from slamrt.posegraph.optimize import OptimizeResult, Settings, optimize
 from slamrt_plugins.loops.graph import localized_record
-from slamrt_plugins.optimizer.consistency import (
-    AgreementParams,
-    MapAgreement,
-    ResidualParams,
-    assess_residuals,
-)
+from slamrt_plugins.optimizer.agreement import AgreementParams, MapAgreement
+from slamrt_plugins.optimizer.residuals import ResidualParams, assess_residuals
 
 
-def localized_tracking(board: Mapping[str, Any], tracking: Any, frame: int) -> Any:
+def localized_tracking(
+    localized: LocalizedPose | None, tracking: TrackingResult | None, frame: int
+) -> TrackingResult | None:
     """The tracking result with the loop validator's localized pose of this frame, if any.
 
     While ``Localized`` the tracker's frame drifts from the known map; the validator keeps the
-    pose on it (``ctx.blackboard["localized"]["pose"]``, in the loaded node's frame). The
+    pose on it (``ctx.board.localized.pose``, in the loaded node's frame). The
     sensor test compares the scan with the map at that pose: at the tracker's own, drift of a
     right map read as a wrong one (Intel, another BLAS kernel: 113 frames after the load, the
     agreement at the tracked pose was 0.1-0.2 with the tracker's inliers at 0.6-0.9, and a
     right pool was removed).
     """
-    if not isinstance(tracking, Mapping):
+    if tracking is None:
         return tracking
-    localized = localized_record(
-        board, tracking.get("frame_id"), tracking.get("frame_node"), "pose"
-    )
-    if localized is None or localized.get("frame") != frame:
+    record = localized_record(localized, tracking.frame_id, tracking.frame_node)
+    if record is None or record.frame != frame:
         return tracking
-    return dict(tracking, pose=np.asarray(localized["pose"], dtype=float))
+    return replace(tracking, pose=np.asarray(record.pose, dtype=float))
 
 
 class GlobalOptimizerParams(BaseModel):
@@ -90,13 +95,29 @@ class GlobalOptimizerParams(BaseModel):
         default_factory=AgreementParams, description="Sensor test of consistent_map."
     )
 
+    def robust_parameter(self) -> float | None:
+        """The kernel's parameter: ``kernel_parameter``, else 50 for DCS and 3 for Huber."""
+        if self.kernel_parameter is not None or self.kernel not in ("dcs", "huber"):
+            return self.kernel_parameter
+        return 50.0 if self.kernel == "dcs" else 3.0
+
+    def for_dimension(self, dimension: int) -> GlobalOptimizerParams:
+        """These parameters with the kernel's default parameter filled in (in any dimension)."""
+        return self.model_copy(update={"kernel_parameter": self.robust_parameter()})
+
 
 def graph_signature(graph: PoseGraph) -> tuple[int, int, tuple[int, ...]]:
     """What decides whether a solve is needed: node and edge counts and the pool ids."""
     return len(graph.nodes), len(graph.edges), tuple(sorted(graph.pools()))
 
 
-def solve(graph: PoseGraph, params: GlobalOptimizerParams, **kwargs: Any) -> OptimizeResult | None:
+def solve(
+    graph: PoseGraph,
+    params: GlobalOptimizerParams,
+    *,
+    iterations: int | None = None,
+    init: str = "file",
+) -> OptimizeResult | None:
     """Optimize ``graph`` in place with the configured method and kernel; None without edges.
 
     With ``l2_first`` and a kernel, a plain least-squares solve comes first: from a drifted
@@ -105,16 +126,19 @@ def solve(graph: PoseGraph, params: GlobalOptimizerParams, **kwargs: Any) -> Opt
     """
     if not graph.edges:
         return None
-    iterations = kwargs.pop("iterations", params.max_iterations)
-    settings = Settings(max_iterations=iterations)
-    common = {"method": params.method, "settings": settings}
+    limit = params.max_iterations if iterations is None else iterations
+    settings = Settings(max_iterations=limit)
     if params.kernel != "none" and params.l2_first:
-        optimize(graph, kernel="none", **common, **kwargs)
-        kwargs.pop("init", None)
-    parameter = params.kernel_parameter
-    if parameter is None and params.kernel in ("dcs", "huber"):
-        parameter = 50.0 if params.kernel == "dcs" else 3.0
-    return optimize(graph, kernel=params.kernel, kernel_parameter=parameter, **common, **kwargs)
+        optimize(graph, method=params.method, kernel="none", init=init, settings=settings)
+        init = "file"
+    return optimize(
+        graph,
+        method=params.method,
+        kernel=params.kernel,
+        kernel_parameter=params.robust_parameter(),
+        init=init,
+        settings=settings,
+    )
 
 
 class PoseGraphOptimizer:
@@ -125,25 +149,23 @@ class PoseGraphOptimizer:
     flags: ClassVar[Mapping[str, bool]] = {"consistent_map": True}
     Params: ClassVar[type[BaseModel]] = GlobalOptimizerParams
 
-    def __init__(self, params: GlobalOptimizerParams, context: Any = None) -> None:
+    def __init__(self, params: GlobalOptimizerParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.agreement = MapAgreement(params.agreement)
-        self._signature: Any = None
+        self._signature: tuple[int, int, tuple[int, ...]] | None = None
         self._version = 0  # bumped whenever node poses change
         self._verdict = assess_residuals(PoseGraph(), params.residuals)
-        self._repair_seen: Any = None
+        self._repair_seen: int | None = None
         self.last_result: OptimizeResult | None = None
 
-    def optimize(self, ctx: Any) -> Mapping[str, bool]:
+    def optimize(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Insert accepted closures, optimize if the graph changed, judge consistency."""
-        atlas = ctx.atlas
-        if atlas is None:
-            raise ComponentError("global_optimizer.optimize needs ctx.atlas (an Atlas)")
+        atlas = ctx.require_atlas("global_optimizer.optimize")
         inserted = self.insert_closures(ctx)
-        repair = ctx.blackboard.get("repair")
-        if repair is not None and repair.get("serial") != self._repair_seen:
-            self._repair_seen = repair.get("serial")
-            self.agreement.reset(ctx.blackboard.get("tracking"))  # until the tracker reloads
+        repair = ctx.board.repair
+        if repair is not None and repair.serial != self._repair_seen:
+            self._repair_seen = repair.serial
+            self.agreement.reset(ctx.board.tracking)  # until the tracker reloads
         graph = atlas.graph
         if graph_signature(graph) != self._signature:
             if any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
@@ -153,17 +175,17 @@ class PoseGraphOptimizer:
             if not self._verdict.consistent and self.params.retry_chordal:
                 self._retry_chordal(graph)
             self._signature = graph_signature(graph)
-        tracking = ctx.blackboard.get("tracking")
+        tracking = ctx.board.tracking
         if inserted is not None:  # entry of Localized: the tracking result predates the load
             self.agreement.reset(tracking)
         sensor_bad = self.agreement.update(
-            atlas, localized_tracking(ctx.blackboard, tracking, ctx.frame), self._version
+            atlas, localized_tracking(ctx.board.localized, tracking, ctx.frame), self._version
         )
         consistent = self._verdict.consistent and not sensor_bad
         self._publish(ctx, consistent, sensor_bad, inserted)
         return {"consistent_map": consistent}
 
-    def refine(self, ctx: Any) -> Mapping[str, bool]:
+    def refine(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Final batch refinement: more iterations, and a chordal start when it does better."""
         graph = ctx.atlas.graph if ctx.atlas is not None else None
         if graph is None or not any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
@@ -202,47 +224,40 @@ class PoseGraphOptimizer:
             self.last_result, self._verdict = result, verdict
             self._version += 1
 
-    def insert_closures(self, ctx: Any) -> int | None:
+    def insert_closures(self, ctx: SlamContext) -> int | None:
         """Move the validator's accepted pool into the graph; returns its pool id (or None)."""
-        accepted = ctx.blackboard.pop("accepted_closures", None)
-        if not accepted or not accepted.get("pool"):
+        accepted = ctx.board.take_accepted()
+        if accepted is None or not accepted.closures:
             return None
-        atlas, graph = ctx.atlas, ctx.atlas.graph
+        atlas = ctx.require_atlas("global_optimizer.optimize")
+        graph = atlas.graph
         kind = (
-            EdgeKind.RELOCALIZATION if accepted.get("kind") == "relocalization" else EdgeKind.LOOP
+            EdgeKind.RELOCALIZATION if accepted.kind == EdgeKind.RELOCALIZATION else EdgeKind.LOOP
         )
-        closures = [c for c in accepted["pool"] if self._valid(c, graph)]
+        closures = [c for c in accepted.closures if self._valid(c, graph)]
         if not closures:
             return None
         pool = graph.next_pool_id()
-        merges = ctx.blackboard.setdefault("merges", [])
-        for c in sorted(closures, key=lambda c: -float(c.get("score", 0.0))):
-            a, b = graph.nodes[c["source_node"]], graph.nodes[c["target_node"]]
+        merges = ctx.board.merges
+        for c in sorted(closures, key=lambda c: -float(c.score)):
+            a, b = graph.nodes[c.source_node], graph.nodes[c.target_node]
             if a.map_id == b.map_id:
                 continue
             older, newer = (
                 (a, b) if min(_ids(graph, a.map_id)) < min(_ids(graph, b.map_id)) else (b, a)
             )
-            z = np.asarray(c["measurement"], dtype=float)
+            z = np.asarray(c.measurement, dtype=float)
             rel = z if older is a else np.linalg.inv(z)  # newer node in older node's frame
             transform = older.pose @ rel @ np.linalg.inv(newer.pose)
             moved = _ids(graph, newer.map_id)
-            merges.append(
-                {
-                    "pool": pool,
-                    "target": older.map_id,
-                    "source": newer.map_id,
-                    "nodes": moved,
-                    "transform": transform,
-                }
-            )
+            merges.append(MergeRecord(pool, older.map_id, newer.map_id, moved, transform))
             atlas.merge_maps(older.map_id, newer.map_id, transform)
         for c in closures:
-            info = np.asarray(c["information"], dtype=float)
+            info = np.asarray(c.information, dtype=float)
             edge = Edge(
-                int(c["source_node"]),
-                int(c["target_node"]),
-                np.asarray(c["measurement"], dtype=float).copy(),
+                int(c.source_node),
+                int(c.target_node),
+                np.asarray(c.measurement, dtype=float).copy(),
                 0.5 * (info + info.T),
                 kind,
                 pool,
@@ -250,39 +265,46 @@ class PoseGraphOptimizer:
             graph.add_edge(edge)
         return pool
 
-    def _valid(self, closure: Mapping[str, Any], graph: PoseGraph) -> bool:
-        ok = closure.get("source_node") in graph.nodes and closure.get("target_node") in graph.nodes
-        info = np.asarray(closure.get("information", np.zeros(0)), dtype=float)
+    def _valid(self, closure: Closure, graph: PoseGraph) -> bool:
+        ok = closure.source_node in graph.nodes and closure.target_node in graph.nodes
+        info = np.asarray(closure.information, dtype=float)
         return bool(ok and info.shape == (graph.dof, graph.dof) and np.all(np.isfinite(info)))
 
-    def _solve(self, graph: PoseGraph, **kwargs: Any) -> OptimizeResult | None:
+    def _solve(self, graph: PoseGraph, iterations: int | None = None) -> OptimizeResult | None:
         try:
-            return solve(graph, self.params, **kwargs)
+            return solve(graph, self.params, iterations=iterations)
         except OptimizerError as exc:
             raise ComponentError(f"global_optimizer: {exc}") from exc
 
-    def _publish(self, ctx: Any, consistent: bool, sensor_bad: bool, inserted: int | None) -> None:
-        board = ctx.blackboard
-        previous = board.get("consistency") or {}
+    def _publish(
+        self, ctx: SlamContext, consistent: bool, sensor_bad: bool, inserted: int | None
+    ) -> None:
+        board = ctx.board
+        previous = board.consistency
         v = self._verdict
-        board["consistency"] = {
-            "consistent": consistent,
-            "residual_consistent": v.consistent,
-            "sensor_consistent": not sensor_bad,
-            "reasons": list(v.reasons) + (["scans disagree with the map"] if sensor_bad else []),
-            "pools": v.pools,
-            "closure_chi2": v.closure_chi2,
-            "agreement": self.agreement.last,
-            "disagreeing_frames": self.agreement.streak,
-            "seen_through": self.agreement.last_through,
-            "seen_through_frames": self.agreement.through,
-            "seen_through_points": self.agreement.last_through_points,
-            "free_space_points": self.agreement.last_free_points,
-            "localized_node": (board.get("tracking") or {}).get("frame_node"),
-            "newest_pool": inserted if inserted is not None else previous.get("newest_pool"),
-            "residual_params": self.params.residuals,
-            "optimizer": self.params,
-        }
+        tracking = board.tracking
+        board.consistency = ConsistencyReport(
+            consistent=consistent,
+            residual_consistent=v.consistent,
+            sensor_consistent=not sensor_bad,
+            reasons=list(v.reasons) + (["scans disagree with the map"] if sensor_bad else []),
+            pools=v.pools,
+            closure_chi2=v.closure_chi2,
+            agreement=self.agreement.last,
+            disagreeing_frames=self.agreement.streak,
+            seen_through=self.agreement.last_through,
+            seen_through_frames=self.agreement.through,
+            seen_through_points=self.agreement.last_through_points,
+            free_space_points=self.agreement.last_free_points,
+            localized_node=tracking.frame_node if tracking is not None else None,
+            newest_pool=(
+                inserted
+                if inserted is not None
+                else (previous.newest_pool if previous is not None else None)
+            ),
+            residual_params=self.params.residuals,
+            optimizer=self.params,
+        )
 
 
 def _ids(graph: PoseGraph, map_id: int) -> list[int]:

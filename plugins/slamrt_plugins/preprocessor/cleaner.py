@@ -2,13 +2,12 @@
 
 ``process`` replaces ``ctx.measurement`` with a cleaned copy (the raw one is not modified; when
 nothing was removed or moved, ``ctx.measurement`` stays the raw measurement) and
-leaves ``ctx.blackboard["preprocess"]``, a dict with ``input`` and ``kept`` point counts,
-``removed`` (``non_finite``, ``range``, ``voxel``), ``deskewed`` (bool) and ``normals``
-((kept, 3) unit normals of a 2D scan facing the sensor, NaN where a neighbour is too far;
+leaves a :class:`~slamrt.components.board.PreprocessReport` in ``ctx.board.preprocess``
+(``input`` and ``kept`` point counts, ``removed`` per cause, ``deskewed``, and ``normals``:
 None unless ``normals`` is on). ``totals`` on the instance sums the removed counts of the run.
 
 Deskewing needs per-point times (``Measurement.point_times`` in [0, 1]) and the previous
-frame's motion, ``ctx.blackboard["tracking"]["delta"]`` when that frame tracked (``ok``); it
+frame's motion, ``ctx.board.tracking.delta`` when that frame tracked (``ok``); it
 assumes the same motion over this sweep (constant velocity) and moves every point to the pose
 at mid-sweep. Without either it does nothing.
 
@@ -21,11 +20,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar, Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamrt.components.board import PreprocessReport
 from slamrt.components.context import SlamContext
 
 
@@ -134,7 +134,7 @@ class Preprocessor:
         self.totals = {"non_finite": 0, "range": 0, "voxel": 0}
 
     def process(self, ctx: SlamContext) -> None:
-        """Replace ``ctx.measurement`` with its cleaned copy; report on the blackboard."""
+        """Replace ``ctx.measurement`` with its cleaned copy; report on the board."""
         m = ctx.measurement
         if m is None:
             return None
@@ -171,7 +171,7 @@ class Preprocessor:
             if order is not None:
                 times = times[order] if times is not None else None
                 normals = normals[order] if normals is not None else None
-            else:
+            elif labels is not None:
                 times = _mean_by(labels, times) if times is not None else None
                 normals = _mean_normals(labels, normals) if normals is not None else None
             removed["voxel"] = before - len(points)
@@ -181,24 +181,21 @@ class Preprocessor:
             ctx.measurement = dataclasses.replace(
                 m, points=points, point_times=times if times is not None else m.point_times[:0]
             )
-        ctx.blackboard["preprocess"] = {
-            "input": int(len(m.points)),
-            "kept": int(len(points)),
-            "removed": removed,
-            "deskewed": deskewed,
-            "normals": normals,
-        }
+        ctx.board.preprocess = PreprocessReport(
+            input=int(len(m.points)),
+            kept=int(len(points)),
+            removed=removed,
+            deskewed=deskewed,
+            normals=normals,
+        )
         return None
 
 
 def _previous_motion(ctx: SlamContext) -> np.ndarray | None:
-    tracking: Any = ctx.blackboard.get("tracking")
-    if not isinstance(tracking, Mapping) or not tracking.get("ok"):
+    tracking = ctx.board.tracking
+    if tracking is None or not tracking.ok or np.shape(tracking.delta) != (4, 4):
         return None
-    delta = tracking.get("delta")
-    if delta is None or np.shape(delta) != (4, 4):
-        return None
-    return np.asarray(delta, dtype=np.float64)
+    return np.asarray(tracking.delta, dtype=np.float64)
 
 
 def _mean_by(labels: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -1,11 +1,12 @@
 """The 3D relocalizer: place candidates by ``map_closures``, then registration and consensus.
 
-``relocalize`` runs on every measurement in the ``Relocalize`` region, with the contract of
-:class:`slamrt_plugins.relocalizer.planar.GlobalRelocalizer2D` (same operations, flag, budget,
-blackboard writes). Without an earlier map, or on a 2D atlas, it returns at once. Otherwise,
-within a compute budget counted in ``map_closures`` operations (one place indexed or one query
-matched is one unit: ``ops_per_frame`` on average, ``burst_ops`` at most at once, so that a run
-is repeatable):
+``relocalize`` runs on every measurement in the ``Relocalize`` region, through the flow both
+relocalizers share (:class:`~slamrt_plugins.relocalizer.driver.RelocalizerDriver`: same
+operations, flag, budget, pending pool, timeout, board records as the 2D relocalizer).
+Without an earlier map, or on a 2D atlas, it returns at once. Otherwise, within a compute
+budget counted in ``map_closures`` operations (one place indexed or one query matched is one
+unit: ``ops_per_frame`` on average, ``burst_ops`` at most at once, so that a run is
+repeatable):
 
 1. *Places.* Every node of every earlier map becomes one entry of a
    :class:`map_closures.MapClosures` database: its local map with ``place_neighbours`` local
@@ -31,50 +32,49 @@ is repeatable):
    (perceptual aliasing), neither in its own pool nor among the same query nodes'
    candidates in another map's (decided after the query is matched in every map).
 
-On acceptance it writes ``ctx.blackboard["accepted_closures"] = {"pool": [...], "kind":
-"relocalization"}`` (the global optimizer merges the maps through them) and
-``ctx.blackboard["load_local_map"]`` (with ``timestamp``; the tracker is re-seeded in the
+On acceptance it writes ``ctx.board.accepted`` of kind ``EdgeKind.RELOCALIZATION`` (the
+global optimizer merges the maps through them) and ``ctx.board.handover`` (with
+``timestamp``; the tracker is re-seeded in the
 place's frame), via :func:`slamrt_plugins.relocalizer.common.hand_over`, and returns
 ``able_to_relocalize`` True; this frame's ``closure_candidates`` are emptied (the chart's way to
 ``Localized`` calls the validator again). With ``hold_localized`` the flag then stays True
 while the robot is still on the ground it was relocalized in (:class:`LocalizedWatch3D`, the
-planar watch of :mod:`slamrt_plugins.relocalizer.common` on 3D clouds); no search runs meanwhile
+watch of :mod:`slamrt_plugins.loops.localized` on 3D clouds); no search runs meanwhile
 (off by default, as in 2D). A search that fails or runs past ``timeout_ms`` returns False and
-leaves a note in ``ctx.blackboard["relocalization"]`` (written on every call: searching,
+leaves a note in ``ctx.board.relocalization`` (written on every call: searching,
 places, queries, spent time, last error); the run goes on mapping.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import cKDTree
 
-from slamrt_plugins.geometry.icp3d import transform, voxel_thin
+from slamrt.atlas import Atlas
+from slamrt.components.board import RelocalizationStatus
+from slamrt.components.context import SlamContext
+from slamrt_plugins.geometry.icp3d import voxel_thin
+from slamrt_plugins.geometry.lie import transform
 from slamrt_plugins.loops.detector_3d import closure_database
 from slamrt_plugins.loops.graph import neighbours, points_in_frame
+from slamrt_plugins.loops.localized import LocalizedWatch
 from slamrt_plugins.loops.validator import rival_sets
 from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
-from slamrt_plugins.relocalizer.common import (
-    LocalizedWatch,
-    TimeBudget,
-    earlier_maps,
-    hand_over,
-    newest_node,
-    odometry_guess,
-)
+from slamrt_plugins.relocalizer.common import TimeBudget, newest_node, odometry_guess
 from slamrt_plugins.relocalizer.common import query_points as query_cloud
+from slamrt_plugins.relocalizer.driver import Pool, RelocalizerDriver
 
 _BLANK = np.zeros((1, 3))  # an entry without features: keeps places out of the 3 most recent
 _SKIPPED = 3  # map_closures never matches the 3 most recent entries
+# a place match: (inliers, place node, pose of the place in the query's frame)
+PlaceJob = tuple[int, int, np.ndarray]
 
 
 def _consensus_defaults() -> LoopValidator3DParams:
-    return LoopValidator3DParams(min_consistent=3, min_sources=2)
+    return LoopValidator3DParams.model_validate({"min_consistent": 3, "min_sources": 2})
 
 
 class Relocalizer3DParams(BaseModel):
@@ -129,7 +129,7 @@ class Relocalizer3DParams(BaseModel):
 
 
 class LocalizedWatch3D(LocalizedWatch):
-    """:class:`~slamrt_plugins.relocalizer.common.LocalizedWatch` on 3D clouds.
+    """:class:`~slamrt_plugins.loops.localized.LocalizedWatch` on 3D clouds.
 
     The known ground is the target map's local maps within ``known_radius`` of the robot,
     thinned to ``voxel``; the overlap is the share of the scan (thinned alike) within
@@ -143,109 +143,58 @@ class LocalizedWatch3D(LocalizedWatch):
         cloud = voxel_thin(cloud, self.voxel)
         return cKDTree(cloud) if len(cloud) else None
 
-    def _overlap(self, pose: np.ndarray, points: np.ndarray) -> float:
+    def _overlap(self, tree: cKDTree, pose: np.ndarray, points: np.ndarray) -> float:
         scan = voxel_thin(points, self.voxel)
-        d, _ = self.tree.query(transform(pose, scan), distance_upper_bound=self.inlier_distance)
+        d, _ = tree.query(transform(pose, scan), distance_upper_bound=self.inlier_distance)
         return float(np.mean(np.isfinite(d)))
 
 
-class MapClosuresRelocalizer:
+class MapClosuresRelocalizer(RelocalizerDriver):
     """Relocalization of the current 3D map in the earlier ones (see the module docstring)."""
 
-    role: ClassVar[str] = "relocalizer"
-    operations: ClassVar[tuple[str, ...]] = ("relocalize", "reset")
-    flags: ClassVar[Mapping[str, bool]] = {"able_to_relocalize": False}
     Params: ClassVar[type[BaseModel]] = Relocalizer3DParams
+    watch_class: ClassVar[type[LocalizedWatch]] = LocalizedWatch3D
+    params: Relocalizer3DParams
 
-    def __init__(self, params: Relocalizer3DParams, context: Any = None) -> None:
+    def __init__(self, params: Relocalizer3DParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.stats = {"places": 0, "queries": 0, "matches": 0, "verified": 0, "accepted": 0}
         self.stats["timeouts"] = self.stats["errors"] = self.stats["prior_jobs"] = 0
-        self.accepted: list[dict[str, Any]] = []
-        self.database: Any = None
+        self.database: Any = None  # the map_closures database (built on the first insert)
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
         self._placed: set[int] = set()
         self._padded = True
-        self.reset(context)
+        super().__init__(context)
 
-    def reset(self, ctx: Any) -> Mapping[str, bool]:
-        """Forget the pools and the query (a new session of the Relocalize state)."""
-        p = self.params
-        self.budget = TimeBudget(p.ops_per_frame, p.burst_ops)
+    # -- the driver's hooks -------------------------------------------------------------------
+
+    def _new_budget(self) -> TimeBudget:
+        return TimeBudget(self.params.ops_per_frame, self.params.burst_ops)
+
+    def _reset_search(self) -> None:
+        """Forget the pools and the query."""
         self.validators: dict[int, ConsensusLoopValidator3D] = {}
         self._source: int | None = None
         self._queried_at = -(10**9)
-        self._pending: list[dict[str, Any]] | None = None
         self._prior_tried: set[int] = set()
-        self.watch: LocalizedWatch3D | None = None
-        return {"able_to_relocalize": False}
 
-    def relocalize(self, ctx: Any) -> Mapping[str, bool]:
-        """Spend this frame's budget on the search; True on the frame a pool is accepted."""
-        atlas = ctx.atlas
-        note: dict[str, Any] = {"searching": False, "places": len(self._placed)}
-        ctx.blackboard["relocalization"] = note
-        if self.watch is not None:
-            held = self.watch.check(ctx)
-            note["localized"] = held
-            if held:
-                return {"able_to_relocalize": True}
-            self.watch = None
-        others = earlier_maps(atlas) if atlas is not None else []
-        if not others or atlas.dimension == 2:
-            return {"able_to_relocalize": False}
-        note["searching"] = True
-        self.budget.earn()
-        started = time.perf_counter()
-        try:
-            accepted = self._work(ctx, others)
-        except Exception as exc:  # a failing search must not stop the mapping
-            self.stats["errors"] += 1
-            note["error"] = f"{type(exc).__name__}: {exc}"
-            return {"able_to_relocalize": False}
-        finally:
-            note["spent_ms"] = 1e3 * (time.perf_counter() - started)
-            note["places"], note["queries"] = len(self._placed), self.stats["queries"]
-        if 1e3 * (time.perf_counter() - started) > self.params.timeout_ms:
-            self.stats["timeouts"] += 1
-            note["timeout"] = True
-            if accepted is not None:
-                self._pending = accepted  # found, but late: handed over on the next frame
-            return {"able_to_relocalize": False}
-        if accepted is None:
-            return {"able_to_relocalize": False}
-        if "accepted_closures" in ctx.blackboard:  # a loop pool is pending: hand over next time
-            self._pending = accepted
-            return {"able_to_relocalize": False}
-        best = hand_over(ctx, accepted, self.params.load_neighbours)
-        # The Mapping region validated this frame's loop candidates already; the chart calls
-        # the validator once more on its way to Localized, which must not count them twice.
-        ctx.blackboard["closure_candidates"] = []
-        self.stats["accepted"] += 1
-        self.accepted.append({"pool": accepted, "frame": ctx.frame})
-        note.update(
-            accepted=len(accepted), target_map=atlas.graph.nodes[best["target_node"]].map_id
-        )
+    def _note(self, note: RelocalizationStatus, done: bool) -> None:
+        note.places = len(self._placed)
+        if done:
+            note.queries = self.stats["queries"]
+
+    def _handles(self, atlas: Atlas) -> bool:
+        return atlas.dimension != 2
+
+    def _forget_pools(self) -> None:
         self.validators = {}
-        if self.params.hold_localized:
-            p = self.params
-            self.watch = LocalizedWatch3D(
-                atlas,
-                best["target_node"],
-                p.localized_radius,
-                p.localized_overlap,
-                p.localized_leave_after,
-                p.localized_distance,
-            )
-        return {"able_to_relocalize": True}
 
     # -- the search ---------------------------------------------------------------------------
 
-    def _work(self, ctx: Any, others: list[int]) -> list[dict[str, Any]] | None:
-        if self._pending is not None:
-            pending, self._pending = self._pending, None
-            return pending
+    def _search(self, ctx: SlamContext, others: list[int]) -> Pool | None:
+        """Index the earlier maps' new places, then query the newest node when one is due."""
         atlas, p = ctx.atlas, self.params
+        assert atlas is not None
         graph = atlas.graph
         places = sorted(
             k for k, n in graph.nodes.items() if n.map_id in others and k not in self._placed
@@ -274,9 +223,10 @@ class MapClosuresRelocalizer:
         found = [self._place_match(atlas, c, others) for c in closures]
         jobs = sorted((f for f in found if f is not None), key=lambda f: -f[0])
         jobs = jobs[: p.candidates]
-        tracking = ctx.blackboard.get("tracking") or {}
+        tracking = ctx.board.tracking
         if p.odometry_prior and source not in self._prior_tried:
-            prior = odometry_guess(atlas, tracking.get("gap"), others, source)
+            gap = tracking.gap if tracking is not None else None
+            prior = odometry_guess(atlas, gap, others, source)
             if prior is not None:
                 self._prior_tried.add(source)
                 self.stats["prior_jobs"] += 1
@@ -295,7 +245,7 @@ class MapClosuresRelocalizer:
         self.entries.append(place)
         return self.database.get_closures(query_id, np.ascontiguousarray(cloud, dtype=float))
 
-    def _add_place(self, atlas: Any, node: int) -> None:
+    def _add_place(self, atlas: Atlas, node: int) -> None:
         ids = neighbours(atlas.graph, node, self.params.place_neighbours)
         cloud = points_in_frame(atlas, ids, node)
         self._placed.add(node)
@@ -305,7 +255,7 @@ class MapClosuresRelocalizer:
         self._padded = False
         self.stats["places"] += 1
 
-    def _place_match(self, atlas: Any, closure: Any, others: list[int]) -> Any:
+    def _place_match(self, atlas: Atlas, closure: Any, others: list[int]) -> PlaceJob | None:
         """(inliers, place, pose of the place in the query frame) of a closure to a place."""
         graph, i = atlas.graph, closure.source_id
         place = self.entries[i] if 0 <= i < len(self.entries) else None
@@ -316,8 +266,8 @@ class MapClosuresRelocalizer:
         return int(closure.number_of_inliers), place, np.asarray(closure.pose, dtype=float)
 
     def _validate(
-        self, atlas: Any, source: int, query: np.ndarray, jobs: list[Any], frame: int
-    ) -> list[dict[str, Any]] | None:
+        self, atlas: Atlas, source: int, query: np.ndarray, jobs: list[PlaceJob], frame: int
+    ) -> Pool | None:
         """Verify each (inliers, place, pose) job and pool it; the accepted pool or None."""
         p, graph = self.params, atlas.graph
         r = p.density_map_resolution

@@ -31,8 +31,8 @@ The rule (:func:`decide`), thresholds in :class:`CheckParams`:
 1. ``inlier_ratio < min_inlier_ratio`` (0.11): fail; degenerate: fail, unless odometry is
    present and the tracker took the prediction along the free direction (the 2D corridor
    prior, ``prior_fills_degenerate``): a corridor is then tracked on the wheels along it and
-   the rules below decide (a clean Intel frame in a corridor was flagged degenerate whenever
-   the registration's rounding changed: frame 440 with another BLAS kernel, 866 before);
+   the rules below decide (without it, a clean Intel frame in a corridor is flagged
+   degenerate as soon as the registration's rounding changes);
 2. conflict above ``max_conflict`` (0.25): fail, whatever the overlap;
 3. a correction of the odometry prediction above ``odometry_translation`` + ``odometry_
    translation_rate`` x distance (0.2 m + 0.1 m/m) or ``odometry_rotation_deg`` + rate x angle
@@ -54,21 +54,20 @@ prediction with a third of the reach (ICP with little overlap can slide off a ri
 prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's heading is off
 by up to 10 deg now and then); the first result that passes is taken (see the tracker).
 
-Measured on the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D
-point-to-line refinement: 1 clean frame flagged (866, degenerate) and, over five placements of
-177 injected faults each (a fault every 5 frames from frame 20 to 24; a third each: a scan of a
-different place, blank, 95% of points removed), 883 of 885 faults flagged (99.8%; 176, 177,
-177, 177, 176). With the refinement's first version (a nearest-point query per Gauss-Newton
-step): frame 366 flagged instead (a corridor view), 883 of 885; before the refinement: frame
-573 flagged, 884 of 885; before the free-space and combined rule: 8 clean frames flagged, 874
-of 885 faults. (Which single frame is flagged changes with any change of the registration.)
+On the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D point-to-line
+refinement, ``tests/integration/test_tracker_intel.py`` asserts that at most 2 clean frames are
+flagged and that, for 177 injected faults (a fault every 5 frames; a third each: a scan of a
+different place, blank, 95% of points removed; five placements in the slow test, from frame
+20 to 24), at most 1% of the faults pass. (Which clean frame, if any, is flagged changes with
+any change of the registration.)
 
 3D, the simulator's 16-ring LiDAR (``slamrt simulate kidnap --sensor lidar3d``, 2458 frames,
-tracking only): before, every frame had an inlier ratio of ~1.0 (floor points and 3 m voxels)
-and the teleport into the unseen east wing (frame 1495) was accepted; now the two teleports
-have 0.24 and 0.22 (flagged, ``low_inlier_ratio``), the clean frames 0.54 at the least (1st
-percentile 0.75, median 0.96) and none is flagged; ``laps10`` (7680 frames) none flagged, least
-0.61. Not caught: a teleport between two places the window's scans cannot tell apart (a scan
+tracking only): floor points are left out and the grid is finer, since counting floor points
+with 3 m voxels every frame would score an inlier ratio of ~1.0 and the teleport into the
+unseen east wing (frame 1495) would pass; the two teleports have 0.24 and 0.22 (flagged,
+``low_inlier_ratio``), the clean frames 0.54 at the least (1st percentile 0.75, median 0.96)
+and none is flagged; ``laps10`` (7680 frames) none flagged, least 0.61. Not caught: a teleport
+between two places the window's scans cannot tell apart (a scan
 of (0) placed in the east-wing room where a new map started: 0.59).
 """
 
@@ -81,9 +80,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg.lapack import dsyevr
 
+from slamrt_plugins.geometry.lie import rotation_angle
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 _NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])  # (u x v) = u[_NEXT] v[_LAST] - ...
 
 
@@ -203,21 +202,6 @@ class CheckResult:
     inliers: int = 0
     information: np.ndarray | None = None  # J^T J / n in the body frame (dof x dof)
     conflict: float | None = None  # free-space conflict with the last accepted scan (2D)
-
-
-def rigid_inverse(pose: np.ndarray) -> np.ndarray:
-    """Inverse of a 4x4 rigid pose."""
-    out = np.empty((4, 4))
-    rotation = out[:3, :3] = pose[:3, :3].T
-    out[:3, 3] = rotation @ -pose[:3, 3]
-    out[3] = _LAST_ROW
-    return out
-
-
-def rotation_angle(pose: np.ndarray) -> float:
-    """Rotation angle of a 4x4 pose, radians in [0, pi]."""
-    cosine = (pose[0, 0] + pose[1, 1] + pose[2, 2] - 1.0) * 0.5
-    return math.acos(min(1.0, max(-1.0, float(cosine))))
 
 
 def point_to_plane_information(

@@ -16,34 +16,32 @@ leave the following ones without a reference; a kidnapping is flagged on its fir
 
 The tracker works in one continuous frame, the frame of the current map of the atlas, until
 ``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
-points). Results go to ``ctx.blackboard["tracking"]``, a dict with:
+points). Each result goes to ``ctx.board.tracking``, a
+:class:`~slamrt.components.board.TrackingResult`:
 
-* ``ok`` (bool), ``reason`` (``ok``, ``first_frame``, ``too_few_points``, ``low_inlier_ratio``,
+* ``ok``, ``reason`` (``ok``, ``first_frame``, ``too_few_points``, ``low_inlier_ratio``,
   ``degenerate``, ``free_space_conflict``, ``odometry_disagreement``, ``no_measurement``);
-* ``pose``: 4x4 pose of the sensor in the tracker's frame (the prediction when not ok);
-* ``delta``: 4x4 motion since the previous frame's pose;
-* ``information``: dof x dof information of the pose (body frame, right perturbation; x, y,
-  yaw in 2D; x, y, z, rx, ry, rz in 3D): ``J^T J / n * min(n, information_points) / sigma^2``
-  with ``sigma = information_sigma``; a diagonal fallback when there is no registration;
-* ``inlier_ratio``, ``min_eigenvalue`` (of ``J^T J / n``), ``conflict`` (free-space conflict,
-  None when not measured), ``frame``, ``timestamp``;
-* ``points``: the frame's downsampled points in the sensor frame (for the map merger);
+* ``pose`` (the prediction when not ok), ``delta`` (motion since the previous frame's pose);
+* ``information`` (body frame, right perturbation):
+  ``J^T J / n * min(n, information_points) / sigma^2`` with ``sigma = information_sigma``; a
+  diagonal fallback when there is no registration;
+* ``inlier_ratio``, ``min_eigenvalue`` (of ``J^T J / n``), ``conflict``, ``frame``,
+  ``timestamp``; ``points``: the frame's downsampled points in the sensor frame (for the map
+  merger);
 * ``frame_id``: increases on every ``reset`` and ``load_local_map``; ``frame_node``: the graph
   node whose frame ``load_local_map`` was given, else None;
-* ``gap``: after a ``reset`` that followed a loss, once a frame is accepted in the new frame:
-  ``{"timestamp"`` (the last frame accepted before the loss), ``"motion"`` (4x4, the odometry
-  chained from that frame to the first one accepted after it), ``"frame_timestamp"``,
-  ``"frame_pose"`` (that first frame's pose in the new frame), ``"frame_id"}``: where the
-  wheels say the new frame lies in the old one (a relocalizer's prior; a robot carried away
-  shows no wheel motion, so it is a hint, never a link). None without odometry, before the
-  first loss and after ``load_local_map``.
+* ``gap`` (an :class:`~slamrt.components.board.OdometryGap`): after a ``reset`` that followed a
+  loss, once a frame is accepted in the new frame, where the wheels say the new frame lies in
+  the old one (a relocalizer's prior; a robot carried away shows no wheel motion, so it is a
+  hint, never a link). None without odometry, before the first loss and after
+  ``load_local_map``.
 
-``load_local_map`` reads ``ctx.blackboard["load_local_map"]`` (else ``["relocalization"]``): a
-dict with ``points`` ((N, 3), in some frame F), ``pose`` (4x4 sensor pose in F) and optionally
-``node_id`` (the graph node whose frame F is) and ``timestamp`` (the time of the frame ``pose``
-is the sensor pose of; when it is one of the last frames tracked, not the newest, the motion
-tracked since is added: a relocalizer that runs before the tracker in a step finds the pose of
-the previous frame). Tracking continues in F.
+``load_local_map`` reads ``ctx.board.handover`` (a
+:class:`~slamrt.components.board.MapHandover`: ``points`` in some frame F, the sensor ``pose``
+in F, the ``node_id`` whose frame F is, and the ``timestamp`` of the frame ``pose`` belongs to;
+when that is one of the last frames tracked, not the newest, the motion tracked since is added:
+a relocalizer that runs before the tracker in a step finds the pose of the previous frame).
+Tracking continues in F.
 """
 
 from __future__ import annotations
@@ -62,13 +60,12 @@ from kiss_icp.threshold import get_threshold_estimator
 from kiss_icp.voxelization import voxel_down_sample
 from pydantic import BaseModel, ConfigDict, Field
 
+from slamrt.components.board import OdometryGap, TrackingResult
+from slamrt.components.context import SlamContext
 from slamrt.errors import ComponentError
-from slamrt_plugins.tracker.checks import (
-    CheckParams,
-    CheckResult,
-    check_alignment,
-    rigid_inverse,
-)
+from slamrt.measurement import Measurement
+from slamrt_plugins.geometry.lie import rigid_inverse
+from slamrt_plugins.tracker.checks import CheckParams, CheckResult, check_alignment
 from slamrt_plugins.tracker.free_space import RangeImage, conflict
 from slamrt_plugins.tracker.line_refine import LineWindow
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
@@ -118,6 +115,16 @@ class KissTrackerParams(BaseModel):
     )
     checks: CheckParams = Field(default_factory=CheckParams, description="Tracking checks.")
 
+    def for_dimension(self, dimension: int) -> KissTrackerParams:
+        """These parameters with ``voxel_size`` and ``max_range`` set for 2D or 3D data."""
+        planar = dimension == 2
+        return self.model_copy(
+            update={
+                "voxel_size": self.voxel_size or (0.1 if planar else 1.0),
+                "max_range": self.max_range or (30.0 if planar else 100.0),
+            }
+        )
+
 
 class KissIcpTracker:
     """Tracks the sensor in a KISS-ICP voxel map and reports ``able_to_track``."""
@@ -127,26 +134,25 @@ class KissIcpTracker:
     flags: ClassVar[Mapping[str, bool]] = {"able_to_track": False}
     Params: ClassVar[type[BaseModel]] = KissTrackerParams
 
-    def __init__(self, params: KissTrackerParams, context: Any = None) -> None:
+    def __init__(self, params: KissTrackerParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.dim: int | None = None
         self.frame_id = 0
         self.frame_node: int | None = None
         # the odometry across a loss (see ``gap`` in the module docstring); kept over resets
-        self.gap: dict[str, Any] | None = None
+        self.gap: OdometryGap | None = None
         self._last_ok: float | None = None
         self._since_ok: np.ndarray | None = np.eye(4)
         self._gap_from: float | None = None
 
     def kiss_config(self, dimension: int) -> Any:
         """The KISS-ICP config this tracker builds for data of ``dimension`` (2 or 3)."""
-        p = self.params
-        planar = dimension == 2
+        p = self.params.for_dimension(dimension)
         config = load_config(None)
-        config.data.max_range = p.max_range or (30.0 if planar else 100.0)
+        config.data.max_range = p.max_range
         config.data.min_range = p.min_range
         config.data.deskew = p.deskew
-        config.mapping.voxel_size = p.voxel_size or (0.1 if planar else 1.0)
+        config.mapping.voxel_size = p.voxel_size
         config.mapping.max_points_per_voxel = p.max_points_per_voxel
         config.registration.max_num_iterations = p.max_iterations
         config.registration.convergence_criterion = p.convergence
@@ -191,7 +197,7 @@ class KissIcpTracker:
         fallback[dof // 2 if dof == 6 else 2 :] = 1.0 / np.radians(1.0) ** 2
         self.fallback_information = np.diag(fallback)
 
-    def track(self, ctx: Any) -> Mapping[str, bool]:
+    def track(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Register the current measurement; update the map only if the checks pass."""
         m = ctx.measurement
         if m is None:
@@ -222,7 +228,9 @@ class KissIcpTracker:
         self._publish(ctx, m, result, delta, half)
         return {"able_to_track": result.ok}
 
-    def register(self, m: Any) -> tuple[CheckResult, np.ndarray, np.ndarray, np.ndarray, Any]:
+    def register(
+        self, m: Measurement
+    ) -> tuple[CheckResult, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Register ``m`` against the map and check it, changing nothing.
 
         Returns:
@@ -298,11 +306,15 @@ class KissIcpTracker:
         along the directions the lines leave free the pose takes ``prior`` (the prediction)."""
         if self.lines is None:
             return pose
-        prior = prior if self.params.corridor_prior else None
-        return self.lines.refine(points, pose, prior=prior).pose
+        along = prior if self.params.corridor_prior else None
+        return self.lines.refine(points, pose, prior=along).pose
 
     def _check(
-        self, source: np.ndarray, pose: np.ndarray, guess: np.ndarray, odometry: Any
+        self,
+        source: np.ndarray,
+        pose: np.ndarray,
+        guess: np.ndarray,
+        odometry: np.ndarray | None,
     ) -> CheckResult:
         checks = self.params.checks
         share = None
@@ -321,7 +333,12 @@ class KissIcpTracker:
         )
 
     def _publish(
-        self, ctx: Any, m: Any, result: CheckResult, delta: np.ndarray, points: np.ndarray
+        self,
+        ctx: SlamContext,
+        m: Measurement | None,
+        result: CheckResult,
+        delta: np.ndarray,
+        points: np.ndarray,
     ) -> None:
         p = self.params
         if result.information is not None:
@@ -329,24 +346,24 @@ class KissIcpTracker:
             information = result.information * scale
         else:
             information = self.fallback_information if self.dim else None
-        ctx.blackboard["tracking"] = {
-            "ok": result.ok,
-            "reason": result.reason,
-            "pose": self.pose.copy(),
-            "delta": delta,
-            "information": information,
-            "inlier_ratio": result.inlier_ratio,
-            "min_eigenvalue": result.min_eigenvalue,
-            "conflict": result.conflict,
-            "frame": ctx.frame,
-            "timestamp": m.timestamp if m is not None else None,
-            "points": points,
-            "frame_id": self.frame_id,
-            "frame_node": self.frame_node,
-            "gap": self.gap,
-        }
+        ctx.board.tracking = TrackingResult(
+            ok=result.ok,
+            reason=result.reason,
+            pose=self.pose.copy(),
+            delta=delta,
+            information=information,
+            inlier_ratio=result.inlier_ratio,
+            min_eigenvalue=result.min_eigenvalue,
+            conflict=result.conflict,
+            frame=ctx.frame,
+            timestamp=m.timestamp if m is not None else None,
+            points=points,
+            frame_id=self.frame_id,
+            frame_node=self.frame_node,
+            gap=self.gap,
+        )
 
-    def _follow_gap(self, m: Any, ok: bool, pose: np.ndarray) -> None:
+    def _follow_gap(self, m: Measurement, ok: bool, pose: np.ndarray) -> None:
         """Chain the odometry from the last accepted frame; close a gap on the first after it."""
         odometry = m.odometry
         moved = None
@@ -358,17 +375,17 @@ class KissIcpTracker:
         if self._gap_from is not None:
             self.gap = None
             if moved is not None:
-                self.gap = {
-                    "timestamp": self._gap_from,
-                    "motion": moved,
-                    "frame_timestamp": float(m.timestamp),
-                    "frame_pose": pose.copy(),
-                    "frame_id": self.frame_id,
-                }
+                self.gap = OdometryGap(
+                    timestamp=self._gap_from,
+                    motion=moved,
+                    frame_timestamp=float(m.timestamp),
+                    frame_pose=pose.copy(),
+                    frame_id=self.frame_id,
+                )
             self._gap_from = None
         self._last_ok, self._since_ok = float(m.timestamp), np.eye(4)
 
-    def reset(self, ctx: Any) -> Mapping[str, bool]:
+    def reset(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Forget the map and the motion; the next frame starts a new frame at the identity."""
         self._gap_from, self.gap = self._last_ok, None
         if self.dim is not None:
@@ -377,16 +394,15 @@ class KissIcpTracker:
         self.frame_node = None
         return {"able_to_track": False}
 
-    def load_local_map(self, ctx: Any) -> None:
-        """Re-seed the map and the pose from the blackboard (see the module docstring)."""
-        payload = ctx.blackboard.get("load_local_map") or ctx.blackboard.get("relocalization")
-        if not isinstance(payload, Mapping) or "points" not in payload or "pose" not in payload:
+    def load_local_map(self, ctx: SlamContext) -> None:
+        """Re-seed the map and the pose from ``ctx.board.handover`` (see the module docstring)."""
+        handover = ctx.board.handover
+        if handover is None:
             raise ComponentError(
-                "tracker.load_local_map needs ctx.blackboard['load_local_map'] (or "
-                "['relocalization']) = {'points': (N, 3) array, 'pose': 4x4 array}"
+                "tracker.load_local_map needs ctx.board.handover (a MapHandover: points, pose)"
             )
-        points = np.asarray(payload["points"], dtype=np.float64).reshape(-1, 3)
-        pose = np.asarray(payload["pose"], dtype=np.float64).reshape(4, 4)
+        points = np.asarray(handover.points, dtype=np.float64).reshape(-1, 3)
+        pose = np.asarray(handover.pose, dtype=np.float64).reshape(4, 4)
         if self.dim is None:
             atlas, measurement = ctx.atlas, ctx.measurement
             dimension = getattr(atlas, "dimension", None) or getattr(measurement, "dimension", 3)
@@ -401,12 +417,12 @@ class KissIcpTracker:
         if len(points):
             self.local_map.add_points(points)
         self.stats.push(points)
-        stamp = payload.get("timestamp")
+        stamp = handover.timestamp
         then = [p for t, p in self.recent if stamp is not None and abs(t - float(stamp)) < 1e-6]
         if then and then[-1] is not self.pose:  # found for an earlier frame: add the motion since
             pose = pose @ rigid_inverse(then[-1]) @ self.pose
         self.recent.clear()
         self.gap = self._gap_from = None
         self.pose, self.frame_id = pose.copy(), self.frame_id + 1
-        self.frame_node = payload.get("node_id")
+        self.frame_node = handover.node_id
         return None

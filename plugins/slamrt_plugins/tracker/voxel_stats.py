@@ -221,8 +221,8 @@ class VoxelStats:
         starts = np.empty(len(keys), dtype=bool)
         starts[0] = True
         np.not_equal(keys[1:], keys[:-1], out=starts[1:])
-        starts = np.flatnonzero(starts)
-        return keys[starts], np.add.reduceat(rows, starts, axis=0)
+        first = np.flatnonzero(starts)
+        return keys[first], np.add.reduceat(rows, first, axis=0)
 
     def merge(self, summaries: list[tuple[np.ndarray, np.ndarray]]) -> None:
         """Replace the grid by the union of scan summaries."""

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from pydantic import BaseModel, ConfigDict, Field
 
-from slamrt.components import ComponentSet, Flags, SlamContext
-from slamrt.components.componentset import bindings_for_plugins
-from slamrt.components.flags import STANDARD_FLAGS, is_valid_flag_name
+from slamrt.components import componentset
+from slamrt.components.componentset import ComponentSet, bindings_for_plugins
+from slamrt.components.context import SlamContext
+from slamrt.components.flags import STANDARD_FLAGS, Flags, is_valid_flag_name
 from slamrt.components.roles import ROLE_OPERATIONS, ROLES
 from slamrt.config import default_config, parse_config
 from slamrt.errors import ComponentError, ConfigError, MapStoreError, PluginError
@@ -146,15 +147,36 @@ def test_create_validates_params_and_names_the_key() -> None:
     assert components.plugins == {"tracker": "fake"}
 
 
-def test_call_is_cheap() -> None:
-    components, ctx = _set(answer={"able_to_track": True})
-    import time
+class Counting(Scripted):
+    """A scripted tracker that counts its ``track`` calls."""
 
-    start = time.perf_counter()
-    for _ in range(20000):
-        components.call("tracker.track", ctx)
-    per_call = (time.perf_counter() - start) / 20000
-    assert per_call < 20e-6
+    def __init__(self, params: ScriptedParams, context: SlamContext) -> None:
+        super().__init__(params, context)
+        self.tracked = 0
+
+    def track(self, ctx: SlamContext):
+        self.tracked += 1
+        return super().track(ctx)
+
+
+def test_call_runs_the_operation_once_and_checks_the_plugin_only_when_built(monkeypatch) -> None:
+    """What keeps ``call`` cheap, on any machine: the plugin is checked and its operations bound
+    when the set is built; a call is a lookup, the operation once, and a check of the flags it
+    returned."""
+    ctx = SlamContext()
+    tracker = Counting(ScriptedParams(answer={"able_to_track": True}), ctx)
+    components = ComponentSet({"tracker": tracker}, {"tracker": "counting"})
+    ctx.flags = components.initial_flags()
+
+    def checked_again(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the plugin was checked or loaded again on a call")
+
+    monkeypatch.setattr(componentset, "check_component_class", checked_again)
+    monkeypatch.setattr(componentset, "load_plugin", checked_again)
+    for _ in range(1000):
+        assert components.call("tracker.track", ctx) == {"able_to_track": True}
+    assert tracker.tracked == 1000
+    assert ctx.flags["able_to_track"] is True
 
 
 def test_flags_helper_refuses_unknown_names_and_resets() -> None:

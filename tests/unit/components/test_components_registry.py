@@ -177,7 +177,7 @@ def test_data_sources_are_checked_against_their_protocol(register: Register) -> 
 
     register("data_source", "nothing", NotASource)
     with pytest.raises(PluginError, match="has no 'Params'; has no method 'sniff'"):
-        registry.load_plugin("data_source", "nothing")
+        registry.load_data_source("nothing")
 
 
 @pytest.mark.parametrize("role", ROLES)

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 
 from slamrt.cli import main
-from slamrt.components import ComponentSet, SlamContext, discover
+from slamrt.components.componentset import ComponentSet
+from slamrt.components.context import SlamContext
+from slamrt.components.registry import discover
 from slamrt.config import parse_config
 from slamrt.errors import ConfigError
 from slamrt.measurement import Measurement
@@ -109,9 +111,10 @@ def test_it_dead_reckons_and_reports_its_flags(example_plugin: str) -> None:
             "able_to_track": odometry is not None,
             "odometry_ok": odometry is not None,
         }
-    tracking = ctx.blackboard["tracking"]
-    assert tracking["pose"][0, 3] == pytest.approx(1.5)  # the last step repeated the motion
-    assert tracking["reason"] == "no_odometry"
+    tracking = ctx.board.tracking
+    assert tracking is not None
+    assert tracking.pose[0, 3] == pytest.approx(1.5)  # the last step repeated the motion
+    assert tracking.reason == "no_odometry" and not tracking.ok
     assert ctx.flags["odometry_ok"] is False
     assert components.call("tracker.reset", ctx) == {"able_to_track": False}
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from slamrt_plugins.geometry.icp2d import pose_difference
+from slamrt_plugins.geometry.lie import pose_difference
 from slamrt_plugins.loops.detector_2d import GridLoopDetector2D, LoopDetector2DParams
 
 from slamrt.atlas import Atlas
@@ -45,23 +45,23 @@ def test_a_revisit_after_drift_is_found_with_its_true_relative_pose() -> None:
     ctx = SlamContext(atlas=atlas_with_drift(drift))
     detector = GridLoopDetector2D(LoopDetector2DParams(min_travel=5.0))
     detector.detect(ctx)
-    candidates = ctx.blackboard["closure_candidates"]
+    candidates = ctx.board.closure_candidates
     assert candidates, "no candidate for the revisit"
     source = len(LAP) - 1
-    assert {c["source_node"] for c in candidates} == {source}
-    assert all(c["target_node"] not in (source - 1, source, source + 1) for c in candidates)
-    best = max(candidates, key=lambda c: c["score"])
-    assert best["target_node"] == 0
+    assert {c.source_node for c in candidates} == {source}
+    assert all(c.target_node not in (source - 1, source, source + 1) for c in candidates)
+    best = max(candidates, key=lambda c: c.score)
+    assert best.target_node == 0
     truth = np.linalg.inv(LAP[source]) @ LAP[0]
-    trans, rot = pose_difference(truth, best["measurement"])
+    trans, rot = pose_difference(truth, best.measurement)
     assert trans < 0.1 and np.degrees(rot) < 1.0
-    assert best["source_points"].shape[1] == 3 and len(best["target_points"]) > 100
+    assert best.source_points.shape[1] == 3 and len(best.target_points) > 100
     # nothing new since: the next call searches nothing
     detector.detect(ctx)
-    assert ctx.blackboard["closure_candidates"] == []
+    assert ctx.board.closure_candidates == []
 
 
 def test_no_search_without_local_maps() -> None:
     ctx = SlamContext(atlas=Atlas(dimension=2))
     GridLoopDetector2D(LoopDetector2DParams()).detect(ctx)
-    assert ctx.blackboard["closure_candidates"] == []
+    assert ctx.board.closure_candidates == []

@@ -17,6 +17,7 @@ from slamrt_plugins.loops.detector_3d import LoopDetector3DParams, MapClosuresLo
 from slamrt_plugins.loops.graph import neighbours
 
 from slamrt.atlas import Atlas, LocalMap
+from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import Edge, EdgeKind
 from slamrt.session import Session
 from slamrt.sim.dataset import write_dataset
@@ -171,26 +172,26 @@ def test_candidates_exclude_proximal_linked_and_other_map_targets() -> None:
     )
     # 10, 9: within 2 hops; 0: linked already; 1: 4 m of travel through that closure;
     # 12: another map; 4: too few inliers. Kept: 8 (9 m) and 3 (10 m), most inliers first.
-    assert [c["target_node"] for c in found] == [8, 3]
+    assert [c.target_node for c in found] == [8, 3]
     c = found[0]
-    assert c["source_node"] == 11 and c["score"] == 9 and c["frame"] == 7
-    assert c["measurement"].shape == (4, 4) and c["information"].shape == (6, 6)
-    assert c["source_points"] is cloud and c["target_points"].shape[1] == 3
-    assert c["travel"] == pytest.approx(9.0)
+    assert c.source_node == 11 and c.score == 9 and c.frame == 7
+    assert c.measurement.shape == (4, 4) and c.information.shape == (6, 6)
+    assert c.source_points is cloud and c.target_points.shape[1] == 3
+    assert c.travel == pytest.approx(9.0)
     assert det.stats["excluded"] == 5
 
 
 def test_a_planar_atlas_is_passed_by() -> None:
     det = MapClosuresLoopDetector(LoopDetector3DParams())
-    ctx = SimpleNamespace(atlas=Atlas(dimension=2), blackboard={}, frame=0)
+    ctx = SlamContext(atlas=Atlas(dimension=2), frame=0)
     det.detect(ctx)
-    assert ctx.blackboard["closure_candidates"] == [] and det.stats["entries"] == 0
+    assert ctx.board.closure_candidates == [] and det.stats["entries"] == 0
 
 
 def test_entries_wait_for_the_time_budget_and_keep_their_order() -> None:
     atlas = chain_atlas(6)
     det = MapClosuresLoopDetector(LoopDetector3DParams(seconds_per_frame=1e-6, burst_seconds=1e-6))
-    ctx = SimpleNamespace(atlas=atlas, blackboard={}, frame=0)
+    ctx = SlamContext(atlas=atlas, frame=0)
     det.detect(ctx)
     assert det.entries == [0] and det.pending == [1, 2, 3, 4]  # the newest is still open
     det.detect(ctx)
@@ -201,14 +202,11 @@ def test_entries_wait_for_the_time_budget_and_keep_their_order() -> None:
 
 
 def test_the_auto_plugins_pick_the_component_by_dimension() -> None:
-    from slamrt_plugins.loops.by_dimension import (
-        AutoLoopDetector,
-        AutoLoopValidator,
-        AutoRelocalizer,
-    )
+    from slamrt_plugins.loops.auto import AutoLoopDetector, AutoLoopValidator
     from slamrt_plugins.loops.detector_2d import GridLoopDetector2D
     from slamrt_plugins.loops.validator import ConsensusLoopValidator
     from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D
+    from slamrt_plugins.relocalizer.auto import AutoRelocalizer
     from slamrt_plugins.relocalizer.lidar3d import MapClosuresRelocalizer
     from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D
 
@@ -222,21 +220,19 @@ def test_the_auto_plugins_pick_the_component_by_dimension() -> None:
     for cls, (planar, lidar) in expected.items():
         check_component_class(cls.role, cls)
         for dimension, inner in ((2, planar), (3, lidar)):
-            ctx = SimpleNamespace(atlas=Atlas(dimension=dimension), blackboard={}, frame=0)
+            ctx = SlamContext(atlas=Atlas(dimension=dimension), frame=0)
             component = cls(cls.Params(), ctx)
             assert type(component.inner()) is inner
             assert component.params is not None and component.inner().params in (
                 component.params.planar,
                 component.params.lidar,
             )
-    ctx = SimpleNamespace(atlas=Atlas(dimension=3), blackboard={}, frame=0)
+    ctx = SlamContext(atlas=Atlas(dimension=3), frame=0)
     detector = AutoLoopDetector(AutoLoopDetector.Params(), ctx)
     detector.detect(ctx)
-    assert ctx.blackboard["closure_candidates"] == [] and detector.stats["entries"] == 0
+    assert ctx.board.closure_candidates == [] and detector.stats["entries"] == 0
     lazy = AutoLoopValidator(AutoLoopValidator.Params(), None)  # no atlas yet: built on call
-    assert lazy.validate(SimpleNamespace(atlas=chain_atlas(2), blackboard={}, frame=0)) == {
-        "able_to_localize": False
-    }
+    assert lazy.validate(SlamContext(atlas=chain_atlas(2), frame=0)) == {"able_to_localize": False}
     assert type(lazy.inner()) is ConsensusLoopValidator3D and lazy.stats["candidates"] == 0
 
 
@@ -263,14 +259,8 @@ def room_cloud(seed: int = 0, step: float = 0.1) -> np.ndarray:
 
 
 def test_point_to_plane_icp_recovers_a_3d_offset() -> None:
-    from slamrt_plugins.geometry.icp3d import (
-        PlaneTarget,
-        icp_point_to_plane,
-        pose_difference_3d,
-        so3,
-        structure_mask,
-        transform,
-    )
+    from slamrt_plugins.geometry.icp3d import PlaneTarget, icp_point_to_plane, structure_mask
+    from slamrt_plugins.geometry.lie import pose_difference_3d, so3, transform
 
     truth = np.eye(4)  # source in target frame
     truth[:3, :3] = so3([0.01, -0.02, 0.08])

@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
-from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line, pose_difference
-from slamrt_plugins.geometry.scan_matching import (
-    LikelihoodGrid,
-    correlative_match,
-    se2,
-    se2_params,
-    thin_points,
-)
+from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line
+from slamrt_plugins.geometry.lie import pose_difference, se2, se2_params
+from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, correlative_match, thin_points
 
 from tests.unit.plugins.loops.test_loop_world import scan, scans_merged
 
@@ -37,16 +31,17 @@ def test_correlative_match_recovers_a_known_offset(target, offset) -> None:
     x, y, theta = se2_params(truth)
     guess = se2(x + dx, y + dy, theta + math.radians(dtheta))  # the window's centre
     grid = LikelihoodGrid(target, resolution=0.05, sigma=0.1)
-    started = time.perf_counter()
     match = correlative_match(
         grid, thin_points(source, 0.1, 400), guess, 1.0, math.radians(30.0), math.radians(0.5)
     )
-    elapsed = time.perf_counter() - started
     assert match is not None
     trans, rot = pose_difference(truth, match.pose)
     assert trans < 0.05 and math.degrees(rot) < 1.0, (trans, math.degrees(rot))
     assert match.score > 0.6
-    assert elapsed < 2.0
+    # the branch and bound scores a part of the window: 121 rotations x 41 x 41 offsets an
+    # exhaustive search would score; measured 0.3-28% of them over these offsets, half allowed
+    exhaustive = (2 * 60 + 1) * (2 * 20 + 1) ** 2
+    assert match.evaluated < exhaustive / 2, match.evaluated
     # ICP from the match lands on the truth closely and reports a good overlap
     refined = icp_point_to_line(thin_points(source, 0.05), LineTarget(target), match.pose)
     trans, rot = pose_difference(truth, refined.pose)

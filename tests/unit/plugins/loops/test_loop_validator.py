@@ -9,18 +9,23 @@ first visit of A, aliased ones link it to B with the relative pose the scans sug
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from slamrt_plugins.loops.validator import (
     ConsensusLoopValidator,
     LoopValidatorParams,
     distinct_sources,
+    verification_input,
 )
 
 from slamrt.atlas import Atlas
+from slamrt.components.board import ClosureCandidate, TrackingResult
 from slamrt.components.context import SlamContext
-from slamrt.posegraph.graph import Edge
+from slamrt.posegraph.graph import Edge, EdgeKind
 from tests.unit.plugins.loops.test_loop_world import ROOM, scan, scans_merged, se2
+from tests.unit.plugins.records import tracking_result
 
 SHIFT = se2(20.0, 0.0, 0.0)
 WORLD = np.concatenate([ROOM, ROOM + np.array([20.0, 0.0])])
@@ -41,26 +46,28 @@ def build() -> SlamContext:
     return SlamContext(atlas=atlas)
 
 
-def candidate(ctx: SlamContext, source: int, target: int, aliased: bool) -> dict:
+def candidate(ctx: SlamContext, source: int, target: int, aliased: bool) -> ClosureCandidate:
     nodes = ctx.atlas.graph.nodes
     seen_from = SHIFT @ nodes[source].pose if aliased else nodes[source].pose
     truth = np.linalg.inv(seen_from) @ nodes[target].pose
-    return {
-        "source_node": source,
-        "target_node": target,
-        "measurement": truth @ se2(0.04, -0.03, 0.01),  # a matcher's few-cm error
-        "score": 0.8,
-        "information": np.eye(3),
-        "source_points": ctx.atlas.local_maps[source].points,
-        "target_points": ctx.atlas.local_maps[target].points,
-    }
+    return ClosureCandidate(
+        source_node=source,
+        target_node=target,
+        measurement=truth @ se2(0.04, -0.03, 0.01),  # a matcher's few-cm error
+        score=0.8,
+        information=np.eye(3),
+        source_points=ctx.atlas.local_maps[source].points,
+        target_points=ctx.atlas.local_maps[target].points,
+    )
 
 
-def feed(validator: ConsensusLoopValidator, ctx: SlamContext, batches: list[list[dict]]):
+def feed(
+    validator: ConsensusLoopValidator, ctx: SlamContext, batches: list[list[ClosureCandidate]]
+):
     flags = []
     for frame, batch in enumerate(batches):
         ctx.frame = frame
-        ctx.blackboard["closure_candidates"] = batch
+        ctx.board.closure_candidates = batch
         flags.append(validator.validate(ctx)["able_to_localize"])
     return flags
 
@@ -70,17 +77,20 @@ def test_a_consistent_pool_is_accepted_and_loads_the_best_local_map() -> None:
     validator = ConsensusLoopValidator(LoopValidatorParams())
     batches = [[candidate(ctx, s, t, False)] for s, t in ((8, 0), (9, 1), (10, 2))]
     assert feed(validator, ctx, batches) == [False, False, True]
-    pool = ctx.blackboard["accepted_closures"]
-    assert pool["kind"] == "loop" and len(pool["pool"]) == 3
+    pool = ctx.board.accepted
+    assert pool is not None and pool.kind == EdgeKind.LOOP and len(pool.closures) == 3
+    assert [c.source_node for c in pool.closures] == [
+        c["source_node"] for c in validator.accepted[-1]["pool"]
+    ]
     nodes = ctx.atlas.graph.nodes
-    for c in pool["pool"]:
+    for c in validator.accepted[-1]["pool"]:
         truth = np.linalg.inv(nodes[c["source_node"]].pose) @ nodes[c["target_node"]].pose
         np.testing.assert_allclose(c["measurement"], truth, atol=0.02)
         assert c["information"].shape == (3, 3) and c["overlap"] > 0.8
-    load = ctx.blackboard["load_local_map"]
-    assert load["node_id"] == 2 and len(load["points"]) > 100
+    load = ctx.board.handover
+    assert load is not None and load.node_id == 2 and len(load.points) > 100
     sensor = nodes[10].pose @ se2(0.5, 0.0, 0.0)  # the current frame's pose
-    np.testing.assert_allclose(nodes[2].pose @ load["pose"], sensor, atol=0.03)
+    np.testing.assert_allclose(nodes[2].pose @ load.pose, sensor, atol=0.03)
     assert validator.stats["accepted_pools"] == 1
 
 
@@ -119,7 +129,7 @@ def test_a_rival_set_of_the_same_query_nodes_holds_the_decision_back(
     graph = ctx.atlas.graph
     validator = ConsensusLoopValidator(LoopValidatorParams())
     for s, t in ((8, 0), (9, 1), (10, 2)):
-        verified = validator.verify(graph, candidate(ctx, s, t, False))
+        verified = validator.verify(graph, verification_input(candidate(ctx, s, t, False)))
         assert verified is not None
         validator.pool.append(dict(verified, frame=0))
     rival = [{"source_node": s, "target_node": 3} for s in rival_sources]
@@ -141,7 +151,7 @@ def test_two_disagreeing_hypotheses_are_rejected() -> None:
     assert not any(feed(validator, ctx, batches))
     assert validator.stats["verified"] == 6  # every candidate fits its scans
     assert validator.stats["rejected_pools"] == 1
-    assert "accepted_closures" not in ctx.blackboard
+    assert ctx.board.accepted is None
 
 
 def test_aliased_candidates_that_disagree_with_odometry_never_enter_the_pool() -> None:
@@ -165,16 +175,17 @@ def test_the_inconsistent_member_is_left_out_of_an_accepted_pool() -> None:
     batches = [[candidate(ctx, 8, 0, False)], [candidate(ctx, 9, 4, True)]]
     batches.append([candidate(ctx, 10, 2, False)])
     assert feed(validator, ctx, batches) == [False, False, True]
-    accepted = ctx.blackboard["accepted_closures"]["pool"]
-    assert sorted((c["source_node"], c["target_node"]) for c in accepted) == [(8, 0), (10, 2)]
+    assert ctx.board.accepted is not None
+    accepted = ctx.board.accepted.closures
+    assert sorted((c.source_node, c.target_node) for c in accepted) == [(8, 0), (10, 2)]
 
 
 def test_a_wrong_fit_fails_verification() -> None:
     ctx = build()
     validator = ConsensusLoopValidator(LoopValidatorParams())
-    bad = candidate(ctx, 8, 0, False)
-    bad["measurement"] = bad["measurement"] @ se2(1.5, 1.0, 0.6)
-    assert validator.verify(ctx.atlas.graph, bad) is None
+    right = candidate(ctx, 8, 0, False)
+    bad = replace(right, measurement=right.measurement @ se2(1.5, 1.0, 0.6))
+    assert validator.verify(ctx.atlas.graph, verification_input(bad)) is None
 
 
 @pytest.mark.parametrize("flag", [True])
@@ -192,21 +203,24 @@ def localized(params: LoopValidatorParams | None = None):
     validator = ConsensusLoopValidator(params or LoopValidatorParams())
     batches = [[candidate(ctx, s, t, False)] for s, t in ((8, 0), (9, 1), (10, 2))]
     assert feed(validator, ctx, batches)[-1]
-    node = ctx.blackboard["load_local_map"]["node_id"]
+    assert ctx.board.handover is not None
+    node = ctx.board.handover.node_id
     origin = ctx.atlas.graph.nodes[node].pose
 
-    def tracked(pose_in_node: np.ndarray, world: np.ndarray, k: int, seen_from=None) -> dict:
+    def tracked(
+        pose_in_node: np.ndarray, world: np.ndarray, k: int, seen_from=None
+    ) -> TrackingResult:
         """The tracker's result: ``pose_in_node``, the scan taken at ``seen_from`` (default:
         the same pose; another one when the tracker's frame has drifted)."""
         truth = pose_in_node if seen_from is None else seen_from
-        return {
-            "ok": True,
-            "pose": pose_in_node,
-            "points": scan(origin @ truth, world, seed=k),
-            "timestamp": 10.0 + k,
-            "frame_id": 7,
-            "frame_node": node,
-        }
+        return tracking_result(
+            ok=True,
+            pose=pose_in_node,
+            points=scan(origin @ truth, world, seed=k),
+            timestamp=10.0 + k,
+            frame_id=7,
+            frame_node=node,
+        )
 
     return ctx, validator, node, tracked
 
@@ -215,8 +229,8 @@ def run_localized(ctx: SlamContext, validator: ConsensusLoopValidator, results: 
     flags = []
     for result in results:
         ctx.frame += 1
-        ctx.blackboard["tracking"] = result
-        ctx.blackboard["closure_candidates"] = []
+        ctx.board.tracking = result
+        ctx.board.closure_candidates = []
         flags.append(validator.validate(ctx)["able_to_localize"])
     return flags
 
@@ -246,14 +260,15 @@ def test_localized_records_the_trajectory_and_ends_outside_the_known_area() -> N
             (origin @ se2(-0.6 * k, 0.0, 0.0))[:2, 3],
             atol=0.03,
         )
-    last = ctx.blackboard["localized"]  # kept after leaving, marked inactive
-    assert last["node_id"] == node and last["active"] is False and last["frame_id"] == 7
+    last = ctx.board.localized  # kept after leaving, marked inactive
+    assert last is not None
+    assert last.node_id == node and last.active is False and last.frame_id == 7
 
 
 def test_localized_follows_the_known_map_while_the_tracker_frame_drifts() -> None:
     """The tracker's frame drifts from the graph (1 cm and 0.1 deg a frame, 40 cm in all): the
     scans still match the known map, so the validator stays Localized and its poses (samples,
-    ``blackboard["localized"]``) stay on the map, the drift measured as the correction."""
+    ``board.localized``) stay on the map, the drift measured as the correction."""
     ctx, validator, node, tracked = localized()
     origin = ctx.atlas.graph.nodes[node].pose
     samples = len(ctx.atlas.trajectory)
@@ -270,19 +285,20 @@ def test_localized_follows_the_known_map_while_the_tracker_frame_drifts() -> Non
     ]
     assert max(errors) < 0.08  # the drift since the last fit (every 5 frames): < 5 cm
     assert max(errors[::5]) < 0.02  # on the map at each fit, 20 to 40 cm from the tracker
-    assert ctx.blackboard["localized"]["active"] and ctx.blackboard["localized"]["frame"] == 42
-    correction = ctx.blackboard["localized"]["correction"]
+    record = ctx.board.localized
+    assert record is not None and record.active and record.frame == 42
+    correction = record.correction
     assert np.linalg.norm(correction[:2, 3]) > 0.2  # the drift, measured
     assert validator.overlap > 0.8 and not validator.left
 
 
 def test_localized_ends_when_tracking_fails_or_the_tracker_reloads() -> None:
     ctx, validator, node, tracked = localized()
-    lost = dict(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), ok=False)
+    lost = replace(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), ok=False)
     assert run_localized(ctx, validator, [tracked(np.eye(4), WORLD, 0), lost]) == [True, False]
     assert validator.left[-1]["reason"] == "tracking_lost"
     ctx, validator, node, tracked = localized()
-    other = dict(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), frame_id=8)
+    other = replace(tracked(se2(0.1, 0.0, 0.0), WORLD, 1), frame_id=8)
     assert run_localized(ctx, validator, [tracked(np.eye(4), WORLD, 0), other]) == [True, False]
     assert validator.left[-1]["reason"] == "tracker_frame_changed"
 

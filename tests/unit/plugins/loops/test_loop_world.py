@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from slamrt_plugins.geometry.scan_matching import se2
+from slamrt_plugins.geometry.lie import se2
 
 # An L-shaped room with a pillar and a box: asymmetric, so a scan fixes x, y and theta.
 ROOM = np.array(

@@ -2,44 +2,59 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from itertools import pairwise
 
 import numpy as np
-from slamrt_plugins.map_merger.local_maps import (
-    LocalMapMerger,
-    MapMergerParams,
-    adjoint,
-    chained_covariance,
-)
+from slamrt_plugins.geometry.lie import adjoint
+from slamrt_plugins.map_merger.local_maps import LocalMapMerger, MapMergerParams, chained_covariance
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 
 from slamrt.atlas import Atlas
+from slamrt.components.board import LocalizedPose, TrackingResult
 from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import EdgeKind
+from tests.unit.plugins.records import tracking_result
 from tests.unit.plugins.tracker.test_tracker import PATH, ROOM, measurements, se2
 
 FRAME_INFORMATION = np.diag([4e4, 4e4, 1e5])
 WORLD = np.array([[5.0, 0.0, 0.0], [5.0, 1.0, 0.0], [6.0, -1.0, 0.0]])
 
 
-def tracking(pose: np.ndarray, frame: int, ok: bool = True, frame_id: int = 0) -> dict:
+def tracking(
+    pose: np.ndarray, frame: int, ok: bool = True, frame_id: int = 0, frame_node: int | None = None
+) -> TrackingResult:
     points = (WORLD - pose[:3, 3]) @ pose[:3, :3]  # the same world points seen from ``pose``
-    return {
-        "ok": ok,
-        "reason": "ok" if ok else "low_inlier_ratio",
-        "pose": pose,
-        "information": FRAME_INFORMATION,
-        "timestamp": 0.1 * frame,
-        "frame": frame,
-        "points": points,
-        "frame_id": frame_id,
-        "frame_node": None,
-    }
+    return tracking_result(
+        ok=ok,
+        reason="ok" if ok else "low_inlier_ratio",
+        pose=pose,
+        information=FRAME_INFORMATION,
+        timestamp=0.1 * frame,
+        frame=frame,
+        points=points,
+        frame_id=frame_id,
+        frame_node=frame_node,
+    )
 
 
-def feed(merger: LocalMapMerger, ctx: SlamContext, results: list[dict]) -> None:
+def localized(frame_id: int, correction: np.ndarray, sample_node: int) -> LocalizedPose:
+    """The validator's record once Localized on node 0 ended: its last correction kept."""
+    return LocalizedPose(
+        active=False,
+        frame=0,
+        frame_id=frame_id,
+        node_id=0,
+        pose=np.eye(4),
+        correction=correction,
+        overlap=None,
+        sample_node=sample_node,
+    )
+
+
+def feed(merger: LocalMapMerger, ctx: SlamContext, results: list[TrackingResult]) -> None:
     for result in results:
-        ctx.blackboard["tracking"] = result
+        ctx.board.tracking = result
         assert merger.merge(ctx) is None
 
 
@@ -77,11 +92,11 @@ def test_trajectory_samples_compose_to_the_tracked_poses() -> None:
     merger = LocalMapMerger(MapMergerParams())
     feed(merger, ctx, results)
     atlas = ctx.atlas
-    kept = [r for r in results if r["ok"]]
+    kept = [r for r in results if r.ok]
     assert len(atlas.trajectory) == len(kept)
     for sample, result in zip(atlas.trajectory, kept, strict=True):
-        assert sample.timestamp == result["timestamp"]
-        np.testing.assert_allclose(atlas.global_pose(sample), result["pose"], atol=1e-9)
+        assert sample.timestamp == result.timestamp
+        np.testing.assert_allclose(atlas.global_pose(sample), result.pose, atol=1e-9)
     merger.new_map(ctx)  # closes the open local map
     for local_map in atlas.local_maps.values():  # points kept in the anchor frame
         node = atlas.graph.nodes[local_map.node_id]
@@ -120,7 +135,8 @@ def test_behind_the_real_tracker() -> None:
         ctx.measurement, ctx.frame = m, m.index
         tracker.track(ctx)
         merger.merge(ctx)
-        tracked.append(ctx.blackboard["tracking"]["pose"])
+        assert ctx.board.tracking is not None
+        tracked.append(ctx.board.tracking.pose)
     atlas = ctx.atlas
     assert len(atlas.graph.nodes) == 3 and len(atlas.trajectory) == len(PATH)
     for sample, pose in zip(atlas.trajectory, tracked, strict=True):
@@ -148,9 +164,7 @@ def test_3d_local_maps_every_ten_metres() -> None:
     for k in range(45):
         pose = se2(0.5 * k, 0.0, 0.005 * k)
         pose[2, 3] = 0.01 * k
-        result = tracking(pose, k)
-        result["information"] = information
-        results.append(result)
+        results.append(replace(tracking(pose, k), information=information))
     feed(LocalMapMerger(MapMergerParams()), ctx, results)
     graph = ctx.atlas.graph
     assert len(graph.nodes) == 3  # 22 m of path
@@ -159,7 +173,7 @@ def test_3d_local_maps_every_ten_metres() -> None:
         assert np.all(np.linalg.eigvalsh(edge.information) > 0)
         assert edge.information[0, 0] < information[0, 0]
     for sample, result in zip(ctx.atlas.trajectory, results, strict=True):
-        np.testing.assert_allclose(ctx.atlas.global_pose(sample), result["pose"], atol=1e-9)
+        np.testing.assert_allclose(ctx.atlas.global_pose(sample), result.pose, atol=1e-9)
 
 
 def test_chained_covariance_is_the_frame_by_frame_recursion() -> None:
@@ -202,15 +216,8 @@ def _resume_after_localized(localized_frame_id: int) -> tuple[Atlas, np.ndarray]
     feed(merger, ctx, [tracking(p, k) for k, p in enumerate(straight_path(17))])
     drift = se2(0.5, 0.0, 0.0)  # the tracker's frame says 0.5 m further on than the known map
     truth = se2(1.0, 0.0, 0.0)  # back near node 0, in node 0's frame (= the map's frame here)
-    ctx.blackboard["localized"] = {
-        "active": False,
-        "frame_id": localized_frame_id,
-        "node_id": 0,
-        "correction": np.linalg.inv(drift),
-    }
-    resumed = tracking(drift @ truth, 40, frame_id=1)
-    resumed["frame_node"] = 0
-    feed(merger, ctx, [resumed])
+    ctx.board.localized = localized(localized_frame_id, np.linalg.inv(drift), sample_node=0)
+    feed(merger, ctx, [tracking(drift @ truth, 40, frame_id=1, frame_node=0)])
     return ctx.atlas, truth
 
 
@@ -240,18 +247,11 @@ def test_mapping_resumes_from_the_node_the_localized_samples_followed() -> None:
     assert sorted(graph.nodes) == [0, 1, 2]  # 7.25 m of path
     drift = se2(0.5, 0.0, 0.0)
     truth = se2(6.5, 0.0, 0.0)  # 6.5 m from node 0 (the loaded one), just past node 2
-    ctx.blackboard["localized"] = {
-        "active": False,
-        "frame_id": 1,
-        "node_id": 0,
-        "correction": np.linalg.inv(drift),
-        "sample_node": 2,
-    }
+    ctx.board.localized = localized(1, np.linalg.inv(drift), sample_node=2)
     resumed = []
     for k in range(14):  # then 3.25 m further on: one new local map
-        result = tracking(drift @ truth @ se2(0.25 * k, 0.0, 0.0), 40 + k, frame_id=1)
-        result["frame_node"] = 0
-        resumed.append(result)
+        pose = drift @ truth @ se2(0.25 * k, 0.0, 0.0)
+        resumed.append(tracking(pose, 40 + k, frame_id=1, frame_node=0))
     feed(merger, ctx, resumed)
     first = ctx.atlas.trajectory[30]
     assert first.node_id == 2
@@ -263,5 +263,5 @@ def test_mapping_resumes_from_the_node_the_localized_samples_followed() -> None:
     np.testing.assert_allclose(new_edge.measurement, expected, atol=1e-9)
     assert np.linalg.norm(new_edge.measurement[:2, 3]) < 3.5  # not 9 m back to node 0
     for sample, result in zip(ctx.atlas.trajectory[30:], resumed, strict=True):
-        expected_pose = np.linalg.inv(drift) @ result["pose"]
+        expected_pose = np.linalg.inv(drift) @ result.pose
         np.testing.assert_allclose(ctx.atlas.global_pose(sample), expected_pose, atol=1e-9)

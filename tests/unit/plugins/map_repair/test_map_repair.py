@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+from slamrt_plugins.loops.graph import accepted_closures
 from slamrt_plugins.map_repair.pool_removal import MapRepairParams, PoolRemovalRepair, move_samples
 from slamrt_plugins.optimizer.posegraph import GlobalOptimizerParams, PoseGraphOptimizer
 
 from slamrt.atlas import Atlas
 from slamrt.components.context import SlamContext
 from slamrt.posegraph import se2 as lie
+from slamrt.posegraph.graph import EdgeKind
 from slamrt.posegraph.synthetic import ate
 from tests.unit.plugins.optimizer.test_global_optimizer import (
     feed,
@@ -27,7 +31,7 @@ def corrupted(wrong: list[tuple[int, int]], seed: int = 0):
     clean = ate(poses(graph), truth)
     flags = {}
     for a, b in wrong:
-        ctx.blackboard["accepted_closures"] = {"pool": wrong_pool(graph, a, b), "kind": "loop"}
+        ctx.board.accepted = accepted_closures(wrong_pool(graph, a, b), EdgeKind.LOOP)
         flags = optimizer.optimize(ctx)
     return ctx, optimizer, truth, clean, flags
 
@@ -39,10 +43,11 @@ def test_repair_removes_exactly_the_wrong_pool() -> None:
     wrong = max(graph.pools())
     count = len(graph.pools())
     assert PoolRemovalRepair(MapRepairParams()).repair(ctx) == {"repaired": True}
-    record = ctx.blackboard["repair"]
-    assert record["pool"] == wrong and record["trigger"] == "residuals"
-    assert record["edges"] == [(40, 220), (41, 221), (42, 222)]
-    assert record["chi2_after"] < 0.01 * record["chi2_before"]
+    record = ctx.board.repair
+    assert record is not None
+    assert record.pool == wrong and record.trigger == "residuals"
+    assert record.edges == [(40, 220), (41, 221), (42, 222)]
+    assert record.chi2_after < 0.01 * record.chi2_before
     assert wrong not in graph.pools() and len(graph.pools()) == count - 1
     assert optimizer.optimize(ctx) == {"consistent_map": True}
     assert ate(poses(graph), truth) <= 1.05 * clean
@@ -55,9 +60,10 @@ def test_two_wrong_pools_cannot_be_repaired_by_one_removal() -> None:
     count = len(graph.edges)
     repair = PoolRemovalRepair(MapRepairParams(max_trials=12))
     assert repair.repair(ctx) == {"repaired": False}
-    record = ctx.blackboard["repair"]
-    assert record["pool"] is None and len(record["tried"]) == 12
-    assert {p for p, _ in record["tried"][:2]} == set(sorted(graph.pools())[-2:])  # blamed first
+    record = ctx.board.repair
+    assert record is not None
+    assert record.pool is None and len(record.tried) == 12
+    assert {p for p, _ in record.tried[:2]} == set(sorted(graph.pools())[-2:])  # blamed first
     assert len(graph.edges) == count  # nothing removed
 
 
@@ -66,15 +72,17 @@ def test_removing_a_relocalization_pool_splits_the_maps_again() -> None:
     before = {k: n.pose.copy() for k, n in atlas.graph.nodes.items()}
     ctx = SlamContext(atlas=atlas)
     optimizer = PoseGraphOptimizer(GlobalOptimizerParams())
-    ctx.blackboard["accepted_closures"] = {"pool": between[:3], "kind": "relocalization"}
+    ctx.board.accepted = accepted_closures(between[:3], EdgeKind.RELOCALIZATION)
     optimizer.optimize(ctx)
     assert atlas.map_ids() == [0]
     # The scans disagree with the map (the sensor test), the residuals cannot tell.
-    ctx.blackboard["consistency"]["localized_node"] = 10
+    assert ctx.board.consistency is not None
+    ctx.board.consistency = replace(ctx.board.consistency, localized_node=10)
     assert PoolRemovalRepair(MapRepairParams()).repair(ctx) == {"repaired": True}
-    record = ctx.blackboard["repair"]
-    assert record["trigger"] == "sensor" and record["kind"] == "relocalization"
-    assert record["split"] == [{"from": 0, "to": 1, "nodes": 151}]
+    record = ctx.board.repair
+    assert record is not None
+    assert record.trigger == "sensor" and record.kind == "relocalization"
+    assert record.split == [{"from": 0, "to": 1, "nodes": 151}]
     assert atlas.map_ids() == [0, 1] and atlas.current_map == 1
     assert all(atlas.graph.nodes[k].map_id == (k >= 150) for k in atlas.graph.nodes)
     nodes = atlas.graph.nodes
@@ -95,7 +103,7 @@ def test_repair_without_pools_reports_false() -> None:
     graph, _, _ = odometry_graph()
     ctx = SlamContext(atlas=Atlas(2, graph))
     assert PoolRemovalRepair(MapRepairParams()).repair(ctx) == {"repaired": False}
-    assert ctx.blackboard["repair"]["tried"] == []
+    assert ctx.board.repair is not None and ctx.board.repair.tried == []
 
 
 def test_samples_tracked_through_a_removed_pool_move_to_the_split_off_part() -> None:

@@ -14,7 +14,7 @@ from slamrt.components.context import SlamContext
 from slamrt.components.registry import check_component_class, load_plugin
 from slamrt.config import default_config
 from slamrt.errors import MapStoreError
-from slamrt.mapstore import MapStore, load_atlas, save_atlas
+from slamrt.mapstore import MapStore, StoreRunSettings, load_atlas, save_atlas
 
 
 def _store(**params: object) -> FolderMapStore:
@@ -29,6 +29,7 @@ def _grow(atlas: Atlas, n: int) -> None:
 def test_registered_and_fulfils_its_role() -> None:
     cls = load_plugin("map_store", "folder")
     assert cls is FolderMapStore
+    assert issubclass(MapStoreParams, StoreRunSettings)  # the run gives it its folders
     check_component_class("map_store", cls, name="folder")
     assert all(f.description for f in MapStoreParams.model_fields.values())
 
@@ -36,8 +37,10 @@ def test_registered_and_fulfils_its_role() -> None:
 def test_checkpoint_saves_every_n_local_maps(tmp_path: Path) -> None:
     trace = tmp_path / "trace.jsonl"
     trace.write_text("{}\n")
-    ctx = SlamContext(atlas=Atlas(dimension=2), blackboard={"trace_path": str(trace)})
-    store = _store(output_dir=str(tmp_path / "out"), checkpoint_every=3, fsync=False)
+    ctx = SlamContext(atlas=Atlas(dimension=2))
+    store = _store(
+        output_dir=str(tmp_path / "out"), trace_path=str(trace), checkpoint_every=3, fsync=False
+    )
     saved = []
     for _ in range(7):
         _grow(ctx.atlas, 1)
@@ -49,12 +52,13 @@ def test_checkpoint_saves_every_n_local_maps(tmp_path: Path) -> None:
     store.save(ctx)
     assert MapStore(tmp_path / "out").read_text("trace") == "{}\n"
     assert load_atlas(tmp_path / "out").counts()["local_maps"] == 7
-    assert ctx.blackboard["map_store"]["local_maps"] == 7
+    assert store.last_save is not None and store.last_save.local_maps == 7
+    assert store.last_save.folder == tmp_path / "out"
 
 
 def test_save_without_output_dir_does_nothing(tmp_path: Path) -> None:
-    ctx = SlamContext(atlas=Atlas())
-    assert _store().save(ctx) is None and "map_store" not in ctx.blackboard
+    store = _store()
+    assert store.save(SlamContext(atlas=Atlas())) is None and store.last_save is None
 
 
 def test_load_replaces_the_atlas_and_starts_a_new_map(tmp_path: Path) -> None:

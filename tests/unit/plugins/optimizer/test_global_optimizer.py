@@ -2,20 +2,25 @@
 
 The graphs are loop walks with noisy odometry (``slamrt.posegraph.synthetic.grid_walk_2d``);
 their right closures are handed over the way the loop validator does, through
-``ctx.blackboard["accepted_closures"]``, in pools of three.
+``ctx.board.accepted``, in pools of three.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from slamrt_plugins.loops.graph import accepted_closures
 from slamrt_plugins.optimizer.posegraph import GlobalOptimizerParams, PoseGraphOptimizer
 
 from slamrt.atlas import Atlas
+from slamrt.components.board import LocalizedPose, TrackingResult
 from slamrt.components.context import SlamContext
 from slamrt.posegraph import se2
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from slamrt.posegraph.synthetic import ate, grid_walk_2d
+from tests.unit.plugins.records import tracking_result
 
 
 def odometry_graph(seed: int = 0, steps: int = 300):
@@ -57,7 +62,7 @@ def feed(optimizer, ctx, closures, kind="loop", size=3) -> list[dict]:
     """Hand ``closures`` over in pools of ``size``, optimizing after each; returns the flags."""
     flags = []
     for n in range(0, len(closures), size):
-        ctx.blackboard["accepted_closures"] = {"pool": closures[n : n + size], "kind": kind}
+        ctx.board.accepted = accepted_closures(closures[n : n + size], EdgeKind(kind))
         flags.append(dict(optimizer.optimize(ctx)))
     return flags
 
@@ -74,13 +79,13 @@ def test_right_closures_are_consistent_and_improve_the_map(seed) -> None:
     optimizer = PoseGraphOptimizer(GlobalOptimizerParams())
     flags = feed(optimizer, ctx, closures)
     assert all(f == {"consistent_map": True} for f in flags)
-    assert "accepted_closures" not in ctx.blackboard
+    assert ctx.board.accepted is None
     pools = graph.pools()
     assert len(pools) == (len(closures) + 2) // 3
     assert all(e.kind == EdgeKind.LOOP for edges in pools.values() for e in edges)
     after = ate(poses(graph), truth)
     assert after < 0.5 * before, (before, after)
-    assert ctx.blackboard["consistency"]["residual_consistent"]
+    assert ctx.board.consistency.residual_consistent
 
 
 def test_solve_is_skipped_when_nothing_changed() -> None:
@@ -106,13 +111,14 @@ def test_one_wrong_pool_makes_the_map_inconsistent() -> None:
     ctx = SlamContext(atlas=Atlas(2, graph))
     optimizer = PoseGraphOptimizer(GlobalOptimizerParams())
     feed(optimizer, ctx, closures)
-    ctx.blackboard["accepted_closures"] = {"pool": wrong_pool(graph, 40, 220), "kind": "loop"}
+    ctx.board.accepted = accepted_closures(wrong_pool(graph, 40, 220), EdgeKind.LOOP)
     assert optimizer.optimize(ctx) == {"consistent_map": False}
-    evidence = ctx.blackboard["consistency"]
+    evidence = ctx.board.consistency
+    assert evidence is not None
     wrong = max(graph.pools())
-    assert evidence["newest_pool"] == wrong
-    assert evidence["pools"][wrong]["outlier"]
-    assert any(r.startswith(f"pool {wrong}:") for r in evidence["reasons"])
+    assert evidence.newest_pool == wrong
+    assert evidence.pools[wrong]["outlier"]
+    assert any(r.startswith(f"pool {wrong}:") for r in evidence.reasons)
 
 
 def two_maps() -> tuple[Atlas, dict[int, np.ndarray], list[dict]]:
@@ -133,12 +139,12 @@ def test_relocalization_pool_merges_two_maps() -> None:
     ctx = SlamContext(atlas=atlas)
     assert atlas.map_ids() == [0, 1] and len(between) >= 3
     optimizer = PoseGraphOptimizer(GlobalOptimizerParams())
-    ctx.blackboard["accepted_closures"] = {"pool": between[:3], "kind": "relocalization"}
+    ctx.board.accepted = accepted_closures(between[:3], EdgeKind.RELOCALIZATION)
     assert optimizer.optimize(ctx) == {"consistent_map": True}
     assert atlas.map_ids() == [0]
     assert {str(e.kind) for e in atlas.graph.pools()[0]} == {"relocalization"}
-    merge = ctx.blackboard["merges"][0]
-    assert (merge["pool"], merge["target"], merge["source"]) == (0, 0, 1)
+    merge = ctx.board.merges[0]
+    assert (merge.pool, merge.target, merge.source) == (0, 0, 1)
     assert ate(poses(atlas.graph), truth) < 1.0
 
 
@@ -187,27 +193,21 @@ def test_scans_that_disagree_with_the_map_make_it_inconsistent() -> None:
     scan = walls[::3] - np.array([3.0, 2.0, 0.0])  # what the sensor sees there (no rotation)
 
     def frame(pose, inliers=0.9, frame_id=1):
-        ctx.blackboard["tracking"] = {
-            "ok": True,
-            "reason": "ok",
-            "pose": pose,
-            "points": scan,
-            "frame_node": 0,
-            "inlier_ratio": inliers,
-            "frame_id": frame_id,
-        }
+        ctx.board.tracking = tracking_result(
+            pose=pose, points=scan, frame_node=0, inlier_ratio=inliers, frame_id=frame_id
+        )
         return optimizer.optimize(ctx)["consistent_map"]
 
     assert all(frame(right) for _ in range(5))
-    assert ctx.blackboard["consistency"]["agreement"] > 0.9
+    assert ctx.board.consistency.agreement > 0.9
     wrong = right @ se2.to_matrix(0.25, 0.6, -0.4)
     assert all(frame(wrong) for _ in range(5))  # the tracker still matches its local map
     flags = [frame(wrong, inliers=0.3) for _ in range(4)]
     assert flags == [True, True, False, False]
     assert not frame(wrong, inliers=0.3)
     assert frame(wrong, inliers=0.3, frame_id=2)  # a new load starts the count afresh
-    assert ctx.blackboard["consistency"]["agreement"] < 0.5
-    ctx.blackboard["tracking"] = None  # not localized any more: the evidence is dropped
+    assert ctx.board.consistency.agreement < 0.5
+    ctx.board.tracking = None  # not localized any more: the evidence is dropped
     assert optimizer.optimize(ctx) == {"consistent_map": True}
     atlas.graph.remove_pool(0)  # no closure explains the load: nothing for a repair to do
     assert all(frame(wrong, inliers=0.3, frame_id=3) for _ in range(4))
@@ -223,7 +223,7 @@ def test_pool_with_unknown_nodes_is_ignored() -> None:
         "score": 1.0,
         "information": np.eye(3),
     }
-    ctx.blackboard["accepted_closures"] = {"pool": [bad], "kind": "loop"}
+    ctx.board.accepted = accepted_closures([bad], EdgeKind.LOOP)
     assert PoseGraphOptimizer(GlobalOptimizerParams()).optimize(ctx) == {"consistent_map": True}
     assert not graph.pools()
 
@@ -235,17 +235,11 @@ def test_entry_point_is_registered() -> None:
     assert "posegraph" in names
 
 
-def localized_frame(pose: np.ndarray, scan: np.ndarray, frame_id: int = 1) -> dict:
+def localized_frame(pose: np.ndarray, scan: np.ndarray, frame_id: int = 1) -> TrackingResult:
     """A tracking result of a frame tracked well while localized on node 0."""
-    return {
-        "ok": True,
-        "reason": "ok",
-        "pose": pose,
-        "points": scan,
-        "frame_node": 0,
-        "inlier_ratio": 0.9,
-        "frame_id": frame_id,
-    }
+    return tracking_result(
+        pose=pose, points=scan, frame_node=0, inlier_ratio=0.9, frame_id=frame_id
+    )
 
 
 def raycast(sensor: tuple[float, float], half_wall: bool, extra: tuple = ()) -> np.ndarray:
@@ -286,19 +280,20 @@ def test_a_scan_that_sees_through_a_mapped_wall_makes_the_map_inconsistent() -> 
 
     def frame(scan: np.ndarray, frame_id: int = 1) -> bool:
         # the tracker is happy (inliers 0.9): only the map's own points can tell
-        ctx.blackboard["tracking"] = localized_frame(pose, scan, frame_id)
+        ctx.board.tracking = localized_frame(pose, scan, frame_id)
         return optimizer.optimize(ctx)["consistent_map"]
 
     seen = raycast((6.5, 1.5), half_wall=True)
     assert all(frame(seen) for _ in range(5))
-    assert ctx.blackboard["consistency"]["seen_through_points"] == 0
+    assert ctx.board.consistency.seen_through_points == 0
     gone = raycast((6.5, 1.5), half_wall=False)  # the beams pass where the map has a wall
     assert [frame(gone) for _ in range(4)] == [True, True, False, False]
-    assert ctx.blackboard["consistency"]["seen_through_points"] >= 15
-    assert ctx.blackboard["consistency"]["agreement"] > 0.7  # the scan points alone agree
+    assert ctx.board.consistency.seen_through_points >= 15
+    assert ctx.board.consistency.agreement > 0.7  # the scan points alone agree
     params.agreement.see_through = False
     quiet = PoseGraphOptimizer(params)
-    ctx.blackboard["tracking"]["frame_id"] = 2
+    assert ctx.board.tracking is not None
+    ctx.board.tracking = replace(ctx.board.tracking, frame_id=2)
     assert all(quiet.optimize(ctx)["consistent_map"] for _ in range(5))
 
 
@@ -316,22 +311,22 @@ def test_a_scan_that_sees_a_wall_in_the_maps_free_space_makes_the_map_inconsiste
     pose = np.linalg.inv(atlas.graph.nodes[0].pose) @ se2.to_matrix(0.0, 6.5, 1.5)
 
     def frame(scan: np.ndarray) -> bool:
-        ctx.blackboard["tracking"] = localized_frame(pose, scan)
+        ctx.board.tracking = localized_frame(pose, scan)
         return optimizer.optimize(ctx)["consistent_map"]
 
     seen = raycast((6.5, 1.5), half_wall=True)
     assert all(frame(seen) for _ in range(5))
-    assert ctx.blackboard["consistency"]["free_space_points"] == 0
+    assert ctx.board.consistency.free_space_points == 0
     blocked = raycast((6.5, 1.5), half_wall=True, extra=(((8.0, 1.5), (8.0, 4.5)),))
     assert [frame(blocked) for _ in range(4)] == [True, True, False, False]
-    assert ctx.blackboard["consistency"]["free_space_points"] >= 40
-    assert ctx.blackboard["consistency"]["agreement"] > 0.7
+    assert ctx.board.consistency.free_space_points >= 40
+    assert ctx.board.consistency.agreement > 0.7
 
 
 def test_the_robots_own_newest_local_maps_are_those_of_its_chain() -> None:
     """After a kidnapping the robot's chain starts afresh (no odometry edge to the old one):
     its own newest local maps are the new chain's, not the old map's newest."""
-    from slamrt_plugins.optimizer.consistency import own_recent_nodes
+    from slamrt_plugins.optimizer.agreement import own_recent_nodes
 
     graph = PoseGraph(2)
     for k in range(8):
@@ -354,13 +349,23 @@ def test_the_sensor_test_reads_the_localized_pose_of_this_frame_only() -> None:
 
     tracked, on_map = np.eye(4), np.eye(4)
     on_map[:2, 3] = [0.4, -0.2]
-    tracking = {"pose": tracked, "frame_id": 3, "frame_node": 7, "reason": "ok"}
-    board = {"localized": {"frame": 12, "frame_id": 3, "node_id": 7, "pose": on_map}}
-    used = localized_tracking(board, tracking, 12)
-    np.testing.assert_allclose(used["pose"], on_map)
-    assert used["reason"] == "ok" and tracking["pose"] is tracked  # the input is left alone
-    for stale in ({"frame": 11}, {"frame_id": 2}, {"node_id": 8}, {"pose": None}):
-        record = dict(board["localized"], **stale)
-        assert localized_tracking({"localized": record}, tracking, 12) is tracking
-    assert localized_tracking({}, tracking, 12) is tracking
-    assert localized_tracking(board, None, 12) is None
+    tracking = tracking_result(pose=tracked, frame_id=3, frame_node=7)
+    localized = LocalizedPose(
+        active=True,
+        frame=12,
+        frame_id=3,
+        node_id=7,
+        pose=on_map,
+        correction=on_map,
+        overlap=0.9,
+        sample_node=7,
+    )
+    used = localized_tracking(localized, tracking, 12)
+    assert used is not None
+    np.testing.assert_allclose(used.pose, on_map)
+    assert used.reason == "ok" and tracking.pose is tracked  # the input is left alone
+    for stale in ({"frame": 11}, {"frame_id": 2}, {"node_id": 8}):
+        record = replace(localized, **stale)
+        assert localized_tracking(record, tracking, 12) is tracking
+    assert localized_tracking(None, tracking, 12) is tracking
+    assert localized_tracking(localized, None, 12) is None

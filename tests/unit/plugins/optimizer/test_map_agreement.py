@@ -14,10 +14,11 @@ import math
 import numpy as np
 import pytest
 from slamrt_plugins.geometry.free_space_grid import free_space_conflict, merge_transform
-from slamrt_plugins.geometry.scan_matching import se2
+from slamrt_plugins.geometry.lie import se2
 from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D, Relocalizer2DParams
 
 from slamrt.atlas import Atlas
+from slamrt.components.board import RelocalizationStatus
 from slamrt.pipeline import run
 from tests.unit.plugins.relocalizer.test_reloc_helpers import entered_sequence, kidnapped_log
 from tests.unit.plugins.relocalizer.test_reloc_unit import OFFSET, add_map, path, world
@@ -62,12 +63,12 @@ def test_the_relocalizer_refuses_a_conflicting_pool(limit, refused) -> None:
     pool = [{"source_node": source, "target_node": target, "measurement": measurement}]
     reloc = GlobalRelocalizer2D(Relocalizer2DParams(max_map_conflict=limit))
     reloc.validators[1] = object()  # the target's pool, dropped with a refused merge
-    note: dict = {}
+    note = RelocalizationStatus()
     assert reloc._conflicts(atlas, pool, note) is refused
     assert (1 not in reloc.validators) is refused
     assert reloc.stats["map_conflicts"] == int(refused)
     if limit is not None:
-        assert note["map_conflict"] > 0.05
+        assert note.map_conflict is not None and note.map_conflict > 0.05
 
 
 def test_intel_kidnapping_still_merges_with_the_map_check(shared_data, tmp_path) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import time
+from dataclasses import replace
 from importlib.metadata import entry_points
 
 import numpy as np
@@ -13,14 +13,16 @@ from slamrt_plugins.preprocessor.cleaner import Preprocessor, PreprocessParams, 
 
 from slamrt.components.context import SlamContext
 from slamrt.measurement import Measurement
+from tests.unit.plugins.records import tracking_result
 
 
-def run(points: np.ndarray, dimension: int = 3, times=None, blackboard=None, **params):
+def run(points: np.ndarray, dimension: int = 3, times=None, tracking=None, **params):
     pre = Preprocessor(PreprocessParams(**params), SlamContext())
     m = Measurement(0, 0.0, points, dimension=dimension)
     if times is not None:
         m.point_times = times
-    ctx = SlamContext(measurement=m, blackboard=dict(blackboard or {}))
+    ctx = SlamContext(measurement=m)
+    ctx.board.tracking = tracking
     assert pre.process(ctx) is None
     return ctx, pre, m
 
@@ -39,9 +41,10 @@ def test_non_finite_and_range_limits() -> None:
     ctx, pre, raw = run(pts, min_range=0.5, max_range=10.0)
     np.testing.assert_array_equal(ctx.measurement.points, [[1, 0, 0], [5, 0, 0]])
     assert raw.points.shape == (6, 3)  # the raw measurement is untouched
-    report = ctx.blackboard["preprocess"]
-    assert report["removed"] == {"non_finite": 2, "range": 2, "voxel": 0}
-    assert (report["input"], report["kept"]) == (6, 2)
+    report = ctx.board.preprocess
+    assert report is not None
+    assert report.removed == {"non_finite": 2, "range": 2, "voxel": 0}
+    assert (report.input, report.kept) == (6, 2)
     assert pre.totals["range"] == 2
     ctx, _, _ = run(pts)  # defaults: only non-finite points go
     assert len(ctx.measurement.points) == 4
@@ -56,7 +59,7 @@ def test_voxel_first_and_mean() -> None:
     times = np.array([0.0, 0.2, 0.5, 0.4])
     ctx, _, _ = run(pts, times=times, voxel_size=1.0, deskew=False)
     np.testing.assert_array_equal(ctx.measurement.point_times, [0.0, 0.5])
-    assert ctx.blackboard["preprocess"]["removed"]["voxel"] == 2
+    assert ctx.board.preprocess.removed["voxel"] == 2
 
 
 def test_2d_normals_face_the_sensor() -> None:
@@ -64,7 +67,7 @@ def test_2d_normals_face_the_sensor() -> None:
     wall = np.stack([np.full_like(y, 2.0), y, np.zeros_like(y)], axis=1)
     wall = np.vstack([wall, [[9.0, 1.0, 0.0]]])  # a far point: its neighbour gap is too big
     ctx, _, _ = run(wall, dimension=2, normals=True)
-    n = ctx.blackboard["preprocess"]["normals"]
+    n = ctx.board.preprocess.normals
     np.testing.assert_allclose(n[1:20], np.tile([-1.0, 0.0, 0.0], (19, 1)), atol=1e-12)
     assert np.isnan(n[[0, -1, -2]]).all()
 
@@ -84,12 +87,12 @@ def test_deskew_with_previous_motion() -> None:
         [(np.linalg.inv(pose(t)) @ np.append(w, 1))[:3] for w, t in zip(world, times, strict=True)]
     )
     expected = (np.linalg.inv(pose(0.5)) @ np.c_[world, np.ones(500)].T).T[:, :3]
-    tracking = {"ok": True, "delta": pose(1.0)}
-    ctx, _, _ = run(observed, times=times, blackboard={"tracking": tracking})
-    assert ctx.blackboard["preprocess"]["deskewed"]
+    tracking = tracking_result(delta=pose(1.0))
+    ctx, _, _ = run(observed, times=times, tracking=tracking)
+    assert ctx.board.preprocess.deskewed
     np.testing.assert_allclose(ctx.measurement.points, expected, atol=1e-9)
-    ctx, _, _ = run(observed, times=times, blackboard={"tracking": {**tracking, "ok": False}})
-    assert not ctx.blackboard["preprocess"]["deskewed"]  # a failed frame gives no motion
+    ctx, _, _ = run(observed, times=times, tracking=replace(tracking, ok=False))
+    assert not ctx.board.preprocess.deskewed  # a failed frame gives no motion
     np.testing.assert_array_equal(ctx.measurement.points, observed)
 
 
@@ -99,13 +102,12 @@ def test_no_measurement_is_a_no_op() -> None:
     assert pre.process(ctx) is None and ctx.measurement is None
 
 
-def test_cost_on_a_3d_scan() -> None:
+def test_range_limits_on_a_full_3d_scan() -> None:
+    """A scan of LiDAR size (120 000 points) keeps exactly the points within the range limits
+    (its cost is a benchmark's business, not a test's)."""
     pts = np.random.default_rng(0).uniform(-50, 50, (120_000, 3))
-    pre = Preprocessor(PreprocessParams(min_range=1.0, max_range=80.0), SlamContext())
-    ctx = SlamContext(measurement=Measurement(0, 0.0, pts))
-    start = time.perf_counter()
-    for _ in range(20):
-        ctx.measurement = Measurement(0, 0.0, pts)
-        pre.process(ctx)
-    per_frame = (time.perf_counter() - start) / 20
-    assert per_frame < 0.03  # ~3 ms unloaded; KISS-ICP takes tens of ms for such a scan
+    ctx, _, _ = run(pts, min_range=1.0, max_range=80.0)
+    distance = np.linalg.norm(pts, axis=1)
+    np.testing.assert_array_equal(
+        ctx.measurement.points, pts[(distance >= 1.0) & (distance <= 80.0)]
+    )

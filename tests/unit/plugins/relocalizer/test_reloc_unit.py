@@ -12,13 +12,16 @@ import math
 
 import numpy as np
 import pytest
-from slamrt_plugins.geometry.scan_matching import se2
+from slamrt_plugins.geometry.lie import se2
 from slamrt_plugins.loops.validator import ConsensusLoopValidator, LoopValidatorParams
+from slamrt_plugins.relocalizer.half_turn import against_half_turn
 from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D, Relocalizer2DParams
 
 from slamrt.atlas import Atlas
+from slamrt.components.board import TrackingResult
 from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import Edge, EdgeKind
+from tests.unit.plugins.records import tracking_result
 
 OFFSET = se2(7.0, -3.0, math.radians(40.0))  # map 2's frame in map 1's
 INFO = np.diag([400.0, 400.0, 3000.0])
@@ -79,7 +82,8 @@ def test_without_an_earlier_map_it_does_nothing() -> None:
     reloc = GlobalRelocalizer2D(Relocalizer2DParams())
     ctx = context(atlas)
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
-    assert ctx.blackboard["relocalization"]["searching"] is False
+    assert ctx.board.relocalization is not None
+    assert ctx.board.relocalization.searching is False
     assert reloc.stats["queries"] == 0
 
 
@@ -116,17 +120,18 @@ def test_the_same_ground_in_another_frame_is_found_and_handed_over() -> None:
     reloc = GlobalRelocalizer2D(Relocalizer2DParams(matches_per_frame=3.0))
     ctx = context(atlas)
     assert grow_until_relocalized(reloc, ctx, walls, second), reloc.stats
-    accepted = ctx.blackboard["accepted_closures"]
-    assert accepted["kind"] == "relocalization" and len(accepted["pool"]) >= 3
+    accepted = ctx.board.accepted
+    assert accepted is not None
+    assert accepted.kind == EdgeKind.RELOCALIZATION and len(accepted.closures) >= 3
     graph = atlas.graph
-    for closure in accepted["pool"]:
-        s, t = graph.nodes[closure["source_node"]], graph.nodes[closure["target_node"]]
+    for closure in accepted.closures:
+        s, t = graph.nodes[closure.source_node], graph.nodes[closure.target_node]
         assert s.map_id == 2 and t.map_id == 1
         truth = np.linalg.inv(OFFSET @ s.pose) @ t.pose  # target in source frame, world-true
-        error = np.linalg.inv(truth) @ closure["measurement"]
+        error = np.linalg.inv(truth) @ closure.measurement
         assert np.hypot(*error[:2, 3]) < 0.1
-    load = ctx.blackboard["load_local_map"]
-    assert load["node_id"] in graph.nodes and len(load["points"]) > 100
+    load = ctx.board.handover
+    assert load is not None and load.node_id in graph.nodes and len(load.points) > 100
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}  # only on the frame of success
 
 
@@ -190,7 +195,8 @@ def test_a_failing_search_is_noted_and_mapping_goes_on(monkeypatch) -> None:
     monkeypatch.setattr(reloc, "_plan", broken)
     ctx = context(atlas)
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
-    assert "disk on fire" in ctx.blackboard["relocalization"]["error"]
+    assert ctx.board.relocalization is not None
+    assert "disk on fire" in (ctx.board.relocalization.error or "")
     assert reloc.stats["errors"] == 1
 
 
@@ -202,7 +208,8 @@ def test_a_search_over_its_time_limit_is_a_timeout_not_an_exception() -> None:
     reloc = GlobalRelocalizer2D(Relocalizer2DParams(timeout_ms=1e-6))
     ctx = context(atlas)
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
-    assert ctx.blackboard["relocalization"].get("timeout") is True
+    assert ctx.board.relocalization is not None
+    assert ctx.board.relocalization.timeout is True
     assert reloc.stats["timeouts"] == 1
 
 
@@ -237,32 +244,33 @@ def test_held_localized_while_the_tracker_stays_on_the_relocalized_ground() -> N
             break
     else:
         pytest.fail(f"no relocalization: {reloc.stats}")
-    target = ctx.blackboard["load_local_map"]["node_id"]
+    assert ctx.board.handover is not None
+    target = ctx.board.handover.node_id
     anchor = atlas.graph.nodes[target].pose  # map 1's frame is the world's
 
-    def tracked(world_pose: np.ndarray, ok: bool = True, frame_id: int = 7) -> dict:
+    def tracked(world_pose: np.ndarray, ok: bool = True, frame_id: int = 7) -> TrackingResult:
         local = np.linalg.inv(world_pose)
         xy = walls @ local[:2, :2].T + local[:2, 3]
         xy = xy[np.hypot(xy[:, 0], xy[:, 1]) < 8.0][::4]
-        return {
-            "ok": ok,
-            "pose": np.linalg.inv(anchor) @ world_pose,
-            "points": np.column_stack([xy, np.zeros(len(xy))]),
-            "frame_node": target,
-            "frame_id": frame_id,
-            "timestamp": float(ctx.frame),
-        }
+        return tracking_result(
+            ok=ok,
+            pose=np.linalg.inv(anchor) @ world_pose,
+            points=np.column_stack([xy, np.zeros(len(xy))]),
+            frame_node=target,
+            frame_id=frame_id,
+            timestamp=float(ctx.frame),
+        )
 
     samples, queries = len(atlas.trajectory), reloc.stats["queries"]
     here = anchor @ se2(0.3, 0.1, 0.05)
     for _ in range(5):  # on known ground: held, and every frame is a trajectory sample
         ctx.frame += 1
-        ctx.blackboard["tracking"] = tracked(here)
+        ctx.board.tracking = tracked(here)
         assert reloc.relocalize(ctx) == {"able_to_relocalize": True}
     assert len(atlas.trajectory) == samples + 5
     assert reloc.stats["queries"] == queries  # no search meanwhile
     ctx.frame += 1
-    ctx.blackboard["tracking"] = tracked(here, ok=False)  # the tracker lost it: over
+    ctx.board.tracking = tracked(here, ok=False)  # the tracker lost it: over
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
     assert reloc.watch is None
 
@@ -314,7 +322,7 @@ def test_places_are_centred_on_tracked_poses_between_the_anchors() -> None:
     the nearest anchor ranks the tracked pose it stands on first, and the guess it gives for
     the query's frame is near the truth (the anchors alone are a metre off at best)."""
     from slamrt_plugins.relocalizer.descriptor import DescriptorParams, polar_image
-    from slamrt_plugins.relocalizer.planar import _MapIndex, map_key
+    from slamrt_plugins.relocalizer.places import PlaceIndex, map_key
 
     walls = world()
     atlas = Atlas(dimension=2)
@@ -324,7 +332,7 @@ def test_places_are_centred_on_tracked_poses_between_the_anchors() -> None:
         for step in (0.0, 0.5, 1.0, 1.5):
             atlas.add_sample(float(k) + step, k, se2(step, 0.0, 0.0))
     params = Relocalizer2DParams()
-    index = _MapIndex(atlas, 1, params, map_key(atlas, 1))
+    index = PlaceIndex(atlas, 1, params, map_key(atlas, 1))
     assert len(index.places) == 4 * len(graph.nodes)
     here = se2(3.0 + 2.0 * 4 + 1.0, 4.0, math.radians(25.0))  # between anchors 4 and 5
     d = DescriptorParams(
@@ -335,7 +343,7 @@ def test_places_are_centred_on_tracked_poses_between_the_anchors() -> None:
     assert np.hypot(*(guess[:2, 3] - here[:2, 3])) < 0.3
     turn = math.atan2(guess[1, 0], guess[0, 0]) - math.radians(25.0)
     assert abs(math.remainder(turn, 2 * math.pi)) < math.radians(6.0)
-    only_anchors = _MapIndex(atlas, 1, Relocalizer2DParams(place_spacing=5.0), map_key(atlas, 1))
+    only_anchors = PlaceIndex(atlas, 1, Relocalizer2DParams(place_spacing=5.0), map_key(atlas, 1))
     assert len(only_anchors.places) == len(graph.nodes)
 
 
@@ -352,7 +360,7 @@ def test_the_newest_local_map_is_queried_from_its_scans_before_it_is_stored(live
     atlas.add_sample(100.0, lm.node_id, np.eye(4))
     reloc = GlobalRelocalizer2D(Relocalizer2DParams(live_query=live))
     ctx = context(atlas)
-    ctx.blackboard["tracking"] = {"ok": True, "timestamp": 100.0, "points": scan(walls, here)}
+    ctx.board.tracking = tracking_result(timestamp=100.0, points=scan(walls, here))
     reloc.relocalize(ctx)
     assert reloc.stats["queries"] == (1 if live else 0)
     if live:
@@ -396,30 +404,29 @@ class _StubValidator:
     ],
 )
 def test_a_placement_must_beat_its_half_turn(found, turned, fine, verifies, expected) -> None:
-    reloc = GlobalRelocalizer2D(Relocalizer2DParams(half_turn_margin=0.05))
+    stats = {"half_turns": 0, "fine_half_turns": 0}
     fines = {"found": fine[0], "turned": fine[1]} if fine else {}
     validator = _StubValidator({"found": found, "turned": turned}, verifies, fines)
     verified = {"name": "found", "overlap": found, "measurement": "found"}
-    out = reloc._against_half_turn(
-        validator, None, verified, lambda m: {"name": m, "measurement": m}, lambda: "turned"
-    )
+    make = lambda m: {"name": m, "measurement": m}  # noqa: E731
+    out = against_half_turn(validator, None, verified, make, lambda: "turned", 0.05, 0.5, stats)
     assert (out["name"] if out else None) == expected
-    assert reloc.stats["half_turns"] == (0 if found >= turned + 0.05 else 1)
-    assert reloc.stats["fine_half_turns"] == (1 if fine else 0)
+    assert stats["half_turns"] == (0 if found >= turned + 0.05 else 1)
+    assert stats["fine_half_turns"] == (1 if fine else 0)
 
 
 def test_without_the_fine_judgement_a_tie_drops_the_place() -> None:
-    reloc = GlobalRelocalizer2D(Relocalizer2DParams(half_turn_fine=None))
+    stats = {"half_turns": 0, "fine_half_turns": 0}
     validator = _StubValidator({"found": 0.76, "turned": 0.73}, True, {"found": 0.9, "turned": 0.1})
     verified = {"name": "found", "overlap": 0.76, "measurement": None}
-    out = reloc._against_half_turn(
-        validator, None, verified, lambda match: {"name": match}, lambda: "turned"
-    )
-    assert out is None and reloc.stats["fine_half_turns"] == 0
+    make = lambda match: {"name": match}  # noqa: E731
+    out = against_half_turn(validator, None, verified, make, lambda: "turned", 0.05, None, stats)
+    assert out is None and stats["fine_half_turns"] == 0
 
 
 def test_without_a_half_turned_rival_the_placement_stands() -> None:
-    reloc = GlobalRelocalizer2D(Relocalizer2DParams())
+    stats = {"half_turns": 0, "fine_half_turns": 0}
     verified = {"name": "found", "overlap": 0.9}
-    out = reloc._against_half_turn(_StubValidator({}), None, verified, dict, lambda: None)
-    assert out is verified
+    validator = _StubValidator({})
+    out = against_half_turn(validator, None, verified, dict, lambda: None, 0.05, 0.5, stats)
+    assert out is verified and stats == {"half_turns": 0, "fine_half_turns": 0}

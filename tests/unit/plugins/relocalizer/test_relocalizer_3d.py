@@ -15,13 +15,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from slamrt_plugins.relocalizer.lidar3d import MapClosuresRelocalizer, Relocalizer3DParams
 
 from slamrt.atlas import Atlas
+from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import EdgeKind
 from slamrt.session import Session
 from slamrt.sim.dataset import write_dataset
@@ -148,9 +148,10 @@ def test_kidnapped_into_unseen_ground_does_not_merge(tmp_path: Path) -> None:
 
 def test_nothing_to_search_without_an_earlier_map() -> None:
     reloc = MapClosuresRelocalizer(Relocalizer3DParams())
-    ctx = SimpleNamespace(atlas=Atlas(dimension=3), blackboard={}, frame=0)
+    ctx = SlamContext(atlas=Atlas(dimension=3), frame=0)
     assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
-    assert ctx.blackboard["relocalization"]["searching"] is False
+    assert ctx.board.relocalization is not None
+    assert ctx.board.relocalization.searching is False
     assert reloc.database is None
 
 
@@ -209,7 +210,7 @@ def test_consensus_rejects_two_equally_supported_places() -> None:
 
 
 def test_the_6dof_consistency_sees_height_and_tilt() -> None:
-    from slamrt_plugins.geometry.icp3d import so3
+    from slamrt_plugins.geometry.lie import so3
     from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
 
     graph = _two_map_graph()

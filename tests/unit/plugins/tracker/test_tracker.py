@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+from typing import Any
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
@@ -9,6 +12,7 @@ from slamrt_plugins.tracker.free_space import RangeImage, conflict
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
+from slamrt.components.board import MapHandover
 from slamrt.components.context import SlamContext
 from slamrt.errors import ComponentError
 from slamrt.measurement import Measurement
@@ -54,13 +58,20 @@ def measurements(world: np.ndarray, poses: list[np.ndarray], odometry: bool = Tr
     return out
 
 
+def result_fields(ctx: SlamContext, **extra: Any) -> dict[str, Any]:
+    """The fields of the tracker's last result (and ``extra``), by name."""
+    result = ctx.board.tracking
+    assert result is not None
+    return {f.name: getattr(result, f.name) for f in fields(result)} | extra
+
+
 def run(tracker: KissIcpTracker, ms: list[Measurement], ctx: SlamContext | None = None):
     ctx = ctx or SlamContext()
     results = []
     for m in ms:
         ctx.measurement, ctx.frame = m, m.index
         flags = tracker.track(ctx)
-        results.append(dict(ctx.blackboard["tracking"], flag=flags["able_to_track"]))
+        results.append(result_fields(ctx, flag=flags["able_to_track"]))
     return results
 
 
@@ -174,7 +185,7 @@ def test_reset_and_load_local_map() -> None:
     assert tracker.reset(ctx) == {"able_to_track": False}
     assert tracker.local_map.empty() and np.allclose(tracker.pose, np.eye(4))
     start = se2(2.0, 0.5, 0.2)
-    ctx.blackboard["load_local_map"] = {"points": ROOM, "pose": start, "node_id": 7}
+    ctx.board.handover = MapHandover(points=ROOM, pose=start, node_id=7)
     assert tracker.load_local_map(ctx) is None
     follow = [start @ se2(0.2 * k, 0.0, 0.02 * k) for k in range(1, 6)]
     ms = measurements(ROOM, [start] + follow)[1:]

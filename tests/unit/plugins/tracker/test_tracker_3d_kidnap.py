@@ -70,9 +70,13 @@ def kidnap_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, list[int
     session = Session.open(folder, output_dir=tmp / "out", config=tmp / "run.toml")
     frames = {}
     while session.step() is not None:
-        tracking = session.context.blackboard.get("tracking")
+        tracking = session.context.board.tracking
         if tracking is not None:
-            frames[tracking["frame"]] = dict(tracking)
+            frames[tracking.frame] = {
+                "ok": tracking.ok,
+                "reason": tracking.reason,
+                "inlier_ratio": tracking.inlier_ratio,
+            }
     session.close()
     return frames, teleports
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 
+from slamrt.components.board import MapHandover
 from slamrt.components.context import SlamContext
 from tests.unit.plugins.tracker.test_tracker import PATH, ROOM, measurements, run, se2
 
 
 def _load(tracker: KissIcpTracker, ctx: SlamContext, pose: np.ndarray, stamp: float | None):
-    ctx.blackboard["load_local_map"] = {"points": ROOM, "pose": pose, "timestamp": stamp}
+    ctx.board.handover = MapHandover(points=ROOM, pose=pose, timestamp=stamp)
     tracker.load_local_map(ctx)
 
 

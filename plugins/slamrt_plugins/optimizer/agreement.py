@@ -1,27 +1,9 @@
-"""Is the map consistent? Two tests behind ``consistent_map``: graph residuals and the sensor.
+"""Does the scan agree with the map the robot is localized in? The sensor test behind
+``consistent_map`` (:class:`MapAgreement`); the residual test, the other half, is
+:mod:`slamrt_plugins.optimizer.residuals`.
 
-**Residuals** (:func:`assess_residuals`, the paper's "uneven distribution of the residual errors
-in the graph after optimization"), on an optimized graph. Each closure's chi2 (gtsam
-convention) is divided by ``chi2_scale``, each odometry edge's by ``odometry_scale``, and tested
-against chi-square quantiles of ``dof`` = 3 (2D) or 6 (3D) degrees of freedom, tails
-Bonferroni-corrected by the number of tests:
-
-* every closure at ``edge_p``; every pool's sum at ``pool_p`` for ``dof x edges``
-  (``slamrt.posegraph.consistency``);
-* DCS weight: a pool whose mean ``min(1, 2 phi / (phi + chi2))^2`` is below ``min_pool_weight``
-  is one the robust kernel rejected;
-* spread: with ``min_pools_for_spread`` pools or more, a pool whose chi2 per dof exceeds
-  ``spread_factor`` times the others' median and ``spread_floor``;
-* every odometry edge at ``odometry_p`` (a wrong pool the kernel accepted bends odometry).
-
-Defaults measured on Intel (the tracker's and merger's information; closures made from the
-GMapping reference): right pools reached 1.74 times the pool quantile at ``chi2_scale`` 5, hence
-10; wrong pools (old places claimed 1 m from recent ones) reach chi2 per dof in the thousands.
-A test of the whole graph's chi2 against its redundancy was dropped: right closures reached
-1.02-1.33 times its 0.999 quantile (the odometry information is over-confident).
-
-**Sensor** (:class:`MapAgreement`, the paper's "the local map in which the system is tracking
-does not correspond to the measurements"): while localized, the tracked scan, placed in the map
+**Agreement** (the paper's "the local map in which the system is tracking does not correspond
+to the measurements"): while localized, the tracked scan, placed in the map
 frame, is compared with the local maps within ``hops`` odometry edges of the loaded node
 (farther ones may be off by drift no closure removed yet), the ``exclude_recent_nodes`` newest
 left out (built from the scans being checked). Among scan points within ``known_radius`` of
@@ -52,14 +34,13 @@ even when the loaded local maps saw little of it. A frame with at least
 least ``see_through_points``, were seen through disagrees; ``see_through_frames`` of them in a
 row are evidence (the paper's step 7:
 "Entering the room, the robot recognizes a mismatch between its expectation and the current
-observation"). Off by default: not yet measured on Intel (the experiments turn it on).
+observation"). Off by default (``see_through``).
 
 **Walls in free space** (2D, ``free_space``), the other side of the same ray model: a scan
 point where the map's rays passed (the end wall of a hallway that the map knows to go on)
 is new ground to the agreement, far from every map point, yet it contradicts the map. Free
-space is traced (:func:`slamrt_plugins.geometry.free_space_grid.traced_grid`) from each anchor to
-the
-points of the local maps of the loaded node's map anchored within ``see_through_radius``,
+space is traced (:func:`slamrt_plugins.geometry.free_space_grid.traced_grid`) from each anchor
+to the points of the local maps of the loaded node's map anchored within ``see_through_radius``,
 except the robot's own newest (:func:`own_recent_nodes`: the last ``exclude_recent_nodes``
 of the odometry chain it is on), which would hide the conflict where a wrong relocalization
 placed them with the robot. Only cells ``free_space_inset`` inside the free space count (away
@@ -71,140 +52,23 @@ the seen-through frames. Measured on the simulated experiments: right localizati
 onto W1) 10-14 within a second of the hallway's east end wall coming into view where W's
 hallway goes on, more after. Without the inset the right ones reached 11-17 (grazed faces in
 room 1); with the robot's own newest local maps in, a wrong one hid (0 points on variant 4:
-the query's hallway local map holds that end wall). Off by default, and off in the
-experiments' config too: it repairs the case study's aliased merge at door C, 9 s before the
-seen-through test does, and that costs case-study variants downstream (README).
+the query's hallway local map holds that end wall). Off by default (``free_space``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.ndimage import binary_erosion
 from scipy.spatial import cKDTree
-from scipy.stats import chi2 as chi2_dist
 
-from slamrt.posegraph.consistency import check_consistency
-from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
-from slamrt.posegraph.problem import Problem
-from slamrt_plugins.geometry.free_space_grid import traced_grid
-
-
-class ResidualParams(BaseModel):
-    """Thresholds of the residual test (see the module docstring)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    edge_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-closure chi-square quantile.")
-    pool_p: float = Field(0.999, gt=0.0, lt=1.0, description="Per-pool chi-square quantile.")
-    bonferroni: bool = Field(True, description="Divide tail probabilities by the test count.")
-    chi2_scale: float = Field(
-        10.0, gt=0.0, description="Closure chi2 is divided by this first (front-end confidence)."
-    )
-    min_pool_weight: float = Field(
-        0.3, ge=0.0, le=1.0, description="Mean DCS weight below which a pool is an outlier."
-    )
-    dcs_phi: float = Field(10.0, gt=0.0, description="phi of the DCS weight test.")
-    spread_factor: float = Field(
-        20.0, gt=1.0, description="Pool chi2/dof over the others' median that is an outlier."
-    )
-    spread_floor: float = Field(
-        25.0, ge=0.0, description="chi2/dof (after chi2_scale) a spread outlier exceeds."
-    )
-    min_pools_for_spread: int = Field(3, ge=2, description="Pools needed for the spread test.")
-    odometry_p: float = Field(
-        0.999, gt=0.0, lt=1.0, description="Per-odometry-edge chi-square quantile."
-    )
-    odometry_scale: float = Field(
-        15.0, gt=0.0, description="Odometry chi2 is divided by this first (front-end confidence)."
-    )
-
-
-@dataclass
-class ResidualVerdict:
-    """The residual test's verdict; ``pools`` maps pool id -> its figures."""
-
-    consistent: bool
-    reasons: list[str] = field(default_factory=list)
-    pools: dict[int, dict[str, Any]] = field(default_factory=dict)
-    closure_chi2: float = 0.0
-    odometry_chi2: float = 0.0
-    worst_odometry_ratio: float = 0.0
-
-    def suspects(self) -> list[int]:
-        """Pool ids, the most suspicious first (failed tests, low weight, high chi2/dof)."""
-
-        def key(pid: int) -> tuple[bool, float, float]:
-            p = self.pools[pid]
-            return (not p["outlier"], p["weight"], -p["chi2_per_dof"])
-
-        return sorted(self.pools, key=key)
-
-
-def assess_residuals(graph: PoseGraph, params: ResidualParams) -> ResidualVerdict:
-    """Test the closures and odometry of an optimized ``graph`` (see the module docstring)."""
-    closures = [n for n, e in enumerate(graph.edges) if e.kind != EdgeKind.ODOMETRY]
-    if not closures:
-        return ResidualVerdict(True)
-    problem = Problem(graph)
-    chi = problem.edge_chi2(problem.state_of(graph)) / params.chi2_scale
-    scaled = graph
-    if params.chi2_scale != 1.0:  # the library test reads information: scale a shallow copy
-        scaled = PoseGraph(graph.dimension, graph.nodes, [], graph.fixed)
-        scaled.edges = [_scaled(e, params.chi2_scale) for e in graph.edges]
-    report = check_consistency(
-        scaled, edge_p=params.edge_p, pool_p=params.pool_p, bonferroni=params.bonferroni
-    )
-    dof = graph.dof
-    verdict = ResidualVerdict(True, closure_chi2=float(chi[closures].sum()) * params.chi2_scale)
-    members: dict[int, list[int]] = {}
-    for n in closures:
-        pool = graph.edges[n].pool
-        members.setdefault(pool if pool is not None else -1 - n, []).append(n)
-    for pid, rows in members.items():
-        s = chi[rows]
-        stats = report.per_pool[pid]
-        weight = float(np.mean(np.minimum(1.0, 2 * params.dcs_phi / (params.dcs_phi + s)) ** 2))
-        verdict.pools[pid] = {
-            "edges": len(rows),
-            "chi2": float(s.sum()),
-            "chi2_per_dof": float(s.sum()) / (dof * len(rows)),
-            "ratio": max(stats.ratio, stats.worst_edge_ratio),
-            "weight": weight,
-            "outlier": not stats.consistent or weight < params.min_pool_weight,
-        }
-    per_dof = {pid: p["chi2_per_dof"] for pid, p in verdict.pools.items()}
-    if len(per_dof) >= params.min_pools_for_spread:
-        for pid, value in per_dof.items():
-            others = float(np.median([v for k, v in per_dof.items() if k != pid]))
-            if value > params.spread_floor and value > params.spread_factor * max(others, 1e-12):
-                verdict.pools[pid]["outlier"] = True
-                verdict.reasons.append(f"pool {pid}: chi2/dof {value:.3g} vs median {others:.3g}")
-    for pid, p in verdict.pools.items():
-        if p["outlier"] and not any(r.startswith(f"pool {pid}:") for r in verdict.reasons):
-            verdict.reasons.append(
-                f"pool {pid}: chi2 ratio {p['ratio']:.3g}, mean DCS weight {p['weight']:.3g}"
-            )
-    odometry = [n for n, e in enumerate(graph.edges) if e.kind == EdgeKind.ODOMETRY]
-    if odometry:
-        tail = (1.0 - params.odometry_p) / (len(odometry) if params.bonferroni else 1)
-        odo = chi[odometry] * params.chi2_scale / params.odometry_scale
-        worst = float(odo.max()) / float(chi2_dist.isf(tail, dof))
-        verdict.odometry_chi2 = float(chi[odometry].sum()) * params.chi2_scale
-        verdict.worst_odometry_ratio = worst
-        if worst > 1.0:
-            verdict.reasons.append(f"odometry edge chi2 ratio {worst:.3g}")
-    verdict.consistent = not verdict.reasons
-    return verdict
-
-
-def _scaled(edge: Edge, scale: float) -> Edge:
-    return Edge(
-        edge.source, edge.target, edge.measurement, edge.information / scale, edge.kind, edge.pool
-    )
+from slamrt.atlas import Atlas
+from slamrt.components.board import TrackingResult
+from slamrt.posegraph.graph import EdgeKind, PoseGraph
+from slamrt_plugins.by_dimension import by_dimension, is_planar
+from slamrt_plugins.geometry.free_space_grid import TracedGrid, traced_grid
 
 
 class AgreementParams(BaseModel):
@@ -228,9 +92,7 @@ class AgreementParams(BaseModel):
     lost_after_load: int = Field(
         2, ge=0, description="Frames after a load in which one lost, disagreeing frame is enough."
     )
-    see_through: bool = Field(
-        False, description="Run the seen-through test (2D; on in the simulated experiments)."
-    )
+    see_through: bool = Field(False, description="Run the seen-through test (2D).")
     see_through_margin: float = Field(
         0.5, gt=0.0, description="A return this much beyond a map point sees through it, m."
     )
@@ -250,11 +112,7 @@ class AgreementParams(BaseModel):
     see_through_frames: int = Field(
         5, ge=1, description="Frames in a row seen through that are evidence."
     )
-    free_space: bool = Field(
-        False,
-        description="Run the walls-in-free-space test (2D; on in the experiments, see "
-        "slamrt/experiments/runner.py).",
-    )
+    free_space: bool = Field(False, description="Run the walls-in-free-space test (2D).")
     free_space_points: int = Field(
         10, ge=1, description="Scan points in the map's free space that make a frame bad."
     )
@@ -288,49 +146,54 @@ class MapAgreement:
         self._frame_id: Any = None
         self._since_load = 0
         self._ignored: Any = None
-        self._key: Any = None
+        self._key: tuple[int, int, int, int] | None = None  # what the map tree was built for
         self._tree: cKDTree | None = None
         self._thin: np.ndarray | None = None
-        self._thin_key: Any = None
-        self._free_grid: Any = None
-        self._free_key: Any = None
+        self._thin_key: tuple[int, tuple[float, ...], int, int] | None = None
+        self._free_grid: TracedGrid | None = None
+        self._free_key: tuple[tuple[int, ...], int, int] | None = None
 
-    def reset(self, tracking: dict[str, Any] | None = None) -> None:
+    def reset(self, tracking: TrackingResult | None = None) -> None:
         """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
         self.streak, self.last, self.through, self.last_through = 0, None, 0, None
         self.last_free_points = None
-        if tracking:
-            self._ignored = tracking.get("frame_id")
+        if tracking is not None:
+            self._ignored = tracking.frame_id
 
-    def update(self, atlas: Any, tracking: dict[str, Any] | None, version: int) -> bool:
+    def update(self, atlas: Atlas, tracking: TrackingResult | None, version: int) -> bool:
         """Look at one tracking result; True when the scans contradict the loaded local maps."""
-        node = None if not tracking else tracking.get("frame_node")
-        if not self.params.enabled or node is None or node not in atlas.graph.nodes:
+        node = None if tracking is None else tracking.frame_node
+        if (
+            not self.params.enabled
+            or tracking is None
+            or node is None
+            or node not in atlas.graph.nodes
+        ):
             self.reset()
             return False
-        frame_id = tracking.get("frame_id")
+        frame_id = tracking.frame_id
         if frame_id == self._ignored or not self._explained(atlas.graph, node):
             return False
         if frame_id != self._frame_id:  # a new load: new evidence
             self.streak, self._frame_id, self._since_load, self.through = 0, frame_id, 0, 0
         self._since_load += 1
-        if tracking.get("reason") not in self.COUNTED:
+        if tracking.reason not in self.COUNTED:
             return self._evidence()
-        dim = 2 if atlas.dimension == 2 else 3
+        dim = by_dimension(atlas.dimension, 2, 3)
         agreement = self.agreement(atlas, node, tracking, version, dim)
         self.last = agreement
         if agreement is not None:
-            tracker = float(tracking.get("inlier_ratio") or 0.0)
+            tracker = float(tracking.inlier_ratio or 0.0)
             low = agreement < self.params.min_agreement and tracker < self.params.max_inlier_ratio
             self.streak = self.streak + 1 if low else 0
-            lost = tracking.get("reason") == "low_inlier_ratio"
+            lost = tracking.reason == "low_inlier_ratio"
             if lost and self._since_load <= self.params.lost_after_load:
                 # the load itself was wrong: a right pool puts the tracker where its scans
                 # match the loaded map (Intel, a wrong pool: inliers 0.06 on the next frame,
                 # while half of the scan lay near some corridor wall of the map, agreement 0.53)
                 self.streak = max(self.streak, self.params.frames)
         p = self.params
-        if dim == 2 and (p.see_through or p.free_space):
+        if is_planar(dim) and (p.see_through or p.free_space):
             bad: bool | None = None  # None: neither test had enough to judge
             if p.see_through:
                 share = self.seen_through(atlas, node, tracking)
@@ -351,13 +214,13 @@ class MapAgreement:
         p = self.params
         return self.streak >= p.frames or self.through >= p.see_through_frames
 
-    def seen_through(self, atlas: Any, node: int, tracking: dict[str, Any]) -> float | None:
+    def seen_through(self, atlas: Atlas, node: int, tracking: TrackingResult) -> float | None:
         """Share of the map points the scan's beams passed (None: too few tested; 2D only)."""
         p = self.params
-        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        points = np.asarray(tracking.points, dtype=float)
         if len(points) == 0:
             return None
-        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking.pose, dtype=float)
         thin = self._through_map(atlas, node, pose[:2, 3])
         if thin is None:
             return None
@@ -388,20 +251,22 @@ class MapAgreement:
         return float(np.mean(through))
 
     def in_free_space(
-        self, atlas: Any, node: int, tracking: dict[str, Any], version: int
+        self, atlas: Atlas, node: int, tracking: TrackingResult, version: int
     ) -> int | None:
         """Scan points in free space of the map near the robot, no map wall within
         ``free_space_margin`` (None: no map near; 2D only)."""
-        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        points = np.asarray(tracking.points, dtype=float)
         if len(points) == 0:
             return None
-        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking.pose, dtype=float)
         grid = self._free_space_grid(atlas, node, pose[:2, 3], version)
         if grid is None:
             return None
         return grid.count_in_free(points[:, :2] @ pose[:2, :2].T + pose[:2, 3])
 
-    def _free_space_grid(self, atlas: Any, node: int, here: np.ndarray, version: int) -> Any:
+    def _free_space_grid(
+        self, atlas: Atlas, node: int, here: np.ndarray, version: int
+    ) -> TracedGrid | None:
         """Free and wall cells traced from the local maps of the loaded node's map anchored
         within ``see_through_radius`` of ``here``, but for the robot's own newest ones
         (:func:`own_recent_nodes`): they would hide a conflict where they were placed wrong
@@ -446,26 +311,26 @@ class MapAgreement:
         )
 
     def agreement(
-        self, atlas: Any, node: int, tracking: dict[str, Any], version: int, dim: int
+        self, atlas: Atlas, node: int, tracking: TrackingResult, version: int, dim: int
     ) -> float | None:
         """Share of the scan's known-ground points that lie on the map (None: too few known)."""
-        points = np.asarray(tracking.get("points", np.zeros((0, 3))), dtype=float)
+        points = np.asarray(tracking.points, dtype=float)
         if len(points) == 0:
             return None
-        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking["pose"], dtype=float)
+        pose = atlas.graph.nodes[node].pose @ np.asarray(tracking.pose, dtype=float)
         world = points @ pose[:3, :3].T + pose[:3, 3]
         tree = self._map_tree(atlas, node, version, dim)
         if tree is None:
             return None
-        known_r = self.params.known_radius or (1.0 if dim == 2 else 3.0)
-        inlier_r = self.params.inlier_radius or (0.3 if dim == 2 else 1.0)
+        known_r = self.params.known_radius or by_dimension(dim, 1.0, 3.0)
+        inlier_r = self.params.inlier_radius or by_dimension(dim, 0.3, 1.0)
         distance, _ = tree.query(world[:, :dim], distance_upper_bound=known_r)
         known = distance < known_r
         if int(known.sum()) < self.params.min_known_points:
             return None
         return float(np.mean(distance[known] < inlier_r))
 
-    def _through_map(self, atlas: Any, node: int, here: np.ndarray) -> np.ndarray | None:
+    def _through_map(self, atlas: Atlas, node: int, here: np.ndarray) -> np.ndarray | None:
         """Thinned points (map frame, 2D) of the local maps near ``here`` (see the docstring)."""
         p, nodes = self.params, atlas.graph.nodes
         key = (node, tuple(np.round(here, 0)), len(atlas.local_maps), len(atlas.graph.edges))
@@ -487,7 +352,7 @@ class MapAgreement:
             self._thin_key = key
         return self._thin
 
-    def _map_tree(self, atlas: Any, node: int, version: int, dim: int) -> cKDTree | None:
+    def _map_tree(self, atlas: Atlas, node: int, version: int, dim: int) -> cKDTree | None:
         key = (node, version, len(atlas.local_maps), len(atlas.graph.edges))
         if key != self._key:
             nodes = atlas.graph.nodes

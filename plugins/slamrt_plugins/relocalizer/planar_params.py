@@ -1,0 +1,103 @@
+"""The parameters of the 2D relocalizer ``global2d`` (:class:`Relocalizer2DParams`)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from slamrt_plugins.loops.validator import LoopValidatorParams
+
+
+def _consensus_defaults() -> LoopValidatorParams:
+    return LoopValidatorParams.model_validate(
+        {"min_score": 0.5, "min_consistent": 3, "min_sources": 2}
+    )
+
+
+class Relocalizer2DParams(BaseModel):
+    """Parameters of the ``global2d`` relocalizer."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    matches_per_frame: float = Field(
+        1.0, gt=0.0, description="Budget: place matches per frame on average (about 30 ms each)."
+    )
+    burst_matches: float = Field(6.0, gt=0.0, description="Budget: most matches in one frame.")
+    timeout_ms: float = Field(
+        2000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
+    )
+    query_maps: int = Field(2, ge=1, description="Local maps merged into the query.")
+    query_every: int = Field(4, ge=1, description="Frames between queries from one node.")
+    live_query: bool = Field(
+        False, description="The newest local map in the query from its tracked scans, not stored."
+    )
+    live_voxel: float = Field(0.05, gt=0.0, description="Voxel of a live query's points, m.")
+    min_query_points: int = Field(80, ge=10, description="Fewer query points: no search.")
+    candidates: int = Field(3, ge=1, description="Places matched per query, best first.")
+    descriptor_radius: float = Field(12.0, gt=0.0, description="Polar image radius, m.")
+    descriptor_rings: int = Field(24, ge=2, description="Polar image rings.")
+    descriptor_sectors: int = Field(72, ge=8, description="Polar image sectors.")
+    place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
+    place_spacing: float = Field(
+        0.5, gt=0.0, description="Places along a local map: tracked poses this far apart, m."
+    )
+    resolution: float = Field(0.1, gt=0.0, description="Likelihood grid cell, metres.")
+    sigma: float = Field(0.15, gt=0.0, description="Likelihood fall-off, metres.")
+    linear_window: float = Field(1.5, gt=0.0, description="Half-width of x, y search, m.")
+    angular_window_deg: float = Field(8.0, gt=0.0, description="Rotation half-width, deg.")
+    angular_step_deg: float = Field(2.0, gt=0.0, description="Rotation step, deg.")
+    match_points: int = Field(80, ge=10, description="Query points matched at most.")
+    min_score: float = Field(0.5, ge=0.0, le=1.0, description="Matches below are dropped.")
+    load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
+    verify_neighbours: int = Field(
+        2, ge=0, description="Local maps each side of a place its ICP verification matches on."
+    )
+    independent_sources: bool = Field(
+        True,
+        description="The consensus counts query nodes as distinct only when their queries "
+        "share no local map (source_spacing at least query_maps).",
+    )
+    half_turn_margin: float | None = Field(
+        0.05,
+        ge=0.0,
+        description="ICP overlap a place must beat its half-turned rival by (None: no rival).",
+    )
+    half_turn_fine: float | None = Field(
+        0.5,
+        gt=0.0,
+        le=1.0,
+        description="A tie with the half turn is judged again with the overlap's inlier "
+        "distance times this (None: a tie drops the place).",
+    )
+    max_map_conflict: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="Refuse a pool whose merge puts more than this share of either map's "
+        "points in the other's free space (None: no map check).",
+    )
+    hold_localized: bool = Field(
+        False, description="Keep able_to_relocalize while still on the relocalized ground."
+    )
+    localized_radius: float = Field(
+        15.0, gt=0.0, description="Held: local maps this near the robot are known ground, m."
+    )
+    localized_overlap: float = Field(
+        0.5, ge=0.0, le=1.0, description="Held: scan share on known ground that keeps it."
+    )
+    localized_leave_after: int = Field(
+        3, ge=1, description="Held: frames below localized_overlap that end it."
+    )
+    localized_distance: float = Field(
+        6.0, gt=0.0, description="Held: ends when no node of the map is this near, m."
+    )
+    odometry_prior: bool = Field(
+        True, description="Also match where the odometry across the last loss points to."
+    )
+    follow: int = Field(
+        2,
+        ge=0,
+        description="Pool hypotheses (newest first) each new query is also matched at.",
+    )
+    consensus: LoopValidatorParams = Field(
+        default_factory=_consensus_defaults, description="The loop validator's consensus."
+    )

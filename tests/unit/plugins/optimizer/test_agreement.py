@@ -1,0 +1,64 @@
+"""The sensor test: scans placed right agree with the map, scans placed wrong do not."""
+
+import numpy as np
+from slamrt_plugins.geometry.lie import se2
+from slamrt_plugins.optimizer.agreement import AgreementParams, MapAgreement
+
+from slamrt.atlas import Atlas
+from slamrt.components.board import TrackingResult
+from slamrt.posegraph.graph import Edge, EdgeKind
+from tests.unit.plugins.records import tracking_result
+
+
+def room() -> tuple[Atlas, np.ndarray]:
+    """Two local maps of a 10 x 6 m room (anchors at x = 2 and 7 m), localized by a closure."""
+    side = np.linspace(0.0, 1.0, 200)[:, None]
+    zero = 0 * side
+    walls = np.concatenate(
+        [
+            np.hstack([side * 10, zero, zero]),
+            np.hstack([side * 10, zero + 6, zero]),
+            np.hstack([zero, side * 6, zero]),
+            np.hstack([zero + 10, side * 6, zero]),
+            np.hstack([zero + 4, side * 3, zero]),
+        ]
+    )
+    atlas = Atlas(dimension=2)
+    for x in (2.0, 7.0):
+        anchor = se2(x, 3.0, 0.0)
+        atlas.new_local_map(anchor, walls - anchor[:3, 3])
+    step = se2(5.0, 0.0, 0.0)
+    atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0))
+    atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0, EdgeKind.LOOP, pool=0))
+    return atlas, walls
+
+
+def tracking(pose: np.ndarray, scan: np.ndarray, inliers: float) -> TrackingResult:
+    return tracking_result(pose=pose, points=scan, frame_node=0, inlier_ratio=inliers, frame_id=1)
+
+
+def test_a_right_scan_agrees_and_a_shifted_one_is_evidence_after_frames() -> None:
+    atlas, walls = room()
+    test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
+    right = se2(1.0, -1.0, 0.0)  # the sensor at (3, 2) in the map, in node 0's frame
+    scan = walls[::3] - np.array([3.0, 2.0, 0.0])
+    for _ in range(5):
+        assert not test.update(atlas, tracking(right, scan, 0.3), version=0)
+    assert test.last is not None and test.last > 0.9
+    wrong = right @ se2(0.25, 0.6, -0.4)
+    evidence = [test.update(atlas, tracking(wrong, scan, 0.3), version=0) for _ in range(4)]
+    assert evidence == [False, False, True, True]
+    assert test.last is not None and test.last < 0.5
+
+
+def test_a_confident_tracker_or_an_unexplained_load_is_no_evidence() -> None:
+    atlas, walls = room()
+    test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=1))
+    wrong = se2(1.0, -1.0, 0.0) @ se2(0.25, 0.6, -0.4)
+    scan = walls[::3] - np.array([3.0, 2.0, 0.0])
+    assert not test.update(atlas, tracking(wrong, scan, 0.9), version=0)  # tracker still fits
+    assert test.update(atlas, tracking(wrong, scan, 0.3), version=0)
+    atlas.graph.remove_pool(0)  # no closure explains the load any more
+    fresh = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=1))
+    assert not fresh.update(atlas, tracking(wrong, scan, 0.3), version=0)
+    assert not fresh.update(atlas, None, version=0) and fresh.streak == 0
