@@ -1,7 +1,8 @@
-"""A SLAM run a caller drives: measurements one at a time, and chart events in between.
+"""A SLAM run: its setup, the measurements and chart events it is given, and its outputs.
 
-``slamrt.pipeline.run`` runs a whole dataset; a :class:`Session` is the same run taken apart, for
-a robot program or a notebook that wants to act between measurements::
+A :class:`Session` is the one implementation of a run; ``slamrt.pipeline.run`` (behind
+``slamrt run``) opens one and feeds it the whole dataset. A robot program or a notebook that
+wants to act between measurements drives it itself::
 
     from slamrt.session import Session
 
@@ -13,15 +14,19 @@ a robot program or a notebook that wants to act between measurements::
         session.run()                      # the rest of the data
     # leaving the block delivers ``interrupt`` (refine, save) and writes every output
 
-It builds the same configuration, components, chart and engine as ``slamrt run`` and writes the
-same outputs on :meth:`Session.close`. A saved atlas (``atlas_dir``) is checked before any datum
-is read.
+:meth:`Session.open` resolves the configuration for the data (every default filled in, see
+:mod:`slamrt.config.resolve`), gives the map store the run's folders and trace
+(:func:`with_store_settings`), writes ``config.toml``, checks a saved atlas (``atlas_dir``)
+before any datum is read, and builds the components, chart and engine. :meth:`Session.close`
+delivers ``interrupt`` if the chart is still running, saves the atlas when the chart did not
+(a failure or an early stop), and writes every output. A failing component does not lose the
+map: the run's first :class:`~slamrt.errors.SlamrtError` is raised by ``close`` after that.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -29,38 +34,83 @@ from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
 from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
-from slamrt.config import SlamrtConfig, load_config, write_config
+from slamrt.config import SlamrtConfig, config_to_toml, load_config, write_config
+from slamrt.config.model import ComponentConfig
+from slamrt.config.resolve import resolve_for_dimension
 from slamrt.engine.engine import Engine
 from slamrt.engine.trace import StepRecord, Trace, read_trace
 from slamrt.errors import SlamrtError
 from slamrt.io.sources import open_source
 from slamrt.io.writers import write_results
-from slamrt.mapstore import MapStore
+from slamrt.mapstore import MapStore, StoreRunSettings
 from slamrt.measurement import Measurement
-from slamrt.pipeline import (
-    RunResult,
-    TimedComponents,
-    _label_sample,
-    _note_states,
-    _save_atlas_anyway,
-    _skipped_frames,
-    with_run_params,
-)
+from slamrt.runresult import RunResult, TimedComponents
+
+TRACE_FILE = "trace.jsonl"
+CONFIG_FILE = "config.toml"
+ATLAS_DIR = "atlas"
+
+
+def with_store_settings(
+    config: SlamrtConfig, output_dir: Path, atlas_dir: Path | None
+) -> SlamrtConfig:
+    """The config with the map store's run settings: save to ``output_dir/atlas`` with the
+    run's trace, and start from ``atlas_dir`` when one is given.
+
+    Raises:
+        SlamrtError: ``atlas_dir`` is given but the map store has no run settings to load it.
+    """
+    store = config.component("map_store")
+    if not isinstance(store.params, StoreRunSettings):
+        if atlas_dir is not None:
+            raise SlamrtError(
+                f"map_store plugin {store.plugin!r} cannot load a saved atlas "
+                "(its Params have no StoreRunSettings)"
+            )
+        return config
+    settings = StoreRunSettings(
+        atlas_dir=str(atlas_dir) if atlas_dir is not None else store.params.atlas_dir,
+        output_dir=str(output_dir / ATLAS_DIR),
+        trace_path=str(output_dir / TRACE_FILE),
+    )
+    params = store.params.model_copy(update=dict(settings))
+    components = config.components.model_copy(
+        update={"map_store": ComponentConfig(plugin=store.plugin, params=params)}
+    )
+    return config.model_copy(update={"components": components})
 
 
 class Session:
-    """One run: open with :meth:`open`, drive with :meth:`step` / :meth:`send`, then close."""
+    """One run: open with :meth:`open`, drive with :meth:`step` / :meth:`send`, then close.
+
+    Attributes:
+        measurements: the data's measurements not yet delivered.
+        frames: measurements delivered so far.
+        states: the states entered, in the order of their first entry.
+        interrupted: whether the caller stopped the run (:meth:`interrupt`).
+        failure: the first error a chart step raised, or None.
+        result: the outputs, once :meth:`close` wrote them.
+    """
 
     def __init__(
-        self, source: Any, engine: Engine, context: SlamContext, components: Any, out: Path
+        self,
+        source: Any,
+        engine: Engine,
+        context: SlamContext,
+        components: TimedComponents,
+        out: Path,
+        *,
+        plot: bool = False,
     ) -> None:
         self.source, self.engine, self.context = source, engine, context
-        self.components, self.output_dir = components, out
+        self.components, self.output_dir, self.plot = components, out, plot
+        self.measurements: Iterator[Measurement] = iter(source)
         self.frames = 0
         self.states: list[str] = []
         self.interrupted = False
+        self.failure: SlamrtError | None = None
         self.result: RunResult | None = None
-        self._data: Iterator[Measurement] = iter(source)
+        self._interrupt_sent = False
         self._stream: Any = None
         self._started = time.perf_counter()
 
@@ -74,12 +124,23 @@ class Session:
         chart: str | Path | None = None,
         data_format: str | None = None,
         atlas_dir: str | Path | None = None,
+        plot: bool = False,
     ) -> Session:
-        """Build the run (as ``slamrt run`` does) and start the chart (``Init`` is entered).
+        """Build the run and start the chart (``Init`` is entered).
+
+        Args:
+            data: a log, a bag or a folder of scans (see ``slamrt.io.sources``).
+            output_dir: the results folder (created).
+            config: a resolved config, the path of a TOML config, or None for the defaults.
+            chart: a chart file or shipped chart name that overrides the config's.
+            data_format: a reader name that overrides sniffing.
+            atlas_dir: a saved atlas to start from (multi-session).
+            plot: draw ``map.png`` on :meth:`close`.
 
         Raises:
             SlamrtError: bad config, chart or data; a saved atlas that is damaged, of another
-                format version or of another sensor (before any datum is read).
+                format version or of another sensor (before any datum is read); a component
+                failing when the chart starts (the outputs are written first).
         """
         out = Path(output_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -87,23 +148,29 @@ class Session:
             config = load_config(config)
         if chart is not None:
             config = config.model_copy(update={"chart": str(chart)})
-        atlas = Path(atlas_dir) if atlas_dir is not None else None
-        config = with_run_params(config, out, atlas)
-        write_config(config, out / "config.toml")
         source = open_source(data, data_format)
         dimension = int(getattr(source, "dimension", 3))
         sensor = "laser2d" if dimension == 2 else "lidar3d"
-        if atlas is not None:
+        atlas = Path(atlas_dir) if atlas_dir is not None else None
+        config = resolve_for_dimension(config, dimension)
+        config = with_store_settings(config, out, atlas)
+        write_config(config, out / CONFIG_FILE)
+        if atlas is not None:  # a bad atlas is refused before any datum is read
             MapStore(atlas).load(dimension=dimension, sensor=sensor)
         context = SlamContext(atlas=Atlas(dimension=dimension, sensor=sensor), config=config)
-        context.blackboard["trace_path"] = str(out / "trace.jsonl")
         components = TimedComponents(ComponentSet.from_config(config, context))
         chart_model = load_chart(config.chart_path(), bindings=components.bindings())
-        stream = open(out / "trace.jsonl", "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
-        engine = Engine(chart_model, components, context, trace=Trace(stream, keep=False))
-        session = cls(source, engine, context, components, out)
+        stream = open(out / TRACE_FILE, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        # each line flushed: the map store copies the trace file while the run writes it
+        trace = Trace(stream, keep=False, flush=True)
+        engine = Engine(chart_model, components, context, trace=trace)
+        session = cls(source, engine, context, components, out, plot=plot)
         session._stream = stream
-        session._note(engine.start())
+        try:
+            session._deliver(engine.start)
+        except SlamrtError:
+            session.close()  # saves the atlas, writes the outputs and raises the failure
+            raise
         return session
 
     # -- driving ------------------------------------------------------------------------------
@@ -128,13 +195,13 @@ class Session:
         if self.is_terminated:
             return None
         if measurement is None:
-            measurement = next(self._data, None)
+            measurement = next(self.measurements, None)
             if measurement is None:
                 return None
-        record = self.engine.step(measurement)
+        given = measurement
+        record = self._deliver(lambda: self.engine.step(given))
         self.frames += 1
-        self._note(record)
-        _label_sample(self.engine, self.context, measurement.timestamp)
+        self._label_sample(given.timestamp)
         return record
 
     def run(self, frames: int | None = None) -> int:
@@ -150,16 +217,12 @@ class Session:
         """Deliver a chart event between measurements: ``interrupt``, ``reset`` or a custom one."""
         if event == "interrupt":
             return self.interrupt()
-        record = self.engine.send(event)
-        self._note(record)
-        return record
+        return self._deliver(lambda: self.engine.send(event))
 
     def interrupt(self) -> StepRecord:
         """Stop: the chart goes to ``Final`` (refine, save the atlas)."""
         self.interrupted = True
-        record = self.engine.interrupt()
-        self._note(record)
-        return record
+        return self._end()
 
     def reset(self) -> StepRecord:
         """The chart's ``reset``: back to ``Init`` with the components reset."""
@@ -168,44 +231,105 @@ class Session:
     # -- ending -------------------------------------------------------------------------------
 
     def close(self) -> RunResult:
-        """Interrupt if still running, then write every output (as ``slamrt run`` does)."""
-        if self.result is not None:
-            return self.result
-        failure: SlamrtError | None = None
-        if not self.is_terminated:
-            try:
-                self._note(self.engine.interrupt())
-            except SlamrtError as exc:
-                failure = exc
-        self._stream.flush()
-        self._stream.close()
-        wall = time.perf_counter() - self._started
-        out, config = self.output_dir, self.context.config
-        if failure is not None or not self.is_terminated:
-            _save_atlas_anyway(self.context, config, out)
-        trace = read_trace((out / "trace.jsonl").read_text(encoding="utf-8").splitlines())
-        outputs = write_results(
-            out,
-            self.context.atlas,
-            trace=trace,
-            skipped=_skipped_frames(self.source),
-            component_times=dict(self.components.seconds),
-            wall_time=wall,
-            plot=False,
-        )
-        outputs.update(trace=out / "trace.jsonl", config=out / "config.toml", atlas=out / "atlas")
-        self.result = RunResult(
-            out, self.frames, wall, self.states, outputs, self.interrupted, failure
-        )
-        if failure is not None:
-            raise failure
+        """Finish the run and write every output; raises the run's failure after that.
+
+        The chart gets ``interrupt`` unless it reached ``Final``, was interrupted already or
+        failed. The atlas is saved here when the chart did not reach ``Final``.
+
+        Raises:
+            SlamrtError: the first error a chart step raised (the outputs are written first).
+        """
+        if self.result is None:
+            self.result = self._finish()
+        if self.result.error is not None:
+            raise self.result.error
         return self.result
 
     def __enter__(self) -> Session:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, exc: BaseException | None, tb: object) -> None:
+        try:
+            self.close()
+        except SlamrtError as error:
+            if error is not exc:  # the error leaving the block is not raised twice
+                raise
 
-    def _note(self, record: StepRecord) -> None:
-        _note_states(record, self.states)
+    # -- inside -------------------------------------------------------------------------------
+
+    def _deliver(self, call: Callable[[], StepRecord]) -> StepRecord:
+        """Run one chart step, note the states it entered and remember its failure."""
+        try:
+            record = call()
+        except SlamrtError as exc:
+            if self.failure is None:
+                self.failure = exc
+            raise
+        for state in record.entered:
+            if state not in self.states:
+                self.states.append(state)
+        return record
+
+    def _end(self) -> StepRecord:
+        self._interrupt_sent = True
+        return self._deliver(self.engine.interrupt)
+
+    def _label_sample(self, stamp: float) -> None:
+        """Label the trajectory sample of this frame (if any) with the active leaf states."""
+        atlas = self.context.atlas
+        if atlas is None or not atlas.trajectory:
+            return
+        sample = atlas.trajectory[-1]
+        if not sample.state and abs(sample.timestamp - stamp) < 1e-9:
+            states = self.engine.configuration
+            chart_states = self.engine.chart.states.values()
+            parents = {s.parent for s in chart_states if s.id in states and s.parent}
+            sample.state = "+".join(sorted(s for s in states if s not in parents))
+
+    def _finish(self) -> RunResult:
+        if self.failure is None and not self.is_terminated and not self._interrupt_sent:
+            try:
+                self._end()
+            except SlamrtError:
+                pass  # kept in self.failure
+        self._stream.flush()
+        self._stream.close()
+        wall = time.perf_counter() - self._started
+        out, atlas = self.output_dir, self.context.atlas
+        if isinstance(atlas, Atlas) and (self.failure is not None or not self.is_terminated):
+            self._save_atlas(atlas)
+        if not isinstance(atlas, Atlas):
+            raise SlamrtError("the run has no atlas to write") from self.failure
+        trace = read_trace((out / TRACE_FILE).read_text(encoding="utf-8").splitlines())
+        outputs = write_results(
+            out,
+            atlas,
+            trace=trace,
+            skipped=[
+                (str(getattr(s, "where", "")), str(getattr(s, "reason", s)))
+                for s in getattr(self.source, "skipped", [])
+            ],
+            component_times=dict(self.components.seconds),
+            wall_time=wall,
+            plot=self.plot,
+        )
+        outputs[TRACE_FILE] = out / TRACE_FILE
+        outputs[CONFIG_FILE] = out / CONFIG_FILE
+        outputs[ATLAS_DIR] = out / ATLAS_DIR
+        return RunResult(
+            out, self.frames, wall, self.states, outputs, self.interrupted, self.failure, atlas
+        )
+
+    def _save_atlas(self, atlas: Atlas) -> None:
+        """Save the atlas where the map store would have (the chart did not reach Final)."""
+        config = self.context.config
+        folder = self.output_dir / ATLAS_DIR
+        params = config.component("map_store").params if config is not None else None
+        if isinstance(params, StoreRunSettings) and params.output_dir:
+            folder = Path(params.output_dir)
+        trace = self.output_dir / TRACE_FILE
+        MapStore(folder).save(
+            atlas,
+            config_text=config_to_toml(config) if config is not None else None,
+            trace_path=trace if trace.is_file() else None,
+        )

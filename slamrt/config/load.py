@@ -8,6 +8,7 @@ validated by the plugin's own ``Params`` model; roles the file leaves out get th
 from __future__ import annotations
 
 import difflib
+import inspect
 import re
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
@@ -16,6 +17,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from slamrt.chart.loader import looks_like_path, shipped_charts
 from slamrt.components.registry import load_plugin, plugin_names
 from slamrt.components.roles import ROLES
 from slamrt.config.model import (
@@ -24,8 +26,6 @@ from slamrt.config.model import (
     ComponentConfig,
     ComponentsConfig,
     SlamrtConfig,
-    is_chart_path,
-    shipped_charts,
 )
 from slamrt.config.tomllines import key_lines, line_of
 from slamrt.errors import ConfigError, PluginError
@@ -90,7 +90,7 @@ class _Reader:
         shipped = shipped_charts()
         if value in shipped:
             return value
-        if is_chart_path(value):
+        if looks_like_path(value):
             path = Path(value).expanduser()
             path = path if path.is_absolute() else self.base_dir / path
             if not path.is_file():
@@ -128,15 +128,14 @@ class _Reader:
         except PluginError as exc:
             exc.path, exc.line = self.path, line_of(self.lines, (*where, "plugin"))
             raise
-        if "plugin" in cls.Params.model_fields:
-            raise PluginError(f"{role} plugin {name!r}: its Params may not have a field 'plugin'")
+        model = _params_model(role, name, cls)
         table = {key: value for key, value in table.items() if key != "plugin"}
         # unknown keys are refused even when the plugin's Params model would ignore them
-        self.unknown_keys(where, table, ["plugin", *_fields_at(cls.Params, ())])
+        self.unknown_keys(where, table, ["plugin", *_fields_at(model, ())])
         try:
-            params = cls.Params.model_validate(table)
+            params = model.model_validate(table)
         except ValidationError as exc:
-            raise self.params_error(where, cls.Params, exc) from exc
+            raise self.params_error(where, model, exc) from exc
         return ComponentConfig(plugin=name, params=params)
 
     def params_error(
@@ -161,6 +160,20 @@ class _Reader:
         head_key, head = messages[0]
         more = "".join(f"; also {'.'.join(map(str, k))}: {t}" for k, t in messages[1:])
         return self.error(head_key, head + more)
+
+
+def _params_model(role: str, name: str, cls: type) -> type[BaseModel]:
+    """The plugin class's ``Params`` model.
+
+    Raises:
+        PluginError: ``Params`` is not a pydantic model, or it has a field ``plugin``.
+    """
+    model = inspect.getattr_static(cls, "Params", None)
+    if not (isinstance(model, type) and issubclass(model, BaseModel)):
+        raise PluginError(f"{role} plugin {name!r}: its Params is not a pydantic model")
+    if "plugin" in model.model_fields:
+        raise PluginError(f"{role} plugin {name!r}: its Params may not have a field 'plugin'")
+    return model
 
 
 def _fields_at(model: type[BaseModel], loc: Sequence[str | int]) -> list[str]:

@@ -13,14 +13,14 @@ Roles left out get ``DEFAULT_PLUGINS[role]`` with its default parameters.
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, SerializeAsAny
 
+from slamrt.chart.loader import resolve_chart
 from slamrt.components.roles import ROLES
-from slamrt.errors import ConfigError
+from slamrt.errors import ChartError, ConfigError
 
 #: The plugin each role gets when a config does not name one. Edit one line to change a default.
 DEFAULT_PLUGINS: dict[str, str] = {
@@ -94,7 +94,7 @@ class SlamrtConfig(BaseModel):
         DEFAULT_CHART,
         description=(
             "The chart: the name of a shipped chart (slam, or a baseline such as "
-            "baselines/orb_slam2) or the path of a .scxml file (relative to the config file)."
+            "baselines/orbslam2) or the path of a .scxml file (relative to the config file)."
         ),
     )
     components: ComponentsConfig = Field(
@@ -111,14 +111,18 @@ class SlamrtConfig(BaseModel):
 
     def chart_path(self) -> Path:
         """The chart file: a shipped chart's file, or the configured path."""
-        shipped = shipped_charts()
-        if self.chart in shipped:
-            return shipped[self.chart]
-        if is_chart_path(self.chart):
-            return Path(self.chart)
-        raise ConfigError(
-            f"chart: unknown chart {self.chart!r}; shipped: {', '.join(sorted(shipped)) or 'none'}"
-        )
+        try:
+            return resolve_chart(self.chart)
+        except ChartError as exc:
+            raise ConfigError(f"chart: {exc.message}") from exc
+
+    def unset_keys(self) -> list[str]:
+        """The dotted keys (``components.<role>.<param>...``) whose value is None."""
+        keys: list[str] = []
+        for role, choice in self.components:
+            data = choice.params.model_dump(mode="json", by_alias=True)
+            keys.extend(_none_keys(data, f"components.{role}"))
+        return keys
 
     def to_toml_dict(self) -> dict[str, Any]:
         """The config as plain TOML data: all parameters filled in, None values left out."""
@@ -129,26 +133,12 @@ class SlamrtConfig(BaseModel):
         return {"chart": self.chart, "components": components}
 
 
-def is_chart_path(value: str) -> bool:
-    """Whether a ``chart`` value is a file path rather than a shipped chart's name."""
-    return value.endswith(".scxml") or "/" in value or "\\" in value
-
-
-def shipped_charts() -> dict[str, Path]:
-    """Shipped charts by name: ``slam``; each baseline as ``baselines/<name>`` and ``<name>``."""
-    charts: dict[str, Path] = {}
-    try:
-        root = resources.files("slamrt_charts")
-    except ModuleNotFoundError:  # pragma: no cover - slamrt_charts ships with slamrt
-        return charts
-    for entry in root.iterdir():
-        if entry.name.endswith(".scxml"):
-            charts[entry.name[: -len(".scxml")]] = Path(str(entry))
-    baselines = root / "baselines"
-    if baselines.is_dir():
-        for entry in baselines.iterdir():
-            if entry.name.endswith(".scxml"):
-                stem = entry.name[: -len(".scxml")]
-                charts[f"baselines/{stem}"] = Path(str(entry))
-                charts.setdefault(stem, Path(str(entry)))
-    return charts
+def _none_keys(data: dict[str, Any], prefix: str) -> list[str]:
+    """The dotted keys under ``prefix`` of the None values in the nested tables of ``data``."""
+    keys: list[str] = []
+    for key, value in data.items():
+        if value is None:
+            keys.append(f"{prefix}.{key}")
+        elif isinstance(value, dict):
+            keys.extend(_none_keys(value, f"{prefix}.{key}"))
+    return keys

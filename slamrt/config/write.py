@@ -1,6 +1,7 @@
 """Writing the config a run actually used (resolved, every default filled in) as TOML.
 
-Each run writes ``config.toml`` beside its outputs, so that a result can be reproduced with
+Each run writes ``config.toml`` beside its outputs, its dimension-dependent defaults resolved
+(:mod:`slamrt.config.resolve`), so that a result can be reproduced with
 ``slamrt run --config <run>/config.toml``: reading it back gives an equal ``SlamrtConfig``.
 """
 
@@ -22,8 +23,12 @@ _HEADER = (
 
 
 def config_to_toml(config: SlamrtConfig) -> str:
-    """The config as TOML text (all parameters filled in; None values are left out)."""
-    return _HEADER + tomli_w.dumps(config.to_toml_dict())
+    """The config as TOML text: all parameters filled in; the keys whose value is None (TOML
+    has no null) are listed in a comment at the top, reading the file back gives them None."""
+    unset = config.unset_keys()
+    listed = "".join(f"#   {key}\n" for key in unset)
+    note = f"# Unset (None), as read back when left out:\n{listed}\n" if unset else ""
+    return _HEADER + note + tomli_w.dumps(config.to_toml_dict())
 
 
 def write_config(config: SlamrtConfig, where: str | Path) -> Path:

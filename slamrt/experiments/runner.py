@@ -2,8 +2,9 @@
 
 ``simulate_into`` writes a scenario's sensor data once (``DIR/session-K/``, ``world.json``), so
 that every chart reads the same scans. ``run_chart`` runs a chart on all sessions with the same
-components (:func:`experiment_config` unless a config is given): session K+1 starts from the
-atlas session K saved, when the chart saved one (``atlas/manifest.json``), else from nothing.
+components (:func:`experiment_config`, the shipped ``configs/experiments.toml``, unless a
+config is given): session K+1 starts from the atlas session K saved, when the chart saved one
+(``atlas/manifest.json``), else from nothing.
 It reads each session's trace back into Table II cells and judges the final atlas of every
 session with :func:`~slamrt.experiments.topology.topological_check`. Ground truth
 (``ground_truth.tum``, ``world.json``) is read here, after the runs, never by the run.
@@ -21,10 +22,11 @@ import numpy as np
 
 from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
+from slamrt.chart.loader import resolve_chart
 from slamrt.chart.model import Chart
-from slamrt.config import SlamrtConfig, load_config, parse_config
-from slamrt.config.model import shipped_charts
-from slamrt.errors import ConfigError, SlamrtError
+from slamrt.config import SlamrtConfig, load_config
+from slamrt.errors import ChartError, ConfigError, SlamrtError
+from slamrt.experiments.config_files import experiment_config
 from slamrt.experiments.timeline import StepCell, step_cells
 from slamrt.experiments.topology import GroundTruth, TopologyResult, topological_check
 from slamrt.io.trajectory import read_tum
@@ -66,68 +68,12 @@ class ChartRun:
         return bool(self.sessions) and all(s.topology.correct for s in self.sessions)
 
 
-#: The components of the experiments when no config is given: the default config with the
-#: loop detector, validator and relocalizer of the paper's section VI-B ("a loop detector and a
-#: loop validator" for Relocalize), the relocalizer's place match widened to 2.5 m (a corridor
-#: place ranked 2 m off its true match), its budget doubled (one place match a frame), five
-#: places per query (was three), its ICP check raised to 0.8 overlap (a corridor slid along
-#: its axis still overlaps 0.54-0.72; right corridor matches 0.97-1.0; slid matches of 0.81-0.85
-#: were seen too, but never three from two query nodes) and its pool kept 450 frames (in room
-#: 1 the right matches of two query nodes came 267-391 frames apart, so a 150-frame pool never
-#: held both and the robot never relocalized there); the relocalizer holds
-#: Localized while the robot stays on the relocalized ground, refuses a pool whose merge puts
-#: more than 5% of either map's points in the other's free space (right merges measured at most
-#: 1.7% over seeds 0-15 of both scenarios, the aliased corridor merge of the case study 0.3-0.8%,
-#: the wrong merge of kidnap seed 29, 10 m along the corridor, 12%; Intel's right ones 1.7-3.2%),
-#: and the optimizer's sensor test also looks for scans that see through the map and for walls
-#: in the map's free space (``docs/configs/experiments-without-free-space.toml`` is this config
-#: with the latter off, see README); while Localized, a fit of the scan to the known map that
-#: jumps further than the tracker's drift allows is not used (``max_fit_move``: leaving a
-#: corridor's known stretch, fits snapped 0.2 m back along it). All of these are off by
-#: default until measured on Intel further.
-EXPERIMENT_TOML = """
-[components.loop_detector]
-plugin = "grid2d"
-
-[components.loop_validator]
-plugin = "consensus"
-max_fit_move = 16.27
-
-[components.relocalizer]
-plugin = "global2d"
-linear_window = 2.5
-matches_per_frame = 1.0
-candidates = 5
-hold_localized = true
-max_map_conflict = 0.05
-
-[components.relocalizer.consensus]
-min_score = 0.5
-min_consistent = 3
-min_sources = 2
-min_overlap = 0.8
-pool_frames = 450
-
-[components.global_optimizer.agreement]
-see_through = true
-free_space = true
-"""
-
-
-def experiment_config() -> SlamrtConfig:
-    """The experiments' components when no config is given (see ``EXPERIMENT_TOML``)."""
-    return parse_config(EXPERIMENT_TOML, path="<experiment config>", base_dir=Path.cwd())
-
-
 def chart_file(name: str) -> Path:
     """A shipped chart's file by name (``slam``, ``orbslam2``, ...) or a path."""
-    shipped = shipped_charts()
-    if name in shipped:
-        return shipped[name]
-    path = Path(name)
-    if path.is_file():
-        return path
-    raise ConfigError(f"unknown chart {name!r}; shipped: {', '.join(sorted(shipped))}")
+    try:
+        return resolve_chart(name)
+    except ChartError as exc:
+        raise ConfigError(exc.message) from exc
 
 
 def simulate_into(scenario: Scenario, folder: Path, sensor: str = "laser2d") -> list[Path]:

@@ -1,4 +1,5 @@
-"""Saving and loading the atlas: a folder with a versioned manifest and hash-checked arrays."""
+"""Saving and loading the atlas (a folder with a versioned manifest and hash-checked arrays), and
+the settings a run gives its map store (``StoreRunSettings``)."""
 
 from slamrt.mapstore.manifest import (
     FORMAT_NAME,
@@ -8,6 +9,7 @@ from slamrt.mapstore.manifest import (
     check_compatible,
     read_manifest,
 )
+from slamrt.mapstore.settings import StoreRunSettings
 from slamrt.mapstore.store import MapStore, load_atlas, save_atlas
 
 __all__ = [
@@ -15,6 +17,7 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST",
     "MapStore",
+    "StoreRunSettings",
     "UnreadableFormatError",
     "check_compatible",
     "load_atlas",

@@ -52,7 +52,7 @@ def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], list[np.ndarray], dict[
     state_code = {name: i for i, name in enumerate(states)}
     points = [_points_array(lm.points) for lm in maps]
     edges = graph.edges
-    arrays = {
+    arrays: dict[str, np.ndarray] = {
         "nodes_id": np.array([n.id for n in nodes], dtype=np.int64),
         "nodes_pose": np.array([n.pose for n in nodes], dtype=np.float64).reshape(-1, 4, 4),
         "nodes_map": np.array([n.map_id for n in nodes], dtype=np.int64),
@@ -79,7 +79,11 @@ def encode(atlas: Atlas) -> tuple[dict[str, np.ndarray], list[np.ndarray], dict[
         ).reshape(-1, 4, 4),
         "traj_state": np.array([state_code[s.state] for s in atlas.trajectory], dtype=np.int32),
     }
-    meta = {"current_map": int(atlas.current_map), "edge_kinds": kinds, "states": states}
+    meta: dict[str, Any] = {
+        "current_map": int(atlas.current_map),
+        "edge_kinds": kinds,
+        "states": states,
+    }
     return arrays, points, meta
 
 

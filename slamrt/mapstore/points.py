@@ -34,7 +34,7 @@ def content_key(array: np.ndarray) -> str:
     """A name for ``array``'s content: sha256 of its dtype, shape and bytes (32 hex digits)."""
     arr = np.ascontiguousarray(array)
     digest = hashlib.sha256(f"{arr.dtype.str}{arr.shape}".encode())
-    digest.update(arr.reshape(-1).view(np.uint8) if arr.size else b"")
+    digest.update(arr.reshape(-1).view(np.uint8).data if arr.size else b"")
     return digest.hexdigest()[:32]
 
 

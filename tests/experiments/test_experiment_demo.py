@@ -78,17 +78,29 @@ def test_run_without_data_full_case_study(tmp_path):
 
 
 def test_the_config_without_free_space_is_the_experiments_with_one_switch_off():
-    """docs/configs/experiments-without-free-space.toml must not drift from the experiment
-    config: loaded, it differs from it in the sensor test's ``free_space`` only."""
+    """docs/configs/experiments-without-free-space.toml is derived from the shipped
+    experiments.toml (rewrite it with ``python -m slamrt.experiments.config_files
+    docs/configs``): it is what the derivation gives now, and loaded, it differs from the
+    experiment config in the sensor test's ``free_space`` only."""
 
     from slamrt.config.load import load_config
+    from slamrt.experiments.config_files import WITHOUT_FREE_SPACE_TOML, without_free_space_text
     from slamrt.experiments.runner import experiment_config
 
-    name = "experiments-without-free-space.toml"
-    path = PROJECT_ROOT / "docs" / "configs" / name
+    path = PROJECT_ROOT / "docs" / "configs" / WITHOUT_FREE_SPACE_TOML
+    assert path.read_text(encoding="utf-8") == without_free_space_text()
     shipped = load_config(path).model_dump()
     base = experiment_config().model_dump()
     agreement = base["components"]["global_optimizer"]["params"]["agreement"]
     assert agreement["free_space"] is True
     agreement["free_space"] = False
     assert shipped == base
+
+
+def test_the_experiment_config_is_the_shipped_toml_file():
+    from slamrt.experiments.config_files import experiment_config_path
+    from slamrt.experiments.runner import experiment_config
+
+    path = experiment_config_path()
+    assert path.name == "experiments.toml" and path.parent.name == "configs"
+    assert experiment_config().component("relocalizer").plugin == "global2d"
