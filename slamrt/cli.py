@@ -1,8 +1,11 @@
 """The ``slamrt`` command: one typer app, one error handler for every command.
 
 Known errors (``SlamrtError``) print one line and exit 1; usage errors exit 2 (click's own);
-tracebacks only with ``--debug``. Each command group lives in ``slamrt.commands.<name>`` and
-exposes ``register(app)``.
+tracebacks only with ``--debug``. Each command lives in ``slamrt.commands.<name>``, which
+exposes ``register(app)`` and imports the libraries the command needs inside it, so that
+``slamrt --help`` loads typer and rich only. The command groups (``eval``, ``map``, ``bench``,
+``experiment``) are declared here with their help; the module of a group's subcommands is
+imported only when the group runs (:mod:`slamrt.commands.lazy`).
 """
 
 from __future__ import annotations
@@ -14,21 +17,60 @@ import typer
 from rich.console import Console
 
 from slamrt import __version__
+from slamrt.commands.lazy import Group
 from slamrt.errors import SlamrtError
 
 # Command modules, in the order their commands appear in --help.
 COMMAND_MODULES = [
     "run",
-    "eval",
     "plugins",
     "optimize",
     "dryrun",
     "validate",
     "render",
-    "map",
-    "bench",
     "simulate",
-    "experiment",
+]
+
+# Command groups, in the order they appear in --help (after the commands).
+COMMAND_GROUPS = [
+    Group(
+        "eval",
+        help=(
+            "Score a trajectory against ground truth.\n\n"
+            "Examples:\n\n"
+            "  slamrt eval ate KITTI_00_ORB.txt KITTI_00_gt.txt --align se3\n\n"
+            "  slamrt eval rpe KITTI_00_ORB.txt KITTI_00_gt.txt --delta 10 --delta-unit meters\n\n"
+            "  slamrt eval carmen-reference intel-corrected.log.gz -o gmapping.tum\n\n"
+            "  slamrt eval relations gmapping.tum intel.relations --time-offset 976052857.337530"
+        ),
+        target="slamrt.commands.eval:eval_app",
+    ),
+    Group(
+        "map",
+        help=(
+            "Inspect and export saved atlases.\n\n"
+            "Examples:\n\n"
+            "  slamrt map info results/atlas\n\n"
+            "  slamrt map info results/atlas --json\n\n"
+            "  slamrt map export results/atlas -o maps/"
+        ),
+        target="slamrt.commands.map:map_app",
+    ),
+    Group(
+        "bench",
+        help="Measure the cost of slamrt's parts.\n\nExamples:\n\n  slamrt bench engine --json",
+        target="slamrt.commands.bench:bench_app",
+    ),
+    Group(
+        "experiment",
+        help=(
+            "Reproduce the paper's experiments.\n\nExamples:\n\n"
+            "  slamrt experiment case-study -o out/case-study\n\n"
+            "  slamrt experiment kidnap -o out/kidnap\n\n"
+            "  slamrt experiment sweep --seeds 50 --jobs 4 --json"
+        ),
+        target="slamrt.commands.experiment:exp_app",
+    ),
 ]
 
 app = typer.Typer(
@@ -69,6 +111,8 @@ def _register_commands() -> None:
     for name in COMMAND_MODULES:
         module = importlib.import_module(f"slamrt.commands.{name}")
         module.register(app)
+    for group in COMMAND_GROUPS:
+        group.register(app)
 
 
 _register_commands()

@@ -1,4 +1,5 @@
-"""The chart API: :func:`check_chart` lists every problem, :func:`load_chart` returns a Chart.
+"""The chart API: :func:`check_chart` lists every problem, :func:`load_chart` returns a Chart,
+:func:`resolve_chart` finds the file of a chart given by shipped name or by path.
 
 Pipeline: read the bytes (size cap), parse safely (lxml, no DTD, no network), check the
 structure against the schema table, read the chart data, then check its meaning against the
@@ -10,9 +11,11 @@ time, ``<invoke srcexpr>``) resolve against the chart file's folder, not the wor
 
 from __future__ import annotations
 
+import difflib
+from importlib import resources
 from pathlib import Path
 
-from slamrt.chart.bindings import Bindings
+from slamrt.chart.bindings import ChartBindings
 from slamrt.chart.checks import check_meaning
 from slamrt.chart.diagnostics import Diagnostic, Report
 from slamrt.chart.model import Chart, Where
@@ -23,7 +26,7 @@ from slamrt.errors import ChartError
 
 
 def _analyse(
-    data: bytes, path: str, bindings: Bindings | None, trusted: bool, base_dir: str | None
+    data: bytes, path: str, bindings: ChartBindings | None, trusted: bool, base_dir: str | None
 ) -> tuple[Chart | None, Report]:
     report = Report(path)
     try:
@@ -40,7 +43,7 @@ def _analyse(
 
 
 def check_chart(
-    path: str | Path, *, bindings: Bindings | None = None, trusted: bool = False
+    path: str | Path, *, bindings: ChartBindings | None = None, trusted: bool = False
 ) -> list[Diagnostic]:
     """Every problem of the chart at ``path`` (errors and warnings, in file order per check).
 
@@ -63,7 +66,7 @@ def chart_from_text(
     data: bytes,
     path: str,
     *,
-    bindings: Bindings | None = None,
+    bindings: ChartBindings | None = None,
     trusted: bool = False,
     base_dir: str | None = None,
 ) -> Chart:
@@ -79,7 +82,7 @@ def chart_from_text(
 
 
 def load_chart(
-    path: str | Path, *, bindings: Bindings | None = None, trusted: bool = False
+    path: str | Path, *, bindings: ChartBindings | None = None, trusted: bool = False
 ) -> Chart:
     """Read and check a chart; raise :class:`~slamrt.errors.ChartError` listing all errors.
 
@@ -96,4 +99,61 @@ def load_chart(
     """
     return chart_from_text(
         read_bytes(path), str(path), bindings=bindings, trusted=trusted, base_dir=_folder(path)
+    )
+
+
+def shipped_charts() -> dict[str, Path]:
+    """Shipped charts by name: ``slam``; each baseline as ``baselines/<stem>`` and ``<stem>``.
+
+    The charts are the package ``slamrt_charts`` (the ``statecharts/`` folder): ``slam``
+    (the paper's Fig. 8) and the baselines ``orbslam2``, ``ldso``, ``proslam``,
+    ``cartographer``, ``srrg_mapper2d`` (Figs. 3-7).
+    """
+    charts: dict[str, Path] = {}
+    try:
+        root = resources.files("slamrt_charts")
+    except ModuleNotFoundError:  # pragma: no cover - slamrt_charts ships with slamrt
+        return charts
+    for entry in root.iterdir():
+        if entry.name.endswith(".scxml"):
+            charts[entry.name[: -len(".scxml")]] = Path(str(entry))
+    baselines = root / "baselines"
+    if baselines.is_dir():
+        for entry in baselines.iterdir():
+            if entry.name.endswith(".scxml"):
+                stem = entry.name[: -len(".scxml")]
+                charts[f"baselines/{stem}"] = Path(str(entry))
+                charts.setdefault(stem, Path(str(entry)))
+    return charts
+
+
+def looks_like_path(value: str) -> bool:
+    """Whether ``value`` is written as a file path (a ``.scxml`` name or a folder separator)."""
+    return value.endswith(".scxml") or "/" in value or "\\" in value
+
+
+def resolve_chart(chart: str | Path) -> Path:
+    """The file of the chart ``chart`` names: a shipped chart's file, or ``chart`` as a path.
+
+    A shipped name (see :func:`shipped_charts`) wins over a file of the same name. A missing
+    ``.scxml`` file is returned as it is, so that reading it reports the missing file.
+
+    Raises:
+        ChartError: ``chart`` is neither a shipped name, nor an existing file, nor a ``.scxml``
+            path (``baselines/orb_slam2``, ``slma``); the message lists the shipped names.
+    """
+    text = str(chart)
+    shipped = shipped_charts()
+    if text in shipped:
+        return shipped[text]
+    path = Path(chart)
+    if path.is_file() or text.endswith(".scxml"):
+        return path
+    close = difflib.get_close_matches(text, list(shipped), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    names = sorted(name for name in shipped if not name.startswith("baselines/"))
+    raise ChartError(
+        f"unknown chart {text!r}: not a file and not a shipped chart{hint}; shipped charts: "
+        f"{', '.join(names) or 'none'} (a baseline also as baselines/<name>); "
+        "or give the path of a .scxml file"
     )

@@ -1,7 +1,9 @@
 """``slamrt bench``: the benchmark group; each subcommand lives in ``slamrt.bench.<name>``.
 
-To add a bench, create ``slamrt/bench/<name>.py`` with ``register(bench_app)`` (see
-:mod:`slamrt.bench`) and add ``"<name>"`` to :data:`BENCH_MODULES`.
+The group is declared in :mod:`slamrt.cli`; this module, and with it every bench module, is
+imported only when ``slamrt bench`` runs. To add a bench, create ``slamrt/bench/<name>.py``
+with ``register(bench_app)`` (see :mod:`slamrt.bench`) and add ``"<name>"`` to
+:data:`BENCH_MODULES`.
 """
 
 from __future__ import annotations
@@ -17,14 +19,7 @@ BENCH_MODULES = [
     "tracker",
 ]
 
-bench_app = typer.Typer(
-    help=("Measure the cost of slamrt's parts.\n\nExamples:\n\n  slamrt bench engine --json"),
-    no_args_is_help=True,
-)
-
-
-def register(app: typer.Typer) -> None:
-    """Add the ``bench`` group and every bench module's subcommand."""
-    for name in BENCH_MODULES:
-        importlib.import_module(f"slamrt.bench.{name}").register(bench_app)
-    app.add_typer(bench_app, name="bench")
+#: The subcommands of ``slamrt bench``: every bench module's, in :data:`BENCH_MODULES` order.
+bench_app = typer.Typer()
+for _name in BENCH_MODULES:
+    importlib.import_module(f"slamrt.bench.{_name}").register(bench_app)

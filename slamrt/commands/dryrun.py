@@ -1,5 +1,8 @@
 """``slamrt dry-run``: step a chart with the fake components, flags and events from a script.
 
+The chart is a file or a shipped chart's name (``slam``, ``orbslam2``, ...; see
+:func:`slamrt.chart.loader.resolve_chart`).
+
 The fake components compute nothing and never change a flag, so a dry run shows the chart's
 modal logic alone: which states are active after each step of a script.
 
@@ -36,22 +39,25 @@ import contextlib
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
-from slamrt.engine.dryrun import DryRunResult, check_expectations, dry_run
-from slamrt.engine.script import Script, load_script
+if TYPE_CHECKING:
+    from slamrt.engine.dryrun import DryRunResult
+    from slamrt.engine.script import Script
 
 _FILE = {"exists": True, "dir_okay": False}
 
 
-def _show(result: DryRunResult, script: Script | None) -> None:
+def _show(result: DryRunResult, script: Script | None, chart: str) -> None:
+    """Print the run of ``chart`` (as the user named it) step by step as a table."""
+    from rich.table import Table
+
     console = Console(highlight=False)
     start = sorted(result.start.configuration)
-    console.print(f"[bold]{result.chart}[/bold]: started in {', '.join(start)}")
+    console.print(f"[bold]{chart}[/bold]: started in {', '.join(start)}")
     if script is not None:
         table = Table("step", "flags set", "events", "active states", "note")
         for outcome, step in zip(result.steps, script.steps, strict=True):
@@ -70,7 +76,10 @@ def _show(result: DryRunResult, script: Script | None) -> None:
 
 
 def dry_run_command(
-    chart: Annotated[Path, typer.Argument(**_FILE, help="The chart (.scxml) to run.")],
+    chart: Annotated[
+        Path,
+        typer.Argument(dir_okay=False, help="The chart (.scxml) or shipped chart name to run."),
+    ],
     script: Annotated[
         Path | None,
         typer.Option("--script", **_FILE, help="YAML list of steps (flags, events, expect)."),
@@ -83,7 +92,7 @@ def dry_run_command(
     """Run a chart with the fake components; flags and events come from a script.
 
     The script is a YAML list of steps; each may set flags (flags: {able_to_track: true}),
-    send events (events: [measurement], the default, or interrupt, reset, ...) and check the
+    send events (events: \\[measurement], the default, or interrupt, reset, ...) and check the
     active states after it (expect: [Idle, Interruptible]). Without a script the chart only
     starts and runs to completion (W3C tests: final state pass).
 
@@ -91,16 +100,25 @@ def dry_run_command(
 
       slamrt dry-run statecharts/slam.scxml --script tests/scripts/table2.yaml
 
+      slamrt dry-run orbslam2 --script tests/scripts/baselines/orbslam2.yaml
+
       slamrt dry-run ../shared/data/w3c-scxml/mandatory/test144.scxml --trusted --json
     """
+    from slamrt.chart.loader import resolve_chart
+    from slamrt.engine.dryrun import check_expectations, dry_run
+    from slamrt.engine.script import load_script
+
+    chart_file = resolve_chart(chart)
+    if not chart_file.is_file():
+        raise typer.BadParameter(f"File {str(chart)!r} does not exist.", param_hint="'CHART'")
     parsed = load_script(script) if script is not None else None
     # a chart's <log> prints; with --json stdout must hold the JSON object only
     with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
-        result = dry_run(chart, parsed, trusted=trusted)
+        result = dry_run(chart_file, parsed, trusted=trusted)
     if as_json:
         typer.echo(json.dumps(result.as_json()))
     else:
-        _show(result, parsed)
+        _show(result, parsed, str(chart))
     if parsed is not None:
         check_expectations(result, parsed)
 

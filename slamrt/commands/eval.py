@@ -2,12 +2,14 @@
 
 Thin commands over :mod:`slamrt.eval`: each reads its files, calls one library function and
 prints its result object (a rich table, or one JSON object with ``--json``).
+The group is declared in :mod:`slamrt.cli`; this module is imported only when it runs.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated
 
@@ -25,17 +27,8 @@ from slamrt.io.relations import read_relations
 from slamrt.io.trajectory import Trajectory, TrajectoryFormat, detect_format, read_trajectory
 from slamrt.io.trajectory import write_tum as write_tum_file
 
-eval_app = typer.Typer(
-    help=(
-        "Score a trajectory against ground truth.\n\n"
-        "Examples:\n\n"
-        "  slamrt eval ate KITTI_00_ORB.txt KITTI_00_gt.txt --align se3\n\n"
-        "  slamrt eval rpe KITTI_00_ORB.txt KITTI_00_gt.txt --delta 10 --delta-unit meters\n\n"
-        "  slamrt eval carmen-reference intel-corrected.log.gz -o gmapping.tum\n\n"
-        "  slamrt eval relations gmapping.tum intel.relations --time-offset 976052857.337530"
-    ),
-    no_args_is_help=True,
-)
+#: The subcommands of ``slamrt eval`` (the group itself is declared in :mod:`slamrt.cli`).
+eval_app = typer.Typer()
 
 _FILE = {"exists": True, "dir_okay": False}
 _ASSOC_HELP = "Pair poses by time or index (default: index for two KITTI files, else time)."
@@ -94,7 +87,7 @@ def _fmt(value: float | int | None) -> str:
     return str(value) if isinstance(value, int) else f"{value:.6f}"
 
 
-def _print(title: str, values: dict[str, float | int | None], as_json: bool) -> None:
+def _print(title: str, values: Mapping[str, float | int | None], as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps(values))
         return
@@ -214,8 +207,3 @@ def carmen_reference_command(
     Console(stderr=True, highlight=False).print(
         f"wrote {len(trajectory)} reference poses to {output}", markup=False
     )
-
-
-def register(app: typer.Typer) -> None:
-    """Add the ``eval`` command group to the slamrt app."""
-    app.add_typer(eval_app, name="eval")

@@ -3,6 +3,8 @@
 Every subcommand simulates its scenario, runs the charts on the same scans with the same
 components (the default config), and judges the maps against the ground truth (evaluation
 only, after the runs). The work is in :mod:`slamrt.experiments`; this module only prints.
+Charts are given by shipped name or path (:func:`slamrt.chart.loader.resolve_chart`).
+The group is declared in :mod:`slamrt.cli`; this module is imported only when it runs.
 """
 
 from __future__ import annotations
@@ -17,18 +19,12 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from slamrt.chart.loader import resolve_chart
 from slamrt.errors import ConfigError
 from slamrt.experiments.table2 import CHARTS, HEADINGS
 
-exp_app = typer.Typer(
-    help=(
-        "Reproduce the paper's experiments.\n\nExamples:\n\n"
-        "  slamrt experiment case-study -o out/case-study\n\n"
-        "  slamrt experiment kidnap -o out/kidnap\n\n"
-        "  slamrt experiment sweep --seeds 50 --jobs 4 --json"
-    ),
-    no_args_is_help=True,
-)
+#: The subcommands of ``slamrt experiment`` (the group is declared in :mod:`slamrt.cli`).
+exp_app = typer.Typer()
 
 
 def _charts(value: str | None) -> list[str]:
@@ -37,10 +33,8 @@ def _charts(value: str | None) -> list[str]:
     names = [n.strip() for n in value.split(",") if n.strip()]
     if not names:
         raise ConfigError("--charts: give chart names separated by commas")
-    from slamrt.experiments.runner import chart_file
-
     for name in names:
-        chart_file(name)
+        resolve_chart(name)
     return names
 
 
@@ -221,8 +215,3 @@ def sweep_command(
         table.add_row(name, *cells, f"{info['correct']}/{info['runs']}", f"{info['share']:.0%}")
     out.print(table)
     out.print(f"{seeds} seeds, {summary['seconds']:.0f} s")
-
-
-def register(app: typer.Typer) -> None:
-    """Add the ``experiment`` group."""
-    app.add_typer(exp_app, name="experiment")

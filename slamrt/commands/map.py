@@ -5,6 +5,7 @@ what it holds: maps, local maps, nodes, edges by kind, closures, pools, trajecto
 dimension and format version. ``slamrt map export DIR -o OUT`` writes the map outputs of a run
 (PLY, occupancy grid, g2o, trajectories, summary, plot) from it, e.g. from the last checkpoint
 of a run that was killed. A store that cannot be loaded is an error (exit 1).
+The group is declared in :mod:`slamrt.cli`; this module is imported only when it runs.
 """
 
 from __future__ import annotations
@@ -21,16 +22,8 @@ from slamrt.engine.trace import read_trace
 from slamrt.io.writers import write_results
 from slamrt.mapstore import MapStore
 
-map_app = typer.Typer(
-    help=(
-        "Inspect and export saved atlases.\n\n"
-        "Examples:\n\n"
-        "  slamrt map info results/atlas\n\n"
-        "  slamrt map info results/atlas --json\n\n"
-        "  slamrt map export results/atlas -o maps/"
-    ),
-    no_args_is_help=True,
-)
+#: The subcommands of ``slamrt map`` (the group is declared in :mod:`slamrt.cli`).
+map_app = typer.Typer()
 
 AtlasDir = Annotated[Path, typer.Argument(help="Folder of a saved atlas (holds manifest.json).")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
@@ -133,8 +126,3 @@ def export_command(
     Console(stderr=True, highlight=False).print(
         f"wrote {', '.join(sorted(written))} in {output}/", markup=False
     )
-
-
-def register(app: typer.Typer) -> None:
-    """Add the ``map`` command group to the ``slamrt`` app."""
-    app.add_typer(map_app, name="map")

@@ -9,9 +9,6 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from slamrt.posegraph.g2o import read_g2o, write_g2o
-from slamrt.posegraph.optimize import optimize as run_optimize
-
 
 def register(app: typer.Typer) -> None:
     """Add the ``optimize`` command to ``app``."""
@@ -45,7 +42,9 @@ def register(app: typer.Typer) -> None:
 
           slamrt optimize noisy.g2o -o out.g2o --kernel dcs --kernel-parameter 10
         """
+        from slamrt.posegraph.g2o import read_g2o, write_g2o
         from slamrt.posegraph.optimize import Settings
+        from slamrt.posegraph.optimize import optimize as run_optimize
 
         data = read_g2o(graph_file, repair_information=repair_information)
         result = run_optimize(

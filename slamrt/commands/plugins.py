@@ -8,17 +8,16 @@ does not import is listed with the reason, not hidden.
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from slamrt.components.registry import PluginInfo, discover
-from slamrt.components.roles import ROLES
-from slamrt.config.load import did_you_mean
-from slamrt.config.model import DEFAULT_PLUGINS
 from slamrt.errors import SlamrtError
+
+if TYPE_CHECKING:
+    from slamrt.components.registry import PluginInfo
 
 _HELP = (
     "List installed plugins: role, name, distribution, version, whether it imports.\n\n"
@@ -31,6 +30,8 @@ _HELP = (
 
 def plugin_rows(infos: list[PluginInfo]) -> list[dict[str, object]]:
     """The listing as JSON-ready dicts (the ``--json`` output)."""
+    from slamrt.config.model import DEFAULT_PLUGINS
+
     return [
         {
             "role": info.role,
@@ -56,6 +57,10 @@ def register(app: typer.Typer) -> None:
         ] = None,
         as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list.")] = False,
     ) -> None:
+        from slamrt.components.registry import discover
+        from slamrt.components.roles import ROLES
+        from slamrt.config.load import did_you_mean
+
         roles = (*ROLES, "data_source")
         if role is not None and role not in roles:
             raise SlamrtError(

@@ -1,4 +1,4 @@
-"""``slamrt render``: draw a chart as Mermaid, DOT, SVG or PNG.
+"""``slamrt render``: draw a chart (a file or a shipped chart's name) as Mermaid, DOT, SVG or PNG.
 
 Nested and parallel states are clusters. SVG and PNG need Graphviz's ``dot`` on PATH; without
 it the command says so and prints the DOT text, so the diagram can be drawn elsewhere.
@@ -14,8 +14,6 @@ from typing import Annotated
 
 import typer
 
-from slamrt.chart import load_chart
-from slamrt.chart.diagram import engine_dot, engine_mermaid, to_dot, to_mermaid
 from slamrt.errors import ChartError
 
 _HELP = """Draw a chart: states as boxes, compound and parallel states as clusters.
@@ -25,6 +23,8 @@ Examples:
   slamrt render statecharts/slam.scxml --format svg -o slam.svg
 
   slamrt render statecharts/slam.scxml --format mermaid -o slam.mmd
+
+  slamrt render orbslam2 --format dot -o orbslam2.dot
 """
 
 
@@ -41,10 +41,19 @@ class Format(StrEnum):
 
 
 def render_chart(
-    chart_path: Path, fmt: Format, output: Path, renderer: Renderer = Renderer.slamrt
+    chart_path: str | Path, fmt: Format, output: Path, renderer: Renderer = Renderer.slamrt
 ) -> str | None:
-    """Write the diagram; returns the DOT text when Graphviz is missing (nothing written)."""
-    chart = load_chart(chart_path)
+    """Write the diagram of a chart file or shipped chart (by name); returns the DOT text when
+    Graphviz is missing (nothing written).
+
+    Raises:
+        ChartError: the chart is unknown, unreadable or invalid, or Graphviz failed.
+    """
+    from slamrt.chart import load_chart
+    from slamrt.chart.diagram import engine_dot, engine_mermaid, to_dot, to_mermaid
+    from slamrt.chart.loader import resolve_chart
+
+    chart = load_chart(resolve_chart(chart_path))
     ours = renderer is Renderer.slamrt
     if fmt is Format.mermaid:
         output.write_text(to_mermaid(chart) if ours else engine_mermaid(chart))
@@ -74,7 +83,7 @@ def render_chart(
 def register(app: typer.Typer) -> None:
     @app.command("render", help=_HELP)
     def render(
-        chart: Annotated[Path, typer.Argument(help="Chart file (.scxml).")],
+        chart: Annotated[Path, typer.Argument(help="Chart file (.scxml) or shipped chart name.")],
         fmt: Annotated[Format, typer.Option("--format", "-f", help="Output format.")] = Format.svg,
         output: Annotated[Path, typer.Option("--output", "-o", help="File to write.")] = Path(
             "chart.svg"

@@ -10,19 +10,20 @@ from __future__ import annotations
 import json
 import signal
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from slamrt.pipeline import RunResult, StopRequest, run
+if TYPE_CHECKING:
+    from slamrt.pipeline import RunResult, StopRequest
 
 
 @contextmanager
-def _stop_on_signals(stop: StopRequest, console: Console):
+def _stop_on_signals(stop: StopRequest, console: Console) -> Iterator[None]:
     """First SIGINT/SIGTERM: ask the run to stop cleanly; second SIGINT: abort."""
 
     def first(signum: int, frame: Any) -> None:
@@ -69,6 +70,22 @@ def _demo(output: Path, console: Console, run_one: Any, chart: str | None, tuned
     )
 
 
+def _chart_argument(chart: str | None) -> str | None:
+    """``--chart`` checked by the shared resolver: a shipped name or a path, as the run takes it.
+
+    Raises:
+        ChartError: neither a shipped chart nor a file (the message lists the shipped names).
+    """
+    from slamrt.chart.loader import looks_like_path, resolve_chart, shipped_charts
+
+    if chart is None:
+        return None
+    path = resolve_chart(chart)
+    if chart in shipped_charts() or looks_like_path(chart):
+        return chart
+    return str(path.absolute())  # a file named without a folder or .scxml
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``run`` command."""
 
@@ -96,6 +113,11 @@ def register(app: typer.Typer) -> None:
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     ) -> None:
         """Map (and localize) with the chart's modal logic; writes trajectory, trace, map."""
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from slamrt.pipeline import StopRequest, run
+
+        chart = _chart_argument(chart)
         console = Console(stderr=True)
         stop = StopRequest()
         settings: Any = config
@@ -103,7 +125,7 @@ def register(app: typer.Typer) -> None:
         if tuned:
             # the simulated case study: the components as the experiments tune them for the
             # simulator (the default ones do not catch its designed corridor aliasing)
-            from slamrt.experiments.runner import experiment_config
+            from slamrt.experiments.config_files import experiment_config
 
             settings = experiment_config()
 

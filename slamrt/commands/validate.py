@@ -1,5 +1,8 @@
 """``slamrt validate``: check charts and print every problem as ``path:line:col: error: ...``.
 
+A chart is a file or a shipped chart's name (``slam``, ``orbslam2``, ``baselines/ldso``, ...;
+see :func:`slamrt.chart.loader.resolve_chart`); an unknown name is an error listing the names.
+
 Without ``--config`` charts are checked against the default bindings (the standard flags and
 every operation of every role); with ``--config FILE`` against the flags and operations of
 the plugins that config selects (plugin classes are loaded, not instantiated).
@@ -10,19 +13,21 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 
-from slamrt.chart import Bindings, check_chart, default_bindings
-from slamrt.chart.bindings import STANDARD_FLAGS
+if TYPE_CHECKING:
+    from slamrt.chart import Bindings
 
 _HELP = """Check statechart files: structure, references, guards and actions.
 
 Examples:
 
   slamrt validate statecharts/slam.scxml
+
+  slamrt validate slam orbslam2 cartographer
 
   slamrt validate statecharts/*.scxml statecharts/baselines/*.scxml --json
 
@@ -32,6 +37,8 @@ Examples:
 
 def bindings_from_config(path: Path) -> Bindings:
     """Flags and ``role.operation`` names of the plugins a config file selects."""
+    from slamrt.chart import Bindings
+    from slamrt.chart.bindings import STANDARD_FLAGS
     from slamrt.components.registry import load_plugin
     from slamrt.config import load_config
 
@@ -48,7 +55,9 @@ def bindings_from_config(path: Path) -> Bindings:
 def register(app: typer.Typer) -> None:
     @app.command("validate", help=_HELP)
     def validate(
-        charts: Annotated[list[Path], typer.Argument(help="Chart files (.scxml).")],
+        charts: Annotated[
+            list[Path], typer.Argument(help="Chart files (.scxml) or shipped chart names.")
+        ],
         config: Annotated[
             Path | None,
             typer.Option("--config", help="Check against the plugins this config selects."),
@@ -58,9 +67,14 @@ def register(app: typer.Typer) -> None:
         ] = False,
         as_json: Annotated[bool, typer.Option("--json", help="Print a JSON report.")] = False,
     ) -> None:
+        from slamrt.chart import check_chart, default_bindings
+        from slamrt.chart.loader import resolve_chart
+
+        files = {str(chart): resolve_chart(chart) for chart in charts}  # all names first
         bindings = bindings_from_config(config) if config is not None else default_bindings()
         results = {
-            str(path): check_chart(path, bindings=bindings, trusted=trusted) for path in charts
+            chart: check_chart(path, bindings=bindings, trusted=trusted)
+            for chart, path in files.items()
         }
         failed = any(d.severity == "error" for ds in results.values() for d in ds)
         if as_json:
