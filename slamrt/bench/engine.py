@@ -27,8 +27,8 @@ import typer
 
 from slamrt.bench import median_batch_us
 from slamrt.chart import load_chart
+from slamrt.chart.loader import shipped_charts
 from slamrt.components.context import SlamContext
-from slamrt.config.model import shipped_charts
 from slamrt.engine.dryrun import fake_components, synthetic_measurement
 from slamrt.engine.engine import Engine
 from slamrt.engine.trace import Trace

@@ -23,7 +23,7 @@ With ``--breakdown`` the same lockstep also runs with parts of the tracker switc
 show what the ratio is made of: ``checks_off`` (``[components.tracker.checks] enabled =
 false``: KISS-ICP's registration taken as it is), and in 2D ``refine_off`` (no point-to-line
 refinement) and ``checks_refine_off`` (neither). ``check_cost`` is ``1 - ratio /
-checks_off ratio``: the share of the frame rate the checks take (issue target: at most 0.2).
+checks_off ratio``: the share of the frame rate the checks take (target: at most 0.2).
 Sequences: the real Intel log (when ``../shared/data`` is beside the project, or given with
 ``--intel``) and a generated 3D LiDAR lap (``slamrt.io.lidar3d``).
 """

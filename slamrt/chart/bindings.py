@@ -1,13 +1,16 @@
 """Bindings: the flag names (with initial values) and ``role.operation`` names a chart may use.
 
 Without a configuration, charts are checked against :func:`default_bindings`: the standard
-flags and the operations each role declares in the components contract.
+flags and the operations each role declares in the components contract. The checker reads
+bindings through :class:`ChartBindings`, so any record with ``flags`` and ``actions`` (such as
+the bindings of a configured component set) serves.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Set
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from slamrt.components.flags import STANDARD_FLAGS as _FLAGS
 from slamrt.components.roles import ROLE_OPERATIONS
@@ -15,6 +18,16 @@ from slamrt.components.roles import ROLE_OPERATIONS
 #: The standard flags and the operations of each role: the components' contract, re-exported.
 STANDARD_FLAGS: Mapping[str, bool] = _FLAGS
 STANDARD_OPERATIONS: Mapping[str, tuple[str, ...]] = ROLE_OPERATIONS
+
+
+class ChartBindings(Protocol):
+    """What the chart checker reads: flags (name -> initial value) and ``role.operation``s."""
+
+    @property
+    def flags(self) -> Mapping[str, bool]: ...
+
+    @property
+    def actions(self) -> Set[str]: ...
 
 
 @dataclass(frozen=True)
@@ -33,5 +46,5 @@ class Bindings:
 
 
 def default_bindings() -> Bindings:
-    """The standard flags and every operation of every role (CONTRACTS.md)."""
+    """The standard flags and every operation of every role (``slamrt/components/roles.py``)."""
     return Bindings.from_roles(STANDARD_FLAGS, STANDARD_OPERATIONS)

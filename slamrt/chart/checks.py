@@ -11,7 +11,7 @@ from __future__ import annotations
 import difflib
 import re
 
-from slamrt.chart.bindings import STANDARD_FLAGS, Bindings
+from slamrt.chart.bindings import STANDARD_FLAGS, ChartBindings
 from slamrt.chart.diagnostics import Report
 from slamrt.chart.guards import can_hold_together, flag_names
 from slamrt.chart.model import Call, Chart, Send, Transition, Where
@@ -26,7 +26,7 @@ def _hint(name: str, options) -> str:
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
-def check_meaning(chart: Chart, report: Report, bindings: Bindings | None) -> None:
+def check_meaning(chart: Chart, report: Report, bindings: ChartBindings | None) -> None:
     """Append every problem of ``chart``'s meaning to ``report``."""
     resolved = _check_references(chart, report)
     if resolved:
@@ -144,7 +144,7 @@ def _check_eventless_overlap(chart: Chart, report: Report) -> None:
                     )
 
 
-def _check_actions(chart: Chart, report: Report, bindings: Bindings | None) -> None:
+def _check_actions(chart: Chart, report: Report, bindings: ChartBindings | None) -> None:
     known = sorted(bindings.actions) if bindings is not None else []
     for action in chart.actions():
         if isinstance(action, Send) and action.delay is not None:

@@ -14,6 +14,8 @@ state starts at the cluster's border (Graphviz ``ltail``), using an invisible an
 
 from __future__ import annotations
 
+import importlib.util
+
 from slamrt.chart.model import Call, Chart, Raise, Send, StateNode, Transition
 from slamrt.errors import ChartError
 
@@ -179,13 +181,11 @@ def _engine_machine(chart: Chart):
 
 def engine_dot(chart: Chart) -> str:
     """DOT text from python-statemachine's ``contrib.diagram`` (needs pydot)."""
-    try:
-        import pydot  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("pydot") is None:
         raise ChartError(
             "the statemachine renderer needs pydot (pip install pydot); or use --renderer slamrt",
             path=chart.path,
-        ) from None
+        )
     from statemachine.contrib.diagram import DotGraphMachine
 
     return DotGraphMachine(_engine_machine(chart)).get_graph().to_string()

@@ -24,7 +24,7 @@ _MAX_POINTS = 60_000
 
 def _walls(ax: Axes, truth: GroundTruth, colour: str = "0.8", width: float = 1.0) -> None:
     segs = truth.segments.reshape(-1, 2, 2)
-    ax.add_collection(LineCollection(segs, colors=colour, linewidths=width, zorder=0))
+    ax.add_collection(LineCollection(list(segs), colors=colour, linewidths=width, zorder=0))
 
 
 def _frame(ax: Axes, truth: GroundTruth, title: str) -> None:

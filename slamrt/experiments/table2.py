@@ -5,7 +5,7 @@ from the paper: one column per system, rows 0 to 14. ``paper_name`` maps a chart
 to the name Table II uses, and ``cell_matches`` decides whether what a chart did during a step
 (read from its trace) is what the paper's cell says.
 
-The matching rule (stated here so that the README can quote it):
+The matching rule (docs/results.md points to it):
 
 * A step's *observed cell* is the list of Table II names of the states the chart was in during
   the step, in order, consecutive repeats collapsed, starting with the state it was in when the

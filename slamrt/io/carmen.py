@@ -59,6 +59,12 @@ def _open_text(path: Path) -> IO[str]:
     return open(path, encoding="utf-8", errors="replace")
 
 
+def _three_floats(words: list[str]) -> tuple[float, float, float]:
+    """Three words as (x, y, theta); ValueError unless there are exactly three numbers."""
+    x, y, theta = (float(v) for v in words)
+    return x, y, theta
+
+
 def _compose_inverse(a: tuple[float, float, float], b: tuple[float, float, float]) -> np.ndarray:
     """inverse(a) composed with b, as (dx, dy, dtheta)."""
     c, s = math.cos(a[2]), math.sin(a[2])
@@ -87,6 +93,7 @@ class CarmenLog(DataSourceBase):
     name = "carmen"
     dimension = 2
     Params = CarmenParams
+    params: CarmenParams
     suffixes = (".log", ".log.gz", ".clf", ".clf.gz", ".carmen")
 
     def __init__(self, path: str | Path, params: dict | None = None) -> None:
@@ -254,8 +261,8 @@ class CarmenLog(DataSourceBase):
                 ranges = np.array(parts[9 : 9 + n], dtype=float)
                 angles = start + res * np.arange(n)
                 k = 10 + n + m
-                laser = tuple(float(v) for v in parts[k : k + 3])
-                robot = tuple(float(v) for v in parts[k + 3 : k + 6])
+                laser = _three_floats(parts[k : k + 3])
+                robot = _three_floats(parts[k + 3 : k + 6])
                 offset = tuple(_compose_inverse(robot, laser))
             ipc, logger = float(parts[-3]), float(parts[-1])
         except (ValueError, IndexError) as e:

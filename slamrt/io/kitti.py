@@ -47,6 +47,7 @@ class KittiFolder(DataSourceBase):
     name = "kitti"
     dimension = 3
     Params = KittiParams
+    params: KittiParams
     suffixes = (".bin",)
 
     def __init__(self, path: str | Path, params: dict | None = None) -> None:

@@ -16,7 +16,9 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Colormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+# mpl_toolkits ships no type information (matplotlib's py.typed covers only matplotlib)
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # type: ignore[import-untyped]
 
 from slamrt.atlas import Atlas
 
@@ -108,7 +110,9 @@ def _draw_trajectory(ax: Axes, atlas: Atlas, cmap: Colormap) -> list[Line2D]:
         same_map = maps[1:] == maps[:-1]
         colours = [colour_of[state] for state in states[1:]]
         keep = np.flatnonzero(same_map)
-        lines = LineCollection(segments[keep], colors=[colours[i] for i in keep], linewidths=1.2)
+        lines = LineCollection(
+            list(segments[keep]), colors=[colours[i] for i in keep], linewidths=1.2
+        )
         ax.add_collection(lines)
     ax.scatter(xy[:, 0], xy[:, 1], s=2, c=[colour_of[s] for s in states], linewidths=0)
     ax.plot(*xy[0], marker="o", ms=6, mfc="none", mec="k", ls="")

@@ -15,6 +15,7 @@ left out; ``strict=True`` raises the DataError instead.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
@@ -30,7 +31,8 @@ _PLY_TYPES = {
     "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }  # fmt: skip
-_PLY_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
+_PLY_BYTE_ORDERS = {"binary_little_endian": "<", "binary_big_endian": ">"}
+_PLY_FORMATS = ("ascii", *_PLY_BYTE_ORDERS)
 
 
 class FolderParams(SourceParams):
@@ -39,6 +41,16 @@ class FolderParams(SourceParams):
     period: float = pydantic.Field(
         0.1, gt=0, description="Seconds between scans when the folder has no times.txt."
     )
+
+
+@dataclass
+class _PlyElement:
+    """One ``element`` of a PLY header: its properties as (name, dtype code or "list")."""
+
+    name: str
+    count: int
+    line: int
+    properties: list[tuple[str, str]] = field(default_factory=list)
 
 
 def _header(f: IO[bytes], path: Path, end: str, first: int = 1) -> list[tuple[int, list[str]]]:
@@ -61,58 +73,60 @@ def read_ply(path: Path) -> np.ndarray:
         if f.readline().strip() != b"ply":
             raise DataError("not a PLY file (first line must be 'ply')", path=path, line=1)
         header = _header(f, path, "end_header", first=2)
-        fmt, elements = None, []  # elements: [name, count, [(prop, dtype | "list")], line]
+        fmt: str | None = None
+        elements: list[_PlyElement] = []
         for lineno, w in header:
             if not w or w[0] in ("comment", "obj_info", "end_header"):
                 continue
             if w[0] == "format" and len(w) >= 2 and w[1] in _PLY_FORMATS:
                 fmt = w[1]
             elif w[0] == "element" and len(w) == 3 and w[2].isdigit():
-                elements.append([w[1], int(w[2]), [], lineno])
+                elements.append(_PlyElement(w[1], int(w[2]), lineno))
             elif w[0] == "property" and elements and len(w) == 3 and w[1] in _PLY_TYPES:
-                elements[-1][2].append((w[2], _PLY_TYPES[w[1]]))
+                elements[-1].properties.append((w[2], _PLY_TYPES[w[1]]))
             elif w[0] == "property" and elements and len(w) == 5 and w[1] == "list":
-                elements[-1][2].append((w[4], "list"))
+                elements[-1].properties.append((w[4], "list"))
             else:
                 raise DataError(
                     f"unexpected PLY header line {' '.join(w)!r}", path=path, line=lineno
                 )
         if fmt is None:
             raise DataError("PLY header has no supported 'format' line", path=path)
-        names = [e[0] for e in elements]
+        names = [el.name for el in elements]
         if "vertex" not in names:
             raise DataError("PLY file has no 'vertex' element", path=path)
         vertex = elements[names.index("vertex")]
-        props = [p for p, _ in vertex[2]]
+        props = [p for p, _ in vertex.properties]
         if not {"x", "y", "z"} <= set(props):
-            raise DataError("PLY vertex needs properties x, y, z", path=path, line=vertex[3])
+            raise DataError("PLY vertex needs properties x, y, z", path=path, line=vertex.line)
         before = elements[: names.index("vertex")]
         if fmt == "ascii":
-            skip = sum(e[1] for e in before)
+            skip = sum(el.count for el in before)
             for _ in range(skip):
                 f.readline()
             cols = [props.index(c) for c in "xyz"]
             try:
-                data = np.loadtxt(f, max_rows=vertex[1], usecols=cols, ndmin=2, dtype=np.float64)
+                data = np.loadtxt(f, max_rows=vertex.count, usecols=cols, ndmin=2, dtype=np.float64)
             except ValueError as e:
                 raise DataError(f"bad ASCII vertex data ({e})", path=path) from e
         else:
-            order = _PLY_FORMATS[fmt]
-            for e in [*before, vertex]:
-                if any(t == "list" for _, t in e[2]):
-                    msg = f"binary PLY: list property in element '{e[0]}' before the vertices"
-                    raise DataError(msg, path=path, line=e[3])
-            dtypes = [np.dtype([(p, order + t) for p, t in e[2]]) for e in before]
-            f.seek(sum(d.itemsize * e[1] for d, e in zip(dtypes, before, strict=True)), 1)
-            dtype = np.dtype([(p, order + t) for p, t in vertex[2]])
-            raw = f.read(dtype.itemsize * vertex[1])
-            if len(raw) < dtype.itemsize * vertex[1]:
-                msg = f"file ends early: {vertex[1]} vertices need {dtype.itemsize * vertex[1]} B"
+            order = _PLY_BYTE_ORDERS[fmt]
+            for el in [*before, vertex]:
+                if any(t == "list" for _, t in el.properties):
+                    msg = f"binary PLY: list property in element '{el.name}' before the vertices"
+                    raise DataError(msg, path=path, line=el.line)
+            dtypes = [np.dtype([(p, order + t) for p, t in el.properties]) for el in before]
+            f.seek(sum(d.itemsize * el.count for d, el in zip(dtypes, before, strict=True)), 1)
+            dtype = np.dtype([(p, order + t) for p, t in vertex.properties])
+            size = dtype.itemsize * vertex.count
+            raw = f.read(size)
+            if len(raw) < size:
+                msg = f"file ends early: {vertex.count} vertices need {size} B"
                 raise DataError(msg, path=path)
             rec = np.frombuffer(raw, dtype=dtype)
             data = np.stack([rec[c].astype(np.float64) for c in "xyz"], axis=1)
-    if len(data) != vertex[1]:
-        raise DataError(f"{len(data)} vertices found, header says {vertex[1]}", path=path)
+    if len(data) != vertex.count:
+        raise DataError(f"{len(data)} vertices found, header says {vertex.count}", path=path)
     return data.reshape(-1, 3)
 
 
@@ -181,6 +195,7 @@ class _CloudFolder(DataSourceBase):
     suffix = ""
     dimension = 3
     Params = FolderParams
+    params: FolderParams
 
     def __init__(self, path: str | Path, params: dict | None = None) -> None:
         super().__init__(path, params)

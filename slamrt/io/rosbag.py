@@ -125,7 +125,9 @@ class OdometryTrack:
         t = np.asarray(times)[order]
         keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
         self.times = t[keep]
-        self.positions = np.array([poses[i][0] for i in order])[keep] if len(t) else None
+        self.positions = (
+            np.array([poses[i][0] for i in order])[keep] if len(t) else np.zeros((0, 3))
+        )
         quats = np.array([poses[i][1] for i in order])[keep] if len(t) else None
         self.rotations = Rotation.from_quat(quats) if quats is not None else None
 
@@ -150,13 +152,14 @@ class RosBag(DataSourceBase):
 
     name = "rosbag"
     Params = RosbagParams
+    params: RosbagParams
     suffixes = (".bag", ".db3", ".mcap")
 
     def __init__(self, path: str | Path, params: dict | None = None) -> None:
         super().__init__(path, params)
         self.bag = _bag_paths(self.path)
         with self._reader() as reader:
-            self.topics = {c.topic: c.msgtype for c in reader.connections}
+            self.topics: dict[str, str] = {c.topic: c.msgtype for c in reader.connections}
             counts: dict[str, int] = {}
             for c in reader.connections:
                 counts[c.topic] = counts.get(c.topic, 0) + (c.msgcount or 0)
@@ -170,7 +173,7 @@ class RosBag(DataSourceBase):
             self.odom_topic: str | None = p.odom_topic
         else:
             self.odom_topic = (
-                None if p.odom_topic == "" or not odoms else max(odoms, key=counts.get)
+                None if p.odom_topic == "" or not odoms else max(odoms, key=counts.__getitem__)
             )
 
     @contextmanager
@@ -207,7 +210,7 @@ class RosBag(DataSourceBase):
         for msgtype in (CLOUD, SCAN):
             found = [t for t, m in self.topics.items() if m == msgtype]
             if found:
-                return max(found, key=counts.get), msgtype
+                return max(found, key=counts.__getitem__), msgtype
         raise self._missing(f"no {CLOUD} or {SCAN} topic")
 
     @classmethod

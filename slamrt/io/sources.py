@@ -55,8 +55,9 @@ class DataSourceBase:
     """
 
     name: ClassVar[str] = ""
-    dimension: ClassVar[int] = 3
-    Params: ClassVar[type[pydantic.BaseModel]] = SourceParams
+    dimension: int = 3
+    Params: ClassVar[type[SourceParams]] = SourceParams
+    params: SourceParams
 
     def __init__(self, path: str | Path, params: Mapping[str, Any] | None = None) -> None:
         self.path = Path(path)

@@ -126,7 +126,7 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
                     warnings.append(f"{path}:{lineno}: vertex {vid} defined again; last one kept")
                 vertices[vid] = _pose(dim, [float(x) for x in tok[2 : 2 + n]])
                 continue
-            n, ni = kind[1], kind[2]
+            _, n, ni = _EDGE[tag]
             if len(tok) < 3 + n + ni:
                 raise ValueError
             i, j = int(tok[1]), int(tok[2])

@@ -88,9 +88,8 @@ def _least_squares(p: Problem, rows, cols, vals, consts, w, k: int, knowns):
 def chordal_state(p: Problem, start: State) -> State:
     """Chordal initialisation of ``p``; anchors keep their poses from ``start``."""
     m = p.i.size
-    info_rot = p.omega[:, 2, 2] if p.dim == 2 else None
     if p.dim == 2:
-        kappa = np.maximum(info_rot, 1e-12)
+        kappa = np.maximum(p.omega[:, 2, 2], 1e-12)
         c, s = np.cos(p.z.rot), np.sin(p.z.rot)
         # [c_j, s_j] - R(theta_ij) [c_i, s_i] = 0: two equations per edge.
         r0, r1 = 2 * np.arange(m), 2 * np.arange(m) + 1

@@ -12,10 +12,14 @@ in natural order with diagonal pivots (H is symmetric positive definite).
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse import coo_matrix, csc_matrix
 from scipy.sparse.linalg import splu
+
+if TYPE_CHECKING:
+    from sksparse.cholmod import Factor
 
 try:  # optional: scikit-sparse builds against SuiteSparse, which pip cannot always provide
     from sksparse.cholmod import analyze as _analyze
@@ -75,7 +79,7 @@ class NormalEquations:
             var[free] = node_order(free.size, vi[both], vj[both])
         self.var = var
         self.n = free.size * d
-        self._symbolic = None
+        self._symbolic: Factor | None = None  # CHOLMOD's analysis of the pattern, made once
         vi, vj = var[i], var[j]
         self._pattern(vi, vj)
         self.grad_rows = [

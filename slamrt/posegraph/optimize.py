@@ -165,6 +165,7 @@ def optimize(
             problem, normal, state, stage, lm, cfg if n == len(stages) - 1 else rough, callback, it
         )
         state, it = out.state, out.iterations
+    assert out is not None, "_kernel_stages returns at least one stage"
     state, cost, chi = out.state, out.cost, out.chi
     if update:
         for node_id, pose in problem.poses(state).items():

@@ -88,7 +88,7 @@ def add_wrong_closures(
     info = (loops[0] if loops else graph.edges[0]).information
     ids = sorted(graph.nodes)
     count = max(1, int(round(fraction * max(len(loops), 1))))
-    added = []
+    added: list[Edge] = []
     while len(added) < count:
         a, b = sorted(rng.choice(ids, size=2, replace=False))
         if b - a < 10:

@@ -55,7 +55,7 @@ _TOP = {
     "start",
     "steps",
 }
-LIDAR_DEFAULTS = {"rings": 16, "azimuth_step": 1.0, "max_range": 20.0, "height": 0.4}
+LIDAR_DEFAULT_MODEL = LidarModel(rings=16, azimuth_step=1.0, max_range=20.0, height=0.4)
 _STEP = {"label", "path", "wait", "kidnap", "sensor_failure", "power_off", "power_on", "stop"}
 
 
@@ -108,7 +108,7 @@ class Scenario:
     rate: float = 10.0
     robot: Robot = field(default_factory=Robot)
     laser2d: Laser2D = field(default_factory=Laser2D)
-    lidar3d: Lidar3D = field(default_factory=lambda: Lidar3D(LidarModel(**LIDAR_DEFAULTS)))
+    lidar3d: Lidar3D = field(default_factory=lambda: Lidar3D(LIDAR_DEFAULT_MODEL))
     odometry: Odometry = field(default_factory=Odometry)
 
     def with_seed(self, seed: int) -> Scenario:
@@ -129,22 +129,70 @@ _COUNTS = {"beams", "rings"}
 _TEXTS = {"dark"}
 
 
-def _numbers(w: Where, data: YDict, key: str, allowed: set[str]) -> dict[str, float | int | str]:
+@dataclass
+class _Options:
+    """The checked options of one section, by kind: numbers, whole numbers (counts), texts."""
+
+    numbers: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+    texts: dict[str, str] = field(default_factory=dict)
+
+
+def _options(w: Where, data: YDict, key: str, allowed: set[str]) -> _Options:
     """The options of one section: numbers (whole numbers for counts; text for ``dark``)."""
     spec = w.mapping(data, key, key) if key in data else YDict()
     w.unknown_keys(spec, allowed, key)
-    out: dict[str, float | int | str] = {}
+    out = _Options()
     for k in spec:
         if k in _TEXTS:
             if spec[k] not in ("empty", "garbage"):
                 raise w.error(f"{key}.{k} must be empty or garbage, not {spec[k]!r}", spec, k)
-            out[k] = spec[k]
+            out.texts[k] = spec[k]
             continue
         value = w.number(spec, k, f"{key}.{k}", positive=k in _COUNTS)
         if k in _COUNTS and value != int(value):
             raise w.error(f"{key}.{k} must be a whole number, not {spec[k]!r}", spec, k)
-        out[k] = int(value) if k in _COUNTS else value
+        if k in _COUNTS:
+            out.counts[k] = int(value)
+        else:
+            out.numbers[k] = value
     return out
+
+
+def _laser2d(o: _Options) -> Laser2D:
+    d, number = Laser2D(), o.numbers.get
+    return Laser2D(
+        beams=o.counts.get("beams", d.beams),
+        fov=number("fov", d.fov),
+        max_range=number("max_range", d.max_range),
+        min_range=number("min_range", d.min_range),
+        range_noise=number("range_noise", d.range_noise),
+        dropout=number("dropout", d.dropout),
+        dark=o.texts.get("dark", d.dark),
+    )
+
+
+def _lidar3d(o: _Options) -> Lidar3D:
+    d, number = LIDAR_DEFAULT_MODEL, o.numbers.get
+    model = LidarModel(
+        rings=o.counts.get("rings", d.rings),
+        vertical_fov=number("vertical_fov", d.vertical_fov),
+        azimuth_step=number("azimuth_step", d.azimuth_step),
+        max_range=number("max_range", d.max_range),
+        range_noise=number("range_noise", d.range_noise),
+        height=number("height", d.height),
+    )
+    return Lidar3D(model, number("dropout", 0.01))
+
+
+def _odometry(o: _Options) -> Odometry:
+    d, number = Odometry(), o.numbers.get
+    return Odometry(
+        trans=number("trans", d.trans),
+        trans_per_rad=number("trans_per_rad", d.trans_per_rad),
+        rot=number("rot", d.rot),
+        rot_per_m=number("rot_per_m", d.rot_per_m),
+    )
 
 
 class _Parser:
@@ -260,15 +308,15 @@ def load_scenario(source: str | Path) -> Scenario:
     world_ref = data["world"]
     world_path = (path.parent / world_ref) if world_ref.endswith((".yaml", ".yml")) else None
     world = load_world(world_path if world_path is not None else find_builtin(world_ref, "world"))
-    r = _numbers(w, data, "robot", {"speed", "turn_rate", "radius"})
+    r = _options(w, data, "robot", {"speed", "turn_rate", "radius"}).numbers
     robot = Robot(
         r.get("speed", 0.3), math.radians(r.get("turn_rate", 60.0)), r.get("radius", 0.17)
     )
-    laser = Laser2D(**_numbers(w, data, "laser2d", set(Laser2D.__dataclass_fields__)))
-    l3 = _numbers(w, data, "lidar3d", set(LidarModel.__dataclass_fields__) | {"dropout"})
-    dropout = l3.pop("dropout", 0.01)
-    lidar = Lidar3D(LidarModel(**{**LIDAR_DEFAULTS, **l3}), dropout)
-    odometry = Odometry(**_numbers(w, data, "odometry", set(Odometry.__dataclass_fields__)))
+    laser = _laser2d(_options(w, data, "laser2d", set(Laser2D.__dataclass_fields__)))
+    lidar = _lidar3d(
+        _options(w, data, "lidar3d", set(LidarModel.__dataclass_fields__) | {"dropout"})
+    )
+    odometry = _odometry(_options(w, data, "odometry", set(Odometry.__dataclass_fields__)))
     parser = _Parser(path, world, robot.radius)
     if "start" not in data:
         raise w.error("a scenario needs start: a place or [x, y]", data)

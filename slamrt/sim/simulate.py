@@ -96,7 +96,9 @@ class _Run:
         session = self.sessions[-1]
         failed = self.failed()
         ranges = self.sensor.scan(self.sc.world, self.pose, self.rng, failed)
-        odo = None if not session.frames else self.sc.odometry.measure(motion, self.rng)
+        odo = None
+        if session.frames and motion is not None:  # a session's first frame has no odometry
+            odo = self.sc.odometry.measure(motion, self.rng)
         session.frames.append(Frame(self.time, ranges, odo, self.pose, failed))
         self.time += self.dt
 

@@ -201,7 +201,7 @@ def load_world(path: str | Path) -> World:
         solids += b
     places_yaml = data.get("places") or YDict()
     regions_yaml = data.get("regions") or YDict()
-    if not isinstance(places_yaml, dict) or not isinstance(regions_yaml, dict):
+    if not isinstance(places_yaml, YDict) or not isinstance(regions_yaml, YDict):
         raise w.error("places and regions must be mappings", data)
     world = World(
         name=str(data.get("name", Path(path).stem)),

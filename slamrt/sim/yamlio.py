@@ -18,14 +18,14 @@ import yaml
 from slamrt.errors import ConfigError
 
 
-class YDict(dict):
+class YDict(dict[Any, Any]):
     """A mapping that remembers its line and the line of each key."""
 
     line: int = 0
     lines: dict[Any, int]
 
 
-class YList(list):
+class YList(list[Any]):
     """A sequence that remembers its line and the line of each item."""
 
     line: int = 0
@@ -107,7 +107,7 @@ class Where:
     def mapping(self, container: Any, key: Any, what: str) -> YDict:
         """``container[key]`` as a mapping, else an error naming ``what``."""
         value = container[key] if key is not None else container
-        if not isinstance(value, dict):
+        if not isinstance(value, YDict):
             raise self.error(f"{what} must be a mapping", container, key)
         return value
 

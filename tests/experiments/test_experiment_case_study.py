@@ -13,7 +13,7 @@ from dataclasses import replace
 import pytest
 
 from slamrt.chart import load_chart
-from slamrt.config.model import shipped_charts
+from slamrt.chart.loader import shipped_charts
 from slamrt.experiments.case_study import markdown, run_case_study
 from slamrt.experiments.kidnap import run_kidnap
 from slamrt.experiments.table2 import CHARTS

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from slamrt.chart import load_chart
-from slamrt.config.model import shipped_charts
+from slamrt.chart.loader import shipped_charts
 from slamrt.experiments.table2 import CHARTS, STEPS, TABLE2, cell_matches, paper_name
 from slamrt.experiments.timeline import step_cells, timeline_text
 

@@ -17,11 +17,13 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 from slamrt_plugins.fake import FakeMapStore, FakeParams
+from slamrt_plugins.loops.graph import accepted_closures
 from slamrt_plugins.map_repair.pool_removal import MapRepairParams, PoolRemovalRepair
 from slamrt_plugins.optimizer.posegraph import GlobalOptimizerParams, PoseGraphOptimizer
 
 from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
+from slamrt.components.board import MapHandover
 from slamrt.components.componentset import ComponentSet
 from slamrt.components.context import SlamContext
 from slamrt.config import TRACKING_ONLY_TOML, load_config
@@ -33,6 +35,7 @@ from slamrt.io.trajectory import Trajectory
 from slamrt.mapstore import MapStore
 from slamrt.pipeline import run
 from slamrt.posegraph import se2
+from slamrt.posegraph.graph import EdgeKind
 
 INFO = np.diag([1 / 0.05**2, 1 / 0.05**2, 1 / np.radians(1.0) ** 2])  # a confident matcher
 #: Closures from the reference must allow for the front end's error against it: the tracker's
@@ -134,7 +137,7 @@ def test_wrong_pool_on_intel_is_found_and_removed(intel) -> None:
     pools = right_pools(atlas, reference)
     left_out = 0
     for pool in pools:
-        ctx.blackboard["accepted_closures"] = {"pool": pool, "kind": "loop"}
+        ctx.board.accepted = accepted_closures(pool, EdgeKind.LOOP)
         if optimizer.optimize(ctx) != {"consistent_map": True}:
             # The reference and the front end disagree here (a node anchored on a frame the
             # tracker got several degrees wrong): not a closure this test can call right.
@@ -150,12 +153,13 @@ def test_wrong_pool_on_intel_is_found_and_removed(intel) -> None:
     ids = sorted(k for k, n in atlas.graph.nodes.items() if n.map_id == biggest)
     assert len(ids) >= 100
     a, b = ids[len(ids) // 6], ids[len(ids) * 2 // 3]  # far apart along the path
-    ctx.blackboard["accepted_closures"] = {"pool": wrong_pool(atlas.graph, a, b), "kind": "loop"}
+    ctx.board.accepted = accepted_closures(wrong_pool(atlas.graph, a, b), EdgeKind.LOOP)
     assert optimizer.optimize(ctx) == {"consistent_map": False}
     wrong = max(atlas.graph.pools())
     assert PoolRemovalRepair(MapRepairParams()).repair(ctx) == {"repaired": True}
-    record = ctx.blackboard["repair"]
-    assert record["pool"] == wrong and record["edges"] == [(b, a), (b + 1, a + 1), (b + 2, a + 2)]
+    record = ctx.board.repair
+    assert record is not None
+    assert record.pool == wrong and record.edges == [(b, a), (b + 1, a + 1), (b + 2, a + 2)]
     assert optimizer.optimize(ctx) == {"consistent_map": True}
     repaired = relations_error(atlas, relations)
     assert repaired <= 1.1 * clean, (clean, repaired)
@@ -178,7 +182,8 @@ class WrongPoolValidator:
     def validate(self, ctx: SlamContext) -> dict[str, bool]:
         graph = ctx.atlas.graph
         if self.injected is not None:  # it keeps believing in its pool for a while
-            self.agreement.append(ctx.blackboard.get("consistency", {}).get("agreement"))
+            evidence = ctx.board.consistency
+            self.agreement.append(evidence.agreement if evidence is not None else None)
             held = ctx.frame < self.injected["frame"] + self.HOLD
             return {"able_to_localize": held and self.injected["pool"] in graph.pools()}
         if ctx.frame < self.AT or len(graph.nodes) < 80:
@@ -197,15 +202,14 @@ class WrongPoolValidator:
         a = same[0]
         pool = wrong_pool(graph, a, b)
         self.injected = {"a": a, "b": b, "pool": graph.next_pool_id(), "frame": ctx.frame}
-        tracked = ctx.blackboard["tracking"]["pose"]
+        assert ctx.board.tracking is not None
+        tracked = ctx.board.tracking.pose
         in_b = np.linalg.inv(graph.nodes[b].pose) @ tracked
         local = next(lm for lm in ctx.atlas.local_maps.values() if lm.node_id == a)
-        ctx.blackboard["accepted_closures"] = {"pool": pool, "kind": "loop"}
-        ctx.blackboard["load_local_map"] = {
-            "points": local.points,
-            "pose": np.linalg.inv(pool[0]["measurement"]) @ in_b,
-            "node_id": a,
-        }
+        ctx.board.accepted = accepted_closures(pool, EdgeKind.LOOP)
+        ctx.board.handover = MapHandover(
+            points=local.points, pose=np.linalg.inv(pool[0]["measurement"]) @ in_b, node_id=a
+        )
         return {"able_to_localize": True}
 
     def reset(self, ctx: SlamContext) -> dict[str, bool]:
@@ -238,6 +242,7 @@ def test_chart_goes_through_corrupted_map_back_to_idle(intel) -> None:
     assert "Idle" in after[corrupted:]
     assert after[corrupted : corrupted + 4] == ["CorruptedMap", "Repairing", "RepairCheck", "Idle"]
     assert "Final" not in after  # the run goes on after the repair
-    record = context.blackboard["repair"]
-    assert record["repaired"] and record["pool"] == fault.injected["pool"]
+    record = context.board.repair
+    assert record is not None
+    assert record.repaired and record.pool == fault.injected["pool"]
     assert fault.injected["pool"] not in context.atlas.graph.pools()

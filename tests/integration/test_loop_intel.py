@@ -16,10 +16,11 @@ Intel frames, each loss starting a disconnected map that loop closing cannot joi
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
-from slamrt_plugins.geometry.icp2d import pose_difference
+from slamrt_plugins.geometry.lie import pose_difference
 from slamrt_plugins.loops.detector_2d import GridLoopDetector2D, LoopDetector2DParams
 from slamrt_plugins.loops.validator import ConsensusLoopValidator, LoopValidatorParams
 from slamrt_plugins.map_merger.local_maps import LocalMapMerger, MapMergerParams
@@ -27,6 +28,7 @@ from slamrt_plugins.tracker.checks import CheckParams
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 
 from slamrt.atlas import Atlas
+from slamrt.components.board import Closure
 from slamrt.components.context import SlamContext
 from slamrt.eval.carmen_reference import read_carmen_reference
 from slamrt.io.carmen import CarmenLog
@@ -34,17 +36,12 @@ from slamrt.posegraph.graph import Edge, EdgeKind
 from slamrt.posegraph.optimize import optimize
 
 
-def insert(atlas: Atlas, pool: list[dict]) -> None:
+def insert(atlas: Atlas, pool: Sequence[Closure]) -> None:
     graph = atlas.graph
     pool_id = graph.next_pool_id()
     for c in pool:
         edge = Edge(
-            c["source_node"],
-            c["target_node"],
-            c["measurement"],
-            c["information"],
-            EdgeKind.LOOP,
-            pool_id,
+            c.source_node, c.target_node, c.measurement, c.information, EdgeKind.LOOP, pool_id
         )
         graph.add_edge(edge)
     optimize(graph, kernel="dcs")
@@ -75,7 +72,9 @@ def run(measurements: list) -> tuple[SlamContext, ConsensusLoopValidator, list[s
         if state == "Mapping" and localized:
             state = "Localized"
             tracker.load_local_map(ctx)
-            insert(ctx.atlas, ctx.blackboard.pop("accepted_closures")["pool"])
+            accepted = ctx.board.take_accepted()
+            assert accepted is not None
+            insert(ctx.atlas, accepted.closures)
         elif state == "Localized" and not localized:
             state = "Mapping"
         states.append(state)

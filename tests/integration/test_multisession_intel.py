@@ -193,8 +193,11 @@ def test_second_session_relocalizes_in_the_saved_map_and_merges(sessions) -> Non
     # again at half the inlier distance, half_turn_fine); counted by node id, 21 (16 with
     # SkylakeX), and the same count merged a session from scan 600 25-28 m off; 29 before the
     # relocalizer followed its pool's hypotheses, 53 with the relocalizer alone, 145 before
-    # the point-to-line tracker
-    assert localized[0] <= 21
+    # the point-to-line tracker. The bound allows one query node more than measured: the pool
+    # waiting for the next independent query node (node 73, step 25, as when the half-turn tie
+    # dropped node 70's places) is still a right relocalization; the regressions above (29,
+    # 53, 145) are not. A margin of 4 steps over the 21 of all four kernels in docs/results.md.
+    assert localized[0] <= 25
 
 
 @pytest.mark.xfail(

@@ -1,15 +1,20 @@
-"""Relocalization on the real Intel log: a kidnapping merged back, and the time it costs.
+"""Relocalization on the real Intel log: a kidnapping merged back, and the work it costs.
 
 The kidnapped log is written here (``reloc_helpers.kidnapped_log``): 60 scans removed and no
 odometry motion across the gap. The first runs use the real tracker, merger, validator,
 optimizer and the ``global2d`` relocalizer, without a loop detector, so that every merge is the
 relocalizer's; the last test runs the default configuration (loop closing on), as a user would.
-Ground truth (the relations file) is read by the evaluation only.
+Ground truth (the relations file) is read by the evaluation only. The relocalizer's cost is
+checked in the unit its budget counts (place matches), which is the same on every machine.
 """
 
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
 
 import pytest
 
@@ -17,6 +22,7 @@ from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
 from slamrt.io.relations import read_relations
 from slamrt.io.trajectory import read_tum
 from slamrt.pipeline import run
+from slamrt.session import Session
 from tests.unit.plugins.relocalizer.test_reloc_helpers import (
     config_text,
     entered_sequence,
@@ -31,6 +37,58 @@ def _relations_error(out, relations) -> float:
     return score_relations(estimate, relations, time_offset=INTEL_TIME_OFFSET).trans_mean
 
 
+class TimeBudget(Protocol):
+    """What is read of the relocalizer's budget: its parameters and the units drawn so far."""
+
+    per_frame: float
+    burst: float
+    spent: float
+
+
+@dataclass
+class BudgetUse:
+    """One budget of the relocalizer (a new one at each ``reset``) and what was drawn from it."""
+
+    budget: TimeBudget
+    frames_searched: int = 0
+    most_in_one_frame: float = 0.0
+
+
+@dataclass
+class SearchWork:
+    """The relocalizer's search over a run: its budgets, in order."""
+
+    budgets: list[BudgetUse] = field(default_factory=list)
+
+    def use_of(self, budget: TimeBudget) -> BudgetUse:
+        if not self.budgets or self.budgets[-1].budget is not budget:
+            self.budgets.append(BudgetUse(budget))
+        return self.budgets[-1]
+
+
+def _run_watching_the_search(data: Path, out: Path, config: Path) -> SearchWork:
+    """A whole run (outputs as ``slamrt run`` writes them), noting after every frame the
+    relocalizer's budget, whether it searched (its board note) and the matches it ran."""
+    work = SearchWork()
+    session = Session.open(data, output_dir=out, config=config)
+    relocalizer = session.components.component("relocalizer")
+    last_note = None
+    while True:
+        budget, spent = relocalizer.budget, relocalizer.budget.spent
+        if session.step() is None:
+            break
+        note = session.context.board.relocalization
+        searched = note is not None and note is not last_note and note.searching
+        last_note = note
+        if relocalizer.budget is not budget:  # reset on this frame: a new, full budget
+            budget, spent = relocalizer.budget, 0.0
+        use = work.use_of(budget)
+        use.frames_searched += int(searched)
+        use.most_in_one_frame = max(use.most_in_one_frame, budget.spent - spent)
+    session.close()
+    return work
+
+
 @pytest.fixture(scope="module")
 def intel(shared_data, tmp_path_factory):
     log = shared_data / "intel" / "intel-corrected.log.gz"
@@ -39,16 +97,14 @@ def intel(shared_data, tmp_path_factory):
         pytest.skip(f"{log} or {relations} not found")
     folder = tmp_path_factory.mktemp("reloc-intel")
     (folder / "reloc.toml").write_text(config_text("global2d"))
-    (folder / "mapping.toml").write_text(config_text("fake"))
     run(log, output_dir=folder / "uncut", config=folder / "reloc.toml", plot=False)
     cut = kidnapped_log(log, folder / "kidnapped.log", 300, 360)
-    run(cut, output_dir=folder / "kidnapped", config=folder / "reloc.toml", plot=False)
-    run(cut, output_dir=folder / "mapping", config=folder / "mapping.toml", plot=False)
-    return folder, log, read_relations(relations)
+    search = _run_watching_the_search(cut, folder / "kidnapped", folder / "reloc.toml")
+    return folder, log, read_relations(relations), search
 
 
 def test_kidnapping_gives_a_new_map_that_relocalizes_and_merges(intel) -> None:
-    folder, log, relations = intel
+    folder, log, relations, _ = intel
     out = folder / "kidnapped"
     entered = entered_sequence(out / "trace.jsonl")
     idle = [s for s, states in entered if "Idle" in states and s > 1]
@@ -66,19 +122,23 @@ def test_kidnapping_gives_a_new_map_that_relocalizes_and_merges(intel) -> None:
     assert error <= 1.2 * uncut
 
 
-def test_relocalization_costs_less_than_twice_mapping_alone(intel) -> None:
-    """The kidnapped log with the relocalizer searching (from the kidnapping on) and without."""
-    folder, _, _ = intel
+def test_the_relocalization_search_stays_within_its_match_budget(intel) -> None:
+    """The kidnapped log: the relocalizer searches from the kidnapping on, and its work is what
+    its budget (a token bucket counted in place matches) allows: at most ``ceil(burst)``
+    matches on one frame, and over a budget's life (from one ``reset`` to the next) fewer than
+    ``burst + per_frame x frames searched + 1`` (the last match may take the credit below zero,
+    by less than one match). Wall time is printed, not asserted: it depends on the machine."""
+    folder, _, _, search = intel
     reloc = json.loads((folder / "kidnapped" / "summary.json").read_text())
-    mapping = json.loads((folder / "mapping" / "summary.json").read_text())
-    per_frame = reloc["wall_time_s"] / reloc["frames"]
-    alone = mapping["wall_time_s"] / mapping["frames"]
     spent = reloc["component_time_s"].get("relocalizer.relocalize", 0.0) / reloc["frames"]
-    print(
-        f"per frame: {1e3 * per_frame:.1f} ms with relocalization ({1e3 * spent:.2f} ms in it), "
-        f"{1e3 * alone:.1f} ms mapping alone"
-    )
-    assert per_frame <= 2.0 * alone
+    matches = sum(use.budget.spent for use in search.budgets)
+    searched = sum(use.frames_searched for use in search.budgets)
+    print(f"{matches:.0f} matches on {searched} frames searched; {1e3 * spent:.2f} ms per frame")
+    assert searched > 0 and matches > 0, "the relocalizer never searched after the kidnapping"
+    for use in search.budgets:
+        b = use.budget
+        assert use.most_in_one_frame <= math.ceil(b.burst)
+        assert b.spent < b.burst + b.per_frame * use.frames_searched + 1.0
 
 
 def test_kidnapping_under_the_default_config_is_as_accurate_as_the_uncut_run(
@@ -89,7 +149,7 @@ def test_kidnapping_under_the_default_config_is_as_accurate_as_the_uncut_run(
     the evaluation would fill them in from odometry that shows no motion). Measured (SuperLU):
     0.141 m vs 0.132 m (1.07x) on 2812 of the 2984 relations; Idle at the kidnapping, Core
     (Mapping and Relocalize) on the next frame, one map at the end."""
-    folder, log, relations = intel
+    folder, log, relations, _ = intel
     out = tmp_path / "kidnapped-default"
     run(folder / "kidnapped.log", output_dir=out, plot=False)
     entered = entered_sequence(out / "trace.jsonl")

@@ -8,8 +8,8 @@ scans before it. (A scan of a look-alike place is perceptual aliasing, which no 
 can see; about a third of random scans from 5 m or more away are such look-alikes here.)
 
 A fault every 5 frames from frame 20 (177 faults) is the default test; the slow one places
-them from frames 20 to 24: 176, 177, 177, 177 and 176 of 177 flagged (883 of 885), with one
-clean frame of the log flagged (frame 866; measured with the tracker's defaults).
+them from frames 20 to 24. Each asserts that at most 1% of the faults pass and that at most 2
+clean frames of the log are flagged (with the tracker's defaults).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 
 from slamrt.components.context import SlamContext
 from slamrt.io.carmen import CarmenLog
+from tests.unit.plugins.tracker.test_tracker import result_fields
 
 FAULT_EVERY = 5
 FAULT_START = 20
@@ -47,7 +48,7 @@ def track(measurements) -> list[dict]:
     for m in measurements:
         ctx.measurement, ctx.frame = m, m.index
         flags = tracker.track(ctx)
-        out.append(dict(ctx.blackboard["tracking"], flag=flags["able_to_track"]))
+        out.append(result_fields(ctx, flag=flags["able_to_track"]))
     return out
 
 
@@ -93,8 +94,7 @@ def test_clean_intel_is_tracked(intel) -> None:
     results = track(measurements)
     lost = [(r["frame"], r["reason"]) for r in results if not r["flag"]]
     assert len(lost) < 0.01 * len(results), lost  # under 1% is the bar
-    # measured: none (866, 366 and 573, corridor views, with earlier versions of the 2D
-    # refinement)
+    # a corridor view may be flagged when the registration's rounding changes
     assert len(lost) <= 2, lost
     assert results[0]["reason"] == "first_frame"
 

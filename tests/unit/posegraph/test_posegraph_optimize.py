@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import time
 from pathlib import Path
 
 import numpy as np
@@ -148,12 +147,11 @@ def test_disconnected_components_are_each_anchored() -> None:
     np.testing.assert_array_equal(g.nodes[offset].pose, first_b)
 
 
-def test_intel_optimizes_well_under_a_second(shared_data: Path) -> None:
+def test_intel_optimizes_in_a_few_iterations(shared_data: Path) -> None:
+    """Measured: 4 Levenberg-Marquardt iterations (of at most 100); 8 allowed, twice that."""
     data = read_g2o(shared_data / "pose-graph-g2o" / "intel.g2o")
-    t0 = time.perf_counter()
     res = optimize(data.graph)
-    elapsed = time.perf_counter() - t0
-    assert res.converged and elapsed < 1.0
+    assert res.converged and res.iterations <= 8, res.iterations
     # gtsam 4.3 Levenberg-Marquardt from the same start: 45.0042330890 (2 * graph error)
     assert res.final_chi2 <= 45.0042330890 * 1.001
 

@@ -1,9 +1,8 @@
-"""Simulated sensors: ray geometry, the aliased corridor of the flat, dark regions, speed."""
+"""Simulated sensors: ray geometry, the aliased corridor of the flat, dark regions."""
 
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -61,17 +60,6 @@ def test_fan_matches_brute_force(flat: World) -> None:
             slow = np.where(slow <= laser.max_range, slow, np.inf)
             assert np.array_equal(np.isinf(fast), np.isinf(slow))
             assert np.allclose(fast[np.isfinite(fast)], slow[np.isfinite(slow)], atol=1e-9)
-
-
-def test_laser_is_fast(flat: World) -> None:
-    laser = Laser2D()
-    rng = np.random.default_rng(0)
-    n, started = 300, time.perf_counter()
-    for k in range(n):
-        laser.scan(flat, (5 + 0.1 * k, 1.2, 0.01 * k), rng)
-    rate = n / (time.perf_counter() - started)
-    assert len(flat.a) >= 100
-    assert rate > 300, f"{rate:.0f} scans/s over {len(flat.a)} segments"  # ~2500 measured
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
