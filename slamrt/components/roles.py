@@ -15,14 +15,16 @@ Data sources (group ``slamrt.data_source``) follow the smaller ``DataSource`` pr
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from pathlib import Path
 from types import MappingProxyType
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
-from pydantic import BaseModel
+if TYPE_CHECKING:  # annotations only: the chart checker imports this module and stays light
+    from pathlib import Path
 
-from slamrt.components.context import SlamContext
-from slamrt.measurement import Measurement
+    from pydantic import BaseModel
+
+    from slamrt.components.context import SlamContext
+    from slamrt.measurement import Measurement
 
 #: What an operation returns: flag updates (only the component's declared flags) or None.
 FlagUpdates = Mapping[str, bool] | None
