@@ -6,6 +6,9 @@
   ``on_transition``; it names its own transition, so each transition taken is reported once
   (python-statemachine re-runs the outer transition's generic listener callbacks for every
   compound state the transition enters by default, which a listener cannot tell apart);
+- ``<send event delay>`` with a positive delay goes to ``schedule(event, seconds)`` (the
+  machine's :class:`~slamrt.chart.machine.DelayedEvents`, never a wall-clock wait); without a
+  delay the event joins the machine's external queue at once;
 - ``<log>`` goes to the Python logger ``slamrt.chart`` (level INFO), never to stdout; in a
   trusted chart a ``<log>`` nested in ``<if>``/``<foreach>``/``<finalize>`` reaches the engine
   as a marked ``<script>`` (:data:`LOG_SCRIPT`) that :class:`TrustedEvaluator` turns into the
@@ -23,6 +26,7 @@ from statemachine.io import model as ir
 from statemachine.io.actions import CallableAction, create_action_callable
 from statemachine.io.evaluators import PythonEvaluator
 
+from slamrt.chart.checks import delay_seconds
 from slamrt.chart.model import Action, Call, Log, Raise, Send, Transition
 
 logger = logging.getLogger("slamrt.chart")
@@ -73,13 +77,15 @@ class Block(CallableAction):
     ``listener`` may be None or lack ``on_action``: then calls are not announced.
     """
 
-    def __init__(self, actions: tuple[Action, ...], evaluator: Any, call, listener) -> None:
+    def __init__(
+        self, actions: tuple[Action, ...], evaluator: Any, call, listener, schedule=None
+    ) -> None:
         super().__init__()
         self.action = actions
-        self._steps = [self._step(a, evaluator, call, listener) for a in actions]
+        self._steps = [self._step(a, evaluator, call, listener, schedule) for a in actions]
 
     @staticmethod
-    def _step(action: Action, evaluator: Any, call, listener) -> Callable[..., Any]:
+    def _step(action: Action, evaluator: Any, call, listener, schedule) -> Callable[..., Any]:
         if isinstance(action, Call):
             op = action.op
             notify = getattr(listener, "on_action", None)
@@ -94,7 +100,14 @@ class Block(CallableAction):
         if isinstance(action, Raise):
             return create_action_callable(ir.RaiseAction(event=action.event), evaluator)
         if isinstance(action, Send):
-            send = ir.SendAction(event=action.event, delay=action.delay)
+            seconds = delay_seconds(action.delay) if action.delay else 0.0
+            if seconds > 0 and schedule is not None:
+                event = action.event
+                return lambda *a, **k: schedule(event, seconds)
+            # no scheduler (a trusted chart): the engine's own timer keeps the delay
+            send = ir.SendAction(
+                event=action.event, delay=action.delay if schedule is None else None
+            )
             return create_action_callable(send, evaluator)
         if isinstance(action, Log):
             return log_step(action.label, action.expr, evaluator)

@@ -26,7 +26,7 @@ from statemachine.io.interpreter import Interpreter
 
 from slamrt.chart.actions import Block, Report, TrustedEvaluator
 from slamrt.chart.guards import compile_guard, parse_guard
-from slamrt.chart.machine import ChartMachine, Listener
+from slamrt.chart.machine import ChartMachine, DelayedEvents, Listener
 from slamrt.chart.model import Action, Chart, StateNode, Transition
 from slamrt.errors import ChartError
 
@@ -163,8 +163,9 @@ def to_definition(
     return definition
 
 
-def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
-    """The engine's StateChart class for ``chart`` (not yet started)."""
+def build_class(chart: Chart, *, guard, call, listener: Listener | None = None, schedule=None):
+    """The engine's StateChart class for ``chart`` (not yet started); ``schedule(event, s)``
+    receives the events of ``<send delay>`` (see :class:`~slamrt.chart.machine.DelayedEvents`)."""
     if chart.trusted:
         evaluator: Any = TrustedEvaluator()
         reader = TrustedReader(evaluator, chart.base_dir)
@@ -178,7 +179,8 @@ def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
     notify = getattr(listener, "on_transition", None)
     definition = to_definition(
         chart,
-        lambda b: Block(b, evaluator, call, listener),
+        # trusted charts (the W3C suite, which runs on its own) keep the engine's own timers
+        lambda b: Block(b, evaluator, call, listener, None if chart.trusted else schedule),
         (lambda t: Report(t, notify)) if notify is not None else None,
     )
     try:
@@ -194,8 +196,9 @@ def build_class(chart: Chart, *, guard, call, listener: Listener | None = None):
 
 def build_machine(chart: Chart, *, guard, call, listener: Listener | None = None) -> ChartMachine:
     """Build and start the machine (entering the initial configuration runs entry actions)."""
-    cls = build_class(chart, guard=guard, call=call, listener=listener)
-    return ChartMachine(cls, chart, listener)
+    delayed = DelayedEvents()
+    cls = build_class(chart, guard=guard, call=call, listener=listener, schedule=delayed.add)
+    return ChartMachine(cls, chart, listener, delayed)
 
 
 class TrustedReader:

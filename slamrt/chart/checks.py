@@ -1,33 +1,70 @@
 """Checks of a chart's meaning, run after its structure is known to be sound.
 
-Each check appends diagnostics: dangling targets and initial states, compound states with
-nothing to enter, unreachable states, no reachable final state (warning), guards naming
-unknown flags (with a did-you-mean), actions no configured component provides, malformed
-delays, and eventless transitions of one state whose guards can hold together (warning).
+Each check appends diagnostics: a chart without states, dangling targets and initial states,
+compound states with nothing to enter, history defaults that do not lead inside their parent,
+unreachable states, no reachable final state (warning), guards naming unknown flags (with a
+did-you-mean, for the first :data:`MAX_HINTS` problems), actions no configured component
+provides, malformed delays or delays over :data:`MAX_DELAY_S`, and eventless transitions of one
+state whose guards can hold together (warning, once per transition). Every check is linear in
+the chart's size (the overlap check times ``2**flags`` of one state, flags capped at 16).
 """
 
 from __future__ import annotations
 
 import difflib
 import re
+from contextvars import ContextVar
 
 from slamrt.chart.bindings import STANDARD_FLAGS, ChartBindings
 from slamrt.chart.diagnostics import Report
-from slamrt.chart.guards import can_hold_together, flag_names
-from slamrt.chart.model import Call, Chart, Send, Transition, Where
+from slamrt.chart.guards import first_overlaps, flag_names
+from slamrt.chart.model import Call, Chart, Send, StateNode, Transition, Trusted, Where
 from slamrt.chart.reachability import reachable_states
 
 _OP = re.compile(r"^[a-z_][a-z0-9_]*\.[a-z_][a-z0-9_]*$")
-_DELAY = re.compile(r"^\s*(\d+(\.\d+)?|\.\d+)(ms|s)\s*$")
+_DELAY = re.compile(r"^\s*(\d+(?:\.\d+)?|\.\d+)(ms|s)\s*$")
+#: Longest ``<send delay>`` accepted, in seconds (one hour).
+MAX_DELAY_S = 3600.0
+
+
+def delay_seconds(text: str) -> float:
+    """The seconds a valid ``delay`` (``'200ms'``, ``'1.5s'``) stands for."""
+    match = _DELAY.match(text)
+    assert match is not None
+    return float(match.group(1)) / (1000.0 if match.group(2) == "ms" else 1.0)
+
+
+def delay_problem(text: str) -> str | None:
+    """Why ``text`` is not an acceptable ``<send delay>``, or None when it is."""
+    if len(text) > 32 or not _DELAY.match(text):
+        return f"delay '{text[:40]}' is not a time such as '200ms' or '1.5s'"
+    if delay_seconds(text) > MAX_DELAY_S:
+        return (
+            f"delay '{text}' is longer than the limit of {MAX_DELAY_S:g} s "
+            "(a delayed event fires at the first measurement whose timestamp passes it)"
+        )
+    return None
+
+
+#: Most did-you-mean searches per chart, and most candidates per search: each costs a string
+#: comparison per candidate, so a chart of many dangling names stays linear.
+MAX_HINTS = 50
+MAX_HINT_OPTIONS = 5000
+_hints_left: ContextVar[int] = ContextVar("_hints_left", default=MAX_HINTS)
 
 
 def _hint(name: str, options) -> str:
+    left = _hints_left.get()
+    if left <= 0 or len(options) > MAX_HINT_OPTIONS:
+        return ""
+    _hints_left.set(left - 1)
     close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
 def check_meaning(chart: Chart, report: Report, bindings: ChartBindings | None) -> None:
     """Append every problem of ``chart``'s meaning to ``report``."""
+    _hints_left.set(MAX_HINTS)
     resolved = _check_references(chart, report)
     if resolved:
         _check_reachability(chart, report)
@@ -42,6 +79,11 @@ def _check_references(chart: Chart, report: Report) -> bool:
     """Targets and initial states must name states; returns False when some do not."""
     ok = True
     ids = list(chart.states)
+    if not chart.top:
+        report.error(
+            chart.where, "<scxml> holds no state: a chart needs at least one <state> or <final>"
+        )
+        return False
     for name in chart.initial:
         if name not in chart.states:
             ok = False
@@ -73,6 +115,8 @@ def _check_references(chart: Chart, report: Report) -> bool:
             report.error(
                 node.where, f"history state '{node.id}' may hold one default transition only"
             )
+        if node.kind == "history":
+            ok = _check_history_default(chart, node, report) and ok
         for t in node.transitions:
             for name in t.targets:
                 if name not in chart.states:
@@ -81,6 +125,31 @@ def _check_references(chart: Chart, report: Report) -> bool:
                         t.target_at or t.where,
                         f"transition target '{name}' names no state" + _hint(name, ids),
                     )
+    return ok
+
+
+def _check_history_default(chart: Chart, node: StateNode, report: Report) -> bool:
+    """A history state's default transition must lead to real states inside its parent."""
+    ok = True
+    for t in node.transitions:
+        for name in t.targets:
+            target = chart.states.get(name)
+            if target is None:
+                continue  # reported with the other dangling targets
+            if target.kind == "history":
+                ok = False
+                report.error(
+                    t.target_at or t.where,
+                    f"the default transition of history state '{node.id}' targets the history "
+                    f"state '{name}'; it must target states inside '{node.parent}'",
+                )
+            elif node.parent is None or node.parent not in chart.ancestors(name):
+                ok = False
+                report.error(
+                    t.target_at or t.where,
+                    f"the default transition of history state '{node.id}' targets '{name}', "
+                    f"which is not inside '{node.parent}'",
+                )
     return ok
 
 
@@ -130,28 +199,41 @@ def _check_guards(chart: Chart, report: Report, flags) -> None:
 
 
 def _check_eventless_overlap(chart: Chart, report: Report) -> None:
+    """Warn once per eventless transition that can be enabled with an earlier one of its state
+    (naming the first such earlier transition); linear in the number of transitions."""
     for node in chart.states.values():
         eventless = [t for t in node.transitions if t.is_eventless]
-        for i, first in enumerate(eventless):
-            for second in eventless[i + 1 :]:
-                if can_hold_together(first.guard, second.guard):
-                    report.warning(
-                        second.where,
-                        f"eventless transitions of '{node.id}' at lines {first.where.line} and "
-                        f"{second.where.line} can be enabled together (guards "
-                        f"'{first.cond or 'true'}' and '{second.cond or 'true'}'); the first "
-                        "in document order wins",
-                    )
+        if len(eventless) < 2:
+            continue
+        for second, index in zip(
+            eventless, first_overlaps([t.guard for t in eventless]), strict=True
+        ):
+            if index is None:
+                continue
+            first = eventless[index]
+            report.warning(
+                second.where,
+                f"eventless transitions of '{node.id}' at lines {first.where.line} and "
+                f"{second.where.line} can be enabled together (guards "
+                f"'{first.cond or 'true'}' and '{second.cond or 'true'}'); the first "
+                "in document order wins",
+            )
+
+
+def _trusted_delay(action: object) -> str | None:
+    """The literal ``delay`` of a trusted chart's top-level ``<send>`` (None otherwise)."""
+    ir = getattr(action, "ir", None) if isinstance(action, Trusted) else None
+    return getattr(ir, "delay", None) if type(ir).__name__ == "SendAction" else None
 
 
 def _check_actions(chart: Chart, report: Report, bindings: ChartBindings | None) -> None:
     known = sorted(bindings.actions) if bindings is not None else []
     for action in chart.actions():
-        if isinstance(action, Send) and action.delay is not None:
-            if not _DELAY.match(action.delay):
-                report.error(
-                    action.where, f"delay '{action.delay}' is not a time such as '200ms' or '1.5s'"
-                )
+        delay = action.delay if isinstance(action, Send) else _trusted_delay(action)
+        if delay is not None:
+            problem = delay_problem(delay)
+            if problem:
+                report.error(action.where, problem)
         if not isinstance(action, Call):
             continue
         if not action.op:

@@ -1,7 +1,8 @@
 """Diagnostics: one problem of a chart, with file, line, column, severity and message.
 
 Every check appends to a :class:`Report` instead of raising, so a user sees every problem of a
-chart at once; :meth:`Report.raise_if_errors` turns the errors into one ``ChartError``.
+chart at once (up to :data:`MAX_DIAGNOSTICS`); :meth:`Report.raise_if_errors` turns the errors
+into one ``ChartError``.
 """
 
 from __future__ import annotations
@@ -9,6 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from slamrt.errors import ChartError
+
+#: Most diagnostics kept for one chart; the last one says that more were found.
+MAX_DIAGNOSTICS = 1000
+_MORE = f"more than {MAX_DIAGNOSTICS - 1} problems; the rest are not listed (fix these first)"
 
 
 @dataclass(frozen=True, order=True)
@@ -50,6 +55,13 @@ class Report:
     def _add(self, where: object, severity: str, message: str) -> None:
         line = getattr(where, "line", 0) or 0
         column = getattr(where, "column", 0) or 0
+        if len(self.items) >= MAX_DIAGNOSTICS:
+            last = self.items[-1]
+            if severity == "error" and last.severity != "error":  # keep the verdict right
+                self.items[-1] = Diagnostic(self.path, last.line, last.column, "error", _MORE)
+            return
+        if len(self.items) == MAX_DIAGNOSTICS - 1:
+            message = _MORE
         self.items.append(Diagnostic(self.path, line, column, severity, message))
 
     @property

@@ -5,6 +5,10 @@ parses a guard by recursive descent into a small immutable AST (:class:`Flag`, :
 :class:`And`, :class:`Or`), which can be evaluated against a flag lookup, compiled to a closure,
 and compared with another guard by truth table (can both hold at once?).
 
+Limits: a guard is at most :data:`MAX_GUARD_CHARS` characters and nests ``not`` and parentheses
+at most :data:`MAX_GUARD_DEPTH` deep (a :class:`GuardSyntaxError` beyond), so every recursive
+walk of the AST stays far from Python's stack limit.
+
 Grammar::
 
     expr   := or
@@ -17,13 +21,20 @@ from __future__ import annotations
 
 import itertools
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 GUARD_SHAPE = "guard must be a boolean combination of flag names (and, or, not, parentheses)"
 
 _TOKEN = re.compile(r"\s*(?:(?P<name>[A-Za-z_][A-Za-z0-9_]*)|(?P<op>[()])|(?P<bad>\S))")
 _KEYWORDS = {"and", "or", "not"}
+
+#: Longest guard text accepted (characters).
+MAX_GUARD_CHARS = 2000
+#: Deepest nesting of ``not`` and parentheses accepted in a guard.
+MAX_GUARD_DEPTH = 32
 
 
 class GuardSyntaxError(ValueError):
@@ -95,8 +106,14 @@ def _tokens(text: str) -> list[tuple[str, str, int]]:
 class _Parser:
     def __init__(self, text: str) -> None:
         self.text = text
+        if len(text) > MAX_GUARD_CHARS:
+            raise GuardSyntaxError(
+                f"guard is {len(text)} characters long, more than the limit of {MAX_GUARD_CHARS}",
+                0,
+            )
         self.tokens = _tokens(text)
         self.pos = 0
+        self.depth = 0
 
     def peek(self) -> tuple[str, str, int] | None:
         return self.tokens[self.pos] if self.pos < len(self.tokens) else None
@@ -131,6 +148,16 @@ class _Parser:
             return True
         return False
 
+    def _nested(self, opener: str) -> Guard:
+        if opener == "not":
+            return Not(self.parse_unary())
+        node = self.parse_or()
+        close = self.peek()
+        if close is None or close[1] != ")":
+            raise self.fail("missing ')'" if close is None else self._unexpected(close))
+        self.pos += 1
+        return node
+
     def parse_or(self) -> Guard:
         items = [self.parse_and()]
         while self.keyword("or"):
@@ -148,16 +175,15 @@ class _Parser:
         if tok is None:
             raise self.fail("the guard ends too early")
         kind, value, start = tok
-        if kind == "name" and value == "not":
+        if (kind == "name" and value == "not") or value == "(":
+            self.depth += 1
+            if self.depth > MAX_GUARD_DEPTH:
+                raise GuardSyntaxError(
+                    f"guard nests 'not' and parentheses more than {MAX_GUARD_DEPTH} deep", start
+                )
             self.pos += 1
-            return Not(self.parse_unary())
-        if value == "(":
-            self.pos += 1
-            node = self.parse_or()
-            close = self.peek()
-            if close is None or close[1] != ")":
-                raise self.fail("missing ')'" if close is None else self._unexpected(close))
-            self.pos += 1
+            node = self._nested(value)
+            self.depth -= 1
             return node
         if kind == "name" and value not in _KEYWORDS:
             self.pos += 1
@@ -222,3 +248,44 @@ def can_hold_together(first: Guard | None, second: Guard | None, limit: int = 16
         if (first is None or evaluate(first, env)) and (second is None or evaluate(second, env)):
             return True
     return False
+
+
+def _table(node: Guard, columns: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The guard's truth value for every assignment (one column per flag, one row each)."""
+    if isinstance(node, Flag):
+        return columns[node.name]
+    if isinstance(node, Not):
+        return ~_table(node.operand, columns)
+    parts = [_table(o, columns) for o in node.operands]
+    out = parts[0].copy()
+    for part in parts[1:]:
+        if isinstance(node, And):
+            out &= part
+        else:
+            out |= part
+    return out
+
+
+def first_overlaps(guards: Sequence[Guard | None], limit: int = 16) -> list[int | None]:
+    """For each guard, the index of the first earlier one that can hold together with it.
+
+    ``None`` in ``guards`` is an absent guard (always true); ``None`` in the answer: no earlier
+    guard overlaps. One truth table over all the flags involved, walked once in order, so the
+    cost is linear in the number of guards (times ``2**flags``). Beyond ``limit`` distinct
+    flags, every guard is assumed to overlap the first one (as :func:`can_hold_together`).
+    """
+    names = sorted({f.name for g in guards if g is not None for f in flag_names(g)})
+    if len(names) > limit:
+        return [None if i == 0 else 0 for i in range(len(guards))]
+    rows = np.arange(1 << len(names), dtype=np.int64)
+    columns = {name: ((rows >> bit) & 1).astype(bool) for bit, name in enumerate(names)}
+    everywhere = np.ones(rows.shape, dtype=bool)
+    first = np.full(rows.shape, len(guards), dtype=np.int64)  # first guard true at each row
+    out: list[int | None] = []
+    for index, guard in enumerate(guards):
+        holds = everywhere if guard is None else _table(guard, columns)
+        earlier = first[holds]
+        best = int(earlier.min()) if earlier.size else len(guards)
+        out.append(best if best < index else None)
+        first[holds & (first == len(guards))] = index
+    return out

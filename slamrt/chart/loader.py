@@ -1,8 +1,9 @@
 """The chart API: :func:`check_chart` lists every problem, :func:`load_chart` returns a Chart,
 :func:`resolve_chart` finds the file of a chart given by shipped name or by path.
 
-Pipeline: read the bytes (size cap), parse safely (lxml, no DTD, no network), check the
-structure against the schema table, read the chart data, then check its meaning against the
+Pipeline: read the bytes (regular files only, size cap), parse safely (lxml, no DTD, no
+network), check the size limits (:mod:`slamrt.chart.limits`), check the structure against the
+schema table, read the chart data, then check its meaning against the
 bindings. Every step after parsing appends diagnostics instead of stopping at the first.
 
 In a trusted chart, relative ``src`` references (``<data src>``, ``<invoke src>`` and, at run
@@ -18,6 +19,7 @@ from pathlib import Path
 from slamrt.chart.bindings import ChartBindings
 from slamrt.chart.checks import check_meaning
 from slamrt.chart.diagnostics import Diagnostic, Report
+from slamrt.chart.limits import check_limits
 from slamrt.chart.model import Chart, Where
 from slamrt.chart.reader import ChartReader
 from slamrt.chart.structure import check_structure
@@ -33,6 +35,8 @@ def _analyse(
         root, text = parse_xml(data, path)
     except ChartError as exc:
         report.error(Where(exc.line or 0, exc.column or 0), exc.message)
+        return None, report
+    if not check_limits(root, report):
         return None, report
     smap = SourceMap(root, text)
     if not check_structure(root, smap, report, trusted):
@@ -147,8 +151,8 @@ def resolve_chart(chart: str | Path) -> Path:
     if text in shipped:
         return shipped[text]
     path = Path(chart)
-    if path.is_file() or text.endswith(".scxml"):
-        return path
+    if path.is_file() or text.endswith(".scxml") or path.exists():
+        return path  # reading it names what is wrong (a folder, a FIFO, a device)
     close = difflib.get_close_matches(text, list(shipped), n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     names = sorted(name for name in shipped if not name.startswith("baselines/"))

@@ -3,10 +3,16 @@
 :class:`ChartMachine` exposes only what the engine needs: ``send(event)``, the active
 ``configuration`` as a frozenset of state ids, ``is_terminated``, and listener callbacks
 with plain arguments (state ids and event names, never engine objects).
+
+A ``<send delay>`` of an untrusted chart never waits on the wall clock: it goes to the
+machine's :class:`DelayedEvents`, whose clock the caller advances (the engine: each
+measurement's timestamp) and from which it takes the events that became due.
 """
 
 from __future__ import annotations
 
+import heapq
+import math
 import time
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -26,6 +32,46 @@ class Listener(Protocol):
     def on_exit(self, state_id: str) -> None: ...
     def on_transition(self, source: str, event: str | None, targets: tuple[str, ...]) -> None: ...
     def on_action(self, name: str) -> None: ...
+
+
+class DelayedEvents:
+    """Events sent with a delay, due at the clock time of their sending plus the delay.
+
+    The clock is the caller's (measurement timestamps), it only moves forward and ignores
+    non-finite times; an event sent before the clock was first set counts from the first time
+    set. Due events come out in due order (sending order among equals).
+    """
+
+    def __init__(self) -> None:
+        self.now: float | None = None
+        self._queue: list[tuple[float, int, str]] = []
+        self._unanchored: list[tuple[int, float, str]] = []
+        self._seq = 0
+
+    def add(self, event: str, delay_s: float) -> None:
+        self._seq += 1
+        if self.now is None:
+            self._unanchored.append((self._seq, delay_s, event))
+        else:
+            heapq.heappush(self._queue, (self.now + delay_s, self._seq, event))
+
+    def advance(self, now: float | None) -> None:
+        """Move the clock to ``now`` (a later, finite time; anything else is ignored)."""
+        if now is None or not math.isfinite(now) or (self.now is not None and now <= self.now):
+            return
+        self.now = float(now)
+        for seq, delay_s, event in self._unanchored:
+            heapq.heappush(self._queue, (self.now + delay_s, seq, event))
+        self._unanchored.clear()
+
+    def pop_due(self) -> str | None:
+        """The next event whose time has come, or None."""
+        if self._queue and self.now is not None and self._queue[0][0] <= self.now:
+            return heapq.heappop(self._queue)[2]
+        return None
+
+    def __len__(self) -> int:
+        return len(self._queue) + len(self._unanchored)
 
 
 class _Relay:
@@ -65,8 +111,11 @@ class ChartMachine:
         >>> sorted(machine.configuration)  # doctest: +SKIP
     """
 
-    def __init__(self, cls: type, chart: Chart, listener: Any = None) -> None:
+    def __init__(
+        self, cls: type, chart: Chart, listener: Any = None, delayed: DelayedEvents | None = None
+    ) -> None:
         self.chart = chart
+        self.delayed = delayed if delayed is not None else DelayedEvents()
         relay = listener is not None and (
             hasattr(listener, "on_enter") or hasattr(listener, "on_exit")
         )

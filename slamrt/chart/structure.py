@@ -10,6 +10,7 @@ untrusted one. The children of ``<content>`` are not checked (inline documents, 
 from __future__ import annotations
 
 import difflib
+from functools import lru_cache
 from pathlib import Path
 
 from lxml import etree
@@ -96,13 +97,19 @@ REQUIRED = {"raise": ("event",), "slam:call": ("op",), "history": ("id",)}
 
 def element_name(element: etree._Element) -> str | None:
     """``state``, ``slam:call``, ...; None for comments and namespaces we do not know."""
-    if not isinstance(element.tag, str):
+    tag = element.tag
+    if not isinstance(tag, str):
         return None
-    qname = etree.QName(element)
-    if qname.namespace == SCXML_NS or qname.namespace is None:
-        return qname.localname
-    if qname.namespace == SLAM_NS:
-        return f"slam:{qname.localname}"
+    return _name_of_tag(tag)
+
+
+@lru_cache(maxsize=4096)
+def _name_of_tag(tag: str) -> str | None:
+    namespace, _, local = tag[1:].rpartition("}") if tag.startswith("{") else ("", "", tag)
+    if namespace in (SCXML_NS, ""):
+        return local
+    if namespace == SLAM_NS:
+        return f"slam:{local}"
     return None
 
 

@@ -4,6 +4,9 @@
 (:mod:`slamrt.engine.script`), each step first sets its flags on the context, then sends its
 events (``measurement`` delivers a synthetic, empty measurement through :meth:`Engine.step`;
 other names go through :meth:`Engine.send`), and the active states after the step are recorded.
+The script's clock is its measurements: measurement ``n`` has timestamp ``n * FRAME_PERIOD``
+seconds, and an event sent with a delay is delivered at the first measurement whose timestamp
+reaches the send's time plus the delay.
 Without a script the chart is only started and runs to completion on its own (the engine waits,
 up to ``wait_s`` seconds, for what its invoked child charts send), which is how the W3C
 conformance charts test themselves (their final configuration is ``pass`` or ``fail``).
@@ -119,7 +122,9 @@ def dry_run(
         records: list[StepRecord] = []
         for event in step.events:
             if event == "measurement":
-                records.append(engine.step(synthetic_measurement(frame)))
+                record = engine.step(synthetic_measurement(frame))
+                records.extend(engine.last_delayed)
+                records.append(record)
                 frame += 1
             elif event == "interrupt":
                 records.append(engine.interrupt())

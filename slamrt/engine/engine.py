@@ -4,7 +4,10 @@
 call component operations, then, per step: sets the measurement on the context, runs the
 preprocessor (if one is configured), delivers the ``measurement`` event, lets the machine take
 its eventless transitions, and records a :class:`~slamrt.engine.trace.StepRecord`. ``interrupt``
-(end of data, Ctrl-C), ``reset`` and custom events go through :meth:`Engine.send`. Each
+(end of data, Ctrl-C), ``reset`` and custom events go through :meth:`Engine.send`. Events a
+chart sends with a delay are due at the timestamp of the measurement that sent them plus the
+delay; each measurement first delivers (through :meth:`Engine.send`, one record each) those
+its timestamp has reached, so no delay ever waits on the wall clock. Each
 measurement first clears the per-step records of the context's board
 (:meth:`slamrt.components.board.Board.begin_step`).
 
@@ -79,6 +82,7 @@ class Engine:
         self._plan: fastpath.Plan | None = None
         self.machine: Any = None
         self.fast_steps = 0  # measurements handled by the fast path (for tests and benches)
+        self.last_delayed: list[StepRecord] = []  # delayed events the last step delivered
 
     # -- public API -------------------------------------------------------------------------
 
@@ -101,6 +105,7 @@ class Engine:
         ctx.measurement = measurement
         ctx.frame = measurement.index
         self._time = measurement.timestamp
+        self.last_delayed = self._fire_delayed(measurement.timestamp)
         self._begin(MEASUREMENT)
         if self.is_terminated:
             return self._finish()
@@ -125,6 +130,20 @@ class Engine:
             self._abort()
             raise
         return self._finish()
+
+    def _fire_delayed(self, now: float) -> list[StepRecord]:
+        """Deliver the ``<send delay>`` events due by ``now`` (one step record each)."""
+        delayed = getattr(self.machine, "delayed", None)
+        if delayed is None:
+            return []
+        delayed.advance(now)
+        out: list[StepRecord] = []
+        while not self.is_terminated:
+            event = delayed.pop_due()
+            if event is None:
+                break
+            out.append(self.send(event))
+        return out
 
     def wait(self, timeout: float = 5.0) -> StepRecord | None:
         """Let a chart that runs on its own finish: process what its invoked child charts send
