@@ -15,9 +15,10 @@ from typing import ClassVar
 from pydantic import BaseModel, ConfigDict
 
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 
 
-class FakeParams(BaseModel):
+class FakeParams(ParamsModel):
     """Fakes take no parameters."""
 
     model_config = ConfigDict(extra="forbid")

@@ -3,13 +3,21 @@
 Every error names the key path (``components.tracker.voxl_size``), the file and the line of the
 key, and for unknown names lists the valid choices with a did-you-mean. Plugin parameters are
 validated by the plugin's own ``Params`` model; roles the file leaves out get the default plugin.
+
+What a config may name is limited: the file is a regular UTF-8 file of at most
+:data:`MAX_CONFIG_BYTES`, its tables nest at most :data:`MAX_DEPTH` deep, every number a plugin
+gets is finite and of a plausible magnitude (:mod:`slamrt.config.types`, checked again here for
+plugins whose ``Params`` do not derive from ``ParamsModel``), the run settings (output paths,
+a saved atlas) are refused, and a chart file must be a regular ``.scxml`` file.
 """
 
 from __future__ import annotations
 
 import difflib
 import inspect
+import os
 import re
+import stat
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -26,11 +34,21 @@ from slamrt.config.model import (
     ComponentConfig,
     ComponentsConfig,
     SlamrtConfig,
+    SourceConfig,
 )
 from slamrt.config.tomllines import key_lines, line_of
+from slamrt.config.types import check_magnitude, run_settings
 from slamrt.errors import ConfigError, PluginError
+from slamrt.io.sources import ReaderOptionError
 
 _TOML_POSITION = re.compile(r"\(at line (\d+), column (\d+)\)")
+
+#: The largest config file read, in bytes (the shipped configs are a few KB).
+MAX_CONFIG_BYTES = 1 << 20
+#: The deepest nesting of tables and arrays in a config (the plugins' Params nest 3 deep).
+MAX_DEPTH = 32
+#: The suffix of a chart file a config may name.
+CHART_SUFFIX = ".scxml"
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
@@ -50,6 +68,10 @@ class _Reader:
         self.lines = key_lines(text)
         try:
             self.data = tomllib.loads(text)
+        except RecursionError as exc:
+            raise ConfigError(
+                f"not valid TOML: arrays or tables nested more than {MAX_DEPTH} deep", path=path
+            ) from exc
         except tomllib.TOMLDecodeError as exc:
             found = _TOML_POSITION.search(str(exc))
             line, column = (int(found.group(1)), int(found.group(2))) if found else (None, None)
@@ -57,6 +79,9 @@ class _Reader:
             raise ConfigError(
                 f"not valid TOML: {message}", path=path, line=line, column=column
             ) from exc
+        deep = _too_deep(self.data)
+        if deep is not None:
+            raise self.error(deep, f"nested more than {MAX_DEPTH} deep")
 
     def error(self, key: Sequence[str | int], message: str) -> ConfigError:
         dotted = ".".join(str(k) for k in key)
@@ -80,7 +105,14 @@ class _Reader:
             raise self.error(("components",), "must be a table of [components.<role>] tables")
         self.unknown_keys(("components",), components, ROLES)
         choices = {role: self.component(role, components.get(role, {})) for role in ROLES}
-        return SlamrtConfig(chart=chart, components=ComponentsConfig(**choices))
+        try:  # [source]: the reader and its options, checked against the readers' Params
+            source = SourceConfig.from_table(self.data.get("source", {}))
+        except ReaderOptionError as exc:
+            raise self.error(("source", *exc.key), exc.message) from exc
+        bad = _implausible_number(source.options)
+        if bad is not None:
+            raise self.error(("source", *bad[0]), bad[1])
+        return SlamrtConfig(chart=chart, components=ComponentsConfig(**choices), source=source)
 
     def chart(self, value: Any, *, given: bool) -> str:
         if not isinstance(value, str) or not value:
@@ -95,7 +127,12 @@ class _Reader:
             path = path if path.is_absolute() else self.base_dir / path
             if not path.is_file():
                 raise self.error(("chart",), f"no chart file {str(path)!r}")
-            return str(path.resolve())
+            resolved = path.resolve()
+            if path.suffix != CHART_SUFFIX or resolved.suffix != CHART_SUFFIX:
+                raise self.error(
+                    ("chart",), f"a chart file ends in {CHART_SUFFIX}, not {str(resolved)!r}"
+                )
+            return str(resolved)
         names = sorted(shipped)
         raise self.error(
             ("chart",),
@@ -130,12 +167,25 @@ class _Reader:
             raise
         model = _params_model(role, name, cls)
         table = {key: value for key, value in table.items() if key != "plugin"}
+        for key in run_settings(model):
+            if key in table:
+                raise self.error(
+                    (*where, key),
+                    "set by the run, not by a config (outputs go under -o, a saved atlas "
+                    "comes from --atlas): remove this key",
+                )
         # unknown keys are refused even when the plugin's Params model would ignore them
         self.unknown_keys(where, table, ["plugin", *_fields_at(model, ())])
         try:
             params = model.model_validate(table)
         except ValidationError as exc:
             raise self.params_error(where, model, exc) from exc
+        except (ArithmeticError, ValueError, TypeError) as exc:  # raised by a plugin's validator
+            raise self.error(where, f"bad value: {exc}") from exc
+        bad = _implausible_number(params.model_dump(mode="python"))
+        if bad is not None:
+            key, reason = bad
+            raise self.error((*where, *key), reason)
         return ComponentConfig(plugin=name, params=params)
 
     def params_error(
@@ -155,11 +205,46 @@ class _Reader:
             elif error["type"] == "missing":
                 text = "missing required key"
             else:
-                text = f"{error['msg']} (got {error.get('input')!r})"
+                message = str(error["msg"]).removeprefix("Value error, ")
+                text = f"{message} (got {error.get('input')!r})"
             messages.append((key, text))
         head_key, head = messages[0]
         more = "".join(f"; also {'.'.join(map(str, k))}: {t}" for k, t in messages[1:])
         return self.error(head_key, head + more)
+
+
+def _too_deep(data: Any) -> tuple[str | int, ...] | None:
+    """The key path of a value nested more than ``MAX_DEPTH`` deep in ``data``, or None."""
+    stack: list[tuple[tuple[str | int, ...], Any]] = [((), data)]
+    while stack:
+        key, value = stack.pop()
+        if len(key) > MAX_DEPTH:
+            return key
+        if isinstance(value, dict):
+            stack.extend(((*key, k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend(((*key, i), v) for i, v in enumerate(value))
+    return None
+
+
+def _implausible_number(data: Any, key: tuple[str | int, ...] = ()) -> Any:
+    """``(key path, reason)`` of the first number in ``data`` that ``check_magnitude`` refuses
+    (inf, nan, or beyond the plausible magnitude), or None."""
+    if isinstance(data, dict):
+        items: Iterable[tuple[str | int, Any]] = data.items()
+    elif isinstance(data, list | tuple):
+        items = enumerate(data)
+    else:
+        try:
+            check_magnitude(data)
+        except ValueError as exc:
+            return key, f"{exc} (got {data!r})"
+        return None
+    for k, value in items:
+        found = _implausible_number(value, (*key, k))
+        if found is not None:
+            return found
+    return None
 
 
 def _params_model(role: str, name: str, cls: type) -> type[BaseModel]:
@@ -213,9 +298,27 @@ def load_config(path: str | Path | None = None) -> SlamrtConfig:
         return default_config()
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise ConfigError(
+                "config is not a regular file (a FIFO, device or folder is not read)", path=path
+            )
+        if info.st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(
+                f"config is {info.st_size} bytes, over the limit of {MAX_CONFIG_BYTES}", path=path
+            )
+        data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read config: {exc.strerror or exc}", path=path) from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            f"not UTF-8 text (byte {exc.start}: {exc.reason}); a config is a UTF-8 TOML file",
+            path=path,
+            line=line,
+        ) from exc
     return parse_config(text, path=path)
 
 

@@ -24,10 +24,19 @@ _HEADER = (
 
 def config_to_toml(config: SlamrtConfig) -> str:
     """The config as TOML text: all parameters filled in; the keys whose value is None (TOML
-    has no null) are listed in a comment at the top, reading the file back gives them None."""
+    has no null) are listed in a comment at the top, reading the file back gives them None;
+    the run settings that were set (output folder, trace, saved atlas) are listed in a comment
+    too: a config cannot set them, the next run sets its own."""
     unset = config.unset_keys()
     listed = "".join(f"#   {key}\n" for key in unset)
     note = f"# Unset (None), as read back when left out:\n{listed}\n" if unset else ""
+    settings = {key: value for key, value in config.run_settings().items() if value}
+    if settings:
+        lines = "".join(
+            f"#   {key} = {tomli_w.dumps({'v': value}).strip().removeprefix('v = ')}\n"
+            for key, value in settings.items()
+        )
+        note += f"# Set by the run, not read from a config (-o, --atlas):\n{lines}\n"
     return _HEADER + note + tomli_w.dumps(config.to_toml_dict())
 
 

@@ -102,16 +102,20 @@ def test_config_toml_holds_the_dimension_defaults_that_ran(
     assert {k: components["tracker"][k] for k in tracker} == tracker
     merger_keys = ("distance", "rotation_deg", "voxel_size")
     assert tuple(components["map_merger"][k] for k in merger_keys) == merger
-    # the map store's run settings are this run's, and the atlas keeps the same config
+    # the map store's run settings are this run's, listed in a comment (a config cannot set
+    # them), and the atlas keeps the same config
+    text = (tmp_path / "first" / "config.toml").read_text(encoding="utf-8")
     store = components["map_store"]
-    assert store["output_dir"] == str(tmp_path / "first" / "atlas")
-    assert store["trace_path"] == str(tmp_path / "first" / "trace.jsonl")
+    assert "output_dir" not in store and "trace_path" not in store
+    assert f'#   components.map_store.output_dir = "{tmp_path / "first" / "atlas"}"' in text
+    assert f'#   components.map_store.trace_path = "{tmp_path / "first" / "trace.jsonl"}"' in text
     saved = result.outputs["atlas"] / "manifest.json"
     assert saved.is_file()
     # the written config reproduces the run
     run(data, output_dir=tmp_path / "again", config=tmp_path / "first" / "config.toml", plot=False)
     _assert_same_run(tmp_path / "first", tmp_path / "again")
     again = tomllib.loads((tmp_path / "again" / "config.toml").read_text(encoding="utf-8"))
-    assert again["components"]["map_store"]["trace_path"] == str(tmp_path / "again" / "trace.jsonl")
+    again_text = (tmp_path / "again" / "config.toml").read_text(encoding="utf-8")
+    assert f'trace_path = "{tmp_path / "again" / "trace.jsonl"}"' in again_text
     del again["components"]["map_store"], components["map_store"]
     assert again == written

@@ -15,9 +15,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 
 
-class InitializerParams(BaseModel):
+class InitializerParams(ParamsModel):
     """Parameters of the ``points`` initializer."""
 
     model_config = ConfigDict(extra="forbid")

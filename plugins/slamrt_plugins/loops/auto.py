@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt_plugins.by_dimension import ByDimension
 from slamrt_plugins.loops.detector_2d import GridLoopDetector2D, LoopDetector2DParams
 from slamrt_plugins.loops.detector_3d import LoopDetector3DParams, MapClosuresLoopDetector
@@ -35,7 +36,7 @@ from slamrt_plugins.loops.validator import ConsensusLoopValidator, LoopValidator
 from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
 
 
-class AutoLoopDetectorParams(BaseModel):
+class AutoLoopDetectorParams(ParamsModel):
     """Parameters of the ``auto`` loop detector: one table per dimension."""
 
     model_config = ConfigDict(extra="forbid")
@@ -63,7 +64,7 @@ class AutoLoopDetector(ByDimension):
         return self.inner(ctx).detect(ctx)
 
 
-class AutoLoopValidatorParams(BaseModel):
+class AutoLoopValidatorParams(ParamsModel):
     """Parameters of the ``auto`` loop validator: one table per dimension."""
 
     model_config = ConfigDict(extra="forbid")

@@ -41,21 +41,26 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt.atlas import Atlas
 from slamrt.components.board import ClosureCandidate
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, correlative_match, thin_points
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
 
 
-class LoopDetector2DParams(BaseModel):
+class LoopDetector2DParams(ParamsModel):
     """Parameters of the ``grid2d`` loop detector."""
 
     model_config = ConfigDict(extra="forbid")
 
-    search_radius: float = Field(4.0, gt=0.0, description="Base candidate radius, metres.")
+    search_radius: float = Field(
+        4.0, gt=0.0, le=1000.0, description="Base candidate radius, metres."
+    )
     radius_growth: float = Field(
         0.1, ge=0.0, description="Extra radius per metre of travel since the target, m/m."
     )
-    max_radius: float = Field(15.0, gt=0.0, description="Largest candidate radius, metres.")
+    max_radius: float = Field(
+        15.0, gt=0.0, le=1000.0, description="Largest candidate radius, metres."
+    )
     exclude_recent: int = Field(
         3, ge=0, description="Odometry hops around the query node whose nodes are never candidates."
     )
@@ -70,26 +75,36 @@ class LoopDetector2DParams(BaseModel):
     target_neighbours: int = Field(
         1, ge=0, description="Local maps on each side of a target merged into its grid."
     )
-    linear_window: float = Field(1.0, gt=0.0, description="Base half-width of x, y search, m.")
+    linear_window: float = Field(
+        1.0, gt=0.0, le=100.0, description="Base half-width of x, y search, m."
+    )
     window_growth: float = Field(
         0.1, ge=0.0, description="Extra linear half-width per metre of travel, m/m."
     )
-    max_linear_window: float = Field(8.0, gt=0.0, description="Largest x, y half-width, m.")
-    angular_window_deg: float = Field(20.0, gt=0.0, description="Base rotation half-width, deg.")
+    max_linear_window: float = Field(
+        8.0, gt=0.0, le=100.0, description="Largest x, y half-width, m."
+    )
+    angular_window_deg: float = Field(
+        20.0, gt=0.0, le=180.0, description="Base rotation half-width, deg."
+    )
     angular_growth_deg: float = Field(
         1.0, ge=0.0, description="Extra rotation half-width per metre of travel, deg/m."
     )
-    max_angular_window_deg: float = Field(70.0, gt=0.0, description="Largest rotation, deg.")
-    angular_step_deg: float = Field(0.5, gt=0.0, description="Rotation step of the search.")
+    max_angular_window_deg: float = Field(
+        70.0, gt=0.0, le=180.0, description="Largest rotation, deg."
+    )
+    angular_step_deg: float = Field(
+        0.5, ge=0.01, le=90.0, description="Rotation step of the search."
+    )
     coarse: int = Field(
         2, ge=1, description="Coarse pass: cell, rotation step and query cell times this."
     )
     fine_window: float = Field(
         0.3, gt=0.0, description="Half-width (m) of the fine pass around the coarse match."
     )
-    resolution: float = Field(0.05, gt=0.0, description="Likelihood grid cell, metres.")
+    resolution: float = Field(0.05, ge=0.001, le=10.0, description="Likelihood grid cell, metres.")
     sigma: float = Field(0.1, gt=0.0, description="Likelihood fall-off, metres.")
-    query_cell: float = Field(0.1, gt=0.0, description="Query thinning cell, metres.")
+    query_cell: float = Field(0.1, ge=0.001, le=10.0, description="Query thinning cell, metres.")
     query_points: int = Field(500, ge=10, description="Query points matched at most.")
     min_score: float = Field(0.45, ge=0.0, le=1.0, description="Scores below are dropped.")
     closure_length: float = Field(

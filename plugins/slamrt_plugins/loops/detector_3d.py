@@ -61,6 +61,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt.atlas import Atlas
 from slamrt.components.board import ClosureCandidate
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
 from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
@@ -89,21 +90,24 @@ def closed_edges(graph: PoseGraph) -> set[tuple[int, int]]:
     return out
 
 
-class LoopDetector3DParams(BaseModel):
+class LoopDetector3DParams(ParamsModel):
     """Parameters of the ``map_closures`` loop detector."""
 
     model_config = ConfigDict(extra="forbid")
 
     density_map_resolution: float = Field(
-        0.5, gt=0.0, description="Density image cell, m (map_closures' default; 0.05 indoors)."
+        0.5,
+        ge=0.01,
+        le=10.0,
+        description="Density image cell, m (map_closures' default; 0.05 indoors).",
     )
     density_threshold: float = Field(
         0.05, ge=0.0, lt=1.0, description="Density below this share of the peak is dropped."
     )
     hamming_distance_threshold: int = Field(
-        50, ge=1, description="Largest ORB descriptor distance of a match."
+        50, ge=1, le=256, description="Largest ORB descriptor distance of a match."
     )
-    min_inliers: int = Field(3, ge=1, description="RANSAC inliers a closure needs.")
+    min_inliers: int = Field(3, ge=1, le=10_000, description="RANSAC inliers a closure needs.")
     query_maps: int = Field(3, ge=1, description="Local maps merged into one entry.")
     target_neighbours: int = Field(
         1, ge=0, description="Local maps on each side of a target merged into its cloud."

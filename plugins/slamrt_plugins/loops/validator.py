@@ -47,6 +47,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components.board import ClosureCandidate
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError
 from slamrt.posegraph.graph import EdgeKind
 from slamrt_plugins.by_dimension import is_planar
@@ -58,7 +59,7 @@ from slamrt_plugins.loops.graph import accepted_closures, relative, travel
 from slamrt_plugins.loops.localized import LocalizedMode
 
 
-class LoopValidatorParams(BaseModel):
+class LoopValidatorParams(ParamsModel):
     """Parameters of the ``consensus`` loop validator."""
 
     model_config = ConfigDict(extra="forbid")

@@ -44,6 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt.atlas import Atlas, LocalMap, TrajectorySample
 from slamrt.components.board import LocalizedPose, TrackingResult
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError
 from slamrt.posegraph.graph import Edge, EdgeKind
 from slamrt_plugins.geometry.lie import adjoint, adjoints, rigid_inverse, rotation_angle
@@ -111,19 +112,28 @@ def _chained_stepwise(poses: np.ndarray, moved: np.ndarray, informations: list[A
     return covariance
 
 
-class MapMergerParams(BaseModel):
+class MapMergerParams(ParamsModel):
     """Parameters of the ``local_maps`` map merger (None: a default by data dimension)."""
 
     model_config = ConfigDict(extra="forbid")
 
     distance: float | None = Field(
-        None, gt=0.0, description="Metres from the anchor that start a new local map (3 / 10)."
+        None,
+        gt=0.0,
+        le=10_000.0,
+        description="Metres from the anchor that start a new local map (3 / 10).",
     )
     rotation_deg: float | None = Field(
-        None, gt=0.0, description="Degrees from the anchor that start a new local map (60 / 90)."
+        None,
+        gt=0.0,
+        le=360.0,
+        description="Degrees from the anchor that start a new local map (60 / 90).",
     )
     voxel_size: float | None = Field(
-        None, gt=0.0, description="Voxel of a local map's stored points, m (0.05 / 0.5)."
+        None,
+        ge=0.001,
+        le=100.0,
+        description="Voxel of a local map's stored points, metres, 0.001-100 (0.05 / 0.5).",
     )
     flush_every: int = Field(10, ge=1, description="Frames between refreshing the local map.")
 

@@ -41,13 +41,14 @@ from pydantic import BaseModel, ConfigDict, Field
 from slamrt.atlas import Atlas
 from slamrt.components.board import ConsistencyReport, MergeRecord, RepairReport
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt.posegraph.graph import PoseGraph
 from slamrt.posegraph.problem import components
 from slamrt_plugins.optimizer.posegraph import GlobalOptimizerParams, _copy, solve
 from slamrt_plugins.optimizer.residuals import ResidualParams, ResidualVerdict, assess_residuals
 
 
-class MapRepairParams(BaseModel):
+class MapRepairParams(ParamsModel):
     """Parameters of the ``pool_removal`` map repair."""
 
     model_config = ConfigDict(extra="forbid")

@@ -60,18 +60,19 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 from scipy.ndimage import binary_erosion
 from scipy.spatial import cKDTree
 
 from slamrt.atlas import Atlas
 from slamrt.components.board import TrackingResult
+from slamrt.config.types import ParamsModel
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
 from slamrt_plugins.by_dimension import by_dimension, is_planar
 from slamrt_plugins.geometry.free_space_grid import TracedGrid, traced_grid
 
 
-class AgreementParams(BaseModel):
+class AgreementParams(ParamsModel):
     """Thresholds of the sensor test (see the module docstring); None: by data dimension."""
 
     model_config = ConfigDict(extra="forbid")
@@ -102,7 +103,9 @@ class AgreementParams(BaseModel):
     see_through_radius: float = Field(
         8.0, gt=0.0, description="Local maps anchored this near the robot are tested, m."
     )
-    see_through_cell: float = Field(0.1, gt=0.0, description="Map points thinned to this, m.")
+    see_through_cell: float = Field(
+        0.1, ge=0.001, le=10.0, description="Map points thinned to this, m."
+    )
     max_see_through: float = Field(
         0.2, ge=0.0, le=1.0, description="Share of tested map points seen through that is bad."
     )

@@ -41,6 +41,7 @@ from slamrt.components.board import (
     TrackingResult,
 )
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError, OptimizerError
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from slamrt.posegraph.optimize import OptimizeResult, Settings, optimize
@@ -69,7 +70,7 @@ def localized_tracking(
     return replace(tracking, pose=np.asarray(record.pose, dtype=float))
 
 
-class GlobalOptimizerParams(BaseModel):
+class GlobalOptimizerParams(ParamsModel):
     """Parameters of the ``posegraph`` global optimizer."""
 
     model_config = ConfigDict(extra="forbid")

@@ -30,15 +30,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 from scipy.stats import chi2 as chi2_dist
 
+from slamrt.config.types import ParamsModel
 from slamrt.posegraph.consistency import check_consistency
 from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from slamrt.posegraph.problem import Problem
 
 
-class ResidualParams(BaseModel):
+class ResidualParams(ParamsModel):
     """Thresholds of the residual test (see the module docstring)."""
 
     model_config = ConfigDict(extra="forbid")

@@ -1,4 +1,5 @@
-"""The built-in preprocessor: range limits, NaN removal, deskew, voxel downsampling, 2D normals.
+"""The built-in preprocessor: no-return and NaN removal, range limits, deskew, voxel downsampling,
+2D normals.
 
 ``process`` replaces ``ctx.measurement`` with a cleaned copy (the raw one is not modified; when
 nothing was removed or moved, ``ctx.measurement`` stays the raw measurement) and
@@ -11,8 +12,15 @@ frame's motion, ``ctx.board.tracking.delta`` when that frame tracked (``ok``); i
 assumes the same motion over this sweep (constant velocity) and moves every point to the pose
 at mid-sweep. Without either it does nothing.
 
-The defaults only drop non-finite points: everything else is opt-in, because the tracker
-voxelizes by itself and the run's frame rate counts every millisecond spent here.
+No-return readings (``no_return``, on by default): points at range 0 and points at the
+sensor's ceiling, the maximum range a laser reports when a beam sees nothing, learnt from the
+data (:class:`~slamrt_plugins.preprocessor.no_return.RangeCeiling`: the largest range of a frame,
+repeated within 0.5% by at least 3 beams spread over at least 20 degrees of bearing, in 2
+frames; every point within 0.5% of it is then dropped, counted as ``no_return``). An
+explicit ``max_range`` still applies on top.
+
+Apart from that the defaults only drop non-finite points: everything else is opt-in, because
+the tracker voxelizes by itself and the run's frame rate counts every millisecond spent here.
 """
 
 from __future__ import annotations
@@ -27,15 +35,20 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components.board import PreprocessReport
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
+from slamrt_plugins.preprocessor.no_return import RangeCeiling
 
 
-class PreprocessParams(BaseModel):
+class PreprocessParams(ParamsModel):
     """Parameters of the preprocessor."""
 
     model_config = ConfigDict(extra="forbid")
 
     min_range: float = Field(0.0, ge=0, description="Drop points closer than this (m); 0 = off.")
     max_range: float = Field(0.0, ge=0, description="Drop points farther than this (m); 0 = off.")
+    no_return: bool = Field(
+        True, description="Drop no-return readings: range 0 and the sensor's ceiling (learnt)."
+    )
     voxel_size: float = Field(0.0, ge=0, description="Voxel edge for downsampling (m); 0 = off.")
     voxel_point: Literal["first", "mean"] = Field(
         "first", description="Which point stands for a voxel: the first one in it, or the mean."
@@ -131,7 +144,8 @@ class Preprocessor:
 
     def __init__(self, params: PreprocessParams, context: SlamContext | None = None) -> None:
         self.params = params
-        self.totals = {"non_finite": 0, "range": 0, "voxel": 0}
+        self.totals = {"non_finite": 0, "no_return": 0, "range": 0, "voxel": 0}
+        self.ceiling = RangeCeiling()
 
     def process(self, ctx: SlamContext) -> None:
         """Replace ``ctx.measurement`` with its cleaned copy; report on the board."""
@@ -141,8 +155,13 @@ class Preprocessor:
         p = self.params
         points = np.asarray(m.points, dtype=np.float64)
         times = m.point_times if len(m.point_times) == len(points) else None
-        removed = {"non_finite": 0, "range": 0, "voxel": 0}
-        if p.min_range == 0 and p.max_range == 0 and math.isfinite(float(points.sum())):
+        removed = {"non_finite": 0, "no_return": 0, "range": 0, "voxel": 0}
+        if (
+            not p.no_return
+            and p.min_range == 0
+            and p.max_range == 0
+            and math.isfinite(float(points.sum()))
+        ):
             pass  # every point finite (a sum is NaN/inf if any point is) and no range limits
         else:
             # one pass: squared ranges are NaN/inf exactly where a point is not finite
@@ -150,6 +169,13 @@ class Preprocessor:
             keep = np.isfinite(r2)
             finite = int(np.count_nonzero(keep))
             removed["non_finite"] = len(points) - finite
+            if p.no_return and finite:
+                ranges = np.sqrt(np.where(keep, r2, 0.0))
+                bearings = np.arctan2(points[:, 1], points[:, 0])
+                self.ceiling.observe(ranges[keep], bearings[keep])
+                keep &= self.ceiling.valid(ranges)
+                removed["no_return"] = finite - int(np.count_nonzero(keep))
+                finite -= removed["no_return"]
             if p.min_range > 0:
                 keep &= r2 >= p.min_range**2
             if p.max_range > 0:

@@ -18,13 +18,14 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt_plugins.by_dimension import ByDimension
 from slamrt_plugins.relocalizer.lidar3d import MapClosuresRelocalizer, Relocalizer3DParams
 from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D
 from slamrt_plugins.relocalizer.planar_params import Relocalizer2DParams
 
 
-class AutoRelocalizerParams(BaseModel):
+class AutoRelocalizerParams(ParamsModel):
     """Parameters of the ``auto`` relocalizer: one table per dimension."""
 
     model_config = ConfigDict(extra="forbid")

@@ -56,6 +56,7 @@ from scipy.spatial import cKDTree
 from slamrt.atlas import Atlas
 from slamrt.components.board import RelocalizationStatus
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt_plugins.geometry.icp3d import voxel_thin
 from slamrt_plugins.geometry.lie import transform
 from slamrt_plugins.loops.detector_3d import closure_database
@@ -77,7 +78,7 @@ def _consensus_defaults() -> LoopValidator3DParams:
     return LoopValidator3DParams.model_validate({"min_consistent": 3, "min_sources": 2})
 
 
-class Relocalizer3DParams(BaseModel):
+class Relocalizer3DParams(ParamsModel):
     """Parameters of the ``map_closures`` relocalizer."""
 
     model_config = ConfigDict(extra="forbid")
@@ -90,15 +91,18 @@ class Relocalizer3DParams(BaseModel):
         3000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
     )
     density_map_resolution: float = Field(
-        0.5, gt=0.0, description="Density image cell, m (map_closures' default; 0.05 indoors)."
+        0.5,
+        ge=0.01,
+        le=10.0,
+        description="Density image cell, m (map_closures' default; 0.05 indoors).",
     )
     density_threshold: float = Field(
         0.05, ge=0.0, lt=1.0, description="Density below this share of the peak is dropped."
     )
     hamming_distance_threshold: int = Field(
-        50, ge=1, description="Largest ORB descriptor distance of a match."
+        50, ge=1, le=256, description="Largest ORB descriptor distance of a match."
     )
-    min_inliers: int = Field(3, ge=1, description="RANSAC inliers a place match needs.")
+    min_inliers: int = Field(3, ge=1, le=10_000, description="RANSAC inliers a place match needs.")
     query_maps: int = Field(3, ge=1, description="Local maps merged into the query.")
     query_every: int = Field(20, ge=1, description="Frames between queries from one node.")
     min_query_points: int = Field(100, ge=10, description="Fewer query points: no search.")

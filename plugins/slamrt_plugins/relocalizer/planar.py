@@ -38,7 +38,11 @@ average, ``burst_matches`` at most at once):
    places mapped in two maps would otherwise go to the map whose pool was complete first.
    A verified match must fit better than its half turn
    (:func:`~slamrt_plugins.relocalizer.half_turn.against_half_turn`).
-4. *Check the maps* (``max_map_conflict``, off by default; the experiments turn it on): a
+4. *Check the maps.* Near the matched places (``max_local_conflict``, on by default; see
+   :mod:`slamrt_plugins.relocalizer.local_check`): the pool is refused when it puts more than
+   that share of the current map's points within ``descriptor_radius`` of its query nodes in
+   the earlier map's free space. Over the whole maps (``max_map_conflict``, off by default;
+   the experiments turn it on): a
    pool is a rigid placement of the whole current map, and a wrong one (a corridor with doors
    at a regular spacing) agrees with itself as well as a right one. The merge it implies is
    refused when it puts more than ``max_map_conflict`` of either map's points in the other's
@@ -93,6 +97,7 @@ from slamrt_plugins.relocalizer.common import query_points as query_cloud
 from slamrt_plugins.relocalizer.descriptor import DescriptorParams, polar_image
 from slamrt_plugins.relocalizer.driver import Pool, RelocalizerDriver
 from slamrt_plugins.relocalizer.half_turn import against_half_turn
+from slamrt_plugins.relocalizer.local_check import local_conflict
 from slamrt_plugins.relocalizer.places import MapKey, PlaceIndex, map_key, moved
 from slamrt_plugins.relocalizer.planar_params import Relocalizer2DParams
 
@@ -164,15 +169,20 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         """Whether the pool's merge lays the maps over each other in conflict (see
         :mod:`slamrt_plugins.geometry.free_space_grid`); such a pool is dropped with its target's
         pool."""
-        limit = self.params.max_map_conflict
-        if limit is None:
-            return False
-        graph, first = atlas.graph, accepted[0]
+        p, graph, first = self.params, atlas.graph, accepted[0]
         source_map = graph.nodes[first["source_node"]].map_id
         target_map = graph.nodes[first["target_node"]].map_id
-        share = free_space_conflict(atlas, source_map, target_map, merge_transform(atlas, first))
-        note.map_conflict = share
-        if share <= limit:
+        refused = False
+        if p.max_local_conflict is not None:
+            share = local_conflict(atlas, accepted, p.descriptor_radius)
+            note.map_conflict = share
+            refused = share > p.max_local_conflict
+        if not refused and p.max_map_conflict is not None:
+            transform = merge_transform(atlas, first)
+            share = free_space_conflict(atlas, source_map, target_map, transform)
+            note.map_conflict = max(share, note.map_conflict or 0.0)
+            refused = share > p.max_map_conflict
+        if not refused:
             return False
         self.stats["map_conflicts"] += 1
         self.validators.pop(target_map, None)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 
+from slamrt.config.types import ParamsModel
 from slamrt_plugins.loops.validator import LoopValidatorParams
 
 
@@ -13,7 +14,7 @@ def _consensus_defaults() -> LoopValidatorParams:
     )
 
 
-class Relocalizer2DParams(BaseModel):
+class Relocalizer2DParams(ParamsModel):
     """Parameters of the ``global2d`` relocalizer."""
 
     model_config = ConfigDict(extra="forbid")
@@ -30,21 +31,28 @@ class Relocalizer2DParams(BaseModel):
     live_query: bool = Field(
         False, description="The newest local map in the query from its tracked scans, not stored."
     )
-    live_voxel: float = Field(0.05, gt=0.0, description="Voxel of a live query's points, m.")
+    live_voxel: float = Field(
+        0.05, ge=0.001, le=10.0, description="Voxel of a live query's points, m."
+    )
     min_query_points: int = Field(80, ge=10, description="Fewer query points: no search.")
     candidates: int = Field(3, ge=1, description="Places matched per query, best first.")
-    descriptor_radius: float = Field(12.0, gt=0.0, description="Polar image radius, m.")
-    descriptor_rings: int = Field(24, ge=2, description="Polar image rings.")
-    descriptor_sectors: int = Field(72, ge=8, description="Polar image sectors.")
+    descriptor_radius: float = Field(12.0, gt=0.0, le=1000.0, description="Polar image radius, m.")
+    descriptor_rings: int = Field(24, ge=2, le=360, description="Polar image rings.")
+    descriptor_sectors: int = Field(72, ge=8, le=720, description="Polar image sectors.")
     place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
     place_spacing: float = Field(
-        0.5, gt=0.0, description="Places along a local map: tracked poses this far apart, m."
+        0.5,
+        ge=0.001,
+        le=1000.0,
+        description="Places along a local map: tracked poses this far apart, m.",
     )
-    resolution: float = Field(0.1, gt=0.0, description="Likelihood grid cell, metres.")
+    resolution: float = Field(0.1, ge=0.001, le=10.0, description="Likelihood grid cell, metres.")
     sigma: float = Field(0.15, gt=0.0, description="Likelihood fall-off, metres.")
-    linear_window: float = Field(1.5, gt=0.0, description="Half-width of x, y search, m.")
-    angular_window_deg: float = Field(8.0, gt=0.0, description="Rotation half-width, deg.")
-    angular_step_deg: float = Field(2.0, gt=0.0, description="Rotation step, deg.")
+    linear_window: float = Field(1.5, gt=0.0, le=100.0, description="Half-width of x, y search, m.")
+    angular_window_deg: float = Field(
+        8.0, gt=0.0, le=180.0, description="Rotation half-width, deg."
+    )
+    angular_step_deg: float = Field(2.0, ge=0.01, le=90.0, description="Rotation step, deg.")
     match_points: int = Field(80, ge=10, description="Query points matched at most.")
     min_score: float = Field(0.5, ge=0.0, le=1.0, description="Matches below are dropped.")
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
@@ -74,6 +82,14 @@ class Relocalizer2DParams(BaseModel):
         le=1.0,
         description="Refuse a pool whose merge puts more than this share of either map's "
         "points in the other's free space (None: no map check).",
+    )
+    max_local_conflict: float | None = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="Refuse a pool whose merge puts more than this share of the current map's "
+        "points near the matched places (within descriptor_radius) in the earlier map's free "
+        "space (None: no local check).",
     )
     hold_localized: bool = Field(
         False, description="Keep able_to_relocalize while still on the relocalized ground."

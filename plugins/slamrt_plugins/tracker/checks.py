@@ -77,16 +77,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 from scipy.linalg.lapack import dsyevr
 
+from slamrt.config.types import ParamsModel
 from slamrt_plugins.geometry.lie import rotation_angle
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
 _NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])  # (u x v) = u[_NEXT] v[_LAST] - ...
 
 
-class CheckParams(BaseModel):
+class CheckParams(ParamsModel):
     """Thresholds of the tracking checks."""
 
     model_config = ConfigDict(extra="forbid")

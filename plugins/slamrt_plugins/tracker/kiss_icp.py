@@ -5,14 +5,16 @@ KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registr
 map) so that it can check the registration (:mod:`slamrt_plugins.tracker.checks`) *before*
 the map, the threshold model and the velocity model are updated: a failed frame leaves them
 untouched and only moves the pose by the prior (odometry, else constant velocity); a failed 2D
-frame is registered again from a few other starts first. In 2D each registration is refined
-point-to-line against the last accepted scans (:mod:`slamrt_plugins.tracker.line_refine`):
-KISS-ICP's
-point-to-point fit leaves the heading of a 180-beam scan 0.8 degrees off (median, Intel), the
-refinement 0.33; along a corridor, which the lines leave free, the prediction decides
-(``corridor_prior``). The checks' own window of recent scans
-does take a failed frame that could be registered, so that one frame of new ground does not
-leave the following ones without a reference; a kidnapping is flagged on its first frame.
+frame is registered again from a few other starts first. A 2D frame without odometry starts
+from a correlative scan-to-map search around the constant-velocity prediction
+(:mod:`slamrt_plugins.tracker.search`), whose match then stands for the prediction. In 2D
+each registration is refined point-to-line against the last accepted scans
+(:mod:`slamrt_plugins.tracker.line_refine`): KISS-ICP's point-to-point fit leaves the
+heading of a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33; along a
+corridor, which the lines leave free, the prediction decides (``corridor_prior``). The
+checks' own window of recent scans does take a failed frame that could be registered, so
+that one frame of new ground does not leave the following ones without a reference; a
+kidnapping is flagged on its first frame.
 
 The tracker works in one continuous frame, the frame of the current map of the atlas, until
 ``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
@@ -62,37 +64,55 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from slamrt.components.board import OdometryGap, TrackingResult
 from slamrt.components.context import SlamContext
+from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError
 from slamrt.measurement import Measurement
 from slamrt_plugins.geometry.lie import rigid_inverse
 from slamrt_plugins.tracker.checks import CheckParams, CheckResult, check_alignment
 from slamrt_plugins.tracker.free_space import RangeImage, conflict
 from slamrt_plugins.tracker.line_refine import LineWindow
+from slamrt_plugins.tracker.search import SearchParams, search_start
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
 _ONES = np.ones(3)
 _RETRIED = ("low_inlier_ratio", "free_space_conflict", "odometry_disagreement")
 
 
-class KissTrackerParams(BaseModel):
+class KissTrackerParams(ParamsModel):
     """Parameters of the ``kiss_icp`` tracker (None: a default chosen by the data dimension)."""
 
     model_config = ConfigDict(extra="forbid")
 
     voxel_size: float | None = Field(
-        None, gt=0.0, description="KISS-ICP map voxel, metres (default 0.1 in 2D, 1.0 in 3D)."
+        None,
+        ge=0.001,
+        le=100.0,
+        description="KISS-ICP map voxel, metres, 0.001-100 (default 0.1 in 2D, 1.0 in 3D).",
     )
     max_range: float | None = Field(
-        None, gt=0.0, description="Points beyond are dropped, metres (default 30 in 2D, 100 3D)."
+        None,
+        gt=0.0,
+        le=10_000.0,
+        description="Points beyond are dropped, metres (default 30 in 2D, 100 3D).",
     )
-    min_range: float = Field(0.0, ge=0.0, description="Points closer are dropped, metres.")
+    min_range: float = Field(
+        0.0, ge=0.0, le=10_000.0, description="Points closer are dropped, metres."
+    )
     deskew: bool = Field(False, description="Motion-compensate with per-point times (3D only).")
-    max_points_per_voxel: int = Field(20, ge=1, description="Map points kept per voxel.")
-    max_iterations: int = Field(500, ge=1, description="ICP iterations at most.")
-    convergence: float = Field(1e-4, gt=0.0, description="ICP convergence criterion.")
-    threads: int = Field(1, ge=0, description="Registration threads (0: all cores).")
-    initial_threshold: float = Field(2.0, gt=0.0, description="Initial adaptive threshold, m.")
-    min_motion: float = Field(0.1, ge=0.0, description="Motion below which the threshold rests.")
+    max_points_per_voxel: int = Field(
+        20, ge=1, le=10_000, description="Map points kept per voxel (count)."
+    )
+    max_iterations: int = Field(500, ge=1, le=10_000, description="ICP iterations at most.")
+    convergence: float = Field(
+        1e-4, gt=0.0, le=1.0, description="ICP convergence criterion (pose update norm)."
+    )
+    threads: int = Field(1, ge=0, le=1024, description="Registration threads (0: all cores).")
+    initial_threshold: float = Field(
+        2.0, gt=0.0, le=1000.0, description="Initial adaptive threshold, metres."
+    )
+    min_motion: float = Field(
+        0.1, ge=0.0, le=1000.0, description="Motion (m) below which the threshold rests."
+    )
     use_odometry: bool = Field(True, description="Use the odometry increment as initial guess.")
     prune_every: int = Field(
         10, ge=1, description="Accepted frames between dropping map voxels beyond max_range."
@@ -106,7 +126,9 @@ class KissTrackerParams(BaseModel):
     line_refine: bool = Field(
         True, description="2D: refine KISS-ICP's pose point-to-line against recent scans."
     )
-    line_window: int = Field(5, ge=1, description="Accepted scans the 2D refinement fits to.")
+    line_window: int = Field(
+        5, ge=1, le=1000, description="Accepted scans the 2D refinement fits to (count)."
+    )
     line_min_eigenvalue: float = Field(
         0.1, gt=0.0, description="2D refinement: weaker directions (per point) are left free."
     )
@@ -114,6 +136,9 @@ class KissTrackerParams(BaseModel):
         True, description="2D refinement: free directions take the prediction's (odometry) value."
     )
     checks: CheckParams = Field(default_factory=CheckParams, description="Tracking checks.")
+    search: SearchParams = Field(
+        default_factory=SearchParams, description="2D: wide initial search without odometry."
+    )
 
     def for_dimension(self, dimension: int) -> KissTrackerParams:
         """These parameters with ``voxel_size`` and ``max_range`` set for 2D or 3D data."""
@@ -235,7 +260,8 @@ class KissIcpTracker:
 
         Returns:
             ``(result, pose, guess, half, source)``: the check, the registered pose (the
-            prediction when the frame cannot be registered), the prediction, the frame
+            prediction when the frame cannot be registered), the prediction (a 2D frame without
+            odometry: the wide search's match, when it found one), the frame
             downsampled for the map and the points registered (sensor frame).
         """
         if self.dim is None:
@@ -258,6 +284,11 @@ class KissIcpTracker:
             return CheckResult(False, "too_few_points"), guess, guess, half, source
         if self.local_map.empty():
             return CheckResult(True, "first_frame"), guess, guess, half, source
+        if odometry is None and self.dim == 2 and p.search.enabled:
+            # no motion prior: start from a correlative match near the prediction instead
+            reach = float(self.config.data.max_range)
+            found = search_start(self.local_map.point_cloud(), source, guess, p.search, reach)
+            guess = found if found is not None else guess
         sigma = self.threshold.get_threshold()
         pose = self._refine(half, self._align(source, guess, sigma), guess)
         if not p.checks.enabled:

@@ -145,8 +145,9 @@ def test_a_missing_required_parameter_points_at_the_table() -> None:
 def test_unknown_top_level_keys_and_roles() -> None:
     error = _error('\n\ncharts = "slam"\n')
     assert error.line == 3
-    assert "charts: unknown key; valid keys: chart, components (did you mean 'chart'?)" in str(
-        error
+    assert (
+        "charts: unknown key; valid keys: chart, components, source (did you mean 'chart'?)"
+        in str(error)
     )
     error = _error('[components.trackr]\nplugin = "fake"\n')
     assert error.line == 1 and "(did you mean 'tracker'?)" in str(error)
