@@ -10,7 +10,6 @@ The group is declared in :mod:`slamrt.cli`; this module is imported only when it
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -18,6 +17,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from slamrt.commands import jsonout
 from slamrt.engine.trace import read_trace
 from slamrt.io.writers import write_results
 from slamrt.mapstore import MapStore
@@ -103,7 +103,7 @@ def info_command(folder: AtlasDir, as_json: AsJson = False) -> None:
     """Verify a saved atlas and show what it holds."""
     info = atlas_info(folder)
     if as_json:
-        typer.echo(json.dumps(info))
+        typer.echo(jsonout.dumps(info))
     else:
         Console(highlight=False).print(_table(info))
 

@@ -1,13 +1,17 @@
-"""``slamrt optimize``: optimize a g2o pose graph and write the result as g2o."""
+"""``slamrt optimize``: optimize a g2o pose graph and write the result as g2o.
+
+``--json`` prints strict JSON: a chi2 that is not finite is ``null``, with a ``notes`` entry.
+"""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
+
+from slamrt.commands import jsonout
 
 
 def register(app: typer.Typer) -> None:
@@ -78,7 +82,7 @@ def register(app: typer.Typer) -> None:
                 "solver": result.solver,
                 "output": str(output),
             }
-            typer.echo(json.dumps(summary))
+            typer.echo(jsonout.dumps(summary))
             return
         console = Console(highlight=False)
         err = Console(stderr=True, highlight=False)

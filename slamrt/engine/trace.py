@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-from slamrt.errors import ChartError
+from slamrt.errors import ChartError, SlamrtError
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,11 +212,33 @@ class Trace:
 
     def _write(self, obj: Mapping[str, Any]) -> None:
         assert self.stream is not None
-        self.stream.write(json.dumps(obj, separators=(",", ":")) + "\n")
-        if self.flush:
-            self.stream.flush()
+        try:
+            self.stream.write(json.dumps(obj, separators=(",", ":")) + "\n")
+            if self.flush:
+                self.stream.flush()
+        except OSError as exc:  # a full disk, a file-size limit
+            where = getattr(self.stream, "name", None)
+            raise SlamrtError(f"cannot write the trace: {exc.strerror or exc}", path=where) from exc
 
 
 def read_trace(lines: list[str] | TextIO) -> list[dict[str, Any]]:
-    """Parse a JSON-lines trace back into dicts (step lines and error lines, in file order)."""
-    return [json.loads(line) for line in lines if line.strip()]
+    """Parse a JSON-lines trace back into dicts (step lines and error lines, in file order).
+
+    A last line cut short (a full disk, a killed run) is left out; any other line that is not a
+    JSON object is a :class:`SlamrtError` naming its line.
+    """
+    rows = list(lines)
+    records = []
+    for number, line in enumerate(rows, 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except (ValueError, RecursionError) as exc:
+            if number == len(rows):
+                break
+            raise SlamrtError(f"trace line {number} is not JSON ({exc})", line=number) from exc
+        if not isinstance(record, dict):
+            raise SlamrtError(f"trace line {number} is not a JSON object", line=number)
+        records.append(record)
+    return records

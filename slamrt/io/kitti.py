@@ -5,8 +5,9 @@ array of float32 ``x y z intensity`` records in the sensor frame; ``times.txt`` 
 per scan (else ``index * period``). ``poses.txt`` (or the ``poses`` parameter) is ground truth:
 it is read only by :meth:`KittiFolder.ground_truth`, for evaluation, never into a measurement.
 
-A scan file whose size is not a multiple of 16 bytes is reported in ``skipped`` with its file
-name and left out; the following scans keep their own times.
+A scan file whose size is not a multiple of 16 bytes, that is not a regular file (a FIFO, a
+link to a device) or is over ``MAX_SCAN_BYTES`` is reported in ``skipped`` with its file name
+and left out; the following scans keep their own times.
 """
 
 from __future__ import annotations
@@ -18,11 +19,14 @@ import numpy as np
 import pydantic
 
 from slamrt.errors import DataError
+from slamrt.io.limits import regular_size
 from slamrt.io.sources import DataSourceBase, SourceParams
 from slamrt.io.trajectory import Trajectory, read_kitti
 from slamrt.measurement import Measurement
 
 RECORD_BYTES = 16  # float32 x, y, z, intensity
+#: Largest scan file read (a 128-ring scan is a few MB).
+MAX_SCAN_BYTES = 1 << 30
 
 
 class KittiParams(SourceParams):
@@ -77,6 +81,7 @@ class KittiFolder(DataSourceBase):
         times_path = self._sequence_file("times.txt")
         if times_path is None:
             return np.arange(len(self.files)) * self.params.period
+        regular_size(times_path, error=DataError, what="times.txt", limit=MAX_SCAN_BYTES)
         try:
             times = np.loadtxt(times_path, ndmin=1, dtype=float)
         except ValueError as e:
@@ -107,7 +112,11 @@ class KittiFolder(DataSourceBase):
 
     def _read_bin(self, file: Path) -> np.ndarray | None:
         try:
-            size = file.stat().st_size
+            size = regular_size(file, error=DataError, what="scan", limit=MAX_SCAN_BYTES)
+        except DataError as e:
+            self._skip(f"{e.message}; scan left out", path=file)
+            return None
+        try:
             if size % RECORD_BYTES:
                 self._skip(
                     f"size {size} bytes is not a multiple of {RECORD_BYTES} "
@@ -115,7 +124,7 @@ class KittiFolder(DataSourceBase):
                     path=file,
                 )
                 return None
-            data = np.fromfile(file, dtype="<f4").reshape(-1, 4)
+            data = np.fromfile(file, dtype="<f4", count=size // 4).reshape(-1, 4)
         except OSError as e:
             self._skip(f"cannot read scan ({e}); scan left out", path=file)
             return None

@@ -3,17 +3,20 @@
 PLY: ``ascii``, ``binary_little_endian`` and ``binary_big_endian``; the ``vertex`` element's
 ``x y z`` (any numeric type) are read, other properties and elements are passed over (a list
 property before or inside ``vertex`` cannot be skipped in binary files and is an error).
-PCD (v0.5 to v0.7): ``DATA ascii`` and ``binary`` with fields ``x y z`` of any ``SIZE/TYPE/
-COUNT``; ``binary_compressed`` is refused with a clear message. Points stay as stored (NaN
+PCD (v0.5 to v0.7): ``DATA ascii``, ``binary`` and ``binary_compressed`` (LZF, decoded by
+pypcd4) with fields ``x y z`` of any ``SIZE/TYPE/COUNT``. Points stay as stored (NaN
 included: the preprocessor removes them). Times come from ``times.txt`` in the folder, else
 ``index * period``. A path to a single file is a one-scan sequence.
 
+Only regular files of at most ``MAX_CLOUD_BYTES`` are read, and every count a header declares
+is checked against the bytes the file holds before anything is allocated from it.
 A file that cannot be read is reported in ``skipped`` (file, and header line when known) and
 left out; ``strict=True`` raises the DataError instead.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +26,7 @@ import numpy as np
 import pydantic
 
 from slamrt.errors import DataError
+from slamrt.io.limits import regular_size
 from slamrt.io.sources import DataSourceBase, SourceParams
 from slamrt.measurement import Measurement
 
@@ -33,6 +37,8 @@ _PLY_TYPES = {
 }  # fmt: skip
 _PLY_BYTE_ORDERS = {"binary_little_endian": "<", "binary_big_endian": ">"}
 _PLY_FORMATS = ("ascii", *_PLY_BYTE_ORDERS)
+#: Largest point-cloud file read (one scan of any lidar is far smaller).
+MAX_CLOUD_BYTES = 1 << 30
 
 
 class FolderParams(SourceParams):
@@ -68,7 +74,13 @@ def _header(f: IO[bytes], path: Path, end: str, first: int = 1) -> list[tuple[in
 
 
 def read_ply(path: Path) -> np.ndarray:
-    """The (N, 3) float64 vertex positions of a PLY file."""
+    """The (N, 3) float64 vertex positions of a PLY file.
+
+    Element counts are checked against the bytes after the header before anything is read or
+    allocated: a binary element needs ``count * record size`` bytes, an ASCII row at least two
+    bytes per property (a digit and a separator).
+    """
+    size = regular_size(path, error=DataError, what="PLY file", limit=MAX_CLOUD_BYTES)
     with open(path, "rb") as f:
         if f.readline().strip() != b"ply":
             raise DataError("not a PLY file (first line must be 'ply')", path=path, line=1)
@@ -80,7 +92,7 @@ def read_ply(path: Path) -> np.ndarray:
                 continue
             if w[0] == "format" and len(w) >= 2 and w[1] in _PLY_FORMATS:
                 fmt = w[1]
-            elif w[0] == "element" and len(w) == 3 and w[2].isdigit():
+            elif w[0] == "element" and len(w) == 3 and w[2].isascii() and w[2].isdigit():
                 elements.append(_PlyElement(w[1], int(w[2]), lineno))
             elif w[0] == "property" and elements and len(w) == 3 and w[1] in _PLY_TYPES:
                 elements[-1].properties.append((w[2], _PLY_TYPES[w[1]]))
@@ -99,15 +111,25 @@ def read_ply(path: Path) -> np.ndarray:
         props = [p for p, _ in vertex.properties]
         if not {"x", "y", "z"} <= set(props):
             raise DataError("PLY vertex needs properties x, y, z", path=path, line=vertex.line)
+        if len(set(props)) != len(props):
+            raise DataError("PLY vertex repeats a property", path=path, line=vertex.line)
         before = elements[: names.index("vertex")]
+        remaining = size - f.tell()
         if fmt == "ascii":
+            _check_declared(
+                path,
+                [(el, 2 * max(len(el.properties), 1)) for el in [*before, vertex]],
+                remaining,
+                "ASCII rows of at least 2 bytes per property",
+                slack=1,  # the last newline is optional
+            )
             skip = sum(el.count for el in before)
             for _ in range(skip):
                 f.readline()
             cols = [props.index(c) for c in "xyz"]
             try:
                 data = np.loadtxt(f, max_rows=vertex.count, usecols=cols, ndmin=2, dtype=np.float64)
-            except ValueError as e:
+            except (ValueError, IndexError) as e:
                 raise DataError(f"bad ASCII vertex data ({e})", path=path) from e
         else:
             order = _PLY_BYTE_ORDERS[fmt]
@@ -115,13 +137,26 @@ def read_ply(path: Path) -> np.ndarray:
                 if any(t == "list" for _, t in el.properties):
                     msg = f"binary PLY: list property in element '{el.name}' before the vertices"
                     raise DataError(msg, path=path, line=el.line)
+                if len({p for p, _ in el.properties}) != len(el.properties):
+                    raise DataError(
+                        f"PLY element '{el.name}' repeats a property", path=path, line=el.line
+                    )
             dtypes = [np.dtype([(p, order + t) for p, t in el.properties]) for el in before]
-            f.seek(sum(d.itemsize * el.count for d, el in zip(dtypes, before, strict=True)), 1)
             dtype = np.dtype([(p, order + t) for p, t in vertex.properties])
-            size = dtype.itemsize * vertex.count
-            raw = f.read(size)
-            if len(raw) < size:
-                msg = f"file ends early: {vertex.count} vertices need {size} B"
+            _check_declared(
+                path,
+                [
+                    (el, d.itemsize)
+                    for el, d in zip([*before, vertex], [*dtypes, dtype], strict=True)
+                ],
+                remaining,
+                "binary records",
+            )
+            f.seek(sum(d.itemsize * el.count for d, el in zip(dtypes, before, strict=True)), 1)
+            nbytes = dtype.itemsize * vertex.count
+            raw = f.read(nbytes)
+            if len(raw) < nbytes:
+                msg = f"file ends early: {vertex.count} vertices need {nbytes} B"
                 raise DataError(msg, path=path)
             rec = np.frombuffer(raw, dtype=dtype)
             data = np.stack([rec[c].astype(np.float64) for c in "xyz"], axis=1)
@@ -130,42 +165,93 @@ def read_ply(path: Path) -> np.ndarray:
     return data.reshape(-1, 3)
 
 
+def _check_declared(
+    path: Path, rows: list[tuple[_PlyElement, int]], remaining: int, what: str, slack: int = 0
+) -> None:
+    """Refuse element counts that need more bytes than the file holds after its header."""
+    need = 0
+    for el, row_bytes in rows:
+        need += el.count * row_bytes
+        if need > remaining + slack:
+            raise DataError(
+                f"file ends early: element '{el.name}' declares {el.count} rows, but the "
+                f"{remaining} bytes after the header cannot hold them ({what})",
+                path=path,
+                line=el.line,
+            )
+
+
+_PCD_KINDS = {"F": ("f", (2, 4, 8)), "I": ("i", (1, 2, 4, 8)), "U": ("u", (1, 2, 4, 8))}
+#: LZF output can be at most ~88 times its input (a 3-byte back-reference copies <= 264 bytes).
+_LZF_MAX_RATIO = 100
+
+
 def read_pcd(path: Path) -> np.ndarray:
-    """The (N, 3) float64 x y z of a PCD file."""
+    """The (N, 3) float64 x y z of a PCD file (``binary_compressed`` decoded by pypcd4).
+
+    ``POINTS`` and the field sizes are checked against the bytes after the header before
+    anything is read or allocated.
+    """
+    size = regular_size(path, error=DataError, what="PCD file", limit=MAX_CLOUD_BYTES)
     with open(path, "rb") as f:
         header = _header(f, path, "DATA")
         fields: dict[str, list[str]] = {}
-        for _, w in header:
+        lines: dict[str, int] = {}
+        for lineno, w in header:
             if w and not w[0].startswith("#"):
                 fields[w[0]] = w[1:]
+                lines[w[0]] = lineno
         names = fields.get("FIELDS", [])
         n = len(names)
         sizes = fields.get("SIZE", [])
         types = fields.get("TYPE", [])
         counts = fields.get("COUNT", ["1"] * n)
         if not {"x", "y", "z"} <= set(names):
-            raise DataError("PCD needs FIELDS x y z", path=path)
+            raise DataError("PCD needs FIELDS x y z", path=path, line=lines.get("FIELDS"))
+        if len(set(names)) != n:
+            raise DataError("PCD FIELDS repeats a name", path=path, line=lines.get("FIELDS"))
         if not (len(sizes) == len(types) == len(counts) == n):
             raise DataError("PCD FIELDS, SIZE, TYPE and COUNT lengths differ", path=path)
-        try:
-            points = int(fields.get("POINTS", [0])[0])
-        except ValueError as e:
-            raise DataError("PCD POINTS must be an integer", path=path) from e
+        raw_points = (fields.get("POINTS") or ["0"])[0]
+        if not (raw_points.isascii() and raw_points.isdigit()):
+            raise DataError(
+                f"PCD POINTS must be a non-negative integer, not {raw_points!r}",
+                path=path,
+                line=lines.get("POINTS"),
+            )
+        points = int(raw_points)
         mode = fields["DATA"][0] if fields["DATA"] else ""
-        kind = {"F": "f", "I": "i", "U": "u"}
-        cols, dtype_fields = [], []
-        for k, (name, size, typ, count) in enumerate(zip(names, sizes, types, counts, strict=True)):
-            if typ not in kind or not size.isdigit() or not count.isdigit():
-                raise DataError(f"PCD field {name!r}: bad TYPE/SIZE/COUNT", path=path)
-            dtype_fields.append((f"f{k}_{name}", f"<{kind[typ]}{size}", (int(count),)))
+        cols, dtype_fields, record = [], [], 0
+        for k, (name, sz, typ, count) in enumerate(zip(names, sizes, types, counts, strict=True)):
+            ok = typ in _PCD_KINDS and sz.isascii() and sz.isdigit()
+            ok = ok and int(sz) in _PCD_KINDS[typ][1] and count.isascii() and count.isdigit()
+            if not ok or int(count) < 1 or int(count) > size:
+                raise DataError(
+                    f"PCD field {name!r}: bad TYPE/SIZE/COUNT ({typ} {sz} {count})",
+                    path=path,
+                    line=lines.get("SIZE"),
+                )
+            dtype_fields.append((f"f{k}_{name}", f"<{_PCD_KINDS[typ][0]}{sz}", (int(count),)))
             cols.append(int(count))
+            record += int(sz) * int(count)
+        remaining = size - f.tell()
+        min_bytes = {"ascii": 2 * sum(cols), "binary": record}.get(mode, 0)
+        if points * min_bytes > remaining + (mode == "ascii"):  # last newline optional
+            raise DataError(
+                f"file ends early: POINTS {points} needs at least {points * min_bytes} bytes "
+                f"of {mode} data, the file holds {remaining} after its header",
+                path=path,
+                line=lines.get("POINTS"),
+            )
         if mode == "ascii":
             starts = np.cumsum([0, *cols])
             use = [int(starts[names.index(c)]) for c in "xyz"]
             try:
                 data = np.loadtxt(f, usecols=use, ndmin=2, dtype=np.float64, max_rows=points)
-            except ValueError as e:
+            except (ValueError, IndexError) as e:
                 raise DataError(f"bad ASCII point data ({e})", path=path) from e
+            if points == 0:
+                data = np.zeros((0, 3))
         elif mode == "binary":
             dtype = np.dtype(dtype_fields)
             raw = f.read(dtype.itemsize * points)
@@ -177,15 +263,50 @@ def read_pcd(path: Path) -> np.ndarray:
                 [rec[f"f{names.index(c)}_{c}"][:, 0].astype(np.float64) for c in "xyz"], axis=1
             )
         elif mode == "binary_compressed":
-            raise DataError(
-                "PCD DATA binary_compressed is not supported; save as binary or ascii "
-                "(e.g. pcl_convert_pcd_ascii_binary in.pcd out.pcd 1)",
-                path=path,
-            )
+            data = _read_compressed(path, f, points, record, remaining, lines.get("DATA"))
         else:
-            raise DataError(f"unknown PCD DATA {mode!r} (ascii or binary expected)", path=path)
+            raise DataError(
+                f"unknown PCD DATA {mode!r} (ascii, binary or binary_compressed expected)",
+                path=path,
+                line=lines.get("DATA"),
+            )
     if len(data) != points:
         raise DataError(f"{len(data)} points found, header says {points}", path=path)
+    return data.reshape(-1, 3)
+
+
+def _read_compressed(
+    path: Path, f: IO[bytes], points: int, record: int, remaining: int, line: int | None
+) -> np.ndarray:
+    """Decode ``DATA binary_compressed`` with pypcd4, after checking its two size words."""
+    if points == 0:
+        return np.zeros((0, 3))
+    sizes = f.read(8)
+    if len(sizes) < 8:
+        raise DataError("binary_compressed data ends before its sizes", path=path, line=line)
+    compressed, uncompressed = struct.unpack("<II", sizes)
+    problem = None
+    if compressed > remaining - 8:
+        problem = f"compressed size {compressed} B exceeds the {remaining - 8} B in the file"
+    elif uncompressed != points * record:
+        problem = f"uncompressed size {uncompressed} B, but POINTS x record = {points * record} B"
+    elif uncompressed > _LZF_MAX_RATIO * compressed:
+        problem = f"{compressed} B of LZF cannot expand to {uncompressed} B"
+    if problem is not None:
+        raise DataError(f"bad binary_compressed data: {problem}", path=path, line=line)
+    try:
+        from pypcd4 import PointCloud
+    except ImportError as exc:
+        raise DataError(
+            "reading binary_compressed PCD needs pypcd4 (pip install pypcd4)", path=path
+        ) from exc
+    f.seek(0)
+    try:
+        cloud = PointCloud.from_fileobj(f)  # type: ignore[arg-type]
+        columns = [np.asarray(cloud.pc_data[c], dtype=np.float64) for c in "xyz"]
+        data = np.stack([col.reshape(len(col), -1)[:, 0] for col in columns], axis=1)
+    except (ValueError, RuntimeError, TypeError, KeyError, IndexError, struct.error) as exc:
+        raise DataError(f"cannot decode binary_compressed data ({exc})", path=path) from exc
     return data.reshape(-1, 3)
 
 
@@ -206,9 +327,13 @@ class _CloudFolder(DataSourceBase):
         if not self.files:
             raise DataError(f"no {self.suffix} files in the folder", path=self.path)
         times = self.path / "times.txt" if self.path.is_dir() else None
-        if times is not None and times.is_file():
-            self.times = np.loadtxt(times, ndmin=1, dtype=float)
-            if len(self.times) != len(self.files):
+        if times is not None and times.exists():
+            regular_size(times, error=DataError, what="times.txt", limit=MAX_CLOUD_BYTES)
+            try:
+                self.times = np.loadtxt(times, ndmin=1, dtype=float)
+            except ValueError as e:
+                raise DataError(f"times.txt must hold one number per line ({e})", path=times) from e
+            if self.times.ndim != 1 or len(self.times) != len(self.files):
                 msg = f"times.txt has {len(self.times)} times for {len(self.files)} scans"
                 raise DataError(msg, path=times)
         else:

@@ -15,6 +15,7 @@ import numpy as np
 
 from slamrt.atlas import Atlas, LocalMap, TrajectorySample
 from slamrt.errors import MapStoreError
+from slamrt.mapstore.checks import check_atlas_arrays
 from slamrt.posegraph.graph import Edge, EdgeKind, Node, PoseGraph
 
 #: The arrays of one atlas and the trailing shape of each (None = the pose dof).
@@ -134,11 +135,13 @@ def decode(
     ``where`` names each array's file for messages (``"points"`` the points' files).
 
     Raises:
-        MapStoreError: an array is missing, has the wrong shape or names an unknown node, kind
+        MapStoreError: an array is missing, has the wrong shape, fails a check of
+            :func:`~slamrt.mapstore.checks.check_atlas_arrays` or names an unknown node, kind
             or state.
     """
     dof = 3 if dimension == 2 else 6
     _check_shapes(arrays, dof, where)
+    check_atlas_arrays(arrays, points, meta, where)
     kinds: list[str] = list(meta.get("edge_kinds", []))
     states: list[str] = list(meta.get("states", []))
     graph = PoseGraph(dimension=dimension)

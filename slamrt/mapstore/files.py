@@ -3,7 +3,8 @@
 Every file is written to a temporary file in its final folder, flushed, fsynced and then
 renamed over its final name with ``os.replace``, so a reader sees either the old file or the
 new one, never half of one. Folders are fsynced after renames so the new names survive a power
-loss, not only a killed process. Reads return bytes whose sha256 has been checked.
+loss, not only a killed process. Reads take regular files only (no FIFO or device) of at most
+``MAX_FILE_BYTES`` and return bytes whose sha256 has been checked.
 """
 
 from __future__ import annotations
@@ -15,10 +16,13 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from slamrt.errors import MapStoreError
+from slamrt.io.limits import regular_size
 
 #: Prefix of temporary files; anything with it is debris of an interrupted write.
 TEMP_PREFIX = ".tmp-"
 _CHUNK = 1 << 20
+#: Largest file of a store that is read (a run's largest array is far smaller).
+MAX_FILE_BYTES = 8 << 30
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -96,6 +100,11 @@ def read_checked(path: Path, expected_sha256: str, *, label: str) -> bytes:
     Raises:
         MapStoreError: the file is missing, unreadable, or its content does not match.
     """
+    if not path.exists() and not path.is_symlink():
+        raise MapStoreError(
+            f"{label} is listed in manifest.json but missing: the store is incomplete", path=path
+        )
+    regular_size(path, error=MapStoreError, what=label, limit=MAX_FILE_BYTES)
     try:
         data = path.read_bytes()
     except FileNotFoundError as exc:

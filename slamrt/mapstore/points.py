@@ -30,6 +30,42 @@ def npy_bytes(array: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
+def load_npy(data: bytes, *, label: str, path: Path) -> np.ndarray:
+    """The numeric array stored in ``data`` (.npy bytes), after checking that the shape its
+    header declares fits the bytes there are (nothing is allocated from the header alone).
+
+    Raises:
+        MapStoreError: not a .npy file, a non-numeric dtype, or a shape the data cannot hold.
+    """
+    stream = io.BytesIO(data)
+    try:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        else:
+            raise ValueError(f"unsupported .npy version {version}")
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as exc:
+        raise MapStoreError(f"{label} is not a numeric .npy array: {exc}", path=path) from exc
+    if dtype.kind not in "biuf" or dtype.hasobject or dtype.names is not None:
+        raise MapStoreError(f"{label} is not a numeric .npy array: dtype {dtype}", path=path)
+    count = 1
+    for n in shape:
+        count *= int(n)
+    body = len(data) - stream.tell()
+    if count * dtype.itemsize != body:
+        raise MapStoreError(
+            f"{label} declares shape {tuple(shape)} of {dtype} ({count * dtype.itemsize} B) but "
+            f"holds {body} B of data",
+            path=path,
+        )
+    try:
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise MapStoreError(f"{label} is not a numeric .npy array: {exc}", path=path) from exc
+
+
 def content_key(array: np.ndarray) -> str:
     """A name for ``array``'s content: sha256 of its dtype, shape and bytes (32 hex digits)."""
     arr = np.ascontiguousarray(array)
@@ -88,10 +124,7 @@ def read_points(folder: Path, entries: Any, manifest_path: Path) -> list[np.ndar
         if rel not in cache:
             path = inside(folder, rel)
             data = read_checked(path, str(entry.get("sha256")), label=rel)
-            try:
-                array = np.load(io.BytesIO(data), allow_pickle=False)
-            except (ValueError, OSError, EOFError) as exc:
-                raise MapStoreError(f"{rel} is not a numeric .npy array: {exc}", path=path) from exc
+            array = load_npy(data, label=rel, path=path)
             if array.ndim != 2 or array.shape[1] != 3 or array.dtype.kind != "f":
                 raise MapStoreError(
                     f"{rel} holds a {array.dtype} array of shape {array.shape}; "

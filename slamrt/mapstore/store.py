@@ -18,7 +18,6 @@ new one. Loading verifies every hash before it parses a file, and never unpickle
 
 from __future__ import annotations
 
-import io
 import json
 import re
 import shutil
@@ -50,6 +49,7 @@ from slamrt.mapstore.manifest import (
 )
 from slamrt.mapstore.points import (
     POINTS_DIR,
+    load_npy,
     npy_bytes,
     read_points,
     remove_unreferenced,
@@ -99,8 +99,38 @@ class MapStore:
             The manifest written.
 
         Raises:
-            MapStoreError: a file could not be written (the previous checkpoint stays loadable).
+            MapStoreError: a file could not be written (disk full, file-size limit, ...); the
+                message names the file and the checkpoint that stays loadable.
         """
+        try:
+            return self._save(atlas, config_text, trace_path)
+        except OSError as exc:
+            error = MapStoreError(
+                f"cannot write the atlas: {exc.strerror or exc}", path=exc.filename or self.folder
+            )
+            raise self._with_loadable(error) from exc
+        except MapStoreError as exc:
+            raise self._with_loadable(exc) from exc
+
+    def _with_loadable(self, exc: MapStoreError) -> MapStoreError:
+        """``exc`` with a note on the checkpoint the folder still holds (the last good one)."""
+        return MapStoreError(f"{exc.message}; {self.loadable_note()}", path=exc.path, line=exc.line)
+
+    def loadable_note(self) -> str:
+        """Which checkpoint of this folder loads (the manifest's), said for an error message."""
+        try:
+            generation = read_manifest(self.manifest_path).get("generation")
+        except MapStoreError:
+            generation = None
+        if isinstance(generation, int):
+            return (
+                f"the atlas in {self.folder} keeps checkpoint {_gen_name(generation)}, which loads"
+            )
+        return f"no checkpoint of the atlas was saved in {self.folder}"
+
+    def _save(
+        self, atlas: Atlas, config_text: str | None, trace_path: str | Path | None
+    ) -> dict[str, Any]:
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -207,7 +237,7 @@ class MapStore:
     def _generation_now(self) -> Any:
         try:
             return json.loads(self.manifest_path.read_text(encoding="utf-8")).get("generation")
-        except (OSError, ValueError, AttributeError):
+        except (OSError, ValueError, AttributeError, RecursionError):
             return None
 
     def _load(self, manifest: dict[str, Any], dimension: int | None, sensor: str | None) -> Atlas:
@@ -224,12 +254,7 @@ class MapStore:
             path = inside(self.folder, entry["path"])
             where[name] = str(path)
             data = read_checked(path, str(entry.get("sha256")), label=entry["path"])
-            try:
-                arrays[name] = np.load(io.BytesIO(data), allow_pickle=False)
-            except (ValueError, OSError, EOFError) as exc:
-                raise MapStoreError(
-                    f"{entry['path']} is not a numeric .npy array: {exc}", path=path
-                ) from exc
+            arrays[name] = load_npy(data, label=entry["path"], path=path)
         where["points"] = str(self.folder / POINTS_DIR)
         points = read_points(self.folder, manifest.get("points"), self.manifest_path)
         atlas = decode(
@@ -256,7 +281,12 @@ class MapStore:
         if entry is None:
             return None
         path = inside(self.folder, entry["path"])
-        return read_checked(path, str(entry.get("sha256")), label=entry["path"]).decode("utf-8")
+        data = read_checked(path, str(entry.get("sha256")), label=entry["path"])
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = data[: exc.start].count(b"\n") + 1
+            raise MapStoreError(f"{entry['path']} is not UTF-8 text", path=path, line=line) from exc
 
 
 def save_atlas(atlas: Atlas, folder: str | Path, **kwargs: Any) -> dict[str, Any]:

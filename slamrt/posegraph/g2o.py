@@ -4,17 +4,20 @@ Information matrices are stored as in the file: (x, y, theta) in 2D and (x, y, z
 3D, from their upper triangle. An edge from ``i`` to ``i + 1`` is odometry, any other a loop
 closure. A file without any VERTEX line starts from chained odometry; otherwise an edge naming a
 missing vertex is an error. Unknown tags and disconnected graphs produce warnings, returned with
-the graph; only the CLI prints them.
+the graph; only the CLI prints them. The file must be UTF-8 text in a regular file (no FIFO or
+device); NaN or infinite numbers are errors naming the line.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from slamrt.errors import OptimizerError
+from slamrt.io.limits import regular_size
 from slamrt.posegraph import se2, se3
 from slamrt.posegraph.graph import Edge, EdgeKind, Node, PoseGraph
 from slamrt.posegraph.init import odometry_poses
@@ -22,6 +25,8 @@ from slamrt.posegraph.problem import components
 
 _VERTEX = {"VERTEX_SE2": (2, 3), "VERTEX_SE3:QUAT": (3, 7)}
 _EDGE = {"EDGE_SE2": (2, 3, 6), "EDGE_SE3:QUAT": (3, 7, 21)}
+#: Largest g2o file read (the biggest public benchmarks are a few tens of MB).
+MAX_G2O_BYTES = 2 << 30
 
 
 @dataclass
@@ -33,6 +38,25 @@ class G2oData:
     has_vertices: bool = True
 
 
+class _NotFinite(ValueError):
+    """A number of a g2o line is NaN or infinite."""
+
+
+def _numbers(tokens: list[str]) -> list[float]:
+    values = [float(x) for x in tokens]
+    for k, v in enumerate(values):
+        if not math.isfinite(v):
+            raise _NotFinite(f"value {tokens[k]!r} is not a finite number")
+    return values
+
+
+def _id(token: str) -> int:
+    value = int(token)
+    if not -(2**62) <= value < 2**62:
+        raise ValueError(f"vertex id {token} out of range")
+    return value
+
+
 def _upper_to_full(values: list[float], n: int) -> np.ndarray:
     m = np.zeros((n, n))
     m[np.triu_indices(n)] = values
@@ -42,6 +66,8 @@ def _upper_to_full(values: list[float], n: int) -> np.ndarray:
 def _pose(dim: int, v: list[float]) -> np.ndarray:
     if dim == 2:
         return se2.to_matrix(v[2], v[0], v[1])
+    if math.hypot(*v[3:7]) < 1e-12:
+        raise _NotFinite("the quaternion has zero norm")
     m = np.eye(4)
     m[:3, :3] = se3.quat_to_matrix(np.asarray([v[3:7]]))[0]
     m[:3, 3] = v[:3]
@@ -88,10 +114,20 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
             information matrix that is not positive definite (each naming the line).
     """
     path = Path(path)
+    regular_size(path, error=OptimizerError, what="g2o file", limit=MAX_G2O_BYTES)
     try:
-        lines = path.read_text().splitlines()
+        data = path.read_bytes()
     except OSError as exc:
         raise OptimizerError(f"cannot read g2o file: {exc.strerror}", path=path) from exc
+    try:
+        lines = data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise OptimizerError(
+            f"not a UTF-8 text file (byte {exc.start}: {exc.reason}); g2o files are text",
+            path=path,
+            line=line,
+        ) from exc
     dim: int | None = None
     warnings: list[str] = []
     vertices: dict[int, np.ndarray] = {}
@@ -105,7 +141,7 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
         kind = _VERTEX.get(tag) or _EDGE.get(tag)
         if tag == "FIX":
             try:
-                fixed.update(int(t) for t in tok[1:])
+                fixed.update(_id(t) for t in tok[1:])
             except ValueError as exc:
                 raise OptimizerError("FIX expects vertex ids", path=path, line=lineno) from exc
             continue
@@ -121,17 +157,19 @@ def read_g2o(path: str | Path, *, repair_information: bool = False) -> G2oData:
                 n = kind[1]
                 if len(tok) < 2 + n:
                     raise ValueError
-                vid = int(tok[1])
+                vid = _id(tok[1])
                 if vid in vertices:
                     warnings.append(f"{path}:{lineno}: vertex {vid} defined again; last one kept")
-                vertices[vid] = _pose(dim, [float(x) for x in tok[2 : 2 + n]])
+                vertices[vid] = _pose(dim, _numbers(tok[2 : 2 + n]))
                 continue
             _, n, ni = _EDGE[tag]
             if len(tok) < 3 + n + ni:
                 raise ValueError
-            i, j = int(tok[1]), int(tok[2])
-            meas = _pose(dim, [float(x) for x in tok[3 : 3 + n]])
-            info = _upper_to_full([float(x) for x in tok[3 + n : 3 + n + ni]], 3 if dim == 2 else 6)
+            i, j = _id(tok[1]), _id(tok[2])
+            meas = _pose(dim, _numbers(tok[3 : 3 + n]))
+            info = _upper_to_full(_numbers(tok[3 + n : 3 + n + ni]), 3 if dim == 2 else 6)
+        except _NotFinite as exc:
+            raise OptimizerError(f"{tag}: {exc}", path=path, line=lineno) from exc
         except ValueError as exc:
             need = f"{tag} id pose" if tag in _VERTEX else f"{tag} i j measurement information"
             raise OptimizerError(

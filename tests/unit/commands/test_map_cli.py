@@ -65,3 +65,18 @@ def test_export_writes_the_map_outputs(tmp_path: Path) -> None:
     assert {"map.ply", "map.pgm", "map.yaml", "graph.g2o", "summary.json"} <= names
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["local_maps"] == 4 and summary["states"]["A"]["visits"] == 1
+
+
+def test_info_refuses_a_crafted_atlas_naming_file_and_field(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from tests.unit.mapstore.test_atlas_checks import _nan_pose, tamper
+
+    save_atlas(random_atlas(3), tmp_path)
+    rel = tamper(tmp_path, "nodes_pose", _nan_pose)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["map", "info", str(tmp_path)])
+    assert exit_info.value.code == 1
+    err = capsys.readouterr().err
+    assert f"error: {tmp_path / rel}: field nodes_pose (row 1)" in err
+    assert "internal error" not in err

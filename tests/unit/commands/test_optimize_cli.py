@@ -61,3 +61,21 @@ def test_optimize_bad_file_is_one_line_error(tmp_path: Path, capsys) -> None:
         assert exc.code == 1
     err = capsys.readouterr().err
     assert f"{src}:2:" in err and "vertex 3" in err
+
+
+def test_optimize_json_is_strict_json_when_chi2_overflows(tmp_path: Path) -> None:
+    src = tmp_path / "big.g2o"
+    src.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1e200 0 0\nEDGE_SE2 0 1 1 0 0 1e300 0 0 1e300 0 1e300\n"
+    )
+    result = CliRunner().invoke(
+        app, ["optimize", str(src), "-o", str(tmp_path / "o.g2o"), "--json"]
+    )
+    assert result.exit_code == 0, result.output
+
+    def refuse(name: str) -> None:
+        raise AssertionError(f"{name} in --json output")
+
+    summary = json.loads(result.stdout, parse_constant=refuse)
+    assert summary["input_chi2"] is None
+    assert "input_chi2 is not finite (inf): written as null" in summary["notes"]

@@ -113,3 +113,19 @@ def test_full_synthetic_sequence_is_trackable(tmp_path: Path) -> None:
         estimate.append(odometry.last_pose[:3, 3].copy())
     error = np.linalg.norm(np.array(estimate) - src.ground_truth().positions, axis=1)
     assert error.max() < 0.5  # measured: mean 0.10 m, max 0.17 m over the 50 m loop
+
+
+def test_non_regular_scans_are_left_out(tmp_path: Path) -> None:
+    import os
+
+    seq = tmp_path / "seq"
+    write_bin(seq / "000000.bin", np.ones((3, 3)))
+    os.mkfifo(seq / "000001.bin")
+    (seq / "000002.bin").symlink_to("/dev/zero")
+    src = KittiFolder(seq)
+    assert [m.points.shape for m in src] == [(3, 3)]
+    reasons = {Path(s.where).name: s.reason for s in src.skipped}
+    assert set(reasons) == {"000001.bin", "000002.bin"}
+    assert all("not a regular file" in r for r in reasons.values())
+    with pytest.raises(DataError, match=r"000001\.bin: scan is not a regular file"):
+        list(KittiFolder(seq, {"strict": True}))

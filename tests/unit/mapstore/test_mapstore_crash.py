@@ -87,3 +87,37 @@ def test_sigkill_at_random_moments_leaves_a_loadable_store(tmp_path: Path) -> No
     assert counts == sorted(counts) and counts[-1] > counts[0]
     leftovers = [p.name for p in folder.iterdir() if p.name.startswith("gen-")]
     assert len(leftovers) >= 1
+
+
+SIZE_LIMITED_SAVE = textwrap.dedent(
+    """
+    import resource, sys
+    from slamrt.errors import MapStoreError
+    from slamrt.mapstore import MapStore
+    from tests.unit.mapstore.test_mapstore import random_atlas
+
+    store = MapStore(sys.argv[1], fsync=False)
+    store.save(random_atlas(3))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (600, 600))  # files over 600 B fail: EFBIG
+    try:
+        store.save(random_atlas(12, seed=1))
+    except MapStoreError as exc:
+        print(exc)
+    """
+)
+
+
+def test_a_full_disk_names_the_file_and_the_checkpoint_that_loads(tmp_path: Path) -> None:
+    folder = tmp_path / "atlas"
+    done = subprocess.run(
+        [sys.executable, "-c", SIZE_LIMITED_SAVE, str(folder)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=Path(__file__).parents[3],
+    )
+    message = done.stdout.strip()
+    assert done.returncode == 0, done.stderr
+    assert "File too large" in message and str(folder) in message
+    assert message.endswith(f"the atlas in {folder} keeps checkpoint gen-000001, which loads")
+    assert load_atlas(folder).counts()["local_maps"] == 3

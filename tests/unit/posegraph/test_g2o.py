@@ -133,3 +133,43 @@ def test_duplicate_vertex_warns_and_self_loop_is_an_error(tmp_path: Path) -> Non
     with pytest.raises(OptimizerError, match="to itself") as info:
         read_g2o(_write(tmp_path, f"VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 0 1 0 0 {SE2_INFO}\n"))
     assert info.value.line == 2
+
+
+@pytest.mark.parametrize(
+    ("data", "line"),
+    [
+        ("VERTEX_SE2 0 0 0 0\n".encode("utf-16"), 1),  # UTF-16 with its byte-order mark
+        (b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 \xff\n", 2),  # invalid UTF-8
+        (b"VERTEX_SE2 0 0 0 0\n\n\x89PNG\r\n\x1a\n\x00\x00\xd0", 3),  # binary
+    ],
+)
+def test_non_utf8_file_is_an_error_naming_the_line(tmp_path: Path, data: bytes, line: int) -> None:
+    path = tmp_path / "g.g2o"
+    path.write_bytes(data)
+    with pytest.raises(OptimizerError, match=rf"g\.g2o:{line}: not a UTF-8 text file"):
+        read_g2o(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("VERTEX_SE2 0 nan 0 0\n", r"g\.g2o:1: VERTEX_SE2: value 'nan' is not a finite"),
+        ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0 100 0 0 inf 0 1\n",
+         r"g\.g2o:3: EDGE_SE2: value 'inf' is not a finite"),
+        ("VERTEX_SE3:QUAT 0 0 0 0 0 0 0 0\n", r"g\.g2o:1: VERTEX_SE3:QUAT: the quaternion"),
+        ("VERTEX_SE2 99999999999999999999999 0 0 0\n", r"g\.g2o:1: malformed line"),
+    ],
+)  # fmt: skip
+def test_non_finite_values_and_huge_ids_name_the_line(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    with pytest.raises(OptimizerError, match=message):
+        read_g2o(_write(tmp_path, text))
+
+
+def test_fifo_is_not_read(tmp_path: Path) -> None:
+    import os
+
+    os.mkfifo(tmp_path / "f.g2o")
+    with pytest.raises(OptimizerError, match=r"f\.g2o: g2o file is not a regular file"):
+        read_g2o(tmp_path / "f.g2o")
