@@ -52,6 +52,7 @@ def run(
     stop: StopRequest | None = None,
     progress: ProgressFn | None = None,
     plot: bool = True,
+    on_open: Callable[[Session], None] | None = None,
 ) -> RunResult:
     """Run SLAM on ``data`` and write every output into ``output_dir``.
 
@@ -65,6 +66,7 @@ def run(
         stop: set by the caller (signal handlers) to deliver ``interrupt`` after this frame.
         progress: called after every measurement with the step record and the frame count.
         plot: draw ``map.png``.
+        on_open: called with the session once it is open, before the first measurement.
 
     Raises:
         SlamrtError: bad config, chart, data or a failing component. The atlas computed until
@@ -79,6 +81,8 @@ def run(
         atlas_dir=atlas_dir,
         plot=plot,
     )
+    if on_open is not None:
+        on_open(session)
     try:
         for measurement in session.measurements:
             if session.is_terminated:
@@ -89,6 +93,7 @@ def run(
             record = session.step(measurement)
             if progress is not None and record is not None:
                 progress(record, session.frames)
-    except SlamrtError:
-        pass  # the session keeps it: close() saves the atlas, writes the outputs, raises it
+    except SlamrtError as exc:  # close() saves the atlas, writes the outputs, raises it
+        if session.failure is None:
+            session.failure = exc  # the reader's error (a chart step's is kept already)
     return session.close()

@@ -14,17 +14,20 @@ wants to act between measurements drives it itself::
         session.run()                      # the rest of the data
     # leaving the block delivers ``interrupt`` (refine, save) and writes every output
 
-:meth:`Session.open` resolves the configuration for the data (every default filled in, see
-:mod:`slamrt.config.resolve`), gives the map store the run's folders and trace
-(:func:`with_store_settings`), writes ``config.toml``, checks a saved atlas (``atlas_dir``)
-before any datum is read, and builds the components, chart and engine. :meth:`Session.close`
-delivers ``interrupt`` if the chart is still running, saves the atlas when the chart did not
-(a failure or an early stop), and writes every output. A failing component does not lose the
-map: the run's first :class:`~slamrt.errors.SlamrtError` is raised by ``close`` after that.
+:meth:`Session.open` takes the output folder (created, and locked against a second run
+until :meth:`Session.close`: :mod:`slamrt.outdir`), resolves the configuration for the data
+(every default filled in, see :mod:`slamrt.config.resolve`), gives the map store the run's
+folders and trace (:func:`with_store_settings`), writes ``config.toml``, checks a saved atlas
+(``atlas_dir``) before any datum is read, and builds the components, chart and engine.
+:meth:`Session.close` delivers ``interrupt`` if the chart is still running, saves the atlas
+when the chart did not (a failure or an early stop), writes every output and frees the folder.
+A failing component does not lose the map: the run's first
+:class:`~slamrt.errors.SlamrtError` is raised by ``close`` after that.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -40,10 +43,11 @@ from slamrt.config.resolve import resolve_for_dimension
 from slamrt.engine.engine import Engine
 from slamrt.engine.trace import StepRecord, Trace, read_trace
 from slamrt.errors import SlamrtError
-from slamrt.io.sources import open_source
-from slamrt.io.writers import write_results
+from slamrt.io.sources import open_source, source_report
+from slamrt.io.writers import write_results, write_summary
 from slamrt.mapstore import MapStore, StoreRunSettings
 from slamrt.measurement import Measurement
+from slamrt.outdir import OutputLock, claim_output
 from slamrt.runresult import RunResult, TimedComponents
 
 TRACE_FILE = "trace.jsonl"
@@ -112,6 +116,7 @@ class Session:
         self.result: RunResult | None = None
         self._interrupt_sent = False
         self._stream: Any = None
+        self._lock: OutputLock | None = None
         self._started = time.perf_counter()
 
     @classmethod
@@ -130,7 +135,7 @@ class Session:
 
         Args:
             data: a log, a bag or a folder of scans (see ``slamrt.io.sources``).
-            output_dir: the results folder (created).
+            output_dir: the results folder (created, and locked until :meth:`close`).
             config: a resolved config, the path of a TOML config, or None for the defaults.
             chart: a chart file or shipped chart name that overrides the config's.
             data_format: a reader name that overrides sniffing.
@@ -140,15 +145,35 @@ class Session:
         Raises:
             SlamrtError: bad config, chart or data; a saved atlas that is damaged, of another
                 format version or of another sensor (before any datum is read); a component
-                failing when the chart starts (the outputs are written first).
+                failing when the chart starts (the outputs are written first); an output
+                folder that cannot be made or that another running process holds.
         """
         out = Path(output_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        lock = claim_output(out)  # held until close(); the kernel drops it if the process dies
+        try:
+            session = cls._open(data, out, config, chart, data_format, atlas_dir, plot)
+        except BaseException:
+            lock.release()
+            raise
+        session._lock = lock
+        return session
+
+    @classmethod
+    def _open(
+        cls,
+        data: str | Path,
+        out: Path,
+        config: SlamrtConfig | str | Path | None,
+        chart: str | Path | None,
+        data_format: str | None,
+        atlas_dir: str | Path | None,
+        plot: bool,
+    ) -> Session:
         if not isinstance(config, SlamrtConfig):
             config = load_config(config)
         if chart is not None:
             config = config.model_copy(update={"chart": str(chart)})
-        source = open_source(data, data_format)
+        source = open_source(data, data_format or config.source.format, config.source.options)
         dimension = int(getattr(source, "dimension", 3))
         sensor = "laser2d" if dimension == 2 else "lidar3d"
         atlas = Path(atlas_dir) if atlas_dir is not None else None
@@ -240,7 +265,11 @@ class Session:
             SlamrtError: the first error a chart step raised (the outputs are written first).
         """
         if self.result is None:
-            self.result = self._finish()
+            try:
+                self.result = self._finish()
+            finally:
+                if self._lock is not None:
+                    self._lock.release()  # the output folder is free for the next run
         if self.result.error is not None:
             raise self.result.error
         return self.result
@@ -292,12 +321,18 @@ class Session:
                 self._end()
             except SlamrtError:
                 pass  # kept in self.failure
-        self._stream.flush()
-        self._stream.close()
+        try:
+            self._stream.close()  # flushes
+        except OSError as exc:  # a full disk: the outputs below still try (the atlas first)
+            if self.failure is None:
+                self.failure = SlamrtError(f"cannot write the trace: {exc}", path=self._stream.name)
+                self.failure.__cause__ = exc
         wall = time.perf_counter() - self._started
         out, atlas = self.output_dir, self.context.atlas
         if isinstance(atlas, Atlas) and (self.failure is not None or not self.is_terminated):
             self._save_atlas(atlas)
+        if self.failure is not None and isinstance(self.failure.__cause__, OSError):
+            self.failure.message += f"; {MapStore(out / ATLAS_DIR).loadable_note()}"  # disk full
         if not isinstance(atlas, Atlas):
             raise SlamrtError("the run has no atlas to write") from self.failure
         trace = read_trace((out / TRACE_FILE).read_text(encoding="utf-8").splitlines())
@@ -313,6 +348,9 @@ class Session:
             wall_time=wall,
             plot=self.plot,
         )
+        summary = json.loads(outputs["summary.json"].read_text(encoding="utf-8"))
+        summary["source"] = source_report(self.source)  # reader, clock, odometry, notes
+        write_summary(outputs["summary.json"], summary)
         outputs[TRACE_FILE] = out / TRACE_FILE
         outputs[CONFIG_FILE] = out / CONFIG_FILE
         outputs[ATLAS_DIR] = out / ATLAS_DIR

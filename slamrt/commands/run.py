@@ -15,8 +15,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
+import click
 import typer
 from rich.console import Console
+from typer.core import TyperCommand
+
+from slamrt.commands.run_report import check_frames, end_lines, start_lines, with_reader_options
+from slamrt.errors import SlamrtError
 
 if TYPE_CHECKING:
     from slamrt.pipeline import RunResult, StopRequest
@@ -70,6 +75,14 @@ def _demo(output: Path, console: Console, run_one: Any, chart: str | None, tuned
     )
 
 
+def _length(source: Any) -> int | None:
+    """The number of frames a reader will give, when it knows it (``len``), else None."""
+    try:
+        return len(source) if hasattr(source, "__len__") else None
+    except (TypeError, OSError, ValueError, SlamrtError):
+        return None  # the run itself reports an unreadable source
+
+
 def _chart_argument(chart: str | None) -> str | None:
     """``--chart`` checked by the shared resolver: a shipped name or a path, as the run takes it.
 
@@ -86,10 +99,49 @@ def _chart_argument(chart: str | None) -> str | None:
     return str(path.absolute())  # a file named without a folder or .scxml
 
 
+_HELP = (
+    "Map (and localize) with the chart's modal logic; writes trajectory, trace, map.\n\n"
+    "Formats, sniffed from the data (--format NAME forces one; slamrt plugins --role "
+    "data_source lists the installed readers): carmen (CARMEN logs: .log, .clf, .carmen, "
+    ".log.gz, .clf.gz), rosbag (a ROS 1 .bag, a ROS 2 folder, .db3 or .mcap: LaserScan, "
+    "PointCloud2), kitti (a folder of velodyne .bin scans), ply and pcd (a folder of point "
+    "clouds), sim (a folder written by slamrt simulate).\n\n"
+    "--viz opens the Rerun viewer; --viz FILE.rrd records the same for later (rerun "
+    "FILE.rrd). Both need the extra: pip install 'slamrt\\[viz]'.\n\n"
+    """Examples:
+
+  slamrt run intel.log.gz -o out
+
+  slamrt run recording.bag --topic /scan -o out
+
+  slamrt run sequences/00 --config run.toml -o out -q
+
+  slamrt run intel.log.gz --viz
+
+  slamrt run intel.log.gz --viz out/run.rrd
+
+  slamrt run session2.log --atlas out/atlas -o out2
+
+  slamrt run
+"""
+)
+
+
+class _RunCommand(TyperCommand):
+    """``--viz`` takes an optional value: alone it means the live viewer (Typer cannot say so)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        for param in self.params:
+            if param.name == "viz" and isinstance(param, click.Option):
+                param._flag_needs_value = True
+                param.flag_value = "live"
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``run`` command."""
 
-    @app.command("run")
+    @app.command("run", help=_HELP, cls=_RunCommand)
     def run_command(
         data: Annotated[
             Path | None,
@@ -109,11 +161,32 @@ def register(app: typer.Typer) -> None:
         atlas: Annotated[
             Path | None, typer.Option("--atlas", help="Start from a saved atlas.")
         ] = None,
+        topic: Annotated[
+            str | None, typer.Option("--topic", help="Bag: the scan topic (LaserScan or cloud).")
+        ] = None,
+        odom_topic: Annotated[
+            str | None,
+            typer.Option("--odom-topic", help="Bag: the odometry topic ('' for none)."),
+        ] = None,
         no_plot: Annotated[bool, typer.Option("--no-plot", help="Do not draw map.png.")] = False,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+        viz: Annotated[
+            str | None,
+            typer.Option(
+                "--viz",
+                metavar="[FILE.rrd]",
+                help="Show the run in the Rerun viewer, or record it to FILE.rrd.",
+            ),
+        ] = None,
     ) -> None:
         """Map (and localize) with the chart's modal logic; writes trajectory, trace, map."""
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         from slamrt.pipeline import StopRequest, run
 
@@ -128,42 +201,74 @@ def register(app: typer.Typer) -> None:
             from slamrt.experiments.config_files import experiment_config
 
             settings = experiment_config()
+        # reader options from the command line over the config's [source] table
+        settings = with_reader_options(settings, {"topic": topic, "odom_topic": odom_topic})
+
+        def on_open(session: Any) -> None:
+            for line in start_lines(session.source):
+                style = "yellow" if line.startswith("warning") else None
+                console.print(line, style=style, markup=False, highlight=False, soft_wrap=True)
+
+        if viz is not None:
+            from slamrt.viz.rerun_view import check_target
+
+            check_target(viz)  # no SDK, or no folder for the file: refused before the run
+        views: list[Any] = []
 
         def run_one(source: Path, out: Path, start_atlas: Path | None) -> RunResult:
             progress = Progress(
                 TextColumn("[bold]{task.fields[state]}"),
                 BarColumn(),
-                TextColumn("{task.completed} frames"),
+                TextColumn("{task.completed}{task.fields[of]} frames"),
                 TextColumn("{task.fields[fps]:.0f} fps"),
                 TimeElapsedColumn(),
+                TextColumn("eta"),
+                TimeRemainingColumn(),
                 console=console,
                 disable=quiet,
                 transient=False,
             )
             started = time.perf_counter()
             with progress, _stop_on_signals(stop, console):
-                task = progress.add_task("run", total=None, state="Init", fps=0.0)
+                task = progress.add_task("run", total=None, state="Init", fps=0.0, of="")
                 state = ["Init"]
+
+                def opened(session: Any) -> None:
+                    on_open(session)
+                    total = _length(session.source)  # the reader's length, when it has one
+                    if total:
+                        progress.update(task, total=total, of=f"/{total}")
+                    if viz is not None:
+                        from slamrt.viz.rerun_view import RerunView
+
+                        views.append(RerunView(session, viz))
 
                 def on_step(record: Any, frames: int) -> None:
                     if record.entered:  # the state entered last, even between updates
                         state[0] = record.entered[-1]
+                    if views:
+                        views[-1].step(record)
                     if frames % 10 == 0:
                         elapsed = time.perf_counter() - started
                         fps = frames / elapsed if elapsed > 0 else 0.0
                         progress.update(task, completed=frames, fps=fps, state=state[0])
 
-                result = run(
-                    source,
-                    output_dir=out,
-                    config=settings,
-                    chart=chart,
-                    data_format=data_format,
-                    atlas_dir=start_atlas,
-                    stop=stop,
-                    progress=on_step,
-                    plot=not no_plot,
-                )
+                try:
+                    result = run(
+                        source,
+                        output_dir=out,
+                        config=settings,
+                        chart=chart,
+                        data_format=data_format,
+                        atlas_dir=start_atlas,
+                        stop=stop,
+                        progress=on_step,
+                        plot=not no_plot,
+                        on_open=opened,
+                    )
+                finally:
+                    if views:  # the recording is finished whatever the run's end
+                        views.pop().close()
             if result.interrupted:
                 console.print("[yellow]stopped by the user; the map was finished and saved[/]")
             return result
@@ -172,6 +277,9 @@ def register(app: typer.Typer) -> None:
             _demo(output, console, run_one, chart, tuned)
             return
         result = run_one(data, output, atlas)
+        for line in end_lines(result.output_dir):
+            console.print(line, style="yellow", markup=False, highlight=False, soft_wrap=True)
+        check_frames(result, data)  # no valid frame read: an error with its reasons
         console.print(_summary_line(result))
         atlas_dir = result.output_dir / "atlas"
         if (atlas_dir / "manifest.json").is_file():

@@ -8,7 +8,9 @@ A config file (TOML) names the chart and, per role, a plugin and that plugin's p
     plugin = "kiss_icp"
     voxel_size = 0.12              # validated by the plugin's own Params model
 
-Roles left out get ``DEFAULT_PLUGINS[role]`` with its default parameters.
+Roles left out get ``DEFAULT_PLUGINS[role]`` with its default parameters. An optional table
+``[source]`` names the reader (``format``) and its options (``topic``, ``odom_topic``, CARMEN
+``odometry``, ...), checked against the readers' ``Params``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, SerializeAsAny
 
 from slamrt.chart.loader import resolve_chart
 from slamrt.components.roles import ROLES
+from slamrt.config.types import run_settings
 from slamrt.errors import ChartError, ConfigError
 
 #: The plugin each role gets when a config does not name one. Edit one line to change a default.
@@ -82,6 +85,41 @@ if tuple(ComponentsConfig.model_fields) != ROLES:  # pragma: no cover - a guard 
     raise RuntimeError("ComponentsConfig needs one field per role, in the order of ROLES")
 
 
+class SourceConfig(BaseModel):
+    """The table ``[source]``: the reader (``format``, default sniffed from the data) and the
+    reader's own options (its ``Params``, e.g. ``topic``, ``odom_topic``, ``odometry``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    format: str | None = Field(None, description="Reader name (default: sniffed from the data).")
+    options: dict[str, Any] = Field(
+        default_factory=dict, description="The reader's options, validated by its Params."
+    )
+
+    @classmethod
+    def from_table(cls, table: Any) -> SourceConfig:
+        """The ``[source]`` table validated against the readers' ``Params``.
+
+        Raises:
+            ReaderOptionError: not a table, an unknown reader or option (with a did-you-mean),
+                or a bad value; ``key`` names it.
+        """
+        from slamrt.io.sources import ReaderOptionError, check_reader_options
+
+        if not isinstance(table, dict):
+            raise ReaderOptionError((), "must be a table of reader options")
+        options = {k: v for k, v in table.items() if k != "format"}
+        fmt = table.get("format")
+        if fmt is not None and not isinstance(fmt, str):
+            raise ReaderOptionError(("format",), f"must be a reader name, not {fmt!r}")
+        return cls(format=fmt, options=check_reader_options(fmt, options))
+
+    def to_table(self) -> dict[str, Any]:
+        """The TOML table (None values left out)."""
+        fmt = {"format": self.format} if self.format else {}
+        return {**fmt, **{k: v for k, v in self.options.items() if v is not None}}
+
+
 class SlamrtConfig(BaseModel):
     """A resolved run configuration: every role has a plugin and complete parameters.
 
@@ -99,6 +137,11 @@ class SlamrtConfig(BaseModel):
     )
     components: ComponentsConfig = Field(
         description="The plugin of each role, from the tables [components.<role>]."
+    )
+
+    source: SourceConfig = Field(
+        default_factory=SourceConfig,
+        description="The reader and its options: the table [source] and run --topic/--odom-topic.",
     )
 
     def component(self, role: str) -> ComponentConfig:
@@ -124,13 +167,24 @@ class SlamrtConfig(BaseModel):
             keys.extend(_none_keys(data, f"components.{role}"))
         return keys
 
+    def run_settings(self) -> dict[str, Any]:
+        """``components.<role>.<name>`` -> value of every role's run settings: the fields the
+        run sets and a config may not (:func:`slamrt.config.types.run_settings`)."""
+        found: dict[str, Any] = {}
+        for role, choice in self.components:
+            for name in run_settings(type(choice.params)):
+                found[f"components.{role}.{name}"] = getattr(choice.params, name)
+        return found
+
     def to_toml_dict(self) -> dict[str, Any]:
-        """The config as plain TOML data: all parameters filled in, None values left out."""
+        """The config as plain TOML data: all parameters filled in, None values and run
+        settings left out."""
         components = {}
         for role, choice in self.components:
             params = choice.params.model_dump(mode="json", by_alias=True, exclude_none=True)
             components[role] = {"plugin": choice.plugin, **params}
-        return {"chart": self.chart, "components": components}
+        source = {"source": self.source.to_table()} if self.source.to_table() else {}
+        return {"chart": self.chart, "components": components, **source}
 
 
 def _none_keys(data: dict[str, Any], prefix: str) -> list[str]:

@@ -10,11 +10,15 @@ an unknown or unrecognised format lists those installed.
 Bad parts of the input (a malformed line, a truncated file, an unreadable frame, a frame whose
 timestamp repeats or goes back) do not stop a run: the reader records them in ``skipped`` as
 ``(where, reason)`` pairs, where ``where`` is ``file:line``, a frame's file name or
-``bag:topic#n``, and goes on. With ``strict=True`` it raises instead.
+``bag:topic#n``, and goes on. With ``strict=True`` it raises instead. A part of a frame that
+is left out while the frame is used (a beam without a return, an ODOM line that is not finite)
+goes to ``notes`` instead, and ``describe()`` says what the reader chose (clock, layout,
+topics, odometry) for the run to print and record.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
@@ -33,6 +37,12 @@ class Skipped(NamedTuple):
 
     where: str
     reason: str
+    kind: str = ""  # a short reason without numbers, for counts by reason (default: reason)
+
+    @property
+    def category(self) -> str:
+        """The reason without its particulars (what counts are grouped by)."""
+        return self.kind or self.reason
 
 
 class SourceParams(pydantic.BaseModel):
@@ -64,10 +74,19 @@ class DataSourceBase:
         try:
             self.params = self.Params.model_validate(dict(params or {}))
         except pydantic.ValidationError as e:
-            raise DataError(f"bad {self.name} reader parameters: {e}", path=self.path) from e
+            err = e.errors()[0]
+            key = ".".join(str(k) for k in err["loc"])
+            valid = ", ".join(self.Params.model_fields)
+            message = f"bad {self.name} reader parameters: "
+            if err["type"] == "extra_forbidden":
+                message += f"the {self.name} reader has no option {key!r}; its options: {valid}"
+            else:
+                message += f"option {key}: {err['msg']} (got {err.get('input')!r})"
+            raise DataError(message, path=path) from e
         if not self.path.exists():
             raise DataError(f"no such file or folder (expected {self.name} data)", path=self.path)
         self.skipped: list[Skipped] = []
+        self.notes: list[Skipped] = []
         self._last_time: float | None = None
 
     @classmethod
@@ -78,27 +97,55 @@ class DataSourceBase:
     def __iter__(self) -> Iterator[Measurement]:
         raise NotImplementedError
 
+    def describe(self) -> dict[str, Any]:
+        """What the reader chose for this data (reader name, clock, topics, odometry, ...)."""
+        return {"reader": self.name, "path": str(self.path)}
+
     def ground_truth(self) -> Any:
         """Ground truth for evaluation only (never in a Measurement); None when absent."""
         return None
 
     def _skip(
-        self, reason: str, *, path: str | Path | None = None, line: int | None = None
+        self,
+        reason: str,
+        *,
+        path: str | Path | None = None,
+        line: int | None = None,
+        kind: str = "",
     ) -> None:
-        """Record a bad part of the input; in strict mode raise it as a DataError instead."""
+        """Record a frame left out; in strict mode raise it as a DataError instead."""
         path = self.path if path is None else path
         if self.params.strict:
             raise DataError(reason, path=path, line=line)
         where = str(path) if line is None else f"{path}:{line}"
-        self.skipped.append(Skipped(where, reason))
+        self.skipped.append(Skipped(where, reason, kind))
+
+    def _note(
+        self,
+        reason: str,
+        *,
+        path: str | Path | None = None,
+        line: int | None = None,
+        kind: str = "",
+    ) -> None:
+        """Record a part of a used frame left out (a beam, a line); strict mode raises it."""
+        path = self.path if path is None else path
+        if self.params.strict:
+            raise DataError(reason, path=path, line=line)
+        where = str(path) if line is None else f"{path}:{line}"
+        self.notes.append(Skipped(where, reason, kind))
 
     def _in_order(self, stamp: float, *, path: str | Path, line: int | None = None) -> bool:
         """False (and a skip note) when ``stamp`` repeats or precedes the last frame's time."""
         last = self._last_time
+        if not math.isfinite(stamp):
+            reason = f"timestamp {stamp!r} is not a number; frame left out"
+            self._skip(reason, path=path, line=line, kind="timestamp not finite")
+            return False
         if last is not None and stamp <= last:
             what = "repeats" if stamp == last else "precedes"
             reason = f"timestamp {stamp!r} {what} the previous frame's ({last!r}); frame left out"
-            self._skip(reason, path=path, line=line)
+            self._skip(reason, path=path, line=line, kind=f"timestamp {what} the previous frame's")
             return False
         self._last_time = stamp
         return True
@@ -174,3 +221,78 @@ def open_source(
     name = format or detect_format(path)
     reader = load_reader(name)
     return reader(path, params)
+
+
+def count_by_kind(items: Any) -> dict[str, int]:
+    """``{reason without particulars: count}`` of ``skipped`` or ``notes``, busiest first."""
+    counts: dict[str, int] = {}
+    for item in items or []:
+        kind = getattr(item, "category", None) or str(getattr(item, "reason", item))
+        counts[kind] = counts.get(kind, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def source_report(source: Any) -> dict[str, Any]:
+    """What a run records about its reader: ``describe()``, skipped frames and notes by reason."""
+    describe = getattr(source, "describe", None)
+    report: dict[str, Any] = dict(describe()) if callable(describe) else {}
+    report.setdefault("reader", getattr(source, "name", type(source).__name__))
+    report["skipped_by_reason"] = count_by_kind(getattr(source, "skipped", []))
+    notes = list(getattr(source, "notes", []))
+    report["notes_by_reason"] = count_by_kind(notes)
+    report["notes"] = [[n.where, n.reason] for n in notes[:100]]
+    return report
+
+
+class ReaderOptionError(DataError):
+    """A reader option that no reader (or not the chosen one) accepts; ``key`` is its name."""
+
+    def __init__(self, key: tuple[str, ...], message: str) -> None:
+        super().__init__(message)
+        self.key = key
+
+
+def reader_fields(format: str) -> list[str]:
+    """The option names of the reader registered under ``format``."""
+    model = getattr(load_reader(format), "Params", SourceParams)
+    return list(getattr(model, "model_fields", {}))
+
+
+def check_reader_options(format: str | None, options: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate reader options against the reader ``format``'s ``Params`` (when given) or else
+    the options some installed reader has (the reader is chosen when the data is opened).
+
+    Raises:
+        ReaderOptionError: an unknown option (with the valid ones and a did-you-mean) or a bad
+            value; ``key`` names the option.
+    """
+    from difflib import get_close_matches
+
+    if format is not None and format not in available_formats():
+        installed = available_formats()
+        close = get_close_matches(format, installed, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ReaderOptionError(
+            ("format",), f"unknown data format {format!r}; installed: {', '.join(installed)}{hint}"
+        )
+    names = [format] if format is not None else available_formats()
+    valid: list[str] = []
+    for name in names:
+        valid += [f for f in reader_fields(name) if f not in valid]
+    for key in options:
+        if key not in valid:
+            close = get_close_matches(key, valid, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            whose = f"the {format} reader's" if format else "the readers'"
+            raise ReaderOptionError(
+                (key,), f"unknown key; valid keys ({whose} options): {', '.join(valid)}{hint}"
+            )
+    if format is not None:
+        model = getattr(load_reader(format), "Params", SourceParams)
+        try:
+            model.model_validate(dict(options))
+        except pydantic.ValidationError as e:
+            err = e.errors()[0]
+            loc = tuple(str(k) for k in err["loc"]) or ("format",)
+            raise ReaderOptionError(loc, f"{err['msg']} (got {err.get('input')!r})") from e
+    return dict(options)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from slamrt.errors import DataError
-from slamrt.io.carmen import CarmenLog
+from slamrt.io.carmen import CarmenLog, se2_matrix
 from slamrt.io.sources import detect_format, open_source
 
 
@@ -59,10 +59,12 @@ def test_points_odometry_and_no_reference_pose(tmp_path: Path) -> None:
     np.testing.assert_allclose(np.linalg.norm(p[:, :2], axis=1), 1.0)
     np.testing.assert_allclose(p[0], [0.0, -1.0, 0.0], atol=1e-12)
     assert not np.any(p[:, 2])
-    # the NaN beam is left out and reported with file:line
+    # the NaN beam is left out and noted with file:line; the scan is used, not skipped
     assert ms[2].points.shape == (179, 3)
-    assert len(log.skipped) == 1 and log.skipped[0].where.endswith("a.log:10")
-    assert "not finite" in log.skipped[0].reason
+    assert not log.skipped
+    assert len(log.notes) == 1 and log.notes[0].where.endswith("a.log:10")
+    assert "not finite" in log.notes[0].reason
+    assert log.layout == "corrected" and log.describe()["odometry"] == "anchored"
 
 
 def test_gz_and_sniffing(tmp_path: Path) -> None:
@@ -83,10 +85,10 @@ def test_truncated_and_malformed_lines_are_skipped(tmp_path: Path) -> None:
     log = CarmenLog(path)
     ms = list(log)
     assert len(ms) == 2
-    wheres = [s.where for s in log.skipped]
-    assert wheres == [f"{path}:6", f"{path}:11"]
-    assert "malformed ODOM" in log.skipped[0].reason
-    assert "malformed FLASER" in log.skipped[1].reason
+    assert [s.where for s in log.skipped] == [f"{path}:11"]
+    assert "malformed FLASER" in log.skipped[0].reason
+    assert [n.where for n in log.notes] == [f"{path}:6"]  # an ODOM line is not a frame
+    assert "malformed ODOM" in log.notes[0].reason
     with pytest.raises(DataError, match=r"cut\.log:6: malformed ODOM"):
         list(CarmenLog(path, {"strict": True}))
 
@@ -125,6 +127,9 @@ def test_unusable_clock_falls_back_to_index(tmp_path: Path) -> None:
     ms = list(log)
     assert log.clock == "index" and [m.timestamp for m in ms] == [0, 1, 2, 3, 4]
     assert ms[1].odometry is None  # no ODOM lines: no odometry
+    info = log.describe()
+    assert info["clock"] == "index" and info["layout"] == "no odometry"
+    assert any("scan index" in w for w in info["warnings"])  # said, not silent
     np.testing.assert_allclose(ms[0].points[[0, -1], :2], [[0, -1], [0, 1]], atol=1e-12)
 
 
@@ -193,7 +198,82 @@ def test_every_corrected_log_reads(shared_data: Path, rel: str) -> None:
     log = open_source(shared_data / rel)
     ms = list(log)
     assert len(ms) == len(log) - len(log.skipped) and len(ms) > 200
+    assert log.layout == "corrected" and log.odometry_mode == "anchored"
     times = np.array([m.timestamp for m in ms])
     assert np.all(np.diff(times) > 0)  # a clock, or the scan index where the log has none
     assert ms[0].odometry is None
     assert all(m.points.shape[1] == 3 and not m.points[:, 2].any() for m in ms)
+
+
+def raw_log(path: Path, times: list[float], *, zero_beams: int = 0) -> Path:
+    """A raw log: one ODOM line between scans, the robot driving 0.5 m per second along x
+    and turning 0.1 rad per second; each ODOM line is written half-way between two scans."""
+    text = ""
+    for k, t in enumerate(times):
+        ranges = [0.0] * zero_beams + [2.0] * (181 - zero_beams)
+        text += flaser(ranges, (100.0, 100.0, 0.0), t)  # pose fields: not the odometry
+        tm = t + 0.5 if k + 1 == len(times) else (t + times[k + 1]) / 2
+        text += odom(0.5 * tm, 0.0, 0.1 * tm, tm)
+    path.write_text(text)
+    return path
+
+
+def test_raw_layout_is_detected_and_interpolated(tmp_path: Path) -> None:
+    times = [1.0, 2.0, 4.0, 5.0, 6.0]
+    log = CarmenLog(raw_log(tmp_path / "raw.log", times))
+    ms = list(log)
+    assert log.layout == "raw" and log.odometry_mode == "interpolated"
+    assert "0 of 5 scans" in log.describe()["layout_evidence"]
+    # the odometry pose at each scan's time, interpolated between the ODOM lines around it
+    # (the first scan has none before it: the first after it)
+    for a, b, m in zip(times[1:-1], times[2:], ms[2:], strict=False):
+        want = se2_matrix(0.5 * a, 0, 0.1 * a).T  # inverse of a rotation about z...
+        want[:3, 3] = 0
+        want = want @ (se2_matrix(0.5 * b, 0, 0.1 * b) - se2_matrix(0.5 * a, 0, 0))
+        np.testing.assert_allclose(m.odometry[:2, 3], want[:2, 3], atol=1e-9)
+        angle = math.atan2(m.odometry[1, 0], m.odometry[0, 0])
+        assert math.isclose(angle, 0.1 * (b - a), abs_tol=1e-9)
+    # the same log read as a corrected one gets no odometry: one ODOM line per gap
+    anchored = list(CarmenLog(tmp_path / "raw.log", {"odometry": "anchored"}))
+    assert all(m.odometry is None for m in anchored)
+
+
+def test_zero_ranges_are_no_return_and_not_a_frame_skip(tmp_path: Path) -> None:
+    log = CarmenLog(raw_log(tmp_path / "z.log", [1.0, 2.0], zero_beams=30))
+    ms = list(log)
+    assert [len(m.points) for m in ms] == [151, 151]  # no point at the sensor
+    assert np.linalg.norm(ms[0].points[:, :2], axis=1).min() > 1.9
+    assert not log.skipped and len(log.notes) == 2
+    assert "0 or negative" in log.notes[0].reason
+
+
+def test_bad_values_are_skipped_with_their_reason(tmp_path: Path) -> None:
+    times = [float(k) for k in range(20)]
+    lines = raw_log(tmp_path / "b.log", times).read_text().splitlines(keepends=True)
+    nan_scan = lines[4].split()
+    nan_scan[-3] = "nan"  # scan 2: ipc_timestamp NaN
+    lines[4] = " ".join(nan_scan) + "\n"
+    spike = lines[8].split()
+    spike[-3] = "1e308"  # scan 4: one corrupt stamp far ahead
+    lines[8] = " ".join(spike) + "\n"
+    lines[11] = "ODOM nan 0 0 0 0 0 5.5 host 5.5\n"  # after scan 5: not finite
+    lines[12] = lines[12].replace(" 2.0 ", " -1.0 ", 1)  # scan 6: a negative range
+    allnan = lines[14].split()
+    allnan[2:183] = ["nan"] * 181  # scan 7: no valid range
+    lines[14] = " ".join(allnan) + "\n"
+    path = tmp_path / "b.log"
+    path.write_text("".join(lines))
+    log = CarmenLog(path)
+    ms = list(log)
+    assert [m.timestamp for m in ms] == [0.0, 1.0, 3.0, 5.0, 6.0, *times[8:]]
+    kinds = {s.where.rsplit(":", 1)[1]: s.kind for s in log.skipped}
+    assert kinds == {
+        "5": "timestamp not finite",
+        "9": "timestamp jumps ahead of the next scans'",
+        "15": "FLASER line without a valid range",
+    }
+    notes = {n.where.rsplit(":", 1)[1]: n.kind for n in log.notes}
+    assert notes["12"] == "malformed ODOM line left out"
+    assert notes["13"] == "ranges 0 or negative (no return), left out"
+    assert all(np.isfinite(m.odometry).all() for m in ms[1:] if m.odometry is not None)
+    assert len(ms[4].points) == 180

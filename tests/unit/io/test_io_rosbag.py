@@ -10,7 +10,7 @@ import pytest
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from slamrt.errors import DataError
 from slamrt.io.rosbag import RosBag
@@ -28,6 +28,9 @@ class Msgs:
 
     def __init__(self, store: Stores) -> None:
         self.ts = get_typestore(store)
+        if "tf2_msgs/msg/TFMessage" not in self.ts.types:  # ROS 1 stores lack tf2_msgs
+            tf = "geometry_msgs/TransformStamped[] transforms"
+            self.ts.register(get_types_from_msg(tf, "tf2_msgs/msg/TFMessage"))
         self.ros1 = store == Stores.ROS1_NOETIC
         self.T = self.ts.types
 
@@ -116,7 +119,10 @@ def test_laserscan_with_odometry(tmp_path: Path, ros1: bool) -> None:
     assert len(ms) == 5 and not src.skipped
     assert ms[0].timestamp == pytest.approx(10.0)
     np.testing.assert_allclose(ms[0].points, [[0, -1, 0], [2, 0, 0], [0, 3, 0]], atol=1e-6)
-    np.testing.assert_allclose(ms[0].point_times, [0, 0.5, 1])
+    # beams 0.001 s apart, scans 0.1 s apart: beam times are fractions of the frame interval,
+    # centred on 0.5 (the deskew reference), not the sweep stretched over [0, 1]
+    np.testing.assert_allclose(ms[0].point_times, [0.48, 0.5, 0.52])
+    np.testing.assert_allclose(ms[1].point_times, [0.48, 0.5, 0.52], atol=1e-6)
     assert ms[0].odometry is None
     for m in ms[1:]:  # 0.1 s apart: 0.1 m forward (odom x = t - 9.95), 0.02 rad
         assert math.atan2(m.odometry[1, 0], m.odometry[0, 0]) == pytest.approx(0.02, abs=1e-6)
@@ -195,3 +201,76 @@ def test_truncated_ros1_bag_is_a_clear_error(tmp_path: Path) -> None:
     cut.write_bytes(data[: len(data) // 2])  # a ROS 1 bag's index is at its end
     with pytest.raises(DataError, match=r"cut\.bag: cannot open the bag \(Bag index"):
         RosBag(cut)
+
+
+def tf_message(m: Msgs, t: float, parent: str, child: str, x: float, yaw: float) -> object:
+    geo = "geometry_msgs/msg/"
+    quat = m.T[geo + "Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+    tr = m.T[geo + "Transform"](translation=m.T[geo + "Vector3"](x=x, y=0.0, z=0.0), rotation=quat)
+    stamped = m.T[geo + "TransformStamped"](
+        header=m.header(t, parent), child_frame_id=child, transform=tr
+    )
+    return m.T["tf2_msgs/msg/TFMessage"](transforms=[stamped])
+
+
+def scans_and_tf(ros1: bool, n: int = 5, mount_x: float = 0.2) -> dict[str, list]:
+    """The scans of ``scans_and_odom`` in frame 'laser', 0.2 m ahead of base_link (/tf_static),
+    and the same odometry as odom -> base_link on /tf (with a map -> odom beside it)."""
+    m = Msgs(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    tfm = "tf2_msgs/msg/TFMessage"
+    ranges = [1.0, float("nan"), 2.0, 50.0, 3.0]
+    scans = []
+    for k in range(n):
+        msg = m.scan(10 + 0.1 * k, ranges)
+        msg.header.frame_id = "laser"
+        scans.append((10 + 0.1 * k, SCAN, msg))
+    tf = [
+        (t, tfm, tf_message(m, t, "odom", "base_link", 0.05 * k, 0.01 * k))
+        for k, t in ((k, 9.95 + 0.05 * k) for k in range(2 * n + 2))
+    ]
+    tf += [(9.9, tfm, tf_message(m, 9.9, "map", "odom", 3.0, 1.0))]
+    static = [(9.9, tfm, tf_message(m, 9.9, "base_link", "laser", mount_x, 0.0))]
+    return {"/scan": scans, "/tf": sorted(tf, key=lambda x: x[0]), "/tf_static": static}
+
+
+@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])
+def test_odometry_from_tf_and_mount_from_tf_static(tmp_path: Path, ros1: bool) -> None:
+    path = write_bag(tmp_path / ("tf.bag" if ros1 else "tf"), ros1, scans_and_tf(ros1))
+    src = open_source(path)
+    info = src.describe()
+    assert src.odom_topic is None
+    assert info["odometry"].startswith("/tf odom -> base_link")
+    assert info["scan_frame"] == "laser" and info["base_frame"] == "base_link"
+    assert "0.2" in info["laser_mount"] and "/tf_static" in info["laser_mount"]
+    ms = list(src)
+    assert len(ms) == 5 and not src.skipped
+    # points moved into base_link: the laser is 0.2 m ahead of it
+    np.testing.assert_allclose(ms[0].points, [[0.2, -1, 0], [2.2, 0, 0], [0.2, 3, 0]], atol=1e-6)
+    for m in ms[1:]:  # the motion of the /odom case: 0.1 m and 0.02 rad per scan
+        assert math.atan2(m.odometry[1, 0], m.odometry[0, 0]) == pytest.approx(0.02, abs=1e-6)
+        assert np.linalg.norm(m.odometry[:3, 3]) == pytest.approx(0.1, abs=1e-6)
+    # the mounting from the options wins over /tf_static
+    moved = list(RosBag(path, {"laser_mount": (0.0, 0.0, math.pi / 2)}))
+    np.testing.assert_allclose(moved[0].points[0], [1.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_no_odometry_and_no_mount_is_said(tmp_path: Path) -> None:
+    topics = scans_and_tf(False)
+    path = write_bag(tmp_path / "s", False, {"/scan": topics["/scan"]})
+    info = open_source(path).describe()
+    assert info["odometry"] == "none"
+    assert any("no odometry on /tf" in w for w in info["warnings"])
+    # odometry of base 'base' and scans in 'laser' without /tf_static: said, identity used
+    both = {"/scan": topics["/scan"], "/odom": scans_and_odom(False)["/odom"]}
+    info = open_source(write_bag(tmp_path / "o", False, both)).describe()
+    assert info["base_frame"] == "base" and info["laser_mount"] == "identity"
+    assert any("no transform base -> laser" in w and "laser_mount" in w for w in info["warnings"])
+
+
+def test_two_scan_topics_runs_on_the_named_one(tmp_path: Path) -> None:
+    topics = scans_and_odom(False)
+    m = Msgs(Stores.ROS2_HUMBLE)
+    topics["/scan_rear"] = [(10 + 0.1 * k, SCAN, m.scan(10 + 0.1 * k, [4.0] * 5)) for k in range(3)]
+    path = write_bag(tmp_path / "two", False, topics)
+    assert len(list(open_source(path, params={"topic": "/scan_rear"}))) == 3
+    assert open_source(path).scan_topic == "/scan"  # the busiest by default

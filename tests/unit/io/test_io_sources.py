@@ -72,8 +72,12 @@ def test_format_override_and_params(tmp_path: Path) -> None:
     assert detect_format(folder) == "kitti"  # built-in order: kitti before ply
     src = open_source(folder, format="ply", params={"period": 0.5})
     assert src.name == "ply" and [m.points.tolist() for m in src] == [[[1.0, 2.0, 3.0]]]
-    with pytest.raises(DataError, match="bad ply reader parameters"):
+    with pytest.raises(
+        DataError, match="bad ply reader parameters: option period: Input should be greater"
+    ):
         open_source(folder, format="ply", params={"period": -1})
+    with pytest.raises(DataError, match="the ply reader has no option 'topic'; its options: "):
+        open_source(folder, format="ply", params={"topic": "/scan"})
 
 
 def test_a_broken_reader_plugin_does_not_hide_the_others(
@@ -94,3 +98,54 @@ def test_a_broken_reader_plugin_does_not_hide_the_others(
     (tmp_path / "x.txt").write_text("?\n")
     with pytest.raises(DataError, match="data format 'zzz' cannot be loaded: no module named"):
         detect_format(tmp_path / "x.txt")
+
+
+def test_source_table_in_the_config(tmp_path: Path) -> None:
+    from slamrt.config import load_config
+    from slamrt.config.model import SourceConfig
+    from slamrt.config.write import config_to_toml
+    from slamrt.errors import ConfigError
+    from slamrt.io.sources import ReaderOptionError
+
+    good = tmp_path / "good.toml"
+    good.write_text('[source]\nformat = "rosbag"\ntopic = "/scan_rear"\n')
+    config = load_config(good)
+    assert config.source.format == "rosbag" and config.source.options == {"topic": "/scan_rear"}
+    again = tmp_path / "again.toml"
+    again.write_text(config_to_toml(config))
+    assert load_config(again) == config  # config.toml reproduces the reader options
+    typo = tmp_path / "typo.toml"
+    typo.write_text('chart = "slam"\n[source]\ntopc = "/scan"\n')
+    with pytest.raises(ConfigError, match=r"typo\.toml:3: source\.topc: unknown key.*"
+                       r"\(did you mean 'topic'\?\)"):  # fmt: skip
+        load_config(typo)
+    # the table checked against the named reader's Params (without the config's plugin cost)
+    with pytest.raises(ReaderOptionError, match=r"unknown key; valid keys \(the carmen"):
+        SourceConfig.from_table({"format": "carmen", "topic": "/scan"})
+    with pytest.raises(ReaderOptionError, match=r"Input should be 'auto'") as exc:
+        SourceConfig.from_table({"format": "carmen", "odometry": "sideways"})
+    assert exc.value.key == ("odometry",)
+    with pytest.raises(ReaderOptionError, match=r"unknown data format 'carmn'.*'carmen'"):
+        SourceConfig.from_table({"format": "carmn"})
+    plain = config.model_copy(update={"source": SourceConfig()})
+    assert "source" not in plain.to_toml_dict()  # no options: no [source] table written
+
+
+def test_run_without_a_valid_frame_exits_1_with_the_reason(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from slamrt.cli import main
+
+    log = tmp_path / "broken.log"
+    log.write_text("".join(f"FLASER 180 1.0 1.0 0 0 0 0 0 0 {k} host {k}\n" for k in range(40)))
+    with pytest.raises(SystemExit) as exc:
+        main(["run", str(log), "-o", str(tmp_path / "out"), "-q", "--no-plot"])
+    assert exc.value.code == 1
+    err = capsys.readouterr().err
+    assert "reader carmen" in err  # what was chosen, at the start
+    assert "frames skipped: 40" in err and "40 x malformed FLASER line" in err
+    assert "no valid frame read (40 x malformed FLASER line)" in err
+    with pytest.raises(SystemExit) as exc:
+        main(["run", str(log), "-o", str(tmp_path / "o2"), "-q", "--topic", "/scan"])
+    assert exc.value.code == 1
+    assert "the carmen reader has no option 'topic'" in capsys.readouterr().err
