@@ -1,7 +1,9 @@
 """``slamrt render``: draw a chart (a file or a shipped chart's name) as Mermaid, DOT, SVG or PNG.
 
-Nested and parallel states are clusters. SVG and PNG need Graphviz's ``dot`` on PATH; without
-it the command says so and prints the DOT text, so the diagram can be drawn elsewhere.
+Nested and parallel states are clusters. SVG and PNG are laid out and drawn with matplotlib by
+default (:mod:`slamrt.chart.drawing`, no system package needed); ``--layout graphviz`` draws
+them with Graphviz's ``dot`` instead, and without ``dot`` on PATH the command says so and
+prints the DOT text, so the diagram can be drawn elsewhere.
 """
 
 from __future__ import annotations
@@ -20,7 +22,11 @@ _HELP = """Draw a chart: states as boxes, compound and parallel states as cluste
 
 Examples:
 
-  slamrt render statecharts/slam.scxml --format svg -o slam.svg
+  slamrt render statecharts/slam.scxml -o slam.svg
+
+  slamrt render slam --format png -o slam.png
+
+  slamrt render slam --format png --layout graphviz -o slam.png
 
   slamrt render statecharts/slam.scxml --format mermaid -o slam.mmd
 
@@ -33,6 +39,11 @@ class Renderer(StrEnum):
     statemachine = "statemachine"
 
 
+class Layout(StrEnum):
+    builtin = "builtin"
+    graphviz = "graphviz"
+
+
 class Format(StrEnum):
     mermaid = "mermaid"
     dot = "dot"
@@ -41,10 +52,14 @@ class Format(StrEnum):
 
 
 def render_chart(
-    chart_path: str | Path, fmt: Format, output: Path, renderer: Renderer = Renderer.slamrt
+    chart_path: str | Path,
+    fmt: Format,
+    output: Path,
+    renderer: Renderer = Renderer.slamrt,
+    layout: Layout = Layout.builtin,
 ) -> str | None:
     """Write the diagram of a chart file or shipped chart (by name); returns the DOT text when
-    Graphviz is missing (nothing written).
+    Graphviz is asked for (``layout``) but missing (nothing written).
 
     Raises:
         ChartError: the chart is unknown, unreadable or invalid, or Graphviz failed.
@@ -58,7 +73,12 @@ def render_chart(
     if fmt is Format.mermaid:
         output.write_text(to_mermaid(chart) if ours else engine_mermaid(chart))
         return None
-    dot_text = to_dot(chart) if ours else engine_dot(chart)
+    if fmt is not Format.dot and layout is Layout.builtin and ours:
+        from slamrt.chart.drawing import draw_chart
+
+        draw_chart(chart, output, image_format=fmt.value)
+        return None
+    dot_text = to_dot(chart) if ours else engine_dot(chart)  # statemachine's: drawn by dot
     if fmt is Format.dot:
         output.write_text(dot_text)
         return None
@@ -96,8 +116,16 @@ def register(app: typer.Typer) -> None:
                 "python-statemachine's contrib.diagram.",
             ),
         ] = Renderer.slamrt,
+        layout: Annotated[
+            Layout,
+            typer.Option(
+                "--layout",
+                help="SVG/PNG: builtin (matplotlib, no system package) or graphviz (dot; "
+                "always with --renderer statemachine).",
+            ),
+        ] = Layout.builtin,
     ) -> None:
-        missing = render_chart(chart, fmt, output, renderer)
+        missing = render_chart(chart, fmt, output, renderer, layout)
         if missing is not None:
             typer.echo(
                 f"Graphviz 'dot' was not found on PATH, so no {fmt.value.upper()} was written. "

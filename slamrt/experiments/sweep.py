@@ -6,10 +6,15 @@ the variant into a scratch folder, runs the chart on all its sessions with the d
 components and reports whether every session's final atlas is topologically correct. Tasks run
 on local cores (``concurrent.futures.ProcessPoolExecutor``) or on a Dask scheduler
 (``dask.distributed``, the optional extra ``slamrt[dask]``, imported only when asked for).
+
+:func:`claim_output` locks a sweep's output folder for the sweep's life (an advisory lock on
+``.sweep.lock``, released when its handle closes or the process ends, however it ends), so a
+second sweep into the same folder is refused instead of interleaving ``runs.jsonl``.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 import time
@@ -17,7 +22,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from slamrt.errors import ConfigError, SlamrtError
 from slamrt.experiments.table2 import CHARTS
@@ -25,6 +30,37 @@ from slamrt.sim.randomize import randomize
 from slamrt.sim.scenario import Scenario, load_scenario
 
 SCENARIOS = ("case_study", "kidnap")
+LOCK_FILE = ".sweep.lock"
+
+
+def claim_output(folder: str | Path) -> IO[str]:
+    """Lock ``folder`` (created) for one sweep: the lock holds while the returned handle is
+    open (close it, or let it go with the process).
+
+    Raises:
+        ConfigError: another process holds the folder (its pid is named).
+    """
+    import fcntl  # POSIX; the sweep's workers run there too
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / LOCK_FILE
+    handle = open(lock, "a+", encoding="utf-8")  # noqa: SIM115 - the caller holds it
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        handle.seek(0)
+        owner = handle.read().strip() or "unknown"
+        handle.close()
+        raise ConfigError(
+            f"{folder} is the output folder of a sweep still running (pid {owner}, lock "
+            f"{lock}): give another --output"
+        ) from exc
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,10 @@ A :class:`Trajectory` is a list of timestamped 4x4 poses. Two text formats are s
 
 Readers raise :class:`~slamrt.errors.DataError` naming the file and line and saying what the
 row should have been. Lines that are blank or start with ``#`` are skipped.
+
+:func:`hold_at_times` gives a pose for every time of a list (one per scan) from a trajectory
+that may lack some: a time without a pose of its own holds the latest earlier pose (before the
+first, the first one), so a KITTI file can have one row per scan as evo expects.
 """
 
 from __future__ import annotations
@@ -234,3 +238,24 @@ def write_kitti(
         Path(times_path).write_text(
             "".join(f"{t:.6f}\n" for t in traj.timestamps), encoding="utf-8"
         )
+
+
+def hold_at_times(trajectory: Trajectory, times: np.ndarray) -> tuple[Trajectory, np.ndarray]:
+    """One pose per time of ``times``: its own, else the latest earlier one held.
+
+    A time matches a pose whose timestamp is within 1 microsecond. Times before the first pose
+    take the first pose. An empty ``trajectory`` gives an empty result.
+
+    Returns:
+        The trajectory at ``times`` (in their order) and a boolean mask of the times that had a
+        pose of their own.
+    """
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if len(trajectory) == 0:
+        return Trajectory(np.zeros(0), np.zeros((0, 4, 4))), np.zeros(0, dtype=bool)
+    order = np.argsort(trajectory.timestamps, kind="stable")
+    stamps, poses = trajectory.timestamps[order], trajectory.poses[order]
+    # the last pose at or before each time (within the tolerance); -1 before the first
+    index = np.searchsorted(stamps, times + 1e-6, side="right") - 1
+    own = (index >= 0) & (np.abs(stamps[np.clip(index, 0, None)] - times) <= 1e-6)
+    return Trajectory(times, poses[np.clip(index, 0, None)]), own

@@ -6,6 +6,14 @@ the states the chart visited (visits, data time and wall time in each) and the a
 ``write_results`` writes everything a results folder holds, calling the owners of the other
 formats: ``graph.g2o`` through :mod:`slamrt.posegraph.g2o`, trajectories through
 :mod:`slamrt.io.trajectory`, and ``map.png`` through :mod:`slamrt.io.plots`.
+
+Trajectories follow the map files: ``trajectory.tum`` holds the estimated poses of the main map
+(the one of ``map.pgm``; maps merged into it are in its frame), ``trajectory_<id>.tum`` those of
+every other map, in that map's own frame. ``trajectory.kitti`` + ``trajectory.times`` have one
+row per scan the run used (a measurement step of the trace; frames the reader skipped have
+none), in the main map's frame: a scan without a pose there (``Init``, a loss, another map)
+holds the latest earlier pose (before the first, the first one).
+``summary.json`` says which file holds which map under ``trajectories``.
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ import yaml
 from slamrt.atlas import Atlas
 from slamrt.errors import DataError
 from slamrt.io.occupancy import OccupancyGrid, main_map, occupancy_grid
-from slamrt.io.trajectory import write_kitti, write_tum
+from slamrt.io.trajectory import Trajectory, hold_at_times, write_kitti, write_tum
 from slamrt.posegraph.g2o import write_g2o
 
 #: map_server thresholds matching the trinary pixel values of ``slamrt.io.occupancy``.
@@ -206,6 +214,59 @@ def write_summary(path: str | Path, summary: Mapping[str, Any]) -> Path:
     return path
 
 
+def frame_times(trace: Iterable[Mapping[str, Any]]) -> np.ndarray:
+    """The data time of every measurement step of a trace, in order (one per scan)."""
+    return np.array(
+        [
+            float(r["time"])
+            for r in trace
+            if r.get("event") == "measurement" and isinstance(r.get("time"), int | float)
+        ],
+        dtype=float,
+    )
+
+
+def write_trajectories(
+    folder: Path, atlas: Atlas, scan_times: np.ndarray | None = None
+) -> tuple[dict[str, Path], dict[str, Any]]:
+    """Write ``trajectory.tum`` (main map), ``trajectory_<id>.tum`` (every other map) and
+    ``trajectory.kitti`` + ``trajectory.times`` (one row per scan, main map, poses held).
+
+    Args:
+        folder: the results folder.
+        atlas: the atlas of the run.
+        scan_times: the time of every scan of the run (default: every trajectory sample's).
+
+    Returns:
+        The files by name, and what each holds (for ``summary.json``).
+    """
+    first = main_map(atlas)
+    written: dict[str, Path] = {}
+    about: dict[str, Any] = {"main_map": first, "maps": {}}
+    for map_id in atlas.map_ids() or [first]:
+        name = "trajectory.tum" if map_id == first else f"trajectory_{map_id}.tum"
+        times, poses = atlas.trajectory_poses(map_id)
+        write_tum(folder / name, Trajectory(times, poses))
+        written[name] = folder / name
+        about["maps"][name] = {"map": map_id, "poses": len(times)}
+    if scan_times is None:
+        scan_times = np.unique(atlas.trajectory_poses()[0])
+    held, own = hold_at_times(Trajectory(*atlas.trajectory_poses(first)), scan_times)
+    write_kitti(folder / "trajectory.kitti", held, folder / "trajectory.times")
+    written["trajectory.kitti"] = folder / "trajectory.kitti"
+    written["trajectory.times"] = folder / "trajectory.times"
+    about["trajectory.kitti"] = {
+        "map": first,
+        "rows": len(held),
+        "estimated": int(own.sum()),
+        "held": int(len(held) - own.sum()),
+        "rule": "one row per scan the run used (times in trajectory.times; skipped frames have "
+        "none); a scan without a pose in the main map holds the latest earlier pose, scans "
+        "before the first pose hold the first",
+    }
+    return written, about
+
+
 def write_results(
     folder: str | Path,
     atlas: Atlas,
@@ -220,7 +281,7 @@ def write_results(
     """Write the outputs of a run into ``folder`` and return them by name.
 
     Writes ``map.ply``; for 2D atlases ``map.pgm`` + ``map.yaml`` (the main map; other maps as
-    ``map_<id>.pgm``); ``graph.g2o``; ``trajectory.tum`` and ``trajectory.kitti`` (+ times);
+    ``map_<id>.pgm``); ``graph.g2o``; the trajectories (see :func:`write_trajectories`);
     ``summary.json``; ``map.png`` unless ``plot`` is False.
 
     Args:
@@ -245,11 +306,8 @@ def write_results(
             written[pgm.name], written[yml.name] = pgm, yml
     write_g2o(atlas.graph, out / "graph.g2o")
     written["graph.g2o"] = out / "graph.g2o"
-    samples = list(zip(*atlas.trajectory_poses(), strict=True))
-    write_tum(out / "trajectory.tum", samples)
-    write_kitti(out / "trajectory.kitti", samples, out / "trajectory.times")
-    for name in ("trajectory.tum", "trajectory.kitti", "trajectory.times"):
-        written[name] = out / name
+    files, about = write_trajectories(out, atlas, frame_times(trace) if trace else None)
+    written.update(files)
     summary = run_summary(
         atlas,
         trace=trace,
@@ -257,6 +315,7 @@ def write_results(
         component_times=component_times,
         wall_time=wall_time,
     )
+    summary["trajectories"] = about
     written["summary.json"] = write_summary(out / "summary.json", summary)
     if plot:
         from slamrt.io.plots import plot_map  # matplotlib loads only when a plot is drawn

@@ -11,6 +11,7 @@ from slamrt.cli import app
 from tests.paths import TEST_CHARTS
 
 CHARTS = TEST_CHARTS
+SLAM = Path(__file__).parents[3] / "statecharts" / "slam.scxml"
 VALID = CHARTS / "valid" / "parallel.scxml"
 INVALID = CHARTS / "invalid" / "many_problems.scxml"
 runner = CliRunner()
@@ -85,7 +86,8 @@ def test_render_svg_with_graphviz(tmp_path: Path):
 def test_render_without_graphviz_prints_dot(tmp_path: Path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))  # no dot here
     png = tmp_path / "c.png"
-    result = runner.invoke(app, ["render", str(VALID), "--format", "png", "-o", str(png)])
+    args = ["render", str(VALID), "--format", "png", "--layout", "graphviz", "-o", str(png)]
+    result = runner.invoke(app, args)
     assert result.exit_code == 1
     assert "Graphviz 'dot' was not found on PATH" in result.output
     assert "digraph" in result.output
@@ -144,3 +146,50 @@ def test_render_with_python_statemachine_contrib(tmp_path: Path):
     assert runner.invoke(app, args).exit_code == 0
     text = mmd.read_text()
     assert text.startswith("stateDiagram-v2") and "Core" in text and "--" in text
+
+
+def test_render_svg_and_png_need_no_system_package(tmp_path: Path, monkeypatch):
+    """The default layout is matplotlib's: SVG and PNG without Graphviz on PATH."""
+    from slamrt.chart import load_chart
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no dot here
+    svg, png = tmp_path / "c.svg", tmp_path / "c.png"
+    result = runner.invoke(app, ["render", "slam", "-o", str(svg)])
+    assert result.exit_code == 0, result.output
+    text = svg.read_text()
+    for state in load_chart(SLAM).states:  # every state named, as text
+        assert f">{state}<" in text, state
+    assert "[not consistent_map]" in text  # edge labels too
+    result = runner.invoke(app, ["render", "slam", "-f", "png", "-o", str(png)])
+    assert result.exit_code == 0, result.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_drawing_layout_nests_boxes_without_overlaps():
+    """Every state's box lies inside its parent's, siblings do not overlap, and a state's
+    text fits its box."""
+    from slamrt.chart import load_chart
+    from slamrt.chart.drawing import CHAR, _Layout, _text_width
+
+    chart = load_chart(SLAM)
+    layout = _Layout(chart)
+    for top in chart.top:
+        layout.absolute(layout.build(top))
+    boxes = layout.boxes
+
+    def inside(outer, inner) -> bool:
+        return (outer.x <= inner.x and outer.y <= inner.y
+                and inner.x + inner.width <= outer.x + outer.width
+                and inner.y + inner.height <= outer.y + outer.height)  # fmt: skip
+
+    for state_id, node in chart.states.items():
+        box = boxes[state_id]
+        assert box.width >= _text_width(box.lines) - CHAR, state_id
+        if node.parent is not None:
+            assert inside(boxes[node.parent], box), state_id
+        siblings = [boxes[c] for c in node.children]
+        for i, a in enumerate(siblings):
+            for b in siblings[i + 1 :]:
+                apart = (a.x + a.width <= b.x or b.x + b.width <= a.x
+                         or a.y + a.height <= b.y or b.y + b.height <= a.y)  # fmt: skip
+                assert apart, (a.state, b.state)

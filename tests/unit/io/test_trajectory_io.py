@@ -13,6 +13,7 @@ from slamrt.io.trajectory import (
     Trajectory,
     TrajectoryFormat,
     detect_format,
+    hold_at_times,
     read_kitti,
     read_trajectory,
     read_tum,
@@ -152,3 +153,15 @@ def test_relations_reader_errors(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="relations files must have 8 entries per row") as info:
         read_relations(path)
     assert info.value.line == 2
+
+
+def test_hold_at_times_fills_missing_times_with_the_latest_earlier_pose() -> None:
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    poses[:, 0, 3] = [1.0, 2.0, 3.0]
+    trajectory = Trajectory(np.array([1.0, 2.0, 4.0]), poses)
+    held, own = hold_at_times(trajectory, np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0]))
+    np.testing.assert_allclose(held.timestamps, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    np.testing.assert_allclose(held.positions[:, 0], [1.0, 1.0, 2.0, 2.0, 3.0, 3.0])
+    assert own.tolist() == [False, True, True, False, True, False]
+    empty, none = hold_at_times(Trajectory(np.zeros(0), np.zeros((0, 4, 4))), np.array([1.0]))
+    assert len(empty) == 0 and len(none) == 0

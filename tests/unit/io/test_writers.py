@@ -192,9 +192,71 @@ def test_write_results(tmp_path: Path) -> None:
     names = {p.name for p in (tmp_path / "out").iterdir()}
     # map 0 (two local maps) is the largest: map.pgm; map 1 (the current one) is map_1.pgm.
     expected = {"map.ply", "map.pgm", "map.yaml", "map_1.pgm", "map_1.yaml", "graph.g2o"}
-    expected |= {"trajectory.tum", "trajectory.kitti", "trajectory.times", "summary.json"}
-    assert expected | {"map.png"} == names == set(written)
-    assert len((tmp_path / "out" / "trajectory.tum").read_text().splitlines()) == 7
+    expected |= {"trajectory.tum", "trajectory_1.tum", "trajectory.kitti", "trajectory.times"}
+    assert expected | {"summary.json", "map.png"} == names == set(written)
+    # the main map's six poses in trajectory.tum, map 1's one in trajectory_1.tum
+    assert len((tmp_path / "out" / "trajectory.tum").read_text().splitlines()) == 6
+    assert len((tmp_path / "out" / "trajectory_1.tum").read_text().splitlines()) == 1
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["component_time_s"] == {"tracker": 0.5}
+    assert summary["trajectories"]["main_map"] == 0
+    assert summary["trajectories"]["maps"] == {
+        "trajectory.tum": {"map": 0, "poses": 6},
+        "trajectory_1.tum": {"map": 1, "poses": 1},
+    }
     assert (tmp_path / "out" / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _trace(times: list[float]) -> list[dict[str, object]]:
+    steps: list[dict[str, object]] = [{"step": 0, "time": None, "event": "start"}]
+    steps += [{"step": k + 1, "time": t, "event": "measurement"} for k, t in enumerate(times)]
+    return steps
+
+
+def test_kitti_has_one_row_per_scan_with_held_poses(tmp_path: Path) -> None:
+    """Scans before the first pose hold the first; a scan of another map (or without a pose)
+    holds the latest earlier pose of the main map; the times file lists every scan."""
+    atlas = room_atlas()  # main map 0: poses at t=0..5; map 1: t=6
+    scans = [-0.2, -0.1, 0.0, 1.0, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0]
+    write_results(tmp_path, atlas, trace=_trace(scans), plot=False)
+    rows = np.loadtxt(tmp_path / "trajectory.kitti", ndmin=2)
+    times = np.loadtxt(tmp_path / "trajectory.times")
+    assert rows.shape == (len(scans), 12)
+    np.testing.assert_allclose(times, scans)
+    x = rows[:, 3]  # the translation's x: 5.0 + 0.1 k for t = k < 5, then 5.5 for t = 5
+    np.testing.assert_allclose(x, [5.0, 5.0, 5.0, 5.1, 5.2, 5.2, 5.3, 5.4, 5.5, 5.5])
+    about = json.loads((tmp_path / "summary.json").read_text())["trajectories"]
+    assert about["trajectory.kitti"]["rows"] == 10
+    assert (about["trajectory.kitti"]["estimated"], about["trajectory.kitti"]["held"]) == (6, 4)
+
+
+def test_kitti_output_compares_with_a_kitti_ground_truth_of_the_same_scans(
+    tmp_path: Path,
+) -> None:
+    """evo's ``evo_ape kitti gt est`` pairs rows by index and needs equal counts: a ground
+    truth with one row per scan compares with ``trajectory.kitti`` (slamrt eval ate)."""
+    from typer.testing import CliRunner
+
+    from slamrt.cli import app
+    from slamrt.io.trajectory import write_kitti
+
+    # the truth: an arc; the estimate: the same arc in another frame, from scan 1 on (scan 0
+    # is the Init frame, at the place of scan 1)
+    angles = np.r_[0.0, np.linspace(0.0, 1.5, 9)]
+    truth = []
+    for angle in angles:
+        pose = _pose(3 * np.cos(angle), 3 * np.sin(angle))
+        truth.append(pose)
+    atlas = Atlas(dimension=2, sensor="laser2d")
+    offset = _pose(-4.0, 2.0)
+    anchor = atlas.new_local_map(offset, np.zeros((1, 3)))
+    for k in range(1, 10):
+        atlas.add_sample(float(k), anchor.node_id, truth[k], "Tracking")
+    write_results(tmp_path, atlas, trace=_trace([float(k) for k in range(10)]), plot=False)
+    write_kitti(tmp_path / "gt.kitti", list(zip(range(10), truth, strict=True)))
+    args = ["eval", "ate", str(tmp_path / "trajectory.kitti"), str(tmp_path / "gt.kitti")]
+    result = CliRunner().invoke(app, [*args, "--json"])
+    assert result.exit_code == 0, result.output
+    values = json.loads(result.output)
+    assert values["count"] == 10
+    assert values["rmse"] == pytest.approx(0.0, abs=1e-6)

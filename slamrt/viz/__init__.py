@@ -1,0 +1,1 @@
+"""Views of a running session (the live viewer behind ``slamrt run --viz``)."""
