@@ -164,7 +164,7 @@ def sweep_command(
     ] = None,
 ) -> None:
     """Random variants of the scenarios, every chart on each: share of correct maps per chart."""
-    from slamrt.experiments.sweep import run_sweep
+    from slamrt.experiments.sweep import claim_output, run_sweep
 
     names = _charts(charts)
     scenario_names = [s.strip() for s in scenarios.split(",") if s.strip()]
@@ -174,7 +174,7 @@ def sweep_command(
     if keep and output is None:
         raise ConfigError("--keep needs --output DIR")
     if output is not None:
-        output.mkdir(parents=True, exist_ok=True)
+        _held = claim_output(output)  # a second sweep into this folder is refused till we end
         (output / "runs.jsonl").write_text("", encoding="utf-8")
 
     def done(result: dict) -> None:
@@ -215,3 +215,49 @@ def sweep_command(
         table.add_row(name, *cells, f"{info['correct']}/{info['runs']}", f"{info['share']:.0%}")
     out.print(table)
     out.print(f"{seeds} seeds, {summary['seconds']:.0f} s")
+
+
+@exp_app.command("logs")
+def logs_command(
+    logs: Annotated[
+        list[Path], typer.Argument(help="Corrected CARMEN logs (scan poses: the reference).")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
+        "out/logs"
+    ),
+    jobs: Annotated[
+        int, typer.Option("--jobs", "-j", help="Logs run at once (peak memory adds up).")
+    ] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the rows as JSON.")] = False,
+) -> None:
+    """Real logs: run each with the default config, score it against its GMapping poses."""
+    from slamrt.experiments.logs import COLUMNS, cell, markdown, run_logs
+
+    console = Console(stderr=True, highlight=False)
+    count = [0]
+
+    def done(row: dict) -> None:  # progress on stderr, also with --json
+        count[0] += 1
+        ape = "-" if row.get("ape_rmse") is None else f"{row['ape_rmse']:.3f} m"
+        console.print(
+            f"[{count[0]}/{len(logs)}] {row['log']}: {row['status']}, {cell(row, 'scans')} "
+            f"scans, posed {cell(row, 'posed_pct')}, maps {cell(row, 'maps')}, APE {ape} "
+            f"({row.get('cpu_s', 0):.0f} s CPU, {row.get('peak_mb', 0):.0f} MB)",
+            markup=False,
+            soft_wrap=True,
+        )
+
+    doc = run_logs(logs, output, jobs=jobs, done=done)
+    (output / "logs.md").write_text(markdown(doc), encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps(doc))
+        return
+    out = Console(highlight=False, width=max(Console().width, 160))
+    table = Table(*[head for _, head in COLUMNS])
+    for row in doc["logs"]:
+        table.add_row(*[cell(row, key) for key, _ in COLUMNS])
+    out.print(table)
+    for row in doc["logs"]:
+        if row.get("error"):
+            out.print(f"{row['log']}: {row['error']}", markup=False)
+    out.print(f"{doc['seconds']:.0f} s; runs in {output}/<log>/, table in {output / 'logs.md'}")
