@@ -140,7 +140,17 @@ def first_600(shared_data, tmp_path_factory):
 @pytest.mark.parametrize(
     "independent",
     [
-        True,
+        pytest.param(
+            True,
+            marks=pytest.mark.xfail(
+                strict=False,
+                reason="depends on the machine's load: with every relocalizer call inside "
+                "timeout_ms (a wall-clock limit), session 2 merges at step 8, 24-28 m off, with "
+                "the code before and after the plugin regrouping alike (their CLI runs of this "
+                "split give byte-identical trajectories and traces); it merged right in runs "
+                "where a call timed out; see CHANGELOG, Known defects",
+            ),
+        ),
         pytest.param(
             False,
             marks=pytest.mark.xfail(

@@ -61,7 +61,9 @@ def test_the_relocalizer_refuses_a_conflicting_pool(limit, refused) -> None:
     wrong = se2(3.0, 0.0, 0.0) @ OFFSET  # map 2 placed 3 m off
     measurement = np.linalg.inv(wrong @ graph.nodes[source].pose) @ graph.nodes[target].pose
     pool = [{"source_node": source, "target_node": target, "measurement": measurement}]
-    reloc = GlobalRelocalizer2D(Relocalizer2DParams(max_map_conflict=limit))
+    reloc = GlobalRelocalizer2D(
+        Relocalizer2DParams(max_map_conflict=limit, max_local_conflict=None)
+    )
     reloc.validators[1] = object()  # the target's pool, dropped with a refused merge
     note = RelocalizationStatus()
     assert reloc._conflicts(atlas, pool, note) is refused

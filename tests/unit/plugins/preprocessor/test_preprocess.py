@@ -43,7 +43,7 @@ def test_non_finite_and_range_limits() -> None:
     assert raw.points.shape == (6, 3)  # the raw measurement is untouched
     report = ctx.board.preprocess
     assert report is not None
-    assert report.removed == {"non_finite": 2, "range": 2, "voxel": 0}
+    assert report.removed == {"non_finite": 2, "no_return": 0, "range": 2, "voxel": 0}
     assert (report.input, report.kept) == (6, 2)
     assert pre.totals["range"] == 2
     ctx, _, _ = run(pts)  # defaults: only non-finite points go
