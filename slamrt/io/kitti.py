@@ -130,9 +130,26 @@ class KittiFolder(DataSourceBase):
             return None
         return data[:, :3].astype(np.float64)
 
+    def _given_poses(self) -> Path:
+        """The ``poses`` option as a file of the dataset: inside the sequence folder or the
+        dataset folder that holds it (KITTI's ``dataset/poses/00.txt`` beside
+        ``dataset/sequences/00``), a regular file; a path anywhere else is refused, so an option
+        cannot read a file outside the data it names."""
+        given = Path(str(self.params.poses))
+        poses = (given if given.is_absolute() else self.path / given).resolve()
+        sequence = self.path.resolve()
+        roots = (sequence, sequence.parent.parent)
+        if not any(poses.is_relative_to(root) for root in roots) or poses.suffix != ".txt":
+            raise DataError(
+                f"poses: {given} is not a .txt file inside the dataset ({roots[-1]})",
+                path=self.path,
+            )
+        regular_size(poses, error=DataError, what="poses file", limit=MAX_SCAN_BYTES)
+        return poses
+
     def ground_truth(self) -> Trajectory | None:
         """Ground-truth poses for evaluation (timed like the scans), or None without a file."""
-        poses = Path(self.params.poses) if self.params.poses else self._sequence_file("poses.txt")
+        poses = self._given_poses() if self.params.poses else self._sequence_file("poses.txt")
         if poses is None:
             return None
         trajectory = read_kitti(poses)

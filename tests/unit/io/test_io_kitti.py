@@ -129,3 +129,22 @@ def test_non_regular_scans_are_left_out(tmp_path: Path) -> None:
     assert all("not a regular file" in r for r in reasons.values())
     with pytest.raises(DataError, match=r"000001\.bin: scan is not a regular file"):
         list(KittiFolder(seq, {"strict": True}))
+
+
+def test_the_poses_option_reads_only_files_of_the_dataset(tmp_path: Path) -> None:
+    """KITTI's layout keeps poses beside the sequences (dataset/poses/00.txt): that file is
+    read; a path outside the dataset, or not a .txt file, is refused before it is opened."""
+    seq = tmp_path / "dataset" / "sequences" / "00"
+    for k in range(2):
+        write_bin(seq / "velodyne" / f"{k:06d}.bin", np.full((5, 3), float(k)))
+    poses = tmp_path / "dataset" / "poses" / "00.txt"
+    poses.parent.mkdir(parents=True)
+    poses.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 1 0 1 0 0 0 0 1 0\n")
+    gt = KittiFolder(seq, {"poses": str(poses)}).ground_truth()
+    assert gt is not None and len(gt) == 2
+    np.testing.assert_allclose(gt.poses[1][:3, 3], [1.0, 0.0, 0.0])
+    outside = tmp_path / "elsewhere.txt"
+    outside.write_text(poses.read_text())
+    for bad in ("/etc/hostname", str(outside), "../../../elsewhere.txt"):
+        with pytest.raises(DataError, match="is not a .txt file inside the dataset"):
+            KittiFolder(seq, {"poses": bad}).ground_truth()
