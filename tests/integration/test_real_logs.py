@@ -32,7 +32,7 @@ import pytest
 from slamrt.experiments.logs import run_logs
 
 #: The code the bounds were measured on (``git rev-parse --short HEAD``, plus uncommitted work).
-MEASURED_ON = "852c76d + 45 uncommitted files, 2026-12-24"
+MEASURED_ON = "76bde82, 2026-12-24"
 
 # The issue's targets (issue "Every real log, not just Intel"), the same for every log.
 TARGET_MAPS = 1
@@ -63,19 +63,21 @@ R = "radish-gfs-corrected/"
 
 # path, posed %, maps, APE rmse (m) as measured; the CPU seconds of the run in the comment
 LOGS: dict[str, Measured] = {
-    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.168),  # 21 s
-    "fr079": Measured("fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.104, slow=True),  # 70 s
-    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.6, 3, 0.521),  # 23 s
+    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.168),  # 16 s
+    "fr079": Measured("fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.104, slow=True),  # 58 s
+    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.6, 3, 0.521),  # 17 s
     "aces": Measured("aces/aces-corrected.log.gz", 98.9, 1, 0.108),  # 15 s
     "acapulco": Measured(R + "acapulco-corrected.log.gz", 99.0, 1, 0.181),  # 30 s
-    "belgioioso": Measured(R + "belgioioso-corrected.log.gz", 98.0, 1, 3.309),  # 14 s
+    "belgioioso": Measured(
+        R + "belgioioso-corrected.log.gz", 98.2, 2, 0.221
+    ),  # 11 s (largest of 2 maps)
     "edmonton": Measured(R + "edmonton-corrected.log.gz", 99.4, 1, 0.468),  # 10 s
     "fhw": Measured(R + "fhw-corrected.log.gz", 94.3, 7, 0.181),  # 17 s (largest of 7 maps)
     "freiburg-101": Measured(R + "freiburg-101-corrected.log.gz", 98.3, 1, 0.071),  # 9 s
-    # 61 s, 1.1 GB peak; the APE is the largest of the 43 maps'
-    "freiburg-campus": Measured(R + "freiburg-campus-corrected.log.gz", 90.6, 43, 2.835, slow=True),
+    # 41 s, 1.3 GB peak; the APE is the largest of the 43 maps'
+    "freiburg-campus": Measured(R + "freiburg-campus-corrected.log.gz", 90.6, 43, 2.882, slow=True),
     "infinite-corridor": Measured(R + "infinite-corridor-corrected.log.gz", 99.6, 1, 0.564),  # 43 s
-    "orebro": Measured(R + "orebro-corrected.log.gz", 95.8, 1, 1.214),  # 34 s
+    "orebro": Measured(R + "orebro-corrected.log.gz", 97.0, 2, 1.369),  # 20 s (largest of 2 maps)
     "seattle": Measured(R + "seattle-corrected.log.gz", 99.2, 1, 0.042),  # 7 s
 }
 
