@@ -1,4 +1,5 @@
-"""The grid2d loop detector on a synthetic atlas: a revisit is found with the right pose."""
+"""The grid2d loop detector on a synthetic atlas: a revisit is found with the right pose, the
+same when its search is spread over several calls by the work budget or reuses cached grids."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def atlas_with_drift(drift: np.ndarray) -> Atlas:
 def test_a_revisit_after_drift_is_found_with_its_true_relative_pose() -> None:
     drift = se2(0.7, -0.5, np.radians(12.0))
     ctx = SlamContext(atlas=atlas_with_drift(drift))
-    detector = GridLoopDetector2D(LoopDetector2DParams(min_travel=5.0))
+    detector = GridLoopDetector2D(LoopDetector2DParams(min_travel=5.0, work_per_frame=0))
     detector.detect(ctx)
     candidates = ctx.board.closure_candidates
     assert candidates, "no candidate for the revisit"
@@ -65,3 +66,64 @@ def test_no_search_without_local_maps() -> None:
     ctx = SlamContext(atlas=Atlas(dimension=2))
     GridLoopDetector2D(LoopDetector2DParams()).detect(ctx)
     assert ctx.board.closure_candidates == []
+
+
+def drain(detector: GridLoopDetector2D, ctx: SlamContext, first_frame: int = 0) -> list:
+    """Call ``detect`` on frames from ``first_frame`` until nothing is pending: (frame, cands)."""
+    out = []
+    for frame in range(first_frame, first_frame + 10_000):
+        ctx.frame = frame
+        detector.detect(ctx)
+        if ctx.board.closure_candidates:
+            out.append((frame, ctx.board.closure_candidates))
+        if not detector.pending:
+            return out
+    raise AssertionError("the search never ended")
+
+
+def same(a: list, b: list) -> bool:
+    return len(a) == len(b) and all(
+        x.source_node == y.source_node
+        and x.target_node == y.target_node
+        and x.score == y.score
+        and np.array_equal(x.measurement, y.measurement)
+        for x, y in zip(a, b, strict=True)
+    )
+
+
+def test_a_budgeted_search_ends_later_with_the_same_candidates() -> None:
+    drift = se2(0.7, -0.5, np.radians(12.0))
+    whole = SlamContext(atlas=atlas_with_drift(drift))
+    GridLoopDetector2D(LoopDetector2DParams(min_travel=5.0, work_per_frame=0)).detect(whole)
+    expected = whole.board.closure_candidates
+    assert expected
+    budget = 200_000
+    detector = GridLoopDetector2D(LoopDetector2DParams(min_travel=5.0, work_per_frame=0.2))
+    ctx = SlamContext(atlas=atlas_with_drift(drift))
+    published = drain(detector, ctx)
+    assert len(published) == 1, "one query, published once when its search ends"
+    frame, found = published[0]
+    assert frame > 0 and detector.stats.deferred_calls == frame
+    assert same(found, expected) and all(c.frame == frame for c in found)
+    # a call stops at the first step past the budget; a step is a chunk of lookups or one grid
+    assert detector.stats.max_call_work < budget + 2 * 2**20
+    assert detector.stats.lookups > 3 * budget
+
+
+def test_reused_grids_give_the_same_candidates_within_the_cache_bound() -> None:
+    drift = se2(0.7, -0.5, np.radians(12.0))
+    params = LoopDetector2DParams(min_travel=5.0, work_per_frame=0, grid_cache_mb=32.0)
+    detector = GridLoopDetector2D(params)
+    atlas = atlas_with_drift(drift)
+    first = detector.search(atlas, len(LAP) - 1)
+    built = detector.stats.grids_built
+    again = detector.search(atlas, len(LAP) - 1)
+    assert first and same(first, again)
+    assert detector.stats.grids_built == built and detector.stats.grids_reused >= built
+    assert 0 < detector.stats.cache_peak_bytes <= 32e6
+    small = GridLoopDetector2D(params.model_copy(update={"grid_cache_mb": 2.0}))
+    assert same(small.search(atlas, len(LAP) - 1), first)
+    assert small.stats.cache_peak_bytes <= 2e6 and small.stats.cache_entries >= 1
+    none = GridLoopDetector2D(params.model_copy(update={"grid_cache_mb": 0.0}))
+    assert same(none.search(atlas, len(LAP) - 1), first)
+    assert none.stats.cache_entries == 0 and none.stats.grids_reused == 0
