@@ -20,7 +20,9 @@ until :meth:`Session.close`: :mod:`slamrt.outdir`), resolves the configuration f
 folders and trace (:func:`with_store_settings`), writes ``config.toml``, checks a saved atlas
 (``atlas_dir``) before any datum is read, and builds the components, chart and engine.
 :meth:`Session.close` delivers ``interrupt`` if the chart is still running, saves the atlas
-when the chart did not (a failure or an early stop), writes every output and frees the folder.
+when the chart did not (a failure or an early stop; never an atlas the map store loaded
+read-only, whose report goes to ``summary.json`` as ``map_store``), writes every output and
+frees the folder.
 A failing component does not lose the map: the run's first
 :class:`~slamrt.errors.SlamrtError` is raised by ``close`` after that.
 """
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +96,8 @@ class Session:
         interrupted: whether the caller stopped the run (:meth:`interrupt`).
         failure: the first error a chart step raised, or None.
         result: the outputs, once :meth:`close` wrote them.
+        user_events: None, or called with each measurement before it is delivered: the
+            events it returns are sent first (:meth:`send`, so the trace records them).
     """
 
     def __init__(
@@ -114,6 +118,7 @@ class Session:
         self.interrupted = False
         self.failure: SlamrtError | None = None
         self.result: RunResult | None = None
+        self.user_events: Callable[[Measurement], Iterable[str]] | None = None
         self._interrupt_sent = False
         self._stream: Any = None
         self._lock: OutputLock | None = None
@@ -224,6 +229,11 @@ class Session:
             if measurement is None:
                 return None
         given = measurement
+        if self.user_events is not None:
+            for event in self.user_events(given):
+                self.send(event)
+                if self.is_terminated:  # the user's interrupt: the measurement is not needed
+                    return None
         record = self._deliver(lambda: self.engine.step(given))
         self.frames += 1
         self._label_sample(given.timestamp)
@@ -329,7 +339,9 @@ class Session:
                 self.failure.__cause__ = exc
         wall = time.perf_counter() - self._started
         out, atlas = self.output_dir, self.context.atlas
-        if isinstance(atlas, Atlas) and (self.failure is not None or not self.is_terminated):
+        store_report = self._store_report()  # a read-only map store's: nothing to save then
+        ended_early = self.failure is not None or not self.is_terminated
+        if isinstance(atlas, Atlas) and ended_early and store_report is None:
             self._save_atlas(atlas)
         if self.failure is not None and isinstance(self.failure.__cause__, OSError):
             self.failure.message += f"; {MapStore(out / ATLAS_DIR).loadable_note()}"  # disk full
@@ -350,6 +362,8 @@ class Session:
         )
         summary = json.loads(outputs["summary.json"].read_text(encoding="utf-8"))
         summary["source"] = source_report(self.source)  # reader, clock, odometry, notes
+        if store_report is not None:
+            summary["map_store"] = store_report
         write_summary(outputs["summary.json"], summary)
         outputs[TRACE_FILE] = out / TRACE_FILE
         outputs[CONFIG_FILE] = out / CONFIG_FILE
@@ -357,6 +371,12 @@ class Session:
         return RunResult(
             out, self.frames, wall, self.states, outputs, self.interrupted, self.failure, atlas
         )
+
+    def _store_report(self) -> dict[str, Any] | None:
+        """The map store's report on a session that loaded its atlas read-only (``run_report``
+        of ``slamrt_plugins.map_store.folder``), else None."""
+        report = getattr(self.components.component("map_store"), "run_report", None)
+        return report() if callable(report) else None
 
     def _save_atlas(self, atlas: Atlas) -> None:
         """Save the atlas where the map store would have (the chart did not reach Final)."""

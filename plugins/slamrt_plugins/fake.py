@@ -15,6 +15,7 @@ from typing import ClassVar
 from pydantic import BaseModel, ConfigDict
 
 from slamrt.components.context import SlamContext
+from slamrt.components.roles import ROLE_OPTIONAL_OPERATIONS
 from slamrt.config.types import ParamsModel
 
 
@@ -126,4 +127,4 @@ class FakeMapStore(_Fake):
     """Saves and loads nothing."""
 
     role = "map_store"
-    operations = ("load", "save", "checkpoint")
+    operations = ("load", "save", "checkpoint", *ROLE_OPTIONAL_OPERATIONS["map_store"])

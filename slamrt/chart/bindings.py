@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from slamrt.components.flags import STANDARD_FLAGS as _FLAGS
-from slamrt.components.roles import ROLE_OPERATIONS
+from slamrt.components.roles import ROLE_OPERATIONS, ROLE_OPTIONAL_OPERATIONS
 
 #: The standard flags and the operations of each role: the components' contract, re-exported.
 STANDARD_FLAGS: Mapping[str, bool] = _FLAGS
@@ -46,5 +46,10 @@ class Bindings:
 
 
 def default_bindings() -> Bindings:
-    """The standard flags and every operation of every role (``slamrt/components/roles.py``)."""
-    return Bindings.from_roles(STANDARD_FLAGS, STANDARD_OPERATIONS)
+    """The standard flags and every operation of every role, required or optional
+    (``slamrt/components/roles.py``)."""
+    operations = {
+        role: (*ops, *ROLE_OPTIONAL_OPERATIONS.get(role, ()))
+        for role, ops in STANDARD_OPERATIONS.items()
+    }
+    return Bindings.from_roles(STANDARD_FLAGS, operations)

@@ -4,9 +4,13 @@ Each check appends diagnostics: a chart without states, dangling targets and ini
 compound states with nothing to enter, history defaults that do not lead inside their parent,
 unreachable states, no reachable final state (warning), guards naming unknown flags (with a
 did-you-mean, for the first :data:`MAX_HINTS` problems), actions no configured component
-provides, malformed delays or delays over :data:`MAX_DELAY_S`, and eventless transitions of one
-state whose guards can hold together (warning, once per transition). Every check is linear in
-the chart's size (the overlap check times ``2**flags`` of one state, flags capped at 16).
+provides, malformed delays or delays over :data:`MAX_DELAY_S`, eventless transitions of one
+state whose guards can hold together (warning, once per transition), and declared user events
+(``<slam:event>``) that are no event names or name an event slamrt sends itself, and (warning)
+each event a transition waits for that no source sends: slamrt sends :data:`BUILTIN_EVENTS`,
+the platform ``done.*`` and ``error.*``, the chart its own ``<raise>`` and ``<send>`` events,
+and a user the events the chart declares. Every check is linear in the chart's size (the
+overlap check times ``2**flags`` of one state, flags capped at 16).
 """
 
 from __future__ import annotations
@@ -18,10 +22,16 @@ from contextvars import ContextVar
 from slamrt.chart.bindings import STANDARD_FLAGS, ChartBindings
 from slamrt.chart.diagnostics import Report
 from slamrt.chart.guards import first_overlaps, flag_names
-from slamrt.chart.model import Call, Chart, Send, StateNode, Transition, Trusted, Where
+from slamrt.chart.model import Call, Chart, Raise, Send, StateNode, Transition, Trusted, Where
 from slamrt.chart.reachability import reachable_states
 
 _OP = re.compile(r"^[a-z_][a-z0-9_]*\.[a-z_][a-z0-9_]*$")
+#: An event name: dot-separated tokens (``resume``, ``operator.resume``).
+EVENT_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*(\.[A-Za-z0-9_\-]+)*$")
+#: The events slamrt sends every chart: each datum, the stop (Ctrl-C, end of data) and reset.
+BUILTIN_EVENTS = ("measurement", "interrupt", "reset")
+#: The first tokens of the platform's events: a compound state's completion, a failure.
+PLATFORM_EVENTS = ("done", "error")
 _DELAY = re.compile(r"^\s*(\d+(?:\.\d+)?|\.\d+)(ms|s)\s*$")
 #: Longest ``<send delay>`` accepted, in seconds (one hour).
 MAX_DELAY_S = 3600.0
@@ -72,7 +82,84 @@ def check_meaning(chart: Chart, report: Report, bindings: ChartBindings | None) 
         flags = bindings.flags if bindings is not None else STANDARD_FLAGS
         _check_guards(chart, report, flags)
         _check_eventless_overlap(chart, report)
+        check_event_sources(chart, report)
     _check_actions(chart, report, bindings)
+    _check_user_events(chart, report)
+
+
+def _check_user_events(chart: Chart, report: Report) -> None:
+    """A declared user event must be an event name slamrt does not send itself, once."""
+    first: dict[str, int] = {}
+    for event in chart.user_events:
+        name = event.name
+        if not EVENT_NAME.match(name):
+            report.error(
+                event.where,
+                f"user event name '{name[:40]}' is not an event name: dot-separated tokens of "
+                "letters, digits, '_' and '-' (e.g. 'resume', 'operator.resume')",
+            )
+        elif name == "measurement" or name.split(".")[0] in PLATFORM_EVENTS:
+            report.error(
+                event.where,
+                f"user event '{name}' names an event slamrt sends itself "
+                "(measurement, done.*, error.*); a user event needs a name of its own",
+            )
+        elif name in BUILTIN_EVENTS:
+            report.warning(
+                event.where,
+                f"user event '{name}' needs no declaration: a user can always send "
+                "interrupt and reset",
+            )
+        elif name in first:
+            report.warning(
+                event.where, f"user event '{name}' is declared twice (first at line {first[name]})"
+            )
+        first.setdefault(name, event.where.line)
+
+
+def _prefixes(events: set[str]) -> set[str]:
+    """Every descriptor that matches one of ``events`` (SCXML: the event itself or a prefix of
+    its dot-separated tokens): ``a.b`` gives ``a`` and ``a.b``."""
+    out: set[str] = set()
+    for event in events:
+        tokens = event.split(".")
+        out.update(".".join(tokens[:k]) for k in range(1, len(tokens) + 1))
+    return out
+
+
+def _is_sent(descriptor: str, matched: set[str]) -> bool:
+    """Whether the transition's descriptor is in ``matched`` or names a platform event."""
+    name = descriptor.removesuffix(".*").removesuffix(".")
+    return name == "*" or name.split(".")[0] in PLATFORM_EVENTS or name in matched
+
+
+def check_event_sources(chart: Chart, report: Report) -> None:
+    """Warn once per transition and event it waits for that no source sends.
+
+    The sources: slamrt (:data:`BUILTIN_EVENTS`), the platform (``done.*``, ``error.*``), the
+    chart's own ``<raise>`` and ``<send>``, and the user events it declares (``<slam:event>``).
+    A trusted chart is not checked (its expressions and invoked charts send events too).
+    """
+    if chart.trusted:
+        return
+    declared = {event.name for event in chart.user_events}
+    sent = set(BUILTIN_EVENTS) | declared
+    sent |= {a.event for a in chart.actions() if isinstance(a, Raise | Send) and a.event}
+    matched = _prefixes(sent)
+    options = sorted(sent)
+    for t in chart.transitions:
+        for descriptor in dict.fromkeys(t.events):
+            if _is_sent(descriptor, matched):
+                continue
+            report.warning(
+                t.where,
+                f"transition of '{t.source}' waits for event '{descriptor}', which no source "
+                "sends (slamrt sends measurement, interrupt and reset; the chart raises or "
+                "sends no such event and declares no such user event)"
+                + _hint(descriptor, options)
+                + f'; if a user sends it, declare <slam:event name="{descriptor}"/> under '
+                "<scxml> (then slamrt run --events can send it)",
+            )
 
 
 def _check_references(chart: Chart, report: Report) -> bool:

@@ -106,11 +106,26 @@ def load_chart(
     )
 
 
+def declared_events(path: str | Path) -> tuple[str, ...]:
+    """The user events the chart at ``path`` declares (``<slam:event>``), in file order.
+
+    Only the file and its structure must be sound; the rest is :func:`load_chart`'s to check.
+
+    Raises:
+        ChartError: the file cannot be read or parsed, or its structure is wrong.
+    """
+    chart, report = _analyse(read_bytes(path), str(path), None, False, _folder(path))
+    if chart is None:
+        report.raise_if_errors()
+    return tuple(event.name for event in chart.user_events) if chart is not None else ()
+
+
 def shipped_charts() -> dict[str, Path]:
     """Shipped charts by name: ``slam``; each baseline as ``baselines/<stem>`` and ``<stem>``.
 
     The charts are the package ``slamrt_charts`` (the ``statecharts/`` folder): ``slam``
-    (the paper's Fig. 8) and the baselines ``orbslam2``, ``ldso``, ``proslam``,
+    (the paper's Fig. 8), ``localization`` (localization only in a saved atlas, never
+    changed) and the baselines ``orbslam2``, ``ldso``, ``proslam``,
     ``cartographer``, ``srrg_mapper2d`` (Figs. 3-7).
     """
     charts: dict[str, Path] = {}

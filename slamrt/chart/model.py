@@ -75,6 +75,15 @@ Action = Call | Raise | Log | Send | Trusted
 
 
 @dataclass(frozen=True)
+class UserEvent:
+    """``<slam:event name="..."/>`` under ``<scxml>``: an event a user may send the chart
+    (``slamrt run --events``, ``Session.send``)."""
+
+    name: str
+    where: Where = Where()
+
+
+@dataclass(frozen=True)
 class Transition:
     """One ``<transition>`` (or the transition of an ``<initial>``/``<history>``).
 
@@ -146,7 +155,8 @@ class Chart:
 
     ``states`` keeps document order; ``top`` lists the children of ``<scxml>``; ``initial``
     the root's default entry; ``datamodel`` the engine IR of a trusted chart's datamodel;
-    ``base_dir`` the folder relative ``src`` references resolve against (None: working dir).
+    ``base_dir`` the folder relative ``src`` references resolve against (None: working dir);
+    ``user_events`` the events the chart declares a user may send (``<slam:event>``).
     """
 
     path: str
@@ -158,6 +168,7 @@ class Chart:
     datamodel: Any = None
     where: Where = Where()
     base_dir: str | None = None
+    user_events: tuple[UserEvent, ...] = ()
 
     @property
     def transitions(self) -> list[Transition]:

@@ -1,9 +1,10 @@
 """Turn a structurally checked lxml tree into the :class:`~slamrt.chart.model.Chart` data.
 
-Each state, transition and action keeps its line and column. Guards are parsed here (a parse
-failure is reported at the offending character); references (targets, initial states) are
-kept as written and checked later by :mod:`slamrt.chart.checks`. In a trusted chart the
-elements that run expressions are converted to the engine's IR by :mod:`slamrt.chart.trusted`.
+Each state, transition, action and declared user event (``<slam:event>``) keeps its line and
+column. Guards are parsed here (a parse failure is reported at the offending character);
+references (targets, initial states) are kept as written and checked later by
+:mod:`slamrt.chart.checks`. In a trusted chart the elements that run expressions are converted
+to the engine's IR by :mod:`slamrt.chart.trusted`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from slamrt.chart.model import (
     StateNode,
     Transition,
     Trusted,
+    UserEvent,
 )
 from slamrt.chart.structure import element_name
 from slamrt.chart.xmlread import SourceMap
@@ -46,9 +48,13 @@ class ChartReader:
 
     def read(self, root: etree._Element, path: str) -> Chart:
         top: list[str] = []
+        events: list[UserEvent] = []
         for child in root:
-            if element_name(child) in _STATE_TAGS:
+            name = element_name(child)
+            if name in _STATE_TAGS:
                 top.append(self._state(child, None))
+            elif name == "slam:event":
+                events.append(UserEvent((child.get("name") or "").strip(), self.smap.where(child)))
         initial = tuple((root.get("initial") or "").split())
         if not initial and top:
             initial = (top[0],)
@@ -61,6 +67,7 @@ class ChartReader:
             trusted=self.trusted,
             where=self.smap.where(root),
             base_dir=self.base_dir,
+            user_events=tuple(events),
         )
         if self.trusted:
             chart.datamodel = trusted_ir.datamodel(root, self.base_dir)

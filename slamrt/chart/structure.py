@@ -30,7 +30,7 @@ TABLE: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[
     "scxml": (
         ("version", "initial", "name", "datamodel"),
         ("binding",),
-        ("state", "parallel", "final"),
+        ("state", "parallel", "final", "slam:event"),
         ("datamodel", "script"),
     ),
     "state": (
@@ -70,6 +70,7 @@ TABLE: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[
         ("param", "content"),
     ),
     "slam:call": (("op",), (), (), ()),
+    "slam:event": (("name",), (), (), ()),
     # trusted-only elements
     "datamodel": ((), (), (), ("data",)),
     "data": ((), ("id", "src", "expr"), (), ()),
@@ -92,7 +93,12 @@ TABLE: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[
     "finalize": ((), (), (), _EXEC + _EXEC_TRUSTED),
 }
 
-REQUIRED = {"raise": ("event",), "slam:call": ("op",), "history": ("id",)}
+REQUIRED = {
+    "raise": ("event",),
+    "slam:call": ("op",),
+    "slam:event": ("name",),
+    "history": ("id",),
+}
 
 
 def element_name(element: etree._Element) -> str | None:
@@ -184,7 +190,8 @@ def _check(element: etree._Element, name: str, smap: SourceMap, rep: Report, tru
         elif child_name.startswith("slam:") and child_name not in TABLE:
             rep.error(
                 smap.where(child),
-                f"unknown element <{child_name}> of the slamrt namespace; known: <slam:call>",
+                f"unknown element <{child_name}> of the slamrt namespace; known: "
+                + ", ".join(f"<{k}>" for k in TABLE if k.startswith("slam:")),
             )
         else:
             options = list(kids) + (list(t_kids) if trusted else [])

@@ -16,6 +16,7 @@ import typer
 BENCH_MODULES = [
     "engine",
     "optimizer",
+    "run",
     "tracker",
 ]
 

@@ -2,7 +2,9 @@
 
 The first Ctrl-C (or SIGTERM) delivers ``interrupt`` to the chart after the current frame, so
 the chart goes to ``Final`` (refine, save); a second Ctrl-C aborts at once, leaving the last
-checkpoint of the atlas.
+checkpoint of the atlas. ``--events FILE`` and ``--events-from -|FIFO`` send the chart user
+events between measurements (:mod:`slamrt.engine.user_events`), checked against the events
+the chart accepts before the run starts.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from slamrt.commands.run_report import check_frames, end_lines, start_lines, wit
 from slamrt.errors import SlamrtError
 
 if TYPE_CHECKING:
+    from slamrt.engine.user_events import UserEvents
     from slamrt.pipeline import RunResult, StopRequest
 
 
@@ -99,6 +102,78 @@ def _chart_argument(chart: str | None) -> str | None:
     return str(path.absolute())  # a file named without a folder or .scxml
 
 
+def _user_events(
+    events: Path | None,
+    events_from: str | None,
+    settings: Any,
+    chart: str | None,
+    console: Console,
+    quiet: bool,
+) -> UserEvents | None:
+    """The user events of ``--events`` / ``--events-from``, checked against the chart's.
+
+    Raises:
+        SlamrtError: the chart cannot be read, the file has a bad line or an event the chart
+            does not accept, or the live source is neither ``-`` nor a FIFO.
+    """
+    if events is None and events_from is None:
+        return None
+    from slamrt.chart.loader import declared_events, resolve_chart
+    from slamrt.config import SlamrtConfig, load_config
+    from slamrt.engine.user_events import (
+        EventSchedule,
+        LiveReader,
+        UserEvents,
+        accepted_events,
+        read_events_file,
+    )
+
+    config = settings if isinstance(settings, SlamrtConfig) else load_config(settings)
+    path = resolve_chart(chart) if chart is not None else config.chart_path()
+    accepted = accepted_events(declared_events(path))
+    schedule = EventSchedule(read_events_file(events, accepted)) if events is not None else None
+    live = LiveReader(events_from, accepted).start() if events_from is not None else None
+
+    def said(event: Any, measurement: Any) -> None:
+        if not quiet:
+            console.print(
+                f"event {event.name} ({event.source} line {event.line}) "
+                f"sent before frame {measurement.index}",
+                markup=False,
+                highlight=False,
+            )
+
+    def warned(text: str) -> None:
+        console.print(f"warning: {text}", style="yellow", markup=False, highlight=False)
+
+    return UserEvents(schedule, live, on_live=said, on_warning=warned)
+
+
+def _events_left(feed: UserEvents, events: Path | None, console: Console) -> None:
+    """Stop the live reader; warn about every event the run ended before."""
+    left = feed.schedule.pending if feed.schedule is not None else []
+    if left:
+        shown = "; ".join(f"line {e.line}: {e.describe()}" for e in left[:10])
+        more = f"; and {len(left) - 10} more" if len(left) > 10 else ""
+        console.print(
+            f"warning: {len(left)} event(s) of {events} not sent, the run ended before their "
+            f"point: {shown}{more}",
+            style="yellow",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
+    late = feed.live.close() if feed.live is not None else []
+    if late:
+        names = ", ".join(e.name for e in late)
+        console.print(
+            f"warning: live event(s) not sent, they came after the last measurement: {names}",
+            style="yellow",
+            markup=False,
+            highlight=False,
+        )
+
+
 _HELP = (
     "Map (and localize) with the chart's modal logic; writes trajectory, trace, map.\n\n"
     "Formats, sniffed from the data (--format NAME forces one; slamrt plugins --role "
@@ -108,6 +183,11 @@ _HELP = (
     "clouds), sim (a folder written by slamrt simulate).\n\n"
     "--viz opens the Rerun viewer; --viz FILE.rrd records the same for later (rerun "
     "FILE.rrd). Both need the extra: pip install 'slamrt\\[viz]'.\n\n"
+    "--events FILE sends the chart user events between measurements, one a line: "
+    "'frame 120 resume' (before frame 120) or 't 1234.5 reset' (before the first "
+    "measurement at 1234.5 s of the data's clock); '#' starts a comment. --events-from - "
+    "(stdin) or --events-from FIFO reads event names live, one a line. Accepted: interrupt, "
+    'reset and the user events the chart declares (<slam:event name="..."/>).\n\n'
     """Examples:
 
   slamrt run intel.log.gz -o out
@@ -121,6 +201,8 @@ _HELP = (
   slamrt run intel.log.gz --viz out/run.rrd
 
   slamrt run session2.log --atlas out/atlas -o out2
+
+  slamrt run intel.log.gz --chart my.scxml --events operator.txt
 
   slamrt run
 """
@@ -178,6 +260,22 @@ def register(app: typer.Typer) -> None:
                 help="Show the run in the Rerun viewer, or record it to FILE.rrd.",
             ),
         ] = None,
+        events: Annotated[
+            Path | None,
+            typer.Option(
+                "--events",
+                metavar="FILE",
+                help="User events to send the chart: lines 'frame N NAME' or 't SECONDS NAME'.",
+            ),
+        ] = None,
+        events_from: Annotated[
+            str | None,
+            typer.Option(
+                "--events-from",
+                metavar="-|FIFO",
+                help="Read event names live, one a line, from stdin (-) or a FIFO.",
+            ),
+        ] = None,
     ) -> None:
         """Map (and localize) with the chart's modal logic; writes trajectory, trace, map."""
         from rich.progress import (
@@ -204,15 +302,23 @@ def register(app: typer.Typer) -> None:
         # reader options from the command line over the config's [source] table
         settings = with_reader_options(settings, {"topic": topic, "odom_topic": odom_topic})
 
-        def on_open(session: Any) -> None:
-            for line in start_lines(session.source):
-                style = "yellow" if line.startswith("warning") else None
-                console.print(line, style=style, markup=False, highlight=False, soft_wrap=True)
-
+        if data is None and (events is not None or events_from is not None):
+            raise typer.BadParameter(
+                "needs DATA (the demo runs its own sessions)", param_hint="'--events/--events-from'"
+            )
         if viz is not None:
             from slamrt.viz.rerun_view import check_target
 
             check_target(viz)  # no SDK, or no folder for the file: refused before the run
+        # checked against the chart before the run; the live reader starts reading now
+        feed = _user_events(events, events_from, settings, chart, console, quiet)
+
+        def on_open(session: Any) -> None:
+            session.user_events = feed  # sent before each measurement, in order
+            for line in start_lines(session.source):
+                style = "yellow" if line.startswith("warning") else None
+                console.print(line, style=style, markup=False, highlight=False, soft_wrap=True)
+
         views: list[Any] = []
 
         def run_one(source: Path, out: Path, start_atlas: Path | None) -> RunResult:
@@ -276,7 +382,11 @@ def register(app: typer.Typer) -> None:
         if data is None:
             _demo(output, console, run_one, chart, tuned)
             return
-        result = run_one(data, output, atlas)
+        try:
+            result = run_one(data, output, atlas)
+        finally:
+            if feed is not None:
+                _events_left(feed, events, console)
         for line in end_lines(result.output_dir):
             console.print(line, style="yellow", markup=False, highlight=False, soft_wrap=True)
         check_frames(result, data)  # no valid frame read: an error with its reasons

@@ -59,6 +59,14 @@ ROLE_OPERATIONS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     }
 )
 
+#: Operations a role's plugin may offer beyond the required ones, with a documented meaning
+#: (``docs/plugins.md``): a shipped chart may call them (the map store's read-only operations of
+#: ``statecharts/localization.scxml``), so chart checks without a configuration know them; a run
+#: checks them against its configured plugins like any operation.
+ROLE_OPTIONAL_OPERATIONS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {"map_store": ("load_read_only", "release", "localize", "follow")}
+)
+
 #: The standard flag each role reports by convention (informative; not enforced).
 ROLE_FLAGS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {

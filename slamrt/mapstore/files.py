@@ -1,10 +1,13 @@
 """Crash-safe file writing and checked reading for the map store.
 
-Every file is written to a temporary file in its final folder, flushed, fsynced and then
-renamed over its final name with ``os.replace``, so a reader sees either the old file or the
-new one, never half of one. Folders are fsynced after renames so the new names survive a power
-loss, not only a killed process. Reads take regular files only (no FIFO or device) of at most
-``MAX_FILE_BYTES`` and return bytes whose sha256 has been checked.
+Every file is written to a temporary file in its final folder and then renamed over its final
+name with ``os.replace``, so a reader sees either the old file or the new one, never half of
+one, even when the writing process is killed at any moment (the kernel keeps what was written).
+With ``fsync`` the file is also flushed to disk before the rename, and :func:`fsync_dir` makes
+the new names durable, so they survive a power loss or an operating-system crash too (the store
+chooses per save: see :class:`slamrt.mapstore.settings.StoreDurability`). Reads take regular
+files only (no FIFO or device) of at most ``MAX_FILE_BYTES`` and return bytes whose sha256 has
+been checked.
 """
 
 from __future__ import annotations
@@ -44,13 +47,33 @@ def fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def fsync_file(path: Path) -> None:
+    """Flush ``path``'s data to disk (a file an unflushed save wrote and a flushed one reuses).
+
+    Raises:
+        MapStoreError: the file cannot be opened or flushed.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError as exc:
+        raise MapStoreError(f"cannot flush {path.name}: {exc}", path=path) from exc
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        raise MapStoreError(f"cannot flush {path.name}: {exc}", path=path) from exc
+    finally:
+        os.close(fd)
+
+
 def write_atomic(path: Path, chunks: bytes | Iterable[bytes], *, fsync: bool = True) -> str:
     """Write ``chunks`` to ``path`` atomically and return the sha256 of what was written.
 
     Args:
         path: the final file name; its folder must exist.
         chunks: the content, as one ``bytes`` or an iterable of pieces (to stream large files).
-        fsync: flush the file to disk before the rename (on by default).
+        fsync: flush the file to disk before the rename (on by default); without it the
+            rename still makes the write atomic for readers and survives a killed process, not
+            a power loss.
 
     Raises:
         MapStoreError: the file could not be written (disk full, permissions, ...).

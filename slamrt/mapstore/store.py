@@ -2,7 +2,8 @@
 
 Layout of a store folder::
 
-    manifest.json          format, version, dimension, sensor, counts, and a sha256 per file
+    manifest.json          format, version, dimension, sensor, counts, a sha256 per file, and
+                           whether the save was flushed to disk
     gen-000007/            the files of the checkpoint the manifest points at
         nodes_pose.npy ... one .npy per array (numpy.save, allow_pickle=False)
         config.toml        the run's configuration text (when given)
@@ -13,7 +14,10 @@ A save writes a whole new generation folder and the point files that are new (ea
 atomically), then replaces ``manifest.json`` atomically, then deletes older generations and
 point files no longer listed. A crash at any moment therefore
 leaves a manifest whose files all exist and match their hashes: the previous checkpoint or the
-new one. Loading verifies every hash before it parses a file, and never unpickles.
+new one. A flushed save (``fsync``) also has every file it names on disk before the manifest
+names them, the point files it reuses from an unflushed checkpoint included; the manifest says
+whether its save was flushed (``flushed``). Loading verifies every hash before it parses a
+file, and never unpickles.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from slamrt.mapstore.codec import ARRAY_SHAPES, decode, encode
 from slamrt.mapstore.files import (
     TEMP_PREFIX,
     fsync_dir,
+    fsync_file,
     inside,
     iter_file,
     read_checked,
@@ -68,7 +73,11 @@ class MapStore:
 
     Args:
         folder: the store's folder; created by the first :meth:`save`.
-        fsync: flush files and folders to disk on save (on by default; tests may turn it off).
+        fsync: flush files and folders to disk on save (on by default). Without it a save is
+            still atomic (write, then rename: a killed process leaves the previous checkpoint or
+            the new one), but a power loss may lose it; the ``folder`` map store saves mid-run
+            checkpoints so and flushes its final save
+            (:class:`~slamrt.mapstore.settings.StoreDurability`).
     """
 
     def __init__(self, folder: str | Path, *, fsync: bool = True) -> None:
@@ -135,12 +144,18 @@ class MapStore:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise MapStoreError(f"cannot create the atlas folder: {exc}", path=self.folder) from exc
-        previous = self._previous_points()
+        previous, previous_flushed = self._previous_points()
         generation = max(self._generations(), default=0) + 1
         gen_dir = self.folder / _gen_name(generation)
         gen_dir.mkdir()
         arrays, points, meta = encode(atlas)
         point_files = write_points(self.folder, points, previous, fsync=self.fsync)
+        if self.fsync and not previous_flushed:
+            # point files an unflushed checkpoint wrote and this save reuses: flushed too
+            reused = {e.get("path") for e in previous if isinstance(e, dict)}
+            for entry in point_files:
+                if entry["path"] in reused:
+                    fsync_file(self.folder / entry["path"])
         files: dict[str, dict[str, Any]] = {}
 
         def put(key: str, name: str, chunks: Any) -> None:
@@ -170,6 +185,7 @@ class MapStore:
             **meta,
             "files": files,
             "points": point_files,
+            "flushed": self.fsync,
         }
         text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
         write_atomic(self.manifest_path, text.encode("utf-8"), fsync=self.fsync)
@@ -179,19 +195,22 @@ class MapStore:
         remove_unreferenced(self.folder, point_files)
         return manifest
 
-    def _previous_points(self) -> list[Any]:
-        """The point files of the checkpoint being replaced; refuses to overwrite what is not
-        an atlas this slamrt wrote (another tool's manifest, a newer format)."""
+    def _previous_points(self) -> tuple[list[Any], bool]:
+        """The point files of the checkpoint being replaced, and whether that checkpoint was
+        flushed to disk (``flushed`` in its manifest; not known = not flushed); refuses to
+        overwrite what is not an atlas this slamrt wrote (another tool's manifest, a newer
+        format)."""
         try:
-            return list(read_manifest(self.manifest_path).get("points", []))
+            manifest = read_manifest(self.manifest_path)
         except MapStoreError as exc:
             if not self.manifest_path.exists():
-                return []
+                return [], True
             if isinstance(exc, UnreadableFormatError):
                 raise MapStoreError(
                     f"will not overwrite {MANIFEST}: {exc.message}", path=self.manifest_path
                 ) from exc
-            return []  # a damaged manifest of ours: the new checkpoint replaces it
+            return [], True  # a damaged manifest of ours: the new checkpoint replaces it
+        return list(manifest.get("points", [])), manifest.get("flushed") is True
 
     def _generations(self) -> list[int]:
         if not self.folder.is_dir():

@@ -1,0 +1,104 @@
+"""``slamrt bench run``: the whole pipeline against bare KISS-ICP on a short simulated drive.
+
+Structure and sanity only (every role listed, positive finite ratios, latencies ordered,
+peak memory above the frames' own); never a time threshold.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from slamrt.bench.run import ENGINE, bench_run
+from slamrt.cli import app
+from slamrt.components.roles import ROLES
+from slamrt.errors import SlamrtError
+from slamrt.sim.dataset import write_dataset
+from slamrt.sim.scenario import load_scenario
+
+WORLD = "walls:\n  - rect: [0, 0, 12, 6]\n  - {box: [5, 2, 6, 3]}\n  - {box: [9, 4, 10, 5]}\n"
+SCENARIO = """\
+world: w.yaml
+start: [1, 1]
+steps:
+  - {label: "on", wait: 0.5}
+  - {label: "drive", path: [[1, 4], [4, 4.5], [4, 1.2]], stop: true}
+"""
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short simulated 2D laser drive (a room with two boxes)."""
+    tmp = tmp_path_factory.mktemp("drive")
+    (tmp / "w.yaml").write_text(WORLD, encoding="utf-8")
+    (tmp / "s.yaml").write_text(SCENARIO, encoding="utf-8")
+    return write_dataset(load_scenario(tmp / "s.yaml"), tmp / "sim", "laser2d")[0]
+
+
+def _finite_positive(value: float) -> bool:
+    return math.isfinite(value) and value > 0
+
+
+def test_bench_run_measures_every_role_and_both_loops(drive: Path, tmp_path: Path) -> None:
+    result = bench_run(drive, repeat=2, max_frames=30, workdir=tmp_path)
+    assert result.frames == 30 and result.dimension == 2 and result.repeat == 2
+    assert result.durability == "rename"
+    assert len(result.runs) == 2
+    for value in (result.ratio, result.ratio_cpu, result.ratio_with_final):
+        assert _finite_positive(value)
+    assert result.ratio_with_final <= result.ratio  # the end of the run only adds time
+    for run in result.runs:
+        assert _finite_positive(run.ratio) and _finite_positive(run.ratio_cpu)
+        assert math.isclose(run.ratio, run.bare_s / run.pipeline_s)
+        assert run.final_s > 0 and run.pipeline_cpu_s > 0 and run.bare_cpu_s > 0
+        assert run.latency.p50_ms <= run.latency.p99_ms <= run.latency.max_ms
+        assert run.latency.max_ms <= run.pipeline_s * 1000.0
+        assert {"Init", "Mapping", "Final"} <= set(run.states)
+        # every configured role is listed; the shares and the engine's rest add up to the loop
+        assert set(ROLES) | {ENGINE} == set(run.roles)
+        assert math.isclose(sum(r.share for r in run.roles.values()), 1.0, rel_tol=1e-6)
+        assert math.isclose(
+            sum(r.seconds for r in run.roles.values()), run.pipeline_s, rel_tol=1e-6
+        )
+        assert run.roles["tracker"].calls >= 30 and run.roles["preprocessor"].calls == 30
+        assert run.roles["tracker"].operations["track"] > 0
+    assert set(result.roles) == set(ROLES) | {ENGINE}
+    assert result.peak_rss_mb >= result.frames_rss_mb > 0
+    assert result.latency.max_ms == max(r.latency.max_ms for r in result.runs)
+    assert not any(tmp_path.iterdir())  # the runs' outputs are removed
+
+
+def test_bench_run_cli_json_and_table(drive: Path, tmp_path: Path) -> None:
+    runner = CliRunner()
+    args = ["bench", "run", str(drive), "--repeat", "1", "--frames", "10"]
+    done = runner.invoke(app, [*args, "--json", "--workdir", str(tmp_path)])
+    assert done.exit_code == 0, done.output
+    report = json.loads(done.output)
+    assert report["frames"] == 10 and len(report["runs"]) == 1
+    assert _finite_positive(report["ratio"])
+    assert set(report["latency"]) == {"p50_ms", "p99_ms", "max_ms"}
+    assert set(report["roles"]) == set(ROLES) | {ENGINE}
+    table = runner.invoke(app, [*args, "--durability", "fsync", "--workdir", str(tmp_path)])
+    assert table.exit_code == 0, table.output
+    assert "checkpoints by fsync" in table.output and "tracker" in table.output
+
+
+def test_bench_run_refuses_what_it_cannot_measure(drive: Path) -> None:
+    with pytest.raises(SlamrtError, match="repeat"):
+        bench_run(drive, repeat=0)
+    with pytest.raises(SlamrtError, match="no measurements"):
+        bench_run(drive, max_frames=0)
+    with pytest.raises(SlamrtError, match="'rename' or 'fsync'"):
+        bench_run(drive, durability="sometimes")
+
+
+def test_the_fsync_policy_reaches_the_run(drive: Path, tmp_path: Path) -> None:
+    config = tmp_path / "fsync.toml"
+    config.write_text('[components.map_store]\ndurability = "fsync"\n', encoding="utf-8")
+    assert bench_run(drive, repeat=1, max_frames=5, config=config).durability == "fsync"
+    overridden = bench_run(drive, repeat=1, max_frames=5, config=config, durability="rename")
+    assert overridden.durability == "rename"
