@@ -4,9 +4,11 @@ The atlas keeps no scans, only local maps (points in the frame of an anchor node
 trajectory (poses relative to those anchors). Each point of a local map is treated as the end
 of a ray from the nearest trajectory pose tracked in that local map (its anchor, if none was):
 the cell holding the point counts a hit, the cells the ray crosses before it count a miss.
-Rays are sampled at half a cell (no Python loop over rays; chunks bound the memory), one ray
-per viewpoint and end cell. A cell is occupied when enough of the rays that reached it ended
-there (``hit_ratio``), free when rays only crossed it, unknown otherwise.
+Rays are sampled at half a cell (no Python loop over rays), one ray per viewpoint and end
+cell. A cell is occupied when enough of the rays that reached it ended there (``hit_ratio``),
+free when rays only crossed it, unknown otherwise. Hits and misses are counted only for the
+cells where a ray ends (the only ones that can be occupied), so the grid costs one byte per
+cell, and the ray samples are taken in chunks of bounded size.
 
 The nearest pose is not always the one that saw the point, so a ray can cross a wall that
 hid the point from it, and rays grazing a wall cross its cells often; a low ``hit_ratio``
@@ -26,7 +28,8 @@ from slamrt.errors import DataError
 #: Pixel values of the ROS map_server trinary layout (negate = 0).
 OCCUPIED, FREE, UNKNOWN = 0, 254, 205
 _MAX_CELLS = 100_000_000
-_CHUNK_SAMPLES = 4_000_000
+_CHUNK_SAMPLES = 500_000  # ray samples at a time, about 55 bytes each
+_ENDS = 1  # marks, while counting, the cells where a ray ends
 
 
 @dataclass(frozen=True)
@@ -125,18 +128,21 @@ def occupancy_grid(
             f"an occupancy grid of {cols} x {rows} cells at {resolution} m is too large; "
             "use a coarser resolution"
         )
-    hits = np.zeros(rows * cols, dtype=np.int64)
-    misses = np.zeros(rows * cols, dtype=np.int64)
 
     def cell(xy: np.ndarray) -> np.ndarray:
         ij = np.floor((xy - low) / resolution).astype(np.int64)
-        return ij[:, 1] * cols + ij[:, 0]
+        return (rows - 1 - ij[:, 1]) * cols + ij[:, 0]  # row 0 of the image is the top
 
     # One ray per viewpoint and end cell: rays from one pose into one cell are alike.
     _, first = np.unique(groups * (rows * cols) + cell(ends), return_index=True)
     origins, ends = origins[first], ends[first]
-    end_cells = cell(ends)
-    hits += np.bincount(end_cells, minlength=rows * cols)
+    end_cells = cell(ends).astype(np.int32)  # _MAX_CELLS < 2**31
+    # Only cells where a ray ends can be occupied: their hits and misses are counted (sparse);
+    # any other cell a ray crosses is free. One byte per cell in all.
+    hit_cells, hits = np.unique(end_cells, return_counts=True)
+    misses = np.zeros(len(hit_cells), dtype=np.int64)
+    grid = np.full(rows * cols, UNKNOWN, dtype=np.uint8)
+    grid[hit_cells] = _ENDS
     start = (origins - low) / resolution  # in cell units
     steps = np.maximum(np.ceil(2.0 * np.linalg.norm(ends - origins, axis=1) / resolution), 1)
     steps = steps.astype(np.int64)
@@ -150,14 +156,14 @@ def occupancy_grid(
         k = np.arange(n.sum(), dtype=np.float32) - np.repeat(np.cumsum(n) - n, n)
         x = start[chunk, 0].astype(np.float32)[ray] + k * delta[chunk, 0].astype(np.float32)[ray]
         y = start[chunk, 1].astype(np.float32)[ray] + k * delta[chunk, 1].astype(np.float32)[ray]
-        cells = y.astype(np.int64) * cols + x.astype(np.int64)
+        cells = (rows - 1 - y.astype(np.int32)) * np.int32(cols) + x.astype(np.int32)
         cells = cells[cells != end_cells[chunk][ray]]
-        misses += np.bincount(cells, minlength=rows * cols)
-    grid = np.full(rows * cols, UNKNOWN, dtype=np.uint8)
-    occupied = (hits > 0) & (hits >= hit_ratio * (hits + misses))
-    grid[(misses > 0) & ~occupied] = FREE
-    grid[occupied] = OCCUPIED
-    image = grid.reshape(rows, cols)[::-1].copy()
+        at_end = grid[cells] == _ENDS
+        misses += np.bincount(np.searchsorted(hit_cells, cells[at_end]), minlength=len(hit_cells))
+        grid[cells[~at_end]] = FREE
+    occupied = hits >= hit_ratio * (hits + misses)
+    grid[hit_cells] = np.where(occupied, OCCUPIED, np.where(misses > 0, FREE, UNKNOWN))
+    image = grid.reshape(rows, cols)
     return OccupancyGrid(image, float(resolution), (float(low[0]), float(low[1]), 0.0))
 
 
