@@ -258,8 +258,7 @@ class RelocalizationStatus:
         places: places in the relocalizer's database (relocalizers that keep one).
         queries: queries made so far (relocalizers that count them).
         localized: after an acceptance, whether the robot is still on the relocalized ground.
-        spent_ms: time spent this call.
-        timeout: whether the call ran over its time limit.
+        spent_ms: time spent this call (a statistic: the search's work is bounded by counts).
         error: a failure the search caught, as ``Type: message``.
         accepted: closures in the pool accepted this call.
         target_map: the map the robot was relocalized in.
@@ -273,7 +272,6 @@ class RelocalizationStatus:
     queries: int | None = None
     localized: bool | None = None
     spent_ms: float | None = None
-    timeout: bool = False
     error: str | None = None
     accepted: int | None = None
     target_map: int | None = None

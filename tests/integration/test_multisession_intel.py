@@ -140,17 +140,7 @@ def first_600(shared_data, tmp_path_factory):
 @pytest.mark.parametrize(
     "independent",
     [
-        pytest.param(
-            True,
-            marks=pytest.mark.xfail(
-                strict=False,
-                reason="depends on the machine's load: with every relocalizer call inside "
-                "timeout_ms (a wall-clock limit), session 2 merges at step 8, 24-28 m off, with "
-                "the code before and after the plugin regrouping alike (their CLI runs of this "
-                "split give byte-identical trajectories and traces); it merged right in runs "
-                "where a call timed out; see CHANGELOG, Known defects",
-            ),
-        ),
+        True,
         pytest.param(
             False,
             marks=pytest.mark.xfail(
@@ -167,9 +157,10 @@ def test_a_session_that_starts_among_look_alike_places_merges_right(
     """Session 2 starts at scan 600, where its first local maps fit an earlier place turned 90
     degrees. The relocalizer's consensus needs two query nodes: counted as distinct only when
     their queries share no local map (``independent_sources``, the default), the session
-    merges later (step 47 when measured) and right; counted by node id (the default until
-    this was measured), it merged at step 8 on the candidates of nodes 87 and 88, 25-28 m
-    off."""
+    merges later (step 47 when measured) and right (closures 0.01-0.06 m off); counted by node
+    id, it merged at step 8 on the candidates of nodes 87 and 88, 25-28 m off. The search's
+    work is counted (matches, tiles), not timed, so the outcome does not depend on the
+    machine's load."""
     log, folder = first_600
     config = tmp_path / "reloc.toml"
     flag = "true" if independent else "false"

@@ -4,15 +4,16 @@
 
 1. A note goes to ``ctx.board.relocalization`` (a
    :class:`~slamrt.components.board.RelocalizationStatus`: ``searching``, the variant's
-   progress counts, ``localized`` while held, ``spent_ms``, ``error``, ``timeout``,
-   ``map_conflict``, ``accepted`` and ``target_map`` on success).
+   progress counts, ``localized`` while held, ``spent_ms``, ``error``, ``map_conflict``,
+   ``accepted`` and ``target_map`` on success).
 2. While a :class:`~slamrt_plugins.loops.localized.LocalizedWatch` holds (``hold_localized``,
    after a success), the flag stays True and no search runs.
 3. Without an earlier map, or on an atlas of the other dimension, it returns False.
 4. Otherwise the frame's budget is earned and the search runs (the variant's ``_search``); a
    pool found on an earlier frame but not handed over then (``pending``) comes first. A failing
-   search is noted and returns False (mapping goes on). A call longer than ``timeout_ms`` is
-   reported as a timeout and returns False; a pool it found is kept pending for the next frame.
+   search is noted and returns False (mapping goes on). The work of a call is bounded by the
+   variant's counted budget (matches, tiles: the same data gives the same result on any machine
+   and load); its wall-clock time is only reported (``spent_ms``), never a limit.
 5. A found pool may be refused by the variant (``_refused``: the 2D map check). While a loop
    pool waits in ``ctx.board.accepted``, the relocalization pool is kept
    pending: it is handed over next time.
@@ -45,7 +46,6 @@ Pool = list[dict[str, Any]]
 class DriverParams(Protocol):
     """The parameters the shared flow reads (both relocalizers' parameter models have them)."""
 
-    timeout_ms: float
     load_neighbours: int
     hold_localized: bool
     localized_radius: float
@@ -146,12 +146,6 @@ class RelocalizerDriver:
         finally:
             note.spent_ms = 1e3 * (time.perf_counter() - started)
             self._note(note, done=True)
-        if 1e3 * (time.perf_counter() - started) > self.params.timeout_ms:
-            self.stats["timeouts"] += 1
-            note.timeout = True
-            if accepted is not None:
-                self._pending = accepted  # found, but late: handed over on the next frame
-            return {"able_to_relocalize": False}
         if accepted is None:
             return {"able_to_relocalize": False}
         if self._refused(atlas, accepted, note):

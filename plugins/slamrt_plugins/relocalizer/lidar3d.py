@@ -2,7 +2,7 @@
 
 ``relocalize`` runs on every measurement in the ``Relocalize`` region, through the flow both
 relocalizers share (:class:`~slamrt_plugins.relocalizer.driver.RelocalizerDriver`: same
-operations, flag, budget, pending pool, timeout, board records as the 2D relocalizer).
+operations, flag, budget, pending pool, board records as the 2D relocalizer).
 Without an earlier map, or on a 2D atlas, it returns at once. Otherwise, within a compute
 budget counted in ``map_closures`` operations (one place indexed or one query matched is one
 unit: ``ops_per_frame`` on average, ``burst_ops`` at most at once, so that a run is
@@ -40,7 +40,7 @@ place's frame), via :func:`slamrt_plugins.relocalizer.common.hand_over`, and ret
 ``Localized`` calls the validator again). With ``hold_localized`` the flag then stays True
 while the robot is still on the ground it was relocalized in (:class:`LocalizedWatch3D`, the
 watch of :mod:`slamrt_plugins.loops.localized` on 3D clouds); no search runs meanwhile
-(off by default, as in 2D). A search that fails or runs past ``timeout_ms`` returns False and
+(off by default, as in 2D). A search that fails returns False and
 leaves a note in ``ctx.board.relocalization`` (written on every call: searching,
 places, queries, spent time, last error); the run goes on mapping.
 """
@@ -87,9 +87,6 @@ class Relocalizer3DParams(ParamsModel):
         0.5, gt=0.0, description="Budget: map_closures operations (place or query) per frame."
     )
     burst_ops: float = Field(8.0, gt=0.0, description="Budget: most operations in one frame.")
-    timeout_ms: float = Field(
-        3000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
-    )
     density_map_resolution: float = Field(
         0.5,
         ge=0.01,
@@ -163,7 +160,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
     def __init__(self, params: Relocalizer3DParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.stats = {"places": 0, "queries": 0, "matches": 0, "verified": 0, "accepted": 0}
-        self.stats["timeouts"] = self.stats["errors"] = self.stats["prior_jobs"] = 0
+        self.stats["errors"] = self.stats["prior_jobs"] = 0
         self.database: Any = None  # the map_closures database (built on the first insert)
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
         self._placed: set[int] = set()

@@ -2,14 +2,19 @@
 
 ``relocalize`` runs on every measurement in the ``Relocalize`` region, through the flow both
 relocalizers share (:class:`~slamrt_plugins.relocalizer.driver.RelocalizerDriver`: budget,
-pending pool, timeout, note, hand-over, held Localized). Without an earlier map it returns at
+pending pool, note, hand-over, held Localized). Without an earlier map it returns at
 once. Otherwise, within a compute budget (:class:`~slamrt_plugins.relocalizer.common.
-TimeBudget` counted in place matches, so that a run is repeatable: ``matches_per_frame`` on
-average, ``burst_matches`` at most at once):
+TimeBudget` counted in place matches, so that a run is repeatable on any machine and load:
+``matches_per_frame`` on average, ``burst_matches`` at most at once; the wall-clock time is
+only reported):
 
 1. *Query.* When the current map has a new newest node (a local map was started), or every
    ``query_every`` frames, the query is that node's local map with ``query_maps - 1`` before it
-   (its frame). Its polar image (:mod:`slamrt_plugins.relocalizer.descriptor`) is compared with the
+   (its frame). Every other re-query of an unchanged newest node is made from an older node of
+   the current map instead, round robin from the newest down (``older_queries``): a map started
+   after a loss whose robot has driven on past known ground, or whose known ground lies behind
+   it, is placed from any of its local maps. Each query's jobs match that query's own points.
+   Its polar image (:mod:`slamrt_plugins.relocalizer.descriptor`) is compared with the
    stored image of every node of every earlier map, over all rotations (one FFT correlation
    for all); the ``candidates`` best places, with their rotation, become match jobs. After a
    loss, the place the wheel odometry across it points to (the tracker's ``gap``) goes first
@@ -58,10 +63,27 @@ the robot is still on the ground it was relocalized in
 frame, ``localized_overlap`` of its scan lies on the target map's local maps within
 ``localized_radius`` of the robot, a node of that map is within ``localized_distance``), so
 that ``Localized`` lasts as long as the robot "already knows the surrounding environment"; no
-search runs meanwhile (off by default; the experiments turn it on). A search that fails or
-runs past ``timeout_ms`` returns False and leaves a note in ``ctx.board.relocalization``
-(written on every call: state, jobs, spent time, last error); the run goes on mapping. The
-parameters are :class:`~slamrt_plugins.relocalizer.planar_params.Relocalizer2DParams`.
+search runs meanwhile (off by default; the experiments turn it on). A search that fails
+returns False and leaves a note in ``ctx.board.relocalization`` (written on every call: state,
+jobs, spent time, last error); the run goes on mapping. The parameters are
+:class:`~slamrt_plugins.relocalizer.planar_params.Relocalizer2DParams`.
+
+*A standing start* (``global_search``, on by default). While the current map is young (at most
+``query_maps`` nodes: no second query node independent of the first exists yet, so the
+consensus above cannot form; a session powered on inside mapped ground, a robot put down
+after a kidnapping), the newest node's query is also placed over the whole of every earlier
+map (:mod:`slamrt_plugins.relocalizer.global_search`: tiles of ``global_tile`` metres each
+side of their centre, every rotation, near where the earlier robot drove; a budget of its own
+counted in tiles, ``global_tiles_per_frame`` and ``global_burst_tiles``). The node is searched
+again when its query has grown ``global_growth`` times (a local map filling while the robot
+stands). The best placement stands only when every distinct one, in any earlier map, scores
+``global_margin`` below it (the look-alike refusal); it is then verified by ICP against its
+half turn on the ``min_consistent + 2`` local maps of its map nearest it, and when at least
+``min_consistent`` of them verify, those candidates are the pool (checked against the map like
+any pool, step 4). A search that is not unique gives nothing: the consensus goes on. With
+``global_hold`` (off by default) a consensus pool found while the young map's global search
+runs waits for it: the unique peak's pool goes first, and the consensus pool is dropped when a
+distinct peak places the search's query ``global_margin`` better than the pool does.
 """
 
 from __future__ import annotations
@@ -96,6 +118,13 @@ from slamrt_plugins.relocalizer.common import (
 from slamrt_plugins.relocalizer.common import query_points as query_cloud
 from slamrt_plugins.relocalizer.descriptor import DescriptorParams, polar_image
 from slamrt_plugins.relocalizer.driver import Pool, RelocalizerDriver
+from slamrt_plugins.relocalizer.global_search import (
+    GlobalSearch,
+    Peak,
+    distinct,
+    tiles,
+    unique_peak,
+)
 from slamrt_plugins.relocalizer.half_turn import against_half_turn
 from slamrt_plugins.relocalizer.local_check import local_conflict
 from slamrt_plugins.relocalizer.places import MapKey, PlaceIndex, map_key, moved
@@ -122,8 +151,10 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         self.indexes: dict[int, PlaceIndex] = {}
         # node: (map key, place)
         self._places: dict[int, tuple[MapKey, VerificationPlace]] = {}
-        self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0, "timeouts": 0}
+        self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0}
         self.stats["errors"] = self.stats["prior_jobs"] = self.stats["follow_jobs"] = 0
+        self.stats["older_queries"] = self.stats["global_searches"] = 0
+        self.stats["global_tiles"] = self.stats["global_unique"] = self.stats["global_vetoes"] = 0
         self.stats["half_turns"] = self.stats["map_conflicts"] = self.stats["fine_half_turns"] = 0
         self._gap: OdometryGap | None = None
         super().__init__(context)
@@ -131,7 +162,9 @@ class GlobalRelocalizer2D(RelocalizerDriver):
     # -- the driver's hooks -------------------------------------------------------------------
 
     def _new_budget(self) -> TimeBudget:
-        return TimeBudget(self.params.matches_per_frame, self.params.burst_matches)
+        p = self.params
+        self.global_budget = TimeBudget(p.global_tiles_per_frame, p.global_burst_tiles)
+        return TimeBudget(p.matches_per_frame, p.burst_matches)
 
     def _reset_search(self) -> None:
         """Forget the jobs and the pools."""
@@ -141,8 +174,16 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         self.followed: set[tuple[int, int]] = set()  # (query node, place) pairs followed once
         self.ambiguous: set[tuple[int, int]] = set()  # pairs whose half-turned rival tied
         self._source: int | None = None
+        self._newest: int | None = None  # the newest node when the last query was planned
+        self._older: int | None = None  # the older node queried last (round robin)
+        self._requeries = 0
         self._queried_at = -(10**9)
         self._query: np.ndarray | None = None
+        self._queries: dict[int, np.ndarray] = {}  # query node: its query (what its jobs match)
+        self._global: GlobalSearch | None = None
+        self._waiting: Pool | None = None  # a consensus pool waiting for the global search
+        # query nodes searched over the whole maps: their query's size then
+        self._searched_globally: dict[int, int] = {}
         self._live: tuple[int | None, list[np.ndarray]] = (None, [])  # newest node, its scans
 
     def _note(self, note: RelocalizationStatus, done: bool) -> None:
@@ -164,6 +205,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
     def _forget_pools(self) -> None:
         self.jobs, self.validators, self.followed, self.ambiguous = [], {}, set(), set()
         self._held = set()
+        self._global, self._waiting = None, None
 
     def _conflicts(self, atlas: Atlas, accepted: Pool, note: RelocalizationStatus) -> bool:
         """Whether the pool's merge lays the maps over each other in conflict (see
@@ -194,18 +236,32 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         assert atlas is not None
         tracking = ctx.board.tracking
         self._gap = tracking.gap if p.odometry_prior and tracking is not None else None
-        source = newest_node(atlas)
-        if source is None:
+        newest = newest_node(atlas)
+        if newest is None:
             return None
-        if source != self._source or ctx.frame - self._queried_at >= p.query_every:
+        if newest != self._newest or ctx.frame - self._queried_at >= p.query_every:
+            source = newest
+            if newest == self._newest and p.older_queries:
+                self._requeries += 1
+                if self._requeries % 2 == 0:  # every other re-query from an older node
+                    source = self._older_node(atlas, newest)
             self._plan(atlas, others, source, ctx.frame)
+            if self._source is not None:
+                self._newest = newest
         accepted = None
-        while self.jobs and self.budget.available() and accepted is None:
+        if p.global_search:
+            self._start_global(atlas, newest)
+            accepted = self._run_global(atlas, ctx.frame)
+        if accepted is None and self._waiting is not None and self._global is None:
+            accepted, self._waiting = self._waiting, None
+        while self.jobs and self.budget.available() and accepted is None and not self._waiting:
             accepted = self._match(atlas, self.jobs.pop(0), ctx.frame)
             self.budget.charge_units(1.0)
             for map_id in sorted(self._held):
                 if accepted is None and map_id in self.validators:
                     accepted = self._decide(atlas.graph, map_id)
+            if accepted is not None and self._global is not None and p.global_hold:
+                self._waiting, accepted = accepted, None  # the global search's verdict first
         return accepted
 
     # -- the search ---------------------------------------------------------------------------
@@ -261,6 +317,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             return
         self._source, self._queried_at = source, frame
         self._query = query
+        self._queries[source] = query
         self.stats["queries"] += 1
         d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
         centre = self._centre(atlas, source)  # the robot's pose in the query's frame
@@ -284,6 +341,10 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         for job in jobs:  # one match per pair: the first (a prior, else the newest) stays
             unique.setdefault((job[0], job[1]), job)
         self.jobs = list(unique.values())
+        kept = {job[0] for job in self.jobs} | {source}
+        if self._global is not None:
+            kept.add(self._global.source)
+        self._queries = {k: v for k, v in self._queries.items() if k in kept}
 
     def _follow_jobs(self, atlas: Atlas, source: int) -> list[Job]:
         """Match jobs where the pool's hypotheses place the new query node.
@@ -352,17 +413,50 @@ class GlobalRelocalizer2D(RelocalizerDriver):
     def _match(self, atlas: Atlas, job: Job, frame: int) -> Pool | None:
         p, graph = self.params, atlas.graph
         source, target, angle, map_id, prior = job
-        if source not in graph.nodes or target not in graph.nodes or self._query is None:
+        query = self._queries.get(source)
+        if source not in graph.nodes or target not in graph.nodes or query is None:
             return None
         index = self.indexes[map_id]
         guess = prior if prior is not None else graph.nodes[target].pose @ se2(0.0, 0.0, angle)
-        points = thin_points(self._query, 0.1, p.match_points)
+        points = thin_points(query, 0.1, p.match_points)
         window = (p.linear_window, math.radians(p.angular_window_deg))
         step = math.radians(p.angular_step_deg)
         found = correlative_match(index.grid, points, guess, *window, step, p.min_score)
         self.stats["matches"] += 1
         if found is None:
             return None
+        validator = self._validator(map_id)
+        if any(c["source_node"] == source and c["target_node"] == target for c in validator.pool):
+            return None  # the same pair again: no new evidence
+        if (source, target) in self.ambiguous:
+            return None  # tied with its half turn: another try only samples the noise
+        verified = self._verified(atlas, source, target, map_id, found, frame)
+        if verified is None:
+            return None
+        self.stats["verified"] += 1
+        validator.pool.append(dict(verified, frame=frame))
+        validator.pool = [
+            c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
+        ]
+        return self._decide(graph, map_id)
+
+    def _validator(self, map_id: int) -> ConsensusLoopValidator:
+        validator = self.validators.get(map_id)
+        if validator is None:
+            validator = self.validators[map_id] = ConsensusLoopValidator(self.consensus)
+        return validator
+
+    def _verified(
+        self, atlas: Atlas, source: int, target: int, map_id: int, found: Match, frame: int
+    ) -> dict[str, Any] | None:
+        """The placement ``found`` (the query of ``source`` in map ``map_id``) as a candidate
+        against ``target``, verified by ICP and against its half turn; None when it fails."""
+        p, graph = self.params, atlas.graph
+        query = self._queries[source]
+        index = self.indexes[map_id]
+        points = thin_points(query, 0.1, p.match_points)
+        window = (p.linear_window, math.radians(p.angular_window_deg))
+        step = math.radians(p.angular_step_deg)
         place = self._verification_place(atlas, target, index.key)
         anchor_inverse = np.linalg.inv(graph.nodes[target].pose)
 
@@ -374,7 +468,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
                 "measurement": np.linalg.inv(in_target),
                 "score": match.score,
                 "information": np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2]),
-                "source_points": self._query,
+                "source_points": query,
                 "target_points": place[0],
                 "target_line": place[1],
                 "travel": 1e6,
@@ -388,13 +482,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             wide = (2.0 * window[0], window[1])  # along a corridor the placement is loose
             return correlative_match(index.grid, points, turned, *wide, step, p.min_score)
 
-        validator = self.validators.get(map_id)
-        if validator is None:
-            validator = self.validators[map_id] = ConsensusLoopValidator(self.consensus)
-        if any(c["source_node"] == source and c["target_node"] == target for c in validator.pool):
-            return None  # the same pair again: no new evidence
-        if (source, target) in self.ambiguous:
-            return None  # tied with its half turn: another try only samples the noise
+        validator = self._validator(map_id)
         verified = validator.verify(graph, make(found))
         if verified is not None and p.half_turn_margin is not None:
             margin, fine = p.half_turn_margin, p.half_turn_fine
@@ -403,14 +491,120 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             )
             if verified is None:
                 self.ambiguous.add((source, target))
-        if verified is None:
-            return None
-        self.stats["verified"] += 1
-        validator.pool.append(dict(verified, frame=frame))
-        validator.pool = [
-            c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
+        return verified
+
+    # -- older nodes and the global search ----------------------------------------------------
+
+    def _older_node(self, atlas: Atlas, newest: int) -> int:
+        """The next older node of the current map to query from (round robin, newest first)."""
+        older = sorted(
+            (k for k, n in atlas.graph.nodes.items() if n.map_id == atlas.current_map),
+            reverse=True,
+        )[1:]
+        if not older:
+            return newest
+        after = [k for k in older if self._older is None or k < self._older]
+        self._older = after[0] if after else older[0]
+        self.stats["older_queries"] += 1
+        return self._older
+
+    def _start_global(self, atlas: Atlas, newest: int) -> None:
+        """Start the global search of the newest node's query while the current map is young."""
+        p = self.params
+        if self._global is not None or self._source != newest or self._query is None:
+            return
+        searched = self._searched_globally.get(newest)
+        if searched is not None and len(self._query) < p.global_growth * searched:
+            return  # searched with nearly this query: the same answer
+        young = sum(1 for n in atlas.graph.nodes.values() if n.map_id == atlas.current_map)
+        if young > p.query_maps:
+            return
+        self._searched_globally[newest] = len(self._query)
+        left = [
+            tile
+            for map_id in sorted(self.indexes)
+            if map_id in atlas.map_ids() and map_id != atlas.current_map
+            for tile in tiles(atlas, map_id, p.global_tile, p.global_reach)
         ]
-        return self._decide(graph, map_id)
+        points = thin_points(self._query, 0.1, p.match_points)
+        self._global = GlobalSearch(newest, points, left, p.global_tile)
+        self.stats["global_searches"] += 1
+
+    def _run_global(self, atlas: Atlas, frame: int) -> Pool | None:
+        """Spend the global budget on tiles; when every tile is searched, the unique peak's
+        pool or None (see :mod:`slamrt_plugins.relocalizer.global_search`)."""
+        search, p = self._global, self.params
+        if search is None:
+            return None
+        self.global_budget.earn()
+        grids = {m: index.grid for m, index in self.indexes.items()}
+        step = math.radians(p.angular_step_deg)
+        while not search.done and self.global_budget.available():
+            if search.left[0].map_id not in grids:
+                search.left.pop(0)
+                continue
+            search.step(grids, step, p.min_score)
+            self.global_budget.charge_units(1.0)
+            self.stats["global_tiles"] += 1
+        if not search.done:
+            return None
+        self._global = None
+        waiting, self._waiting = self._waiting, None
+        graph = atlas.graph
+        if search.source not in graph.nodes or search.source not in self._queries:
+            return waiting
+        margin, apart = p.global_margin, (p.global_distinct, p.global_distinct_deg)
+        peaks = search.peaks()
+        peak = unique_peak(peaks, margin, *apart)
+        if peak is not None and peak.map_id in self.indexes:
+            self.stats["global_unique"] += 1
+            pool = self._global_pool(atlas, search.source, peak, frame)
+            if pool is not None:
+                return pool
+        if waiting is not None and self._vetoed(atlas, search, peaks, waiting):
+            return None
+        return waiting
+
+    def _vetoed(self, atlas: Atlas, search: GlobalSearch, peaks: list[Peak], pool: Pool) -> bool:
+        """Whether the global search places its query clearly better elsewhere than ``pool``
+        does: a distinct peak scores ``global_margin`` above the pool's placement of the
+        search's query node (the pool is dropped with its map's validator)."""
+        p, graph = self.params, atlas.graph
+        best = max(pool, key=lambda c: c.get("overlap", 0.0))
+        s, t, g = best["source_node"], best["target_node"], search.source
+        if any(k not in graph.nodes for k in (s, t, g)):
+            return False
+        map_id = graph.nodes[t].map_id
+        index = self.indexes.get(map_id)
+        if index is None:
+            return False
+        here = np.linalg.inv(graph.nodes[s].pose) @ graph.nodes[g].pose  # s -> the query node
+        placed = graph.nodes[t].pose @ np.linalg.inv(best["measurement"]) @ here
+        own = Peak(map_id, placed, index.grid.score(placed, search.points))
+        apart = (p.global_distinct, p.global_distinct_deg)
+        if not any(
+            q.score >= own.score + p.global_margin and distinct(own, q, *apart) for q in peaks
+        ):
+            return False
+        self.stats["global_vetoes"] += 1
+        self.validators.pop(map_id, None)
+        return True
+
+    def _global_pool(self, atlas: Atlas, source: int, peak: Peak, frame: int) -> Pool | None:
+        """The unique placement as candidates against the nodes of its map nearest it, each
+        verified by ICP (and against its half turn); a pool when ``min_consistent`` verify."""
+        graph, need = atlas.graph, self.consensus.min_consistent
+        ids = [k for k, n in graph.nodes.items() if n.map_id == peak.map_id]
+        xy = np.array([graph.nodes[k].pose[:2, 3] for k in ids])
+        order = np.argsort(np.linalg.norm(xy - peak.pose[:2, 3], axis=1), kind="stable")
+        found = Match(peak.pose, peak.score, 0)
+        pool: Pool = []
+        for i in order[: need + 2]:
+            verified = self._verified(atlas, source, ids[int(i)], peak.map_id, found, frame)
+            if verified is not None:
+                pool.append(dict(verified, frame=frame))
+        self.stats["verified"] += len(pool)
+        return pool if len(pool) >= need else None
 
     def _decide(self, graph: PoseGraph, map_id: int) -> Pool | None:
         """``map_id``'s pool decided against the other maps' pools (its rivals).

@@ -23,9 +23,6 @@ class Relocalizer2DParams(ParamsModel):
         1.0, gt=0.0, description="Budget: place matches per frame on average (about 30 ms each)."
     )
     burst_matches: float = Field(6.0, gt=0.0, description="Budget: most matches in one frame.")
-    timeout_ms: float = Field(
-        2000.0, gt=0.0, description="A call longer than this is reported as a timeout, ms."
-    )
     query_maps: int = Field(2, ge=1, description="Local maps merged into the query.")
     query_every: int = Field(4, ge=1, description="Frames between queries from one node.")
     live_query: bool = Field(
@@ -113,6 +110,55 @@ class Relocalizer2DParams(ParamsModel):
         2,
         ge=0,
         description="Pool hypotheses (newest first) each new query is also matched at.",
+    )
+    older_queries: bool = Field(
+        True,
+        description="Re-queries alternate between the newest node and the current map's older "
+        "nodes (round robin), so a map merges when any of its ground is found.",
+    )
+    global_search: bool = Field(
+        True,
+        description="A young current map (at most query_maps nodes: no second independent "
+        "query yet) is also searched for over the whole of every earlier map.",
+    )
+    global_hold: bool = Field(
+        False,
+        description="A consensus pool found while a young map's global search runs waits for "
+        "its verdict (Intel split at scan 650: merged right instead of 6 m off; at 450: "
+        "Localized at step 30 instead of 21).",
+    )
+    global_growth: float = Field(
+        1.5,
+        gt=1.0,
+        description="Global search: a node is searched again once its query holds this many "
+        "times the points of its last search (a local map filling at a standing start).",
+    )
+    global_tile: float = Field(
+        1.5, gt=0.0, le=100.0, description="Global search: half-width of a tile, m."
+    )
+    global_reach: float = Field(
+        3.0,
+        ge=0.0,
+        le=1000.0,
+        description="Global search: tiles within this of the earlier map's robot poses, m.",
+    )
+    global_tiles_per_frame: float = Field(
+        4.0, gt=0.0, description="Global search budget: tiles searched per frame on average."
+    )
+    global_burst_tiles: float = Field(
+        16.0, gt=0.0, description="Global search budget: most tiles in one frame."
+    )
+    global_margin: float = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="Global search: every distinct placement must score this below the best.",
+    )
+    global_distinct: float = Field(
+        1.0, gt=0.0, description="Global search: placements this far apart are distinct, m."
+    )
+    global_distinct_deg: float = Field(
+        10.0, gt=0.0, le=180.0, description="Global search: or turned this much apart, deg."
     )
     consensus: LoopValidatorParams = Field(
         default_factory=_consensus_defaults, description="The loop validator's consensus."

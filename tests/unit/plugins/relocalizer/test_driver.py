@@ -21,7 +21,6 @@ from slamrt.posegraph.graph import EdgeKind
 
 @dataclass
 class StubParams:
-    timeout_ms: float = 1e9
     load_neighbours: int = 1
     hold_localized: bool = False
     localized_radius: float = 15.0
@@ -33,7 +32,7 @@ class StubParams:
 class Stub(RelocalizerDriver):
     def __init__(self, results: list[Pool | None], params: StubParams | None = None) -> None:
         self.params = params or StubParams()
-        self.stats = {"accepted": 0, "timeouts": 0, "errors": 0}
+        self.stats = {"accepted": 0, "errors": 0}
         self.results, self.searches, self.refuse, self.forgotten = results, 0, False, 0
         super().__init__(None)
 
@@ -104,16 +103,19 @@ def test_while_a_loop_pool_waits_the_relocalization_pool_is_handed_over_next_tim
     assert ctx.board.accepted.closures[0].target_node == 1
 
 
-def test_a_late_pool_is_a_timeout_and_handed_over_on_the_next_frame() -> None:
+def test_a_slow_search_is_handed_over_all_the_same(monkeypatch) -> None:
+    """The wall clock is reported, never a limit: a call that takes an hour by the clock gives
+    the same outcome as a fast one (the work is bounded by the counted budget)."""
+    import slamrt_plugins.relocalizer.driver as driver
+
+    clock = iter([0.0, 3600.0, 3600.0, 3600.0])
+    monkeypatch.setattr(driver.time, "perf_counter", lambda: next(clock))
     ctx = two_maps()
-    params = StubParams(timeout_ms=1e-9)
-    reloc = Stub([list(POOL)], params)
-    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
-    assert ctx.board.relocalization is not None and ctx.board.relocalization.timeout
-    assert reloc.stats["timeouts"] == 1
-    params.timeout_ms = 1e9
+    reloc = Stub([list(POOL)])
     assert reloc.relocalize(ctx) == {"able_to_relocalize": True}
-    assert reloc.searches == 1
+    note = ctx.board.relocalization
+    assert note is not None
+    assert note.spent_ms == 3.6e6
 
 
 def test_reset_forgets_a_pending_pool() -> None:

@@ -200,19 +200,6 @@ def test_a_failing_search_is_noted_and_mapping_goes_on(monkeypatch) -> None:
     assert reloc.stats["errors"] == 1
 
 
-def test_a_search_over_its_time_limit_is_a_timeout_not_an_exception() -> None:
-    walls = world()
-    atlas = Atlas(dimension=2)
-    add_map(atlas, walls, path((3, 4), 0.1, 6), np.eye(4))
-    add_map(atlas, walls, path((5, 6), 0.1, 3), OFFSET)
-    reloc = GlobalRelocalizer2D(Relocalizer2DParams(timeout_ms=1e-6))
-    ctx = context(atlas)
-    assert reloc.relocalize(ctx) == {"able_to_relocalize": False}
-    assert ctx.board.relocalization is not None
-    assert ctx.board.relocalization.timeout is True
-    assert reloc.stats["timeouts"] == 1
-
-
 @pytest.mark.parametrize("frames", [1, 3])
 def test_reset_forgets_jobs_and_pools(frames: int) -> None:
     walls = world()
