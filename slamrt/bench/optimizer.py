@@ -5,6 +5,8 @@ For each file, gtsam (optional extra ``bench``) reads the file with its own ``re
 odometry when the file has none, the same start as ours), with a tight prior on the first pose as
 gauge. Ours runs from each requested initialisation. Both final estimates are scored by the same
 function, :func:`slamrt.posegraph.problem.Problem.chi2` in the gtsam convention, in this run.
+With ``repeat`` above 1 each optimizer runs that many times from the same start and the times
+are medians (the estimates do not change between repeats); ``time ratio`` is ours over gtsam's.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ class OursRun:
     iterations: int
     converged: bool
     gtsam_error_chi2: float | None = None  # 2 * gtsam's graph.error at our estimate
+    solver: str = ""  # the sparse factorisation used: cholmod or superlu
 
 
 @dataclass
@@ -62,6 +65,12 @@ class BenchRow:
             return None
         return self.best().chi2 / max(self.gtsam_chi2, 1e-300)
 
+    def time_ratio(self) -> float | None:
+        """The time of our best run over gtsam's (<= 1 is the target)."""
+        if self.gtsam_time_s is None:
+            return None
+        return self.best().time_s / max(self.gtsam_time_s, 1e-300)
+
 
 def _score(problem: Problem, mats: np.ndarray) -> float:
     from slamrt.posegraph.graph import Node, PoseGraph
@@ -71,8 +80,15 @@ def _score(problem: Problem, mats: np.ndarray) -> float:
     return problem.chi2(problem.state_of(tmp))
 
 
-def bench_file(path: Path, inits: tuple[str, ...] = ("chordal",), use_gtsam: bool = True):
-    """Benchmark one g2o file: ours from each init, gtsam LM from the file's start."""
+def bench_file(
+    path: Path, inits: tuple[str, ...] = ("chordal",), use_gtsam: bool = True, repeat: int = 1
+):
+    """Benchmark one g2o file: ours from each init, gtsam LM from the file's start.
+
+    Each optimizer runs ``repeat`` times from the same start; times are the medians.
+    """
+    if repeat < 1:
+        raise OptimizerError(f"repeat must be at least 1, got {repeat}")
     data = read_g2o(path, repair_information=True)
     graph = data.graph
     problem = Problem(graph)
@@ -83,19 +99,33 @@ def bench_file(path: Path, inits: tuple[str, ...] = ("chordal",), use_gtsam: boo
     row.notes = list(data.warnings)
     repaired = any("nearest positive definite" in w for w in data.warnings)
     for init in inits:
-        for k, pose in start.items():
-            graph.nodes[k].pose = pose.copy()
-        res = optimize(graph, init=init)
+        times = []
+        for _ in range(repeat):
+            for k, pose in start.items():
+                graph.nodes[k].pose = pose.copy()
+            res = optimize(graph, init=init)
+            times.append(res.time_s)
         mats = np.stack([graph.nodes[k].pose for k in problem.ids])
         row.ours.append(
-            OursRun(init, _score(problem, mats), res.time_s, res.iterations, res.converged)
+            OursRun(
+                init,
+                _score(problem, mats),
+                float(np.median(times)),
+                res.iterations,
+                res.converged,
+                solver=res.solver,
+            )
         )
         if use_gtsam:
             factors = gtsam_factors(path, graph.dimension, problem, not repaired)
             row.ours[-1].gtsam_error_chi2 = gtsam_chi2(factors, problem, mats)
     if use_gtsam:
-        mats, elapsed, its = run_gtsam_lm(path, graph.dimension, problem, start, not repaired)
-        row.gtsam_chi2, row.gtsam_time_s, row.gtsam_iterations = _score(problem, mats), elapsed, its
+        times = []
+        for _ in range(repeat):
+            mats, elapsed, its = run_gtsam_lm(path, graph.dimension, problem, start, not repaired)
+            times.append(elapsed)
+        row.gtsam_chi2, row.gtsam_iterations = _score(problem, mats), its
+        row.gtsam_time_s = float(np.median(times))
         factors = gtsam_factors(path, graph.dimension, problem, not repaired)
         row.gtsam_error_chi2 = gtsam_chi2(factors, problem, mats)
         if repaired:
@@ -104,7 +134,10 @@ def bench_file(path: Path, inits: tuple[str, ...] = ("chordal",), use_gtsam: boo
 
 
 def run_bench(
-    folder: Path | None = None, inits: tuple[str, ...] = ("chordal",), progress=None
+    folder: Path | None = None,
+    inits: tuple[str, ...] = ("chordal",),
+    progress=None,
+    repeat: int = 1,
 ) -> tuple[list[BenchRow], list[str]]:
     """Benchmark every ``*.g2o`` file in ``folder``; returns the rows and notes."""
     folder = Path(folder or DEFAULT_FOLDER)
@@ -117,7 +150,7 @@ def run_bench(
     for path in files:
         if progress is not None:
             progress(path.name)
-        rows.append(bench_file(path, inits, ok))
+        rows.append(bench_file(path, inits, ok, repeat))
     return rows, notes
 
 
@@ -135,6 +168,7 @@ class OptimizerBench:
             d = asdict(r)
             d["best_init"] = r.best().init
             d["ratio_to_gtsam"] = r.ratio()
+            d["time_ratio_to_gtsam"] = r.time_ratio()
             out.append(d)
         return {"files": out, "notes": self.notes, "target_ratio": 1.001}
 
@@ -143,7 +177,7 @@ def format_table(bench: OptimizerBench) -> str:
     """A plain-text table: one line per file and init, the best init marked ``*``."""
     head = (
         f"{'file':<20}{'nodes':>7}{'edges':>7}  {'init':<10}{'ours chi2':>18}{'ours s':>8}"
-        f"{'it':>5}{'gtsam LM chi2':>18}{'gtsam s':>9}{'g it':>5}{'ratio':>11}"
+        f"{'it':>5}{'gtsam LM chi2':>18}{'gtsam s':>9}{'g it':>5}{'ratio':>11}{'t ratio':>9}"
     )
     lines = [head, "-" * len(head)]
     for r in bench.rows:
@@ -151,15 +185,21 @@ def format_table(bench: OptimizerBench) -> str:
         for o in r.ours:
             g = r.gtsam_chi2
             ratio = "-" if g is None else f"{o.chi2 / max(g, 1e-300):.6f}"
+            gt = r.gtsam_time_s
+            tratio = "-" if gt is None else f"{o.time_s / max(gt, 1e-300):.2f}"
             lines.append(
                 f"{r.file:<20}{r.nodes:>7}{r.edges:>7}  "
                 f"{o.init + ('' if o.converged else '!'):<10}{o.chi2:>18.10g}{o.time_s:>8.2f}"
                 f"{o.iterations:>5}{'-' if g is None else f'{g:.10g}':>18}"
                 f"{'-' if r.gtsam_time_s is None else f'{r.gtsam_time_s:.2f}':>9}"
                 f"{'-' if r.gtsam_iterations is None else r.gtsam_iterations:>5}"
-                f"{ratio:>10}{'*' if o is best and len(r.ours) > 1 else ' '}"
+                f"{ratio:>10}{'*' if o is best and len(r.ours) > 1 else ' '}{tratio:>9}"
             )
     lines.append("chi2: gtsam convention, computed by slamrt for both estimates; ! = not converged")
+    lines.append("t ratio: our time over gtsam's (wall clock, medians over --repeat runs)")
+    solvers = sorted({o.solver for r in bench.rows for o in r.ours if o.solver})
+    if solvers:
+        lines.append(f"our sparse factorisation: {', '.join(solvers)}")
     lines += [f"note: {r.file}: {n}" for r in bench.rows for n in r.notes]
     lines += [f"note: {n}" for n in bench.notes]
     return "\n".join(lines)
@@ -177,15 +217,20 @@ def register(bench_app: typer.Typer) -> None:
             list[str], typer.Option("--init", help="Our start(s): chordal, file, odometry.")
         ] = ["chordal"],  # noqa: B006 - typer needs a list default
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+        repeat: Annotated[
+            int, typer.Option("--repeat", min=1, help="Runs per optimizer; times are medians.")
+        ] = 1,
     ) -> None:
         """Our optimizer vs gtsam's Levenberg-Marquardt on every g2o file (chi2: gtsam's).
 
         Example:
 
           slamrt bench optimizer --init chordal --init file --json
+
+          slamrt bench optimizer --init file --repeat 3
         """
         progress = None if as_json else (lambda name: typer.echo(f"... {name}", err=True))
-        rows, notes = run_bench(folder, tuple(init), progress=progress)
+        rows, notes = run_bench(folder, tuple(init), progress=progress, repeat=repeat)
         bench = OptimizerBench(rows, notes)
         if as_json:
             typer.echo(json.dumps(bench.as_json()))

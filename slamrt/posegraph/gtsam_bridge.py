@@ -37,11 +37,11 @@ def gtsam_factors(path: Path, dim: int, problem: Problem, use_file: bool):
         a, b = ids[problem.i[n]], ids[problem.j[n]]
         noise = gtsam.noiseModel.Gaussian.Information(problem.omega[n])
         if dim == 2:
-            z = gtsam.Pose2(problem.z.t[n, 0], problem.z.t[n, 1], float(problem.z.rot[n]))
-            graph.add(gtsam.BetweenFactorPose2(a, b, z, noise))
+            z2 = gtsam.Pose2(problem.z.t[n, 0], problem.z.t[n, 1], float(problem.z.rot[n]))
+            graph.add(gtsam.BetweenFactorPose2(a, b, z2, noise))
         else:
-            z = gtsam.Pose3(gtsam.Rot3(problem.z.rot[n]), problem.z.t[n])
-            graph.add(gtsam.BetweenFactorPose3(a, b, z, noise))
+            z3 = gtsam.Pose3(gtsam.Rot3(problem.z.rot[n]), problem.z.t[n])
+            graph.add(gtsam.BetweenFactorPose3(a, b, z3, noise))
     return graph
 
 

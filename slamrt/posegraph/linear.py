@@ -1,11 +1,14 @@
 """Sparse normal equations of a pose graph: fixed sparsity pattern, fast refill, sparse solve.
 
 The block pattern of ``H = J^T Omega J`` is computed once per problem; each iteration only refills
-the CSC data array with ``np.bincount``. Anchor (gauge) nodes have no variables. With CHOLMOD
-(scikit-sparse importable) the symbolic analysis and its ordering are computed once and reused.
-Otherwise a fill-reducing ordering of the node graph (SuperLU's symmetric minimum degree, at block
-level, which beats the scalar ordering) is built into the variable numbering and SuperLU factors
-in natural order with diagonal pivots (H is symmetric positive definite).
+the CSC data array with ``np.bincount``, and the same matrix object is refilled for every solve.
+Anchor (gauge) nodes have no variables. A fill-reducing ordering of the node graph (SuperLU's
+symmetric minimum degree at block level, which gives less fill than a scalar ordering of the same
+matrix) is built into the variable numbering once. With CHOLMOD (scikit-sparse importable, the
+``sparse`` extra) the symbolic analysis of that ordered pattern is made once and every iteration
+refactors numerically only; CHOLMOD picks a supernodal factor where the fill is dense (3D graphs)
+and a simplicial one otherwise. Without it SuperLU factors in natural order with diagonal pivots
+(H is symmetric positive definite).
 ``SLAMRT_SPARSE_SOLVER=superlu`` in the environment forces SuperLU.
 """
 
@@ -75,11 +78,11 @@ class NormalEquations:
         var[free] = np.arange(free.size)
         vi, vj = var[i], var[j]
         both = (vi >= 0) & (vj >= 0)
-        if _cholmod is None:  # CHOLMOD orders (and keeps) the scalar pattern itself
-            var[free] = node_order(free.size, vi[both], vj[both])
+        var[free] = node_order(free.size, vi[both], vj[both])
         self.var = var
         self.n = free.size * d
-        self._symbolic: Factor | None = None  # CHOLMOD's analysis of the pattern, made once
+        self._factor: Factor | None = None  # CHOLMOD's analysis of the pattern, made once
+        self._h: csc_matrix | None = None
         vi, vj = var[i], var[j]
         self._pattern(vi, vj)
         self.grad_rows = [
@@ -148,16 +151,21 @@ class NormalEquations:
         out = np.zeros((self.var.size, self.d))
         if self.n == 0:
             return out, 0.0
-        data = data.copy()
+        if self._h is None:  # one matrix object for every solve: only its data changes
+            self._h = csc_matrix(
+                (np.zeros(self.nnz), self.indices, self.indptr), shape=(self.n, self.n)
+            )
+        h = self._h
+        np.copyto(h.data, data)
         scale = np.maximum(data[self.diag_slot], 1e-9)
         if damping > 0:
-            data[self.diag_slot] += damping * scale
-        h = csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+            h.data[self.diag_slot] += damping * scale
         try:
             if _cholmod is not None:
-                if self._symbolic is None:
-                    self._symbolic = _analyze(h)
-                x = self._symbolic.cholesky(h)(-b)
+                if self._factor is None:
+                    self._factor = _analyze(h, mode="auto", ordering_method="natural")
+                self._factor.cholesky_inplace(h)
+                x = self._factor(-b)
             else:
                 x = splu(h, permc_spec="NATURAL", **_SUPERLU).solve(-b)
         except Exception as exc:  # noqa: BLE001 - SuperLU/CHOLMOD raise various types
