@@ -256,6 +256,15 @@ def smallest_eigenvalue_3x3(a: float, b: float, c: float, d: float, e: float, f:
     return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
+def _gap(pose: np.ndarray, guess: np.ndarray) -> tuple[float, float]:
+    """Squared translation between two 4x4 poses and the cosine of the angle between their
+    rotations, ``(trace(R_guess^T R_pose) - 1) / 2`` (plain floats: cheaper than numpy here)."""
+    a, b = pose.tolist(), guess.tolist()
+    dx, dy, dz = a[0][3] - b[0][3], a[1][3] - b[1][3], a[2][3] - b[2][3]
+    dot = sum(a[i][0] * b[i][0] + a[i][1] * b[i][1] + a[i][2] * b[i][2] for i in range(3))
+    return dx * dx + dy * dy + dz * dz, (dot - 1.0) * 0.5
+
+
 def odometry_disagrees(
     pose: np.ndarray,
     guess: np.ndarray,
@@ -267,17 +276,13 @@ def odometry_disagrees(
 
     ``confident``: the scan evidence is strong (see :func:`decide`), the wider bounds apply.
     """
-    moved = pose[:3, 3] - guess[:3, 3]  # as long in the prediction's frame
-    cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
+    moved_squared, cosine = _gap(pose, guess)  # the translation as long in the prediction's frame
     base_t = params.confident_odometry_translation if confident else params.odometry_translation
     base_r = params.confident_odometry_rotation_deg if confident else params.odometry_rotation_deg
-    max_t = base_t + params.odometry_translation_rate * math.sqrt(
-        float(odometry[:3, 3] @ odometry[:3, 3])
-    )
+    (_, _, _, ox), (_, _, _, oy), (_, _, _, oz) = odometry[:3].tolist()
+    max_t = base_t + params.odometry_translation_rate * math.sqrt(ox * ox + oy * oy + oz * oz)
     max_r = math.radians(base_r) + params.odometry_rotation_rate * rotation_angle(odometry)
-    return bool(
-        float(moved @ moved) > max_t * max_t or (max_r < math.pi and math.cos(max_r) > cosine)
-    )
+    return bool(moved_squared > max_t * max_t or (max_r < math.pi and math.cos(max_r) > cosine))
 
 
 def check_alignment(
@@ -303,24 +308,32 @@ def check_alignment(
     if len(source) < params.min_points:
         return CheckResult(False, "too_few_points")
     dim = stats.dim
-    aligned = source @ pose[:3, :3].T + pose[:3, 3]
-    hit, rows = stats.lookup(aligned)
-    if not len(rows):
-        return CheckResult(False, "low_inlier_ratio", conflict=conflict)
-    close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
-    close = close <= params.inlier_sigmas**2
-    inliers = int(np.count_nonzero(close))
-    ratio = inliers / len(source)
-    if dim == 3:
-        ratio = structure_ratio(rows, close, len(source), ratio, params)
-    used = close & (rows[:, -1] > 0.0)
-    count = int(np.count_nonzero(used))
     information = None
     min_eig = 0.0
-    if count >= dim + 1:
-        normals = rows[used, -1 - dim : -1] @ pose[:dim, :dim]  # into the body frame
-        information = point_to_plane_information(source[hit][used], normals, dim) / count
-        min_eig = smallest_eigenvalue(information)
+    if dim == 2:  # one compiled pass (the same measurements as the 3D path below)
+        moments = np.empty((3, 3))
+        hits, inliers, count = stats.measure_planar(source, pose, params.inlier_sigmas**2, moments)
+        if not hits:
+            return CheckResult(False, "low_inlier_ratio", conflict=conflict)
+        ratio = inliers / len(source)
+        if count >= dim + 1:
+            information = moments / count
+            min_eig = smallest_eigenvalue(information)
+    else:
+        aligned = source @ pose[:3, :3].T + pose[:3, 3]
+        hit, rows = stats.lookup(aligned)
+        if not len(rows):
+            return CheckResult(False, "low_inlier_ratio", conflict=conflict)
+        close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
+        close = close <= params.inlier_sigmas**2
+        inliers = int(np.count_nonzero(close))
+        ratio = structure_ratio(rows, close, len(source), inliers / len(source), params)
+        used = close & (rows[:, -1] > 0.0)
+        count = int(np.count_nonzero(used))
+        if count >= dim + 1:
+            normals = rows[used, -1 - dim : -1] @ pose[:dim, :dim]  # into the body frame
+            information = point_to_plane_information(source[hit][used], normals, dim) / count
+            min_eig = smallest_eigenvalue(information)
     result = CheckResult(True, "ok", ratio, min_eig, inliers, information, conflict)
     if dim == 3 and ratio < params.min_inlier_ratio_3d:
         result.reason = "low_inlier_ratio"
@@ -369,8 +382,8 @@ def decide(
         return "odometry_disagreement"
     # the correction guess^-1 pose: its translation is as long as the translation moved, its
     # rotation angle is that between the two rotations
-    offset = pose[:3, 3] - guess[:3, 3]
-    moved = math.sqrt(float(offset @ offset))
+    moved_squared, cosine = _gap(pose, guess)
+    moved = math.sqrt(moved_squared)
     if not confident and conflict is not None and conflict > params.confident_max_conflict:
         # some conflict and a correction beyond the odometry's noise: two weak signs agree
         if moved > params.weak_odometry_translation:
@@ -385,7 +398,6 @@ def decide(
         return "free_space_conflict"
     if moved > params.weak_odometry_translation:
         return "odometry_disagreement"
-    cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
     if math.acos(min(1.0, max(-1.0, cosine))) > math.radians(params.weak_odometry_rotation_deg):
         return "odometry_disagreement"
     return "ok"

@@ -14,7 +14,9 @@ heading of a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33;
 corridor, which the lines leave free, the prediction decides (``corridor_prior``). The
 checks' own window of recent scans does take a failed frame that could be registered, so
 that one frame of new ground does not leave the following ones without a reference; a
-kidnapping is flagged on its first frame.
+kidnapping is flagged on its first frame. The per-point loops of the refinement, the checks
+and the range filter are compiled (:mod:`slamrt_plugins.tracker.kernels`, built or loaded
+from numba's cache when the tracker is made).
 
 The tracker works in one continuous frame, the frame of the current map of the atlas, until
 ``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
@@ -68,13 +70,13 @@ from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError
 from slamrt.measurement import Measurement
 from slamrt_plugins.geometry.lie import rigid_inverse
+from slamrt_plugins.tracker import kernels
 from slamrt_plugins.tracker.checks import CheckParams, CheckResult, check_alignment
-from slamrt_plugins.tracker.free_space import RangeImage, conflict
+from slamrt_plugins.tracker.free_space import RangeImage, conflict_at
 from slamrt_plugins.tracker.line_refine import LineWindow
 from slamrt_plugins.tracker.search import SearchParams, search_start
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
-_ONES = np.ones(3)
 _RETRIED = ("low_inlier_ratio", "free_space_conflict", "odometry_disagreement")
 
 
@@ -161,6 +163,7 @@ class KissIcpTracker:
 
     def __init__(self, params: KissTrackerParams, context: SlamContext | None = None) -> None:
         self.params = params
+        kernels.warm_up()  # compiled here, not on the first frame
         self.dim: int | None = None
         self.frame_id = 0
         self.frame_node: int | None = None
@@ -323,10 +326,10 @@ class KissIcpTracker:
 
     def _within_range(self, points: np.ndarray) -> np.ndarray:
         """The points with ``min_range < |p| < max_range``, in order."""
-        squared = (points * points) @ _ONES  # twice as fast as einsum here
         low, high = self.config.data.min_range, self.config.data.max_range
-        keep = (squared < high * high) & (squared > low * low)  # drops (0, 0, 0) too
-        return points if keep.all() else np.compress(keep, points, axis=0)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ComponentError(f"tracker: points of shape {points.shape}, not (N, 3)")
+        return kernels.within_range(np.ascontiguousarray(points), float(low), float(high))
 
     def _align(self, source: np.ndarray, start: np.ndarray, sigma: float, reach=3.0) -> np.ndarray:
         align = self.registration.align_points_to_map  # KISS-ICP's own reach: 3 sigma
@@ -355,8 +358,7 @@ class KissIcpTracker:
             if self.latest is not None and self.latest is not self.reference:
                 scans.append(self.latest)
             for image, reference_pose in scans:
-                relative = rigid_inverse(reference_pose) @ pose
-                value = conflict(image, self._image, relative, *margins)
+                value = conflict_at(image, reference_pose, self._image, pose, *margins)
                 share = value if share is None else min(share, value)
         filled = self.lines is not None and self.params.corridor_prior
         return check_alignment(
