@@ -69,8 +69,10 @@ def _engine(config: Any, dimension: int) -> tuple[Engine, Any]:
 
 
 # --breakdown: TOML added to the tracking-only config; the 2D-only ones switch off line_refine
-_CHECKS_OFF = "[components.tracker.checks]\nenabled = false\n"
-_REFINE_OFF = "[components.tracker]\nline_refine = false\n"
+# (keys of the [components.tracker] table, which names kiss_icp: the bench measures that tracker)
+_TRACKER = '[components.tracker]\nplugin = "kiss_icp"\n'
+_CHECKS_OFF = "checks.enabled = false\n"
+_REFINE_OFF = "line_refine = false\n"
 VARIANTS: dict[str, tuple[str, bool]] = {
     "checks_off": (_CHECKS_OFF, False),
     "refine_off": (_REFINE_OFF, True),
@@ -88,7 +90,8 @@ def lockstep_once(
     (``KissIcpTracker.kiss_config``) and the same odometry prior (``last_delta``).
     ``extra_toml`` is appended to the tracking-only config (``--breakdown``'s variants).
     """
-    config = parse_config(TRACKING_ONLY_TOML + "\n" + extra_toml, path="<bench tracker>")
+    text = TRACKING_ONLY_TOML + "\n" + _TRACKER + extra_toml
+    config = parse_config(text, path="<bench tracker>")
     engine, components = _engine(config, dimension)
     timer = time.perf_counter
     empty = np.zeros(0)

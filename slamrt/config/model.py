@@ -29,7 +29,7 @@ from slamrt.errors import ChartError, ConfigError
 DEFAULT_PLUGINS: dict[str, str] = {
     "preprocessor": "default",
     "initializer": "points",
-    "tracker": "kiss_icp",
+    "tracker": "auto",  # kiss_icp on 2D data, gicp (small_gicp GICP) on 3D
     "map_merger": "local_maps",
     "loop_detector": "auto",  # grid2d on 2D data, map_closures on 3D
     "loop_validator": "auto",  # consensus on 2D data, consensus3d on 3D

@@ -16,8 +16,12 @@ No-return readings (``no_return``, on by default): points at range 0 and points 
 sensor's ceiling, the maximum range a laser reports when a beam sees nothing, learnt from the
 data (:class:`~slamrt_plugins.preprocessor.no_return.RangeCeiling`: the largest range of a frame,
 repeated within 0.5% by at least 3 beams spread over at least 20 degrees of bearing, in 2
-frames; every point within 0.5% of it is then dropped, counted as ``no_return``). An
-explicit ``max_range`` still applies on top.
+frames; every point within 0.5% of it is then dropped, counted as ``no_return``). The ceiling
+is learnt on planar scans only: a 2D laser writes its code into the scan, while 3D drivers drop
+beams without a return (NaN, or 0), and in a 3D cloud equal far ranges are ordinary (a ring on
+flat ground is one range all the way round; indoors the corners of a room meet several rings at
+one range), which the 2D test would take for a ceiling and delete. An explicit ``max_range``
+still applies on top.
 
 Apart from that the defaults only drop non-finite points: everything else is opt-in, because
 the tracker voxelizes by itself and the run's frame rate counts every millisecond spent here.
@@ -171,9 +175,12 @@ class Preprocessor:
             removed["non_finite"] = len(points) - finite
             if p.no_return and finite:
                 ranges = np.sqrt(np.where(keep, r2, 0.0))
-                bearings = np.arctan2(points[:, 1], points[:, 0])
-                self.ceiling.observe(ranges[keep], bearings[keep])
-                keep &= self.ceiling.valid(ranges)
+                if m.dimension == 2:
+                    bearings = np.arctan2(points[:, 1], points[:, 0])
+                    self.ceiling.observe(ranges[keep], bearings[keep])
+                    keep &= self.ceiling.valid(ranges)
+                else:
+                    keep &= ranges >= self.ceiling.min_valid
                 removed["no_return"] = finite - int(np.count_nonzero(keep))
                 finite -= removed["no_return"]
             if p.min_range > 0:

@@ -66,5 +66,6 @@ def test_breakdown_benches_the_tracker_with_its_checks_off():
     off = result["variants"]["checks_off"]
     assert off["frames"] == 12 and off["ratio"] > 0.0
     assert result["check_cost"] == pytest.approx(1.0 - result["ratio"] / off["ratio"])
-    config = parse_config(TRACKING_ONLY_TOML + "\n" + VARIANTS["checks_off"][0], path="<t>")
+    text = TRACKING_ONLY_TOML + '\n[components.tracker]\nplugin = "kiss_icp"\n'
+    config = parse_config(text + VARIANTS["checks_off"][0], path="<t>")
     assert config.components.tracker.params.checks.enabled is False

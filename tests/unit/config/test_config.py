@@ -123,7 +123,9 @@ def test_a_typo_in_a_nested_table_lists_that_tables_keys() -> None:
 def test_an_unknown_plugin_lists_the_choices_with_did_you_mean() -> None:
     error = _error('[components.tracker]\n\nplugin = "voxl"\n')
     assert error.line == 3
-    assert "components.tracker.plugin: unknown tracker 'voxl'; installed: broken, " in str(error)
+    assert "components.tracker.plugin: unknown tracker 'voxl'; installed: auto, broken, " in str(
+        error
+    )
     assert ", voxel (did you mean 'voxel'?)" in str(error)
 
 

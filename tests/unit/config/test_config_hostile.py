@@ -135,8 +135,9 @@ def test_numbers_are_finite_and_plausible_in_every_params_model() -> None:
 
 
 def test_a_huge_value_is_refused_naming_the_key() -> None:
-    error = _error("\n[components.tracker]\ninformation_sigma = 1e308\n")
+    error = _error("\n[components.tracker.planar]\ninformation_sigma = 1e308\n")
     assert str(error) == (
-        "run.toml:3: components.tracker.information_sigma: must be at most 1e+06 in magnitude "
+        "run.toml:3: components.tracker.planar.information_sigma: must be at most 1e+06 in "
+        "magnitude "
         "(got 1e+308)"
     )

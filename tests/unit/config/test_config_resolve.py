@@ -8,6 +8,7 @@ import tomllib
 import pytest
 from pydantic import BaseModel
 from slamrt_plugins.map_merger.local_maps import MapMergerParams
+from slamrt_plugins.tracker.gicp3d import AutoTrackerParams
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 
 from slamrt.config import (
@@ -23,7 +24,9 @@ from slamrt.config import (
 @pytest.mark.parametrize("dimension", [2, 3])
 def test_the_tracker_and_merger_defaults_are_those_the_components_use(dimension) -> None:
     config = resolve_for_dimension(default_config(), dimension)
-    tracker = config.component("tracker").params
+    auto = config.component("tracker").params
+    assert isinstance(auto, AutoTrackerParams)  # kiss_icp on 2D data (gicp on 3D)
+    tracker = auto.planar
     assert isinstance(tracker, KissTrackerParams)
     kiss = KissIcpTracker(KissTrackerParams()).kiss_config(dimension)
     assert tracker.voxel_size == kiss.mapping.voxel_size
@@ -40,7 +43,10 @@ def test_the_tracker_and_merger_defaults_are_those_the_components_use(dimension)
 
 
 def test_values_given_in_the_file_are_kept() -> None:
-    text = "[components.tracker]\nvoxel_size = 0.3\n[components.map_merger]\ndistance = 5.0\n"
+    text = (
+        '[components.tracker]\nplugin = "kiss_icp"\nvoxel_size = 0.3\n'
+        "[components.map_merger]\ndistance = 5.0\n"
+    )
     config = resolve_for_dimension(parse_config(text), 2)
     tracker, merger = config.component("tracker").params, config.component("map_merger").params
     assert isinstance(tracker, KissTrackerParams) and isinstance(merger, MapMergerParams)
@@ -50,7 +56,7 @@ def test_values_given_in_the_file_are_kept() -> None:
 def test_the_resolved_config_is_written_and_reads_back_equal() -> None:
     config = resolve_for_dimension(default_config(), 3)
     text = config_to_toml(config)
-    tracker = tomllib.loads(text)["components"]["tracker"]
+    tracker = tomllib.loads(text)["components"]["tracker"]["planar"]
     assert tracker["voxel_size"] == 1.0 and tracker["max_range"] == 100.0
     assert parse_config(text) == config
 

@@ -36,6 +36,14 @@ def process(pre: Preprocessor, points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(ctx.measurement.points, axis=1)
 
 
+def process_points(pre: Preprocessor, points: np.ndarray) -> np.ndarray:
+    """The points a 3D frame keeps."""
+    ctx = SlamContext(measurement=Measurement(0, 0.0, points, dimension=3))
+    pre.process(ctx)
+    assert ctx.measurement is not None
+    return np.asarray(ctx.measurement.points)
+
+
 def test_ceiling_learnt_from_two_scans_and_dropped() -> None:
     rng = np.random.default_rng(1)
     pre = Preprocessor(PreprocessParams(), SlamContext())
@@ -75,3 +83,44 @@ def test_without_no_return_everything_finite_stays() -> None:
 def test_bearing_spread_wraps_around() -> None:
     assert abs(bearing_spread(np.radians([170.0, -170.0])) - np.radians(20.0)) < 1e-9
     assert bearing_spread(np.radians([5.0])) == 0.0
+
+
+def _ring_points(ranges: np.ndarray, azimuths: np.ndarray, elevation: float) -> np.ndarray:
+    flat = ranges * np.cos(elevation)
+    return np.column_stack(
+        [flat * np.cos(azimuths), flat * np.sin(azimuths), ranges * np.sin(elevation)]
+    )
+
+
+def test_a_ring_on_flat_ground_is_no_ceiling_in_3d() -> None:
+    # a 16-ring scanner 0.5 m above a floor in a 10 m room: the -3 deg ring meets the floor at
+    # 9.5 m all the way round, further than any wall return of the other rings
+    az = np.radians(np.arange(0.0, 360.0, 1.0))
+    floor_ring = _ring_points(np.full(len(az), 0.5 / np.sin(np.radians(3.0))), az, -np.radians(3.0))
+    walls = [
+        _ring_points(np.full(len(az), 4.0 + 0.1 * k), az, np.radians(2.0 * k)) for k in range(8)
+    ]
+    points = np.vstack([floor_ring, *walls])
+    pre = Preprocessor(PreprocessParams(), SlamContext())
+    for _ in range(5):
+        kept = process_points(pre, points)
+    assert pre.ceiling.ceiling is None
+    assert len(kept) == len(points)
+
+
+def test_equal_far_ranges_on_several_rings_are_kept_in_3d() -> None:
+    # a room's far corner meets several rings at one range, over more than 20 deg of bearing
+    az = np.radians(np.arange(0.0, 360.0, 1.0))
+    near = [
+        _ring_points(np.full(len(az), 3.0 + 0.1 * k), az, np.radians(2.0 * k)) for k in range(8)
+    ]
+    corner_az = np.radians([40.0, 50.0, 62.0, 70.0])
+    corner = np.vstack(
+        [_ring_points(np.full(4, 7.97), corner_az, np.radians(e)) for e in (9.0, 13.0)]
+    )
+    points = np.vstack([*near, corner])
+    pre = Preprocessor(PreprocessParams(), SlamContext())
+    for _ in range(5):
+        kept = process_points(pre, points)
+    assert pre.ceiling.ceiling is None
+    assert len(kept) == len(points)
