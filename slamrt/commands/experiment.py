@@ -1,8 +1,10 @@
 """``slamrt experiment``: the paper's experiments (Table II, Fig. 10) and a robustness sweep.
 
-Every subcommand simulates its scenario, runs the charts on the same scans with the same
-components (the default config), and judges the maps against the ground truth (evaluation
-only, after the runs). The work is in :mod:`slamrt.experiments`; this module only prints.
+Every simulated experiment (case-study, kidnap, sweep) simulates its scenario with the 2D
+laser or the 3D LiDAR (``--sensor``), runs the charts on the same scans with the same
+components (the experiments' config for that sensor), and judges the maps against the
+ground truth (evaluation only, after the runs). The work is in :mod:`slamrt.experiments`;
+this module only prints.
 Charts are given by shipped name or path (:func:`slamrt.chart.loader.resolve_chart`).
 The group is declared in :mod:`slamrt.cli`; this module is imported only when it runs.
 """
@@ -41,7 +43,8 @@ def _charts(value: str | None) -> list[str]:
 @exp_app.command("case-study")
 def case_study_command(
     charts: Annotated[
-        str | None, typer.Option("--charts", help="Comma-separated charts (default: all six).")
+        str | None,
+        typer.Option("--charts", help="Comma-separated charts (default: ours and the baselines)."),
     ] = None,
     output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
         "out/case-study"
@@ -54,6 +57,9 @@ def case_study_command(
     config: Annotated[
         Path | None, typer.Option("--config", help="Components for every chart (TOML).")
     ] = None,
+    sensor: Annotated[
+        str, typer.Option("--sensor", help="Simulated sensor: laser2d or lidar3d.")
+    ] = "laser2d",
 ) -> None:
     """Table II: the case study's 15 steps under every chart, with the paper's cells."""
     from slamrt.experiments.case_study import markdown, run_case_study, table_rows
@@ -68,6 +74,7 @@ def case_study_command(
         scenario=scenario,
         config=config,
         on_chart=lambda c: None if as_json else console.print(f"running {c} ..."),
+        sensor=sensor,
     )
     (output / "table2.md").write_text(markdown(study), encoding="utf-8")
     (output / "table2.json").write_text(json.dumps(study.to_json(), indent=1), encoding="utf-8")
@@ -76,7 +83,13 @@ def case_study_command(
         typer.echo(json.dumps(doc))
         return
     out = Console(highlight=False, width=max(Console().width, 200))
-    table = Table("step", "event", *[HEADINGS.get(n, n) for n in names], show_lines=True)
+    table = Table(
+        "step",
+        "event",
+        *[HEADINGS.get(n, n) for n in names],
+        show_lines=True,
+        title=f"Table II, simulated {study.sensor}",
+    )
     for row in table_rows(study, compact=True):
         table.add_row(*row)
     out.print(table)
@@ -84,7 +97,8 @@ def case_study_command(
         verdict = "yes" if col.run.topologically_correct else "no"
         reasons = [f"session {s.index}: {r}" for s in col.run.sessions for r in s.topology.reasons]
         out.print(
-            f"{name}: {col.matched}/{len(col.run.cells)} rows as in the paper; final map "
+            f"{name}: {col.matched}/{len(col.run.cells)} rows as "
+            f"{'in the paper' if col.source == 'paper' else 'derived from its text'}; final map "
             f"topologically correct: {verdict}" + (f" ({'; '.join(reasons)})" if reasons else "")
         )
     out.print(
@@ -109,6 +123,9 @@ def kidnap_command(
     config: Annotated[
         Path | None, typer.Option("--config", help="Components for every chart (TOML).")
     ] = None,
+    sensor: Annotated[
+        str, typer.Option("--sensor", help="Simulated sensor: laser2d or lidar3d.")
+    ] = "laser2d",
 ) -> None:
     """Fig. 10: ground truth and the maps of slam, cartographer, srrg_mapper2d side by side."""
     from slamrt.experiments.kidnap import run_kidnap
@@ -121,6 +138,7 @@ def kidnap_command(
         config=config,
         seed=seed,
         on_chart=lambda c: None if as_json else console.print(f"running {c} ..."),
+        sensor=sensor,
     )
     doc = study.to_json()
     (output / "kidnap.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
@@ -128,6 +146,7 @@ def kidnap_command(
         typer.echo(json.dumps(doc))
         return
     out = Console(highlight=False)
+    out.print(f"kidnap experiment, simulated {study.sensor}")
     for name, info in doc["charts"].items():
         verdict = "topologically correct" if info["topologically_correct"] else "NOT correct"
         why = f" ({'; '.join(info['reasons'])})" if info["reasons"] else ""
@@ -146,7 +165,8 @@ def sweep_command(
         str | None, typer.Option("--dask", help="Submit the runs to this Dask scheduler.")
     ] = None,
     charts: Annotated[
-        str | None, typer.Option("--charts", help="Comma-separated charts (default: all six).")
+        str | None,
+        typer.Option("--charts", help="Comma-separated charts (default: ours and the baselines)."),
     ] = None,
     scenarios: Annotated[
         str, typer.Option("--scenarios", help="Comma-separated scenarios.")
@@ -162,10 +182,15 @@ def sweep_command(
     config: Annotated[
         Path | None, typer.Option("--config", help="Components for every chart (TOML).")
     ] = None,
+    sensor: Annotated[
+        str, typer.Option("--sensor", help="Simulated sensor: laser2d or lidar3d.")
+    ] = "laser2d",
 ) -> None:
     """Random variants of the scenarios, every chart on each: share of correct maps per chart."""
+    from slamrt.experiments.runner import check_sensor
     from slamrt.experiments.sweep import claim_output, run_sweep
 
+    check_sensor(sensor)  # before the output folder is claimed
     names = _charts(charts)
     scenario_names = [s.strip() for s in scenarios.split(",") if s.strip()]
     console = Console(stderr=True, highlight=False)
@@ -198,6 +223,7 @@ def sweep_command(
         keep_dir=output / "runs" if keep and output is not None else None,
         config=str(config) if config else None,
         done=done,
+        sensor=sensor,
     )
     if output is not None:
         (output / "sweep.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
@@ -205,7 +231,7 @@ def sweep_command(
         typer.echo(json.dumps(summary))
         return
     out = Console(highlight=False)
-    table = Table("chart", *scenario_names, "all", "share")
+    table = Table("chart", *scenario_names, "all", "share", title=f"sweep, simulated {sensor}")
     for name in names:
         info = summary["charts"].get(name, {"runs": 0, "correct": 0, "share": 0.0})
         cells = []
@@ -261,3 +287,39 @@ def logs_command(
         if row.get("error"):
             out.print(f"{row['log']}: {row['error']}", markup=False)
     out.print(f"{doc['seconds']:.0f} s; runs in {output}/<log>/, table in {output / 'logs.md'}")
+
+
+@exp_app.command("splits")
+def splits_command(
+    log: Annotated[Path, typer.Argument(help="Intel's corrected CARMEN log.")] = Path(
+        "../shared/data/intel/intel-corrected.log.gz"
+    ),
+    relations: Annotated[
+        Path, typer.Option("--relations", help="The log's relations file.")
+    ] = Path("../shared/data/intel/intel.relations"),
+    output: Annotated[Path, typer.Option("-o", "--output", help="Results folder.")] = Path(
+        "out/splits"
+    ),
+    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Runs at once.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the rows as JSON.")] = False,
+) -> None:
+    """Two sessions split at every 50th scan (100-850), kidnapped at every 100th (100-800)."""
+    from dataclasses import asdict
+
+    from slamrt.experiments.splits import SplitRow, markdown, run_splits
+
+    console = Console(stderr=True, highlight=False)
+
+    def done(row: SplitRow) -> None:
+        console.print(
+            f"{row.kind} {row.scan}: {row.maps} map(s), {row.error:.4f} m vs {row.reference:.4f}"
+            f" m ({row.ratio:.2f}x)",
+            markup=False,
+        )
+
+    rows = run_splits(log, relations, output, jobs=jobs, on_row=done)
+    (output / "splits.md").write_text(markdown(rows), encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps([asdict(r) for r in rows]))
+        return
+    Console(highlight=False).print(markdown(rows), markup=False)

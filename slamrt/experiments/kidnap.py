@@ -1,9 +1,10 @@
 """The kidnapping experiment of the paper (section VI-B, Fig. 10).
 
-The ``kidnap`` scenario (a 2D laser robot explores, is kidnapped back into the mapped area,
-later kidnapped out of it) is simulated once; ``slam``, ``cartographer`` and ``srrg_mapper2d``
-run on the same scans with the same components, and ``fig10.png`` shows the ground truth and
-the three maps side by side, each with its topological verdict.
+The ``kidnap`` scenario (a robot explores, is kidnapped back into the mapped area, later
+kidnapped out of it) is simulated once, with the 2D laser or the 3D LiDAR; ``slam``,
+``cartographer`` and ``srrg_mapper2d`` run on the same scans with the same components, and
+``fig10.png`` shows the ground truth and the three maps side by side, each with its
+topological verdict.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ class KidnapStudy:
 
     runs: dict[str, ChartRun]
     figure: Path | None
+    sensor: str = "laser2d"
 
     def to_json(self) -> dict[str, Any]:
         charts = {}
@@ -42,7 +44,8 @@ class KidnapStudy:
                 "reasons": [r for s in run.sessions for r in s.topology.reasons],
                 "states": [list(c.names) for c in run.cells],
             }
-        return {"charts": charts, "figure": str(self.figure) if self.figure else None}
+        figure = str(self.figure) if self.figure else None
+        return {"sensor": self.sensor, "charts": charts, "figure": figure}
 
 
 def run_kidnap(
@@ -53,10 +56,11 @@ def run_kidnap(
     seed: int | None = None,
     config: SlamrtConfig | str | Path | None = None,
     on_chart: Callable[[str], None] | None = None,
+    sensor: str = "laser2d",
 ) -> KidnapStudy:
-    """Simulate the kidnap scenario once, run each chart, draw ``fig10.png``."""
+    """Simulate the kidnap scenario once with ``sensor``, run each chart, draw ``fig10.png``."""
     out = Path(output_dir)
-    _, data, truth = prepare_data(scenario, out, seed)
+    _, data, truth = prepare_data(scenario, out, seed, sensor)
     runs: dict[str, ChartRun] = {}
     for chart in charts:
         if on_chart is not None:
@@ -67,4 +71,4 @@ def run_kidnap(
         last = run.sessions[-1]
         panels.append((TITLES.get(name, name), last.atlas, last.topology))
     figure = panels_png(out / "fig10.png", truth, panels)
-    return KidnapStudy(runs, figure)
+    return KidnapStudy(runs, figure, sensor)

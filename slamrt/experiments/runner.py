@@ -1,9 +1,12 @@
 """One chart on one simulated dataset: every session in turn, then the verdicts.
 
 ``simulate_into`` writes a scenario's sensor data once (``DIR/session-K/``, ``world.json``), so
-that every chart reads the same scans. ``run_chart`` runs a chart on all sessions with the same
-components (:func:`experiment_config`, the shipped ``configs/experiments.toml``, unless a
-config is given): session K+1 starts from the atlas session K saved, when the chart saved one
+that every chart reads the same scans, from the 2D laser (``laser2d``) or the 16-ring LiDAR
+(``lidar3d``) of the simulator. ``run_chart`` runs a chart on all sessions with the same
+components unless a config is given: :func:`default_components` for the dataset's sensor (on
+``laser2d`` data the shipped ``configs/experiments.toml``, whose loop detector, validator and
+relocalizer are the 2D ones; on ``lidar3d`` data the default config, whose ``auto`` plugins
+are the 3D ones). Session K+1 starts from the atlas session K saved, when the chart saved one
 (``atlas/manifest.json``), else from nothing.
 It reads each session's trace back into Table II cells and judges the final atlas of every
 session with :func:`~slamrt.experiments.topology.topological_check`. Ground truth
@@ -24,7 +27,7 @@ from slamrt.atlas import Atlas
 from slamrt.chart import load_chart
 from slamrt.chart.loader import resolve_chart
 from slamrt.chart.model import Chart
-from slamrt.config import SlamrtConfig, load_config
+from slamrt.config import SlamrtConfig, default_config, load_config
 from slamrt.errors import ChartError, ConfigError, SlamrtError
 from slamrt.experiments.config_files import experiment_config
 from slamrt.experiments.timeline import StepCell, step_cells
@@ -57,6 +60,7 @@ class ChartRun:
 
     chart: str
     sessions: list[SessionRun] = field(default_factory=list)
+    sensor: str = "laser2d"
 
     @property
     def cells(self) -> list[StepCell]:
@@ -76,25 +80,68 @@ def chart_file(name: str) -> Path:
         raise ConfigError(exc.message) from exc
 
 
+#: The simulated sensors an experiment can run on.
+SENSORS: tuple[str, ...] = ("laser2d", "lidar3d")
+
+
+def check_sensor(sensor: str) -> str:
+    """``sensor`` if it is one of :data:`SENSORS`.
+
+    Raises:
+        ConfigError: any other name.
+    """
+    if sensor not in SENSORS:
+        raise ConfigError(f"--sensor must be one of {', '.join(SENSORS)}, got {sensor!r}")
+    return sensor
+
+
 def simulate_into(scenario: Scenario, folder: Path, sensor: str = "laser2d") -> list[Path]:
     """Write the scenario's sessions into ``folder`` (see :mod:`slamrt.sim.dataset`)."""
     from slamrt.sim.dataset import write_dataset
 
-    return write_dataset(scenario, folder, sensor)
+    return write_dataset(scenario, folder, check_sensor(sensor))
 
 
 def prepare_data(
-    scenario: Scenario | str | Path, output_dir: Path, seed: int | None = None
+    scenario: Scenario | str | Path,
+    output_dir: Path,
+    seed: int | None = None,
+    sensor: str = "laser2d",
 ) -> tuple[Scenario, Path, GroundTruth]:
     """Load (and reseed) a scenario, simulate it once into ``output_dir/data``, read its truth."""
     from slamrt.sim.scenario import load_scenario
 
+    check_sensor(sensor)
     sc = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
     if seed is not None:
         sc = sc.with_seed(seed)
     data = output_dir / "data"
-    simulate_into(sc, data)
+    simulate_into(sc, data, sensor)
     return sc, data, load_truth(data)
+
+
+def sensor_of(data: Path) -> str:
+    """The sensor a simulated dataset was written with (its ``scenario.json``).
+
+    Raises:
+        ConfigError: the index is unreadable or names no known sensor.
+    """
+    path = data / "scenario.json"
+    try:
+        index = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"cannot read the dataset's index: {exc}", path=path) from exc
+    sensor = index.get("sensor", "laser2d") if isinstance(index, dict) else None
+    if sensor not in SENSORS:
+        raise ConfigError(
+            f"'sensor' is {sensor!r}, expected one of {', '.join(SENSORS)}", path=path
+        )
+    return str(sensor)
+
+
+def default_components(sensor: str) -> SlamrtConfig:
+    """The components of the experiments on ``sensor`` data when no config is given."""
+    return experiment_config() if check_sensor(sensor) == "laser2d" else default_config()
 
 
 def sessions_of(data: Path) -> list[Path]:
@@ -141,18 +188,20 @@ def run_chart(
         data: a folder written by :func:`simulate_into` (or ``slamrt simulate``).
         chart: a shipped chart name or a chart file.
         output_dir: where ``session-K/`` results go.
-        config: the components (default: :func:`experiment_config`), the same for every chart.
+        config: the components (default: :func:`default_components` of the dataset's sensor),
+            the same for every chart.
         plot: let each session's run draw its ``map.png``.
         progress: per-measurement callback handed to the pipeline.
     """
     path = chart_file(chart)
+    sensor = sensor_of(data)
     if isinstance(config, SlamrtConfig):
         resolved = config
     else:
-        resolved = experiment_config() if config is None else load_config(config)
+        resolved = default_components(sensor) if config is None else load_config(config)
     model: Chart = load_chart(path)
     truth = load_truth(data)
-    result = ChartRun(chart)
+    result = ChartRun(chart, sensor=sensor)
     atlas_dir: Path | None = None
     for k, folder in enumerate(sessions_of(data)):
         steps = json.loads((folder / "steps.json").read_text(encoding="utf-8"))["steps"]

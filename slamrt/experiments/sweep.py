@@ -2,10 +2,11 @@
 
 A variant is ``randomize(scenario, seed)`` (kidnap points, failure lengths, noise, start
 places; see :mod:`slamrt.sim.randomize`). One task is one chart on one variant: it simulates
-the variant into a scratch folder, runs the chart on all its sessions with the default
-components and reports whether every session's final atlas is topologically correct. Tasks run
-on local cores (``concurrent.futures.ProcessPoolExecutor``) or on a Dask scheduler
-(``dask.distributed``, the optional extra ``slamrt[dask]``, imported only when asked for).
+the variant with the sweep's sensor (``laser2d`` or ``lidar3d``) into a scratch folder, runs
+the chart on all its sessions with the experiments' components for that sensor and reports
+whether every session's final atlas is topologically correct. Tasks run on local cores
+(``concurrent.futures.ProcessPoolExecutor``) or on a Dask scheduler (``dask.distributed``,
+the optional extra ``slamrt[dask]``, imported only when asked for).
 
 :func:`claim_output` locks a sweep's output folder for the sweep's life (an advisory lock on
 ``.sweep.lock``, released when its handle closes or the process ends, however it ends), so a
@@ -71,7 +72,8 @@ class SweepTask:
     seed: int
     chart: str
     keep_dir: str | None = None  # keep the run's files here (default: a scratch folder)
-    config: str | None = None  # a TOML config of the components (default: the default config)
+    config: str | None = None  # a TOML config of the components (default: the sensor's)
+    sensor: str = "laser2d"  # the simulated sensor: laser2d or lidar3d
 
 
 def run_task(task: SweepTask) -> dict[str, Any]:
@@ -80,10 +82,11 @@ def run_task(task: SweepTask) -> dict[str, Any]:
 
     started = time.perf_counter()
     folder = Path(task.keep_dir) if task.keep_dir else Path(tempfile.mkdtemp(prefix="slamrt-"))
-    out: dict[str, Any] = {"scenario": task.scenario.name, "seed": task.seed, "chart": task.chart}
+    out: dict[str, Any] = {"scenario": task.scenario.name, "seed": task.seed, "chart": task.chart,
+                           "sensor": task.sensor}  # fmt: skip
     try:
         variant = randomize(task.scenario, task.seed)
-        simulate_into(variant, folder / "data")
+        simulate_into(variant, folder / "data", task.sensor)
         run = run_chart(folder / "data", task.chart, folder / task.chart, config=task.config)
         out["correct"] = run.topologically_correct
         out["reasons"] = [r for s in run.sessions for r in s.topology.reasons]
@@ -106,6 +109,7 @@ def make_tasks(
     first_seed: int = 0,
     keep_dir: str | Path | None = None,
     config: str | None = None,
+    sensor: str = "laser2d",
 ) -> list[SweepTask]:
     """Every chart on seeds ``first_seed .. first_seed + seeds - 1`` of every scenario."""
     loaded = [load_scenario(s) if isinstance(s, str | Path) else s for s in scenarios]
@@ -116,7 +120,7 @@ def make_tasks(
                 keep = None
                 if keep_dir is not None:
                     keep = str(Path(keep_dir) / f"{sc.name}-{seed}-{chart}")
-                tasks.append(SweepTask(sc, seed, chart, keep, config))
+                tasks.append(SweepTask(sc, seed, chart, keep, config, sensor))
     return tasks
 
 
@@ -160,8 +164,10 @@ def _dask(address: str, tasks: list[SweepTask], done: Callable[[dict], None] | N
     return results
 
 
-def summarize(seeds: int, results: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    """``{"seeds": N, "charts": {name: {"runs": n, "correct": k}}, ...}``."""
+def summarize(
+    seeds: int, results: Iterable[dict[str, Any]], sensor: str = "laser2d"
+) -> dict[str, Any]:
+    """``{"seeds": N, "sensor": ..., "charts": {name: {"runs": n, "correct": k}}, ...}``."""
     charts: dict[str, dict[str, Any]] = {}
     per_scenario: dict[str, dict[str, dict[str, int]]] = {}
     failures = []
@@ -184,7 +190,8 @@ def summarize(seeds: int, results: Iterable[dict[str, Any]]) -> dict[str, Any]:
         c["share"] = round(c["correct"] / c["runs"], 4) if c["runs"] else 0.0
         values = coverage.get(name, [])
         c["mean_coverage"] = round(sum(values) / len(values), 4) if values else 0.0
-    return {"seeds": seeds, "charts": charts, "scenarios": per_scenario, "errors": failures}
+    return {"seeds": seeds, "sensor": sensor, "charts": charts, "scenarios": per_scenario,
+            "errors": failures}  # fmt: skip
 
 
 def run_sweep(
@@ -198,14 +205,16 @@ def run_sweep(
     keep_dir: str | Path | None = None,
     config: str | None = None,
     done: Callable[[dict], None] | None = None,
+    sensor: str = "laser2d",
 ) -> dict[str, Any]:
     """Run every task of the sweep (locally on ``jobs`` processes, or on ``dask``)."""
+    from slamrt.experiments.runner import chart_file, check_sensor
+
+    check_sensor(sensor)
     if seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {seeds}")
     if jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, got {jobs}")
-    from slamrt.experiments.runner import chart_file
-
     for chart in charts:
         chart_file(chart)  # unknown names fail before any run
     tasks = make_tasks(
@@ -215,10 +224,11 @@ def run_sweep(
         first_seed=first_seed,
         keep_dir=keep_dir,
         config=config,
+        sensor=sensor,
     )
     started = time.perf_counter()
     results = _dask(dask, tasks, done) if dask else _local(tasks, jobs, done)
-    summary = summarize(seeds, results)
+    summary = summarize(seeds, results, sensor)
     summary["seconds"] = round(time.perf_counter() - started, 1)
     summary["runs"] = sorted(results, key=lambda r: (r["scenario"], r["seed"], r["chart"]))
     return summary

@@ -5,7 +5,9 @@ the components and flags of slam.scxml. Dry runs with the fake components, drive
 scripts in tests/scripts/baselines/ (table2.yaml's flags, with the deviations listed in
 FLAG_DEVIATIONS), must give the chart's Table II column at 13 or more of the 15 steps; the
 rows where a chart differs are listed with their reasons in MISMATCHES, exactly, so that a
-change in a chart or a script is noticed.
+change in a chart or a script is noticed. SLAM++ / Fusion++ (``slampp``) has no Table II column
+(the paper analysed it from the literature only); its expected column is ProSLAM's with
+``Localized`` in the known places, the one difference section IV-A states (DERIVED).
 
 Limitation: the fake components compute nothing and change no flag, so what a chart's own
 actions would change in the flags (a relocalizer never called, a map never built while lost,
@@ -34,9 +36,9 @@ from tests.paths import PROJECT_ROOT
 ROOT = PROJECT_ROOT
 BASELINES = ROOT / "statecharts" / "baselines"
 SCRIPTS = ROOT / "tests" / "scripts"
-CHARTS = ["orbslam2", "ldso", "proslam", "cartographer", "srrg_mapper2d"]
+CHARTS = ["orbslam2", "ldso", "proslam", "cartographer", "srrg_mapper2d", "slampp"]
 
-IN, M, R, F, NA = "Init", "Mapping", "Relocalization", "Final", "N/A"
+IN, M, R, F, NA, LOC = "Init", "Mapping", "Relocalization", "Final", "N/A", "Localized"
 # Table II, steps 0-14, one column per system (the paper's order of rows).
 TABLE2 = {
     "orbslam2": [IN, M, M, M, R, R, R, R, R, M, R, R, R, NA, IN],
@@ -45,6 +47,12 @@ TABLE2 = {
     "cartographer": [IN, M, M, M, NA, M, M, M, M, M, NA, M, M, F, IN],
     "srrg_mapper2d": [IN, M, M, M, R, R, R, M, M, M, R, M, M, NA, IN],
 }
+# Not in Table II: SLAM++ / Fusion++ "results in a behavior similar to ProSLAM" and, "while it
+# moves in a known location, the system localizes itself" (section IV-A): ProSLAM's column with
+# Localized where the robot is in known places (2 the known room, 6 the aliased corridor, 9
+# room 1 again, 12 room 2 again).
+DERIVED = {"slampp": [IN, M, LOC, M, R, M, LOC, M, M, LOC, R, M, LOC, NA, IN]}
+EXPECTED = {**TABLE2, **DERIVED}
 
 # Where a chart's dry run differs from its Table II column: step -> (ours, why).
 MISMATCHES = {
@@ -59,6 +67,7 @@ MISMATCHES = {
         ),
         10: (M, "as at 4: the kidnapping is not noticed, the scans of room 3 go into the map"),
     },
+    "slampp": {},
     "srrg_mapper2d": {
         6: (
             M,
@@ -87,6 +96,7 @@ FLAG_DEVIATIONS = {
     "proslam": {},
     "cartographer": {},
     "srrg_mapper2d": {},
+    "slampp": {},
 }
 
 # The interrupt at power-off (step 13): the final state, and whether it saves the map.
@@ -96,6 +106,7 @@ STOP = {
     "proslam": "Stopped",
     "cartographer": "Final",
     "srrg_mapper2d": "Stopped",
+    "slampp": "Stopped",
 }
 
 runner = CliRunner()
@@ -109,7 +120,7 @@ def label(active: frozenset[str]) -> str:
     """A configuration as Table II writes it: the Table II state, or N/A once stopped."""
     if active == {"Final"}:
         return F
-    for state in (IN, R, M):
+    for state in (IN, R, LOC, M):
         if state in active:
             return state
     return NA  # a final state other than Final: the run has stopped
@@ -170,7 +181,8 @@ def test_every_transition_is_commented(name):
 def test_table2_state_names(name):
     chart = load_chart(chart_path(name), bindings=default_bindings())
     assert {"Init", "Mapping"} <= set(chart.states)
-    assert ("Relocalization" in chart.states) == (R in TABLE2[name])
+    assert ("Relocalization" in chart.states) == (R in EXPECTED[name])
+    assert ("Localized" in chart.states) == (LOC in EXPECTED[name])
     assert STOP[name] in chart.states and chart.states[STOP[name]].kind == "final"
 
 
@@ -195,7 +207,7 @@ def test_fast_path_changes_nothing(name):
 @pytest.mark.parametrize("name", CHARTS)
 def test_table2_column(name):
     ours = column(name)
-    paper = TABLE2[name]
+    paper = EXPECTED[name]
     assert len(ours) == len(paper) == 15
     mismatches = {step: ours[step] for step in range(15) if ours[step] != paper[step]}
     assert mismatches == {step: state for step, (state, _) in MISMATCHES[name].items()}
@@ -306,3 +318,43 @@ def test_laser_charts_need_no_initializer():
         assert not any(a.op.startswith("initializer.") for a in chart.actions())
         actives, _ = actions_of(name, [{"flags": {"able_to_track": True}}])
         assert actives[0] == {"Running", "Mapping", "Tracking"}
+
+
+def test_slampp_is_proslam_but_localized_in_known_places():
+    """SLAM++ / Fusion++ differ from ProSLAM only where the robot is in a known location."""
+    ours, proslam = column("slampp"), column("proslam")
+    assert [i for i in range(15) if ours[i] != proslam[i]] == [2, 6, 9, 12]
+    assert all(ours[i] == LOC for i in (2, 6, 9, 12))
+
+
+def test_slampp_localized_adds_nothing_to_the_map():
+    actives, actions = actions_of(
+        "slampp", [*TO_MAPPING, {"flags": {"able_to_localize": True}}, {}]
+    )
+    assert actives[2:] == [{"Running", "Localized"}] * 2
+    assert actions[2][1:3] == ["tracker.load_local_map", "global_optimizer.optimize"]
+    assert "map_merger.merge" not in actions[3] and "tracker.track" in actions[3]
+
+
+def test_slampp_lost_then_a_new_map_then_relocalized_into_the_old_one():
+    actives, actions = actions_of(
+        "slampp",
+        [
+            *TO_MAPPING,
+            {"flags": {"able_to_track": False}},
+            {"flags": {"able_to_track": True}},
+            {"flags": {"able_to_relocalize": True}},
+        ],
+    )
+    assert actives[2] == {"Running", "Relocalization"}
+    assert "map_merger.merge" not in actions[2]  # nothing tracked to map while lost
+    assert actives[3] == {"Running", "Mapping"}
+    # a new map, and the relocalizer afresh: a held relocalization belongs to the old map
+    assert actions[3][1:3] == ["map_merger.new_map", "relocalizer.reset"]
+    assert actives[4] == {"Running", "Localized"}
+    # the relocalization closures go into the validator's pool, then into the graph
+    assert actions[4][1:4] == [
+        "loop_validator.validate",
+        "tracker.load_local_map",
+        "global_optimizer.optimize",
+    ]

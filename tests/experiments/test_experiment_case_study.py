@@ -1,4 +1,4 @@
-"""The case-study harness on a shortened case study: all six charts, shared data, JSON shape.
+"""The case-study harness on a shortened case study: every chart, shared data, JSON shape.
 
 The shortened scenario keeps the story's frame (power on, a pause in room 1, power off, power on
 in room 2), so that both sessions run and session 2 starts from the atlas session 1 saved when
@@ -97,29 +97,43 @@ def full_study(tmp_path_factory):
 
 @pytest.mark.slow
 def test_full_case_study_table2(full_study):
-    """The bar of today on the full case study (seed 0). Measured: slam 12/15 (rows 7 and 8:
-    the repair takes one frame, 4 frames before the end of step 7, so Idle and Core come in
-    step 7 too; row 9: a loop closure in room 2 on the way out gives Localized, which ends in
-    the corridor, before the relocalization in room 1), baselines 13-15."""
+    """The bar of today on the full case study (seed 0) under the strict rule. Measured: slam
+    11/15 (docs/table2.md shows each difference with its trace: row 2, Mapping again 6 s
+    before door B, on ground step 1 never came within 4.7 m of; rows 7 and 8, the repair takes
+    one frame, so Idle and Core come in step 7 too; row 9, a loop closure of room 2's map on
+    the way out gives Localized before the relocalization in room 1); at commit 1edc231,
+    ORB-SLAM2 14, LDSO 15, ProSLAM 15, Cartographer 13, SRRG 12."""
     doc = full_study
     assert len(doc["steps"]) == 15
     for name, info in doc["charts"].items():
         print(name, info["matched"], info["topologically_correct"])
     slam = doc["charts"]["slam"]
-    assert slam["matched"] >= 12 and slam["topologically_correct"]
-    assert all(slam["matches"][i] for i in (2, 6, 12)), slam["names"]  # the relocalizations
+    assert slam["matched"] >= 11 and slam["topologically_correct"]
+    assert all(slam["matches"][i] for i in (0, 6, 12)), slam["names"]  # the relocalizations
     assert "Repairing" in {s for cell in slam["cells"][7:9] for s in cell}  # CorruptedMap
     assert slam["names"][9][-1] == "Localized"  # relocalized in room 1, the maps merged
-    for name in CHARTS[1:]:
-        assert doc["charts"][name]["matched"] >= 13, (name, doc["charts"][name]["names"])
+    assert slam["evidence"][9]["relocalized"]
+    for name in ("orbslam2", "ldso", "proslam", "cartographer", "srrg_mapper2d"):
+        assert doc["charts"][name]["matched"] >= 12, (name, doc["charts"][name]["names"])
+        assert doc["charts"][name]["expected_from"] == "paper"
+    slampp = doc["charts"]["slampp"]
+    assert slampp["expected_from"] == "text"
+    assert all(slampp["matches"][i] for i in (0, 4, 5, 10, 11, 13, 14)), slampp["names"]
+
+
+@pytest.mark.slow
+def test_full_case_study_row_14_the_power_on_session_relocalizes(full_study):
+    slam = full_study["charts"]["slam"]
+    assert slam["matches"][14], (slam["names"][14], slam["evidence"][14])
+    assert slam["evidence"][14]["relocalized"]
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 6's target is not met: slam matches 12 of 15 rows (rows 7-8: the one-frame "
-    "repair; row 9: the loop closure on the way out of room 2); strict, so that reaching "
-    "15/15 turns this into a failure that asks for the mark to go",
+    reason="issue 20's target is not met: slam matches 11 of 15 rows under the strict rule "
+    "(rows 2, 7, 8, 9: docs/table2.md); strict, so that reaching 15/15 turns this into a "
+    "failure that asks for the mark to go",
 )
 def test_full_case_study_slam_column_is_the_papers(full_study):
     slam = full_study["charts"]["slam"]
@@ -148,7 +162,8 @@ def test_full_kidnap_fig10(kidnap_study):
     reason="the paper's claim, not met since the relocalizer checks the half-turned placement: "
     "the SRRG-like chart (a new map when lost, merged back by the same relocalizer) now merges "
     "both kidnappings right on the built-in scenario (1 map, 48 nodes); it has no repair, so "
-    "it fails only where a wrong merge happens (as on kidnap_aliased, tested below)",
+    "it fails only where a wrong merge happens (as on kidnap_aliased, tested below; "
+    "docs/table2.md, Fig. 10)",
 )
 def test_full_kidnap_fig10_srrg_map_is_wrong(kidnap_study):
     _, charts = kidnap_study

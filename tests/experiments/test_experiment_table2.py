@@ -1,4 +1,4 @@
-"""Table II data, state names, the matching rule, and trace records read into step cells."""
+"""Table II data, state names, the strict matching rule, and trace records read into cells."""
 
 from __future__ import annotations
 
@@ -6,10 +6,26 @@ import pytest
 
 from slamrt.chart import load_chart
 from slamrt.chart.loader import shipped_charts
-from slamrt.experiments.table2 import CHARTS, STEPS, TABLE2, cell_matches, paper_name
+from slamrt.experiments.case_study import step_evidence
+from slamrt.experiments.table2 import (
+    CHARTS,
+    DERIVED,
+    STEPS,
+    TABLE2,
+    StepEvidence,
+    cell_matches,
+    paper_name,
+)
 from slamrt.experiments.timeline import step_cells, timeline_text
 
 CORE = "Core (M&R)"
+IN, IDLE, LOC, CORR, F, M, R, NA = (
+    "Init", "Idle", "Localized", "Corrupted Map", "Final", "Mapping", "Relocalization", "N/A"
+)  # fmt: skip
+
+
+def ev(**kwargs) -> StepEvidence:
+    return StepEvidence(**kwargs)
 
 
 def chart(name: str):
@@ -17,8 +33,8 @@ def chart(name: str):
 
 
 def test_table2_has_15_rows_per_chart():
-    assert set(TABLE2) == set(CHARTS)
-    assert all(len(col) == len(STEPS) == 15 for col in TABLE2.values())
+    assert set(TABLE2) | set(DERIVED) == set(CHARTS) and not set(TABLE2) & set(DERIVED)
+    assert all(len(col) == len(STEPS) == 15 for col in (*TABLE2.values(), *DERIVED.values()))
     assert TABLE2["slam"][8] == ("Idle", CORE)
     assert TABLE2["cartographer"][13] == ("Final",)
 
@@ -39,31 +55,75 @@ def test_paper_names_of_chart_states():
 
 
 @pytest.mark.parametrize(
-    ("name", "row", "observed", "carried", "ok"),
+    ("name", "row", "observed", "carried", "evidence", "ok"),
     [
-        ("slam", 0, ["Init", "Idle", CORE], None, True),  # Core a few frames early (row 1)
-        ("slam", 0, ["Init", CORE], None, False),
-        ("slam", 1, [CORE], CORE, True),  # the paper's "Mapping" is our Core (M&R)
-        ("slam", 2, [CORE, "Localized"], CORE, True),  # carried over, then Localized
-        ("slam", 2, [CORE], CORE, False),
-        ("slam", 4, [CORE, "Idle"], CORE, True),
-        ("slam", 7, ["Localized", "Corrupted Map", "Idle"], "Localized", True),
-        ("slam", 7, ["Localized", "Corrupted Map", CORE], "Localized", False),
-        ("slam", 13, [CORE, "Final"], CORE, True),
-        ("slam", 14, ["Init", "Idle", CORE, "Localized", "Final"], None, True),  # the text's
-        ("slam", 14, ["Init", "Idle", "Final"], None, False),
-        ("orbslam2", 13, ["Relocalization", "N/A"], "Relocalization", True),
-        ("orbslam2", 14, ["Init", "Mapping", "N/A"], None, True),
-        ("ldso", 5, ["N/A"], "N/A", True),
-        ("cartographer", 4, ["Mapping"], "Mapping", False),
-        ("cartographer", 13, ["Mapping", "Final"], "Mapping", True),
-        ("proslam", 4, ["Mapping", "Relocalization", "Mapping"], "Mapping", True),  # 5 early
-        ("proslam", 4, ["Mapping", "Relocalization", "Mapping", "N/A"], "Mapping", False),
-        ("proslam", 4, ["Mapping"], "Mapping", False),
+        # power-on (row 0): Core on the first tracked frame is row 1's start
+        ("slam", 0, [IN, IDLE, CORE], None, ev(first_track=CORE), True),
+        ("slam", 0, [IN, IDLE, CORE], None, None, False),  # not shown on the trace
+        ("slam", 0, [IN, CORE], None, ev(first_track=CORE), False),
+        ("slam", 1, [CORE], CORE, None, True),  # the paper's "Mapping" is our Core (M&R)
+        ("slam", 2, [CORE, LOC], CORE, None, True),  # carried over, then Localized
+        ("slam", 2, [CORE, LOC, CORE], CORE, None, False),  # no suffix allowance
+        ("slam", 2, [CORE], CORE, None, False),
+        ("slam", 4, [CORE, IDLE], CORE, None, True),
+        ("slam", 7, [LOC, CORR], LOC, None, True),
+        ("slam", 7, [LOC, CORR, IDLE], LOC, None, False),  # Idle is row 8's
+        ("slam", 8, [CORR, IDLE, CORE], CORR, None, True),
+        ("slam", 13, [CORE, F], CORE, None, True),
+        # row 14: the text's promise, a relocalization in the power-on session
+        ("slam", 14, [IN, IDLE, CORE, LOC, F], None, ev(end_of_data=F, relocalized=True), True),
+        ("slam", 14, [IN, IDLE, CORE, LOC], None, ev(relocalized=True), True),
+        ("slam", 14, [IN, IDLE, CORE, LOC, F], None, ev(end_of_data=F), False),  # own closure
+        ("slam", 14, [IN, IDLE, CORE, F], None, ev(end_of_data=F), False),  # never relocalized
+        ("slam", 14, [IN, IDLE, CORE, LOC, F], None, ev(relocalized=True), False),  # Final: why?
+        ("slam", 14, [IN, CORE], None, ev(first_track=CORE), False),  # the cell, as a string
+        ("slam", 14, [IN, IDLE, CORE, LOC, CORE, LOC], None, ev(relocalized=True), False),
+        ("orbslam2", 13, [R, NA], R, None, True),
+        ("orbslam2", 14, [IN, M, NA], None, ev(first_track=M, end_of_data=NA), True),
+        ("orbslam2", 14, [IN, M, NA], None, ev(first_track=M), False),
+        ("orbslam2", 14, [IN, M, R, NA], None, ev(first_track=M, end_of_data=NA), False),
+        ("ldso", 5, [NA], NA, None, True),
+        ("cartographer", 4, [M], M, None, False),
+        ("cartographer", 13, [M, F], M, None, True),
+        ("proslam", 4, [M, R], M, None, True),
+        ("proslam", 4, [M, R, M], M, None, False),  # row 5's Mapping early: not accepted
+        ("proslam", 4, [M], M, None, False),
+        ("slampp", 2, [M, LOC], M, None, True),  # the column derived from the text
+        ("slampp", 14, [IN, M, NA], None, ev(first_track=M, end_of_data=NA), True),
+        ("nochart", 1, [M], M, None, False),  # no expected column
     ],
 )
-def test_cell_matching_rule(name, row, observed, carried, ok):
-    assert cell_matches(name, row, observed, carried) is ok
+def test_cell_matching_rule(name, row, observed, carried, evidence, ok):
+    assert cell_matches(name, row, observed, carried, evidence) is ok
+
+
+def flagged(event, entered=(), exited=(), **flags):
+    return {**rec(event, entered, exited), "flags": flags}
+
+
+def test_step_evidence_reads_the_trace():
+    slam = chart("slam")
+    core = ["Core", "MappingRegion", "Mapping", "RelocalizeRegion", "Relocalize"]
+    steps = [{"label": "on", "frames": [0, 2]}, {"label": "stay", "frames": [3, 5]}]
+    records = [
+        flagged("start", ["Interruptible", "Init"]),
+        flagged("measurement", ["Idle"], ["Init"], initialized=True),
+        flagged("measurement", core, ["Idle"], able_to_track=True),
+        flagged("measurement", able_to_track=True),
+        flagged("measurement", able_to_track=True),
+        flagged("measurement", ["Localized"], ["Mapping"], able_to_relocalize=True),
+        flagged("measurement", able_to_track=True),
+        flagged("interrupt", ["Final"], [*reversed(core), "Interruptible"]),
+    ]
+    evidence = step_evidence(slam, records, steps)
+    assert evidence[0] == StepEvidence(first_track=CORE)
+    assert evidence[1] == StepEvidence(first_track=None, end_of_data=F, relocalized=True)
+    cells = step_cells(slam, records, steps)
+    assert cells[1].names == [CORE, LOC, F]
+    assert cell_matches("slam", 14, cells[1].names, cells[1].carried, evidence[1]) is False
+    # a Localized reached by a loop closure of the session's own map is not the promise
+    records[5] = flagged("measurement", ["Localized"], ["Mapping"], able_to_localize=True)
+    assert step_evidence(slam, records, steps)[1].relocalized is False
 
 
 def rec(event, entered=(), exited=()):

@@ -106,9 +106,44 @@ def test_sweep_json(tmp_path):
     assert {r["seed"] for r in doc["runs"]} == {0, 1}
 
 
+def test_case_study_on_the_3d_lidar(tmp_path):
+    """--sensor reaches the simulator (16-ring scans in the shared data) and the outputs."""
+    scenario = write(tmp_path, "short_case", SHORT_CASE)
+    out = tmp_path / "cs3d"
+    result = invoke(["experiment", "case-study", "--scenario", str(scenario), "--charts",
+                     "slam", "-o", str(out), "--json", "--sensor", "lidar3d"])  # fmt: skip
+    doc = json.loads(result.stdout)
+    assert doc["sensor"] == "lidar3d"
+    assert json.loads((out / "data" / "scenario.json").read_text())["sensor"] == "lidar3d"
+    sim = json.loads((out / "data" / "session-0" / "sim.json").read_text())
+    assert sim["sensor"]["type"] == "lidar3d" and sim["sensor"]["rings"] == 16
+    assert len(doc["charts"]["slam"]["cells"]) == 4
+    assert doc["charts"]["slam"]["cells"][0][0] == "Init"
+    assert "sensor lidar3d" in (out / "table2.md").read_text(encoding="utf-8")
+    # the runs used the default config, whose auto loop components pick the 3D plugins
+    used = (out / "slam" / "session-0" / "config.toml").read_text(encoding="utf-8")
+    assert '[components.relocalizer]\nplugin = "auto"' in used and "grid2d" not in used
+
+
+def test_kidnap_and_sweep_on_the_3d_lidar(tmp_path):
+    scenario = write(tmp_path, "short_kidnap", SHORT_KIDNAP)
+    result = invoke(["experiment", "kidnap", "--scenario", str(scenario), "-o",
+                     str(tmp_path / "kid"), "--json", "--charts", "slam",
+                     "--sensor", "lidar3d"])  # fmt: skip
+    doc = json.loads(result.stdout)
+    assert doc["sensor"] == "lidar3d" and set(doc["charts"]) == {"slam"}
+    result = invoke(["experiment", "sweep", "--seeds", "1", "--jobs", "1", "--charts", "slam",
+                     "--scenarios", str(scenario), "--json", "--sensor", "lidar3d"])  # fmt: skip
+    doc = json.loads(result.stdout)
+    assert doc["sensor"] == "lidar3d" and doc["charts"]["slam"]["runs"] == 1
+    assert [r["sensor"] for r in doc["runs"]] == ["lidar3d"]
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
+        (["case-study", "--sensor", "sonar"], "--sensor must be one of laser2d, lidar3d"),
+        (["sweep", "--seeds", "1", "--sensor", "sonar"], "--sensor must be one of laser2d"),
         (["sweep", "--seeds", "0", "--json"], "--seeds must be at least 1"),
         (["sweep", "--seeds", "1", "--charts", "nosuch"], "unknown chart 'nosuch'"),
         (["case-study", "--charts", "slam,nosuch"], "unknown chart 'nosuch'"),
