@@ -88,12 +88,11 @@ class GlobalSearch:
     found: list[Peak] = field(default_factory=list)
     searched: int = 0
 
-    def step(self, grids: dict[int, LikelihoodGrid], step: float, min_score: float) -> None:
-        """Search the next tile over every rotation."""
+    def step(self, grid: LikelihoodGrid, step: float, min_score: float) -> None:
+        """Search the next tile over every rotation, on its map's ``grid``."""
         tile = self.left.pop(0)
         self.searched += 1
         guess = se2(tile.x, tile.y, 0.0)
-        grid = grids[tile.map_id]
         window = OVERLAP * self.half  # windows overlap: a peak on a tiles' border is inside one
         match = correlative_match(grid, self.points, guess, window, math.pi, step, min_score)
         if match is None:

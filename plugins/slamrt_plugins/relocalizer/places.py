@@ -1,13 +1,23 @@
 """The place index of one earlier map for the 2D relocalizer: polar images and the match grid.
 
 :class:`PlaceIndex` holds, for one earlier map, the polar images (as FFTs over sectors) of its
-places and the likelihood grid place matches run on; :func:`map_key` says when the map has
-changed and its index must be rebuilt.
+places and the map's points as they were when the index was built; :func:`map_key` says when
+the map has changed and its index must be rebuilt. The likelihood grid the matches run on is
+not part of the index: :class:`PlaceGrids` builds it from the index's points when a search
+needs it and keeps the grids in a least-recently-used cache of at most ``grid_cache_mb``
+(a whole-map grid at 0.1 m costs 24 bytes a cell; freiburg-campus ends with 44 earlier maps
+whose grids would hold about 430 MB). A grid is a function of its index's points and the grid
+settings, so a rebuilt grid is the grid that was evicted, and a search gives the same result
+whether its grid was cached or not. The grids have the pyramid levels the place match's window
+needs (:func:`levels_for`); the wider searches on the same grid (the half-turn rival, the
+global search's tiles) are exact with fewer levels (see
+:mod:`slamrt_plugins.geometry.scan_matching`).
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -34,6 +44,7 @@ class PlaceIndex:
     """
 
     def __init__(self, atlas: Atlas, map_id: int, p: Relocalizer2DParams, key: MapKey) -> None:
+        self.map_id = map_id
         self.key = key
         graph = atlas.graph
         d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
@@ -54,7 +65,8 @@ class PlaceIndex:
         stack = np.stack(images) if images else np.zeros((0, d.rings, d.sectors))
         self.spectra = np.fft.rfft(stack, axis=2)
         self.norms = np.sqrt((stack**2).sum(axis=(1, 2))) + 1e-9
-        self.grid = LikelihoodGrid(atlas.map_points(map_id), p.resolution, p.sigma, margin=1.0)
+        #: the map's points (x, y) when the index was built: what its match grid is built from
+        self.points = np.ascontiguousarray(np.asarray(atlas.map_points(map_id), dtype=float)[:, :2])
 
     def rank(self, image: np.ndarray, count: int) -> list[tuple[float, int, np.ndarray]]:
         """The ``count`` best places as (similarity, node, pose of the query centre in the node).
@@ -80,6 +92,57 @@ class PlaceIndex:
             if len(out) >= count:
                 break
         return out
+
+
+def levels_for(linear_window: float, resolution: float) -> int:
+    """Pyramid levels a search of half-width ``linear_window`` uses at ``resolution``."""
+    half = int(math.ceil(linear_window / resolution))
+    return max(0, int(math.ceil(math.log2(2 * half + 1))))
+
+
+class PlaceGrids:
+    """The likelihood grids of the place indexes, least recently used first out when their
+    pyramids exceed ``max_bytes`` (see the module docstring).
+
+    The grid used last is always kept, also when it alone exceeds ``max_bytes``: the global
+    search runs tile after tile on one map's grid.
+    """
+
+    def __init__(self, max_bytes: int, resolution: float, sigma: float, levels: int) -> None:
+        self.max_bytes = max_bytes
+        self.resolution, self.sigma, self.levels = resolution, sigma, levels
+        self._grids: OrderedDict[tuple[int, MapKey], LikelihoodGrid] = OrderedDict()
+        self.bytes = 0
+        self.peak_bytes = 0
+        self.built = 0
+        self.reused = 0
+
+    def get(self, index: PlaceIndex) -> LikelihoodGrid:
+        """The match grid of ``index``, built from its points unless cached."""
+        key = (index.map_id, index.key)
+        grid = self._grids.get(key)
+        if grid is not None:
+            self._grids.move_to_end(key)
+            self.reused += 1
+            return grid
+        self.drop(index.map_id)  # an older index of the map: replaced
+        grid = LikelihoodGrid(index.points, self.resolution, self.sigma, 1.0, self.levels)
+        self.built += 1
+        self._grids[key] = grid
+        self.bytes += grid.nbytes
+        self.peak_bytes = max(self.peak_bytes, self.bytes)
+        while self.bytes > self.max_bytes and len(self._grids) > 1:
+            _, old = self._grids.popitem(last=False)
+            self.bytes -= old.nbytes
+        return grid
+
+    def drop(self, map_id: int) -> None:
+        """Forget the grids of map ``map_id``."""
+        for key in [k for k in self._grids if k[0] == map_id]:
+            self.bytes -= self._grids.pop(key).nbytes
+
+    def __len__(self) -> int:
+        return len(self._grids)
 
 
 def moved(points: np.ndarray, pose: np.ndarray) -> np.ndarray:

@@ -25,8 +25,10 @@ only reported):
    The places of an earlier map are indexed by :class:`~slamrt_plugins.relocalizer.places.
    PlaceIndex`.
 2. *Match.* A job places the query on its map's likelihood grid (one grid per earlier map, the
-   whole map, rebuilt when the map changes) by the branch-and-bound correlative search of
-   :mod:`slamrt_plugins.geometry.scan_matching` in a window around the place and its rotation.
+   whole map as its index saw it, built when a search needs it and kept in a byte-bounded
+   cache, :class:`~slamrt_plugins.relocalizer.places.PlaceGrids`) by the branch-and-bound
+   correlative search of :mod:`slamrt_plugins.geometry.scan_matching` in a window around the
+   place and its rotation. The indexes and grids of maps merged away are dropped.
 3. *Validate.* The match is handed, as a closure candidate between the query node and the
    place, to a :class:`~slamrt_plugins.loops.validator.ConsensusLoopValidator` kept per target
    map: ICP verification, then a pool over time accepted only when enough candidates from
@@ -127,7 +129,14 @@ from slamrt_plugins.relocalizer.global_search import (
 )
 from slamrt_plugins.relocalizer.half_turn import against_half_turn
 from slamrt_plugins.relocalizer.local_check import local_conflict
-from slamrt_plugins.relocalizer.places import MapKey, PlaceIndex, map_key, moved
+from slamrt_plugins.relocalizer.places import (
+    MapKey,
+    PlaceGrids,
+    PlaceIndex,
+    levels_for,
+    map_key,
+    moved,
+)
 from slamrt_plugins.relocalizer.planar_params import Relocalizer2DParams
 
 # a match job: (query node, place node, angle, place's map, guessed query pose or None)
@@ -149,6 +158,9 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             consensus = consensus.model_copy(update={"source_spacing": spacing})
         self.consensus = consensus
         self.indexes: dict[int, PlaceIndex] = {}
+        levels = levels_for(params.linear_window, params.resolution)
+        cache = int(params.grid_cache_mb * 1e6)
+        self.grids = PlaceGrids(cache, params.resolution, params.sigma, levels)
         # node: (map key, place)
         self._places: dict[int, tuple[MapKey, VerificationPlace]] = {}
         self.stats = {"queries": 0, "matches": 0, "verified": 0, "accepted": 0}
@@ -188,6 +200,8 @@ class GlobalRelocalizer2D(RelocalizerDriver):
 
     def _note(self, note: RelocalizationStatus, done: bool) -> None:
         note.jobs = len(self.jobs)
+        self.stats["grids_built"], self.stats["grids_reused"] = self.grids.built, self.grids.reused
+        self.stats["grid_cache_peak_bytes"] = self.grids.peak_bytes
 
     def _observe(self, ctx: SlamContext) -> None:
         if self.params.live_query:
@@ -322,6 +336,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         d = DescriptorParams(p.descriptor_radius, p.descriptor_rings, p.descriptor_sectors)
         centre = self._centre(atlas, source)  # the robot's pose in the query's frame
         image = polar_image(moved(query, rigid_inverse(centre)), d)
+        self._forget_gone(atlas)
         ranked: list[tuple[float, int, np.ndarray, int]] = []
         for map_id in others:
             key = map_key(atlas, map_id)
@@ -345,6 +360,21 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         if self._global is not None:
             kept.add(self._global.source)
         self._queries = {k: v for k, v in self._queries.items() if k in kept}
+
+    def _forget_gone(self, atlas: Atlas) -> None:
+        """Drop the grids of maps that no longer exist (merged away), and their indexes once no
+        job, global search or pool refers to them."""
+        alive = set(atlas.map_ids())
+        gone = [m for m in self.indexes if m not in alive]
+        if not gone:
+            return
+        used = {job[3] for job in self.jobs} | set(self.validators)
+        if self._global is not None:
+            used |= {t.map_id for t in self._global.left} | {q.map_id for q in self._global.found}
+        for map_id in gone:
+            self.grids.drop(map_id)
+            if map_id not in used:
+                del self.indexes[map_id]
 
     def _follow_jobs(self, atlas: Atlas, source: int) -> list[Job]:
         """Match jobs where the pool's hypotheses place the new query node.
@@ -421,7 +451,8 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         points = thin_points(query, 0.1, p.match_points)
         window = (p.linear_window, math.radians(p.angular_window_deg))
         step = math.radians(p.angular_step_deg)
-        found = correlative_match(index.grid, points, guess, *window, step, p.min_score)
+        grid = self.grids.get(index)
+        found = correlative_match(grid, points, guess, *window, step, p.min_score)
         self.stats["matches"] += 1
         if found is None:
             return None
@@ -480,7 +511,8 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             turned = found.pose @ se2(2 * centre[0], 2 * centre[1], math.pi)  # q -> 2c - q
             self.stats["matches"] += 1
             wide = (2.0 * window[0], window[1])  # along a corridor the placement is loose
-            return correlative_match(index.grid, points, turned, *wide, step, p.min_score)
+            grid = self.grids.get(index)
+            return correlative_match(grid, points, turned, *wide, step, p.min_score)
 
         validator = self._validator(map_id)
         verified = validator.verify(graph, make(found))
@@ -537,13 +569,13 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         if search is None:
             return None
         self.global_budget.earn()
-        grids = {m: index.grid for m, index in self.indexes.items()}
         step = math.radians(p.angular_step_deg)
         while not search.done and self.global_budget.available():
-            if search.left[0].map_id not in grids:
+            index = self.indexes.get(search.left[0].map_id)
+            if index is None:
                 search.left.pop(0)
                 continue
-            search.step(grids, step, p.min_score)
+            search.step(self.grids.get(index), step, p.min_score)
             self.global_budget.charge_units(1.0)
             self.stats["global_tiles"] += 1
         if not search.done:
@@ -580,7 +612,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             return False
         here = np.linalg.inv(graph.nodes[s].pose) @ graph.nodes[g].pose  # s -> the query node
         placed = graph.nodes[t].pose @ np.linalg.inv(best["measurement"]) @ here
-        own = Peak(map_id, placed, index.grid.score(placed, search.points))
+        own = Peak(map_id, placed, self.grids.get(index).score(placed, search.points))
         apart = (p.global_distinct, p.global_distinct_deg)
         if not any(
             q.score >= own.score + p.global_margin and distinct(own, q, *apart) for q in peaks

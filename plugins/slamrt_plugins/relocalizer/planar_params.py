@@ -133,6 +133,13 @@ class Relocalizer2DParams(ParamsModel):
         description="Global search: a node is searched again once its query holds this many "
         "times the points of its last search (a local map filling at a standing start).",
     )
+    grid_cache_mb: float = Field(
+        128.0,
+        gt=0.0,
+        description="Most megabytes of earlier maps' likelihood grids kept between searches "
+        "(least recently used out; an evicted grid is rebuilt, the same, when a search needs "
+        "it). The grid used last is kept whatever its size.",
+    )
     global_tile: float = Field(
         1.5, gt=0.0, le=100.0, description="Global search: half-width of a tile, m."
     )
