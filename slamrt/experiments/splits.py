@@ -43,9 +43,10 @@ class SplitRow:
 
     ``error`` and ``reference`` are the exactly matched relations' mean translation error (m)
     of the cut run and of the uncut run on the same relations; ``ratio`` their quotient.
-    ``lost`` (kidnappings): the step at which the chart went to ``Idle`` at the cut (within
-    five steps), None when the loss was never flagged; ``relocalized_step``: the first step
-    ``Localized`` was entered (a split's session 2) or entered after ``lost`` (a kidnapping).
+    ``lost`` (kidnappings): the step at which the chart went to ``Idle`` at the first frame
+    after the gap (within five steps), None when the loss was never flagged;
+    ``relocalized_step``: the first step ``Localized`` was entered (a split's session 2) or
+    entered after ``lost`` (a kidnapping).
     """
 
     kind: str
@@ -143,7 +144,18 @@ def _first_localized(run_dir: Path, after: int = -1) -> int | None:
     return next((s for s, states in _entered(run_dir) if s > after and "Localized" in states), None)
 
 
-def _lost_at(run_dir: Path, cut: int) -> int | None:
+def _lost_at(run_dir: Path, after: float) -> int | None:
+    """The step the chart went to ``Idle``, from the step before the first frame at or after
+    time ``after`` (the first after the gap; the reader may skip scans, so it is found by its
+    time, not its scan number) to five steps after it."""
+    cut = None
+    for line in (run_dir / "trace.jsonl").read_text(encoding="utf-8").splitlines():
+        record = json.loads(line) if line else {}
+        if record.get("time") is not None and float(record["time"]) >= after - 1e-6:
+            cut = int(record["step"])
+            break
+    if cut is None:
+        return None
     return next((s for s, e in _entered(run_dir) if cut - 1 <= s <= cut + 5 and "Idle" in e), None)
 
 
@@ -205,7 +217,7 @@ def run_splits(
             kept = _outside(relations, times[k], times[k + gap])
             error, reference = _exact(out, kept), _exact(single, kept)
             row = SplitRow("kidnap", k, _maps(out), error, reference, error / reference, None)
-            row.lost = _lost_at(out, k)
+            row.lost = _lost_at(out, times[k + gap])
             row.relocalized_step = None if row.lost is None else _first_localized(out, row.lost)
             rows.append(row)
             if on_row is not None:

@@ -48,11 +48,22 @@ The rule (:func:`decide`), thresholds in :class:`CheckParams`:
    and a correction of the odometry of at most ``weak_odometry_translation`` (0.15 m) and
    ``weak_odometry_rotation_deg`` (3 deg); without odometry or in 3D it fails.
 
+A frame without odometry in a stream whose odometry is the norm (``odometry_expected``: the
+tracker sets it when at least 90% of the frames so far had odometry, so the wheels giving no
+increment across this frame is a hole, as when the robot was carried; on a log whose odometry is
+mostly missing, orebro's, a frame without is normal) fails after rule 2 unless the registration
+is confident (``no_odometry``; the ``odometry_hole_confident`` switch). Such a frame starts from
+the wide search's match (:mod:`slamrt_plugins.tracker.search`), and a correction of that match
+says nothing: on Intel kidnapped at scans 400, 700 and 800 the search put the first frame after
+the gap on a look-alike of the old surroundings with inlier ratios 0.36, 0.21 and 0.46 and
+conflicts 0.18, 0.14 and unmeasured, which rules 4 and 5 passed.
+
 Odometry on Intel agrees with GMapping to 5.3 cm / 2.6 deg (median), 9.9 cm / 5.6 deg (90th
 percentile), 17 cm / 9.5 deg (99th). A frame that fails (1-4, 6) is registered again, from the
 prediction with a third of the reach (ICP with little overlap can slide off a right
 prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's heading is off
-by up to 10 deg now and then); the first result that passes is taken (see the tracker).
+by up to 10 deg now and then); the first result that passes is taken (see the tracker; a
+``no_odometry`` frame is not registered again).
 
 On the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D point-to-line
 refinement, ``tests/integration/test_tracker_intel.py`` asserts that at most 2 clean frames are
@@ -186,6 +197,10 @@ class CheckParams(ParamsModel):
     weak_max_conflict: float = Field(
         0.15, ge=0.0, le=1.0, description="Free-space conflict allowed at a weak overlap."
     )
+    odometry_hole_confident: bool = Field(
+        True,
+        description="A frame without odometry after frames with it must be confident to pass.",
+    )
     retry_yaw_deg: list[float] = Field(
         default_factory=lambda: [-6.0, 6.0, -12.0, 12.0],
         description="Yaw offsets (deg) of the initial guess re-tried when a 2D frame fails.",
@@ -256,15 +271,6 @@ def smallest_eigenvalue_3x3(a: float, b: float, c: float, d: float, e: float, f:
     return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
-def _gap(pose: np.ndarray, guess: np.ndarray) -> tuple[float, float]:
-    """Squared translation between two 4x4 poses and the cosine of the angle between their
-    rotations, ``(trace(R_guess^T R_pose) - 1) / 2`` (plain floats: cheaper than numpy here)."""
-    a, b = pose.tolist(), guess.tolist()
-    dx, dy, dz = a[0][3] - b[0][3], a[1][3] - b[1][3], a[2][3] - b[2][3]
-    dot = sum(a[i][0] * b[i][0] + a[i][1] * b[i][1] + a[i][2] * b[i][2] for i in range(3))
-    return dx * dx + dy * dy + dz * dz, (dot - 1.0) * 0.5
-
-
 def odometry_disagrees(
     pose: np.ndarray,
     guess: np.ndarray,
@@ -276,13 +282,17 @@ def odometry_disagrees(
 
     ``confident``: the scan evidence is strong (see :func:`decide`), the wider bounds apply.
     """
-    moved_squared, cosine = _gap(pose, guess)  # the translation as long in the prediction's frame
+    moved = pose[:3, 3] - guess[:3, 3]  # as long in the prediction's frame
+    cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
     base_t = params.confident_odometry_translation if confident else params.odometry_translation
     base_r = params.confident_odometry_rotation_deg if confident else params.odometry_rotation_deg
-    (_, _, _, ox), (_, _, _, oy), (_, _, _, oz) = odometry[:3].tolist()
-    max_t = base_t + params.odometry_translation_rate * math.sqrt(ox * ox + oy * oy + oz * oz)
+    max_t = base_t + params.odometry_translation_rate * math.sqrt(
+        float(odometry[:3, 3] @ odometry[:3, 3])
+    )
     max_r = math.radians(base_r) + params.odometry_rotation_rate * rotation_angle(odometry)
-    return bool(moved_squared > max_t * max_t or (max_r < math.pi and math.cos(max_r) > cosine))
+    return bool(
+        float(moved @ moved) > max_t * max_t or (max_r < math.pi and math.cos(max_r) > cosine)
+    )
 
 
 def check_alignment(
@@ -295,6 +305,7 @@ def check_alignment(
     params: CheckParams,
     conflict: float | None = None,
     prior_fills_degenerate: bool = False,
+    odometry_expected: bool = False,
 ) -> CheckResult:
     """Run every check on ``source`` (body frame) registered at ``pose`` (map frame).
 
@@ -304,41 +315,36 @@ def check_alignment(
     ``prior_fills_degenerate``: along a direction the scan leaves free, the pose is the
     prediction's (the 2D tracker's corridor prior); with odometry, a degenerate registration
     is then left to the other checks.
+    ``odometry_expected``: odometry is the norm of the stream, so ``odometry`` None is a hole.
     """
     if len(source) < params.min_points:
         return CheckResult(False, "too_few_points")
     dim = stats.dim
+    aligned = source @ pose[:3, :3].T + pose[:3, 3]
+    hit, rows = stats.lookup(aligned)
+    if not len(rows):
+        return CheckResult(False, "low_inlier_ratio", conflict=conflict)
+    close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
+    close = close <= params.inlier_sigmas**2
+    inliers = int(np.count_nonzero(close))
+    ratio = inliers / len(source)
+    if dim == 3:
+        ratio = structure_ratio(rows, close, len(source), ratio, params)
+    used = close & (rows[:, -1] > 0.0)
+    count = int(np.count_nonzero(used))
     information = None
     min_eig = 0.0
-    if dim == 2:  # one compiled pass (the same measurements as the 3D path below)
-        moments = np.empty((3, 3))
-        hits, inliers, count = stats.measure_planar(source, pose, params.inlier_sigmas**2, moments)
-        if not hits:
-            return CheckResult(False, "low_inlier_ratio", conflict=conflict)
-        ratio = inliers / len(source)
-        if count >= dim + 1:
-            information = moments / count
-            min_eig = smallest_eigenvalue(information)
-    else:
-        aligned = source @ pose[:3, :3].T + pose[:3, 3]
-        hit, rows = stats.lookup(aligned)
-        if not len(rows):
-            return CheckResult(False, "low_inlier_ratio", conflict=conflict)
-        close = stats.mahalanobis_squared(aligned[hit, :dim] - rows[:, :dim], rows)
-        close = close <= params.inlier_sigmas**2
-        inliers = int(np.count_nonzero(close))
-        ratio = structure_ratio(rows, close, len(source), inliers / len(source), params)
-        used = close & (rows[:, -1] > 0.0)
-        count = int(np.count_nonzero(used))
-        if count >= dim + 1:
-            normals = rows[used, -1 - dim : -1] @ pose[:dim, :dim]  # into the body frame
-            information = point_to_plane_information(source[hit][used], normals, dim) / count
-            min_eig = smallest_eigenvalue(information)
+    if count >= dim + 1:
+        normals = rows[used, -1 - dim : -1] @ pose[:dim, :dim]  # into the body frame
+        information = point_to_plane_information(source[hit][used], normals, dim) / count
+        min_eig = smallest_eigenvalue(information)
     result = CheckResult(True, "ok", ratio, min_eig, inliers, information, conflict)
     if dim == 3 and ratio < params.min_inlier_ratio_3d:
         result.reason = "low_inlier_ratio"
     else:
-        result.reason = decide(result, pose, guess, odometry, params, prior_fills_degenerate)
+        result.reason = decide(
+            result, pose, guess, odometry, params, prior_fills_degenerate, odometry_expected
+        )
     result.ok = result.reason == "ok"
     return result
 
@@ -365,6 +371,7 @@ def decide(
     odometry: np.ndarray | None,
     params: CheckParams,
     prior_fills_degenerate: bool = False,
+    odometry_expected: bool = False,
 ) -> str:
     """The reason a measured registration fails, or ``ok`` (the rule of the module docstring)."""
     ratio, conflict = result.inlier_ratio, result.conflict
@@ -378,12 +385,15 @@ def decide(
     confident = ratio >= params.confident_inlier_ratio and (
         conflict is None or conflict <= params.confident_max_conflict
     )
+    if odometry is None and odometry_expected and params.odometry_hole_confident:
+        if not confident:  # no motion prior where there was one: the scan alone must be sure
+            return "no_odometry"
     if odometry is not None and odometry_disagrees(pose, guess, odometry, params, confident):
         return "odometry_disagreement"
     # the correction guess^-1 pose: its translation is as long as the translation moved, its
     # rotation angle is that between the two rotations
-    moved_squared, cosine = _gap(pose, guess)
-    moved = math.sqrt(moved_squared)
+    offset = pose[:3, 3] - guess[:3, 3]
+    moved = math.sqrt(float(offset @ offset))
     if not confident and conflict is not None and conflict > params.confident_max_conflict:
         # some conflict and a correction beyond the odometry's noise: two weak signs agree
         if moved > params.weak_odometry_translation:
@@ -398,6 +408,7 @@ def decide(
         return "free_space_conflict"
     if moved > params.weak_odometry_translation:
         return "odometry_disagreement"
+    cosine = (float(np.vdot(guess[:3, :3], pose[:3, :3])) - 1.0) * 0.5
     if math.acos(min(1.0, max(-1.0, cosine))) > math.radians(params.weak_odometry_rotation_deg):
         return "odometry_disagreement"
     return "ok"

@@ -19,8 +19,6 @@ import math
 
 import numpy as np
 
-from slamrt_plugins.tracker import kernels
-
 
 class RangeImage:
     """The nearest return per bearing bin of a planar scan (its own sensor frame).
@@ -33,10 +31,14 @@ class RangeImage:
     def __init__(self, points: np.ndarray, bin_deg: float = 1.0) -> None:
         self.scale = 1.0 / math.radians(bin_deg)
         self.bins = int(round(360.0 / bin_deg))
-        self.points = np.ascontiguousarray(points[:, :2], dtype=np.float64)
-        # per bin the nearest return, widened by a bin on either side (the circle wraps); no
-        # return: 0, nothing is known to be free
-        self.ranges = kernels.range_image(self.points, self.scale, self.bins)
+        ranges, index = self.polar(points)
+        image = np.full(self.bins + 2, np.inf)
+        np.minimum.at(image, index + 1, ranges)
+        image[0], image[-1] = image[-2], image[1]  # the circle wraps around
+        widened = np.minimum(np.minimum(image[:-2], image[1:-1]), image[2:])
+        widened[np.isinf(widened)] = 0.0  # no return: nothing is known to be free
+        self.ranges = widened
+        self.points = np.ascontiguousarray(points[:, :2])
 
     def polar(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Range and bearing bin of each point."""
@@ -72,54 +74,16 @@ def conflict(
         relative: 4x4 pose of the current sensor in the previous sensor's frame.
         margin, margin_rate: tolerance ``margin + margin_rate * range``, metres.
     """
-    if not len(current.points) or not len(previous.points):
+    n_forward, n_backward = len(current.points), len(previous.points)
+    if not n_forward or not n_backward:
         return 0.0
-    if current.bins != previous.bins:
-        raise ValueError(
-            f"free-space conflict: range images of {previous.bins} and {current.bins} bins"
-        )
-    return float(
-        kernels.conflict_2d(
-            previous.points,
-            previous.ranges,
-            current.points,
-            current.ranges,
-            np.ascontiguousarray(relative, dtype=np.float64),
-            previous.scale,
-            previous.bins,
-            margin,
-            margin_rate,
-        )
-    )
-
-
-def conflict_at(
-    previous: RangeImage,
-    previous_pose: np.ndarray,
-    current: RangeImage,
-    pose: np.ndarray,
-    margin: float,
-    margin_rate: float,
-) -> float:
-    """:func:`conflict` of two scans taken at ``previous_pose`` and ``pose`` (4x4 rigid poses
-    of their sensors in one frame)."""
-    if not len(current.points) or not len(previous.points):
-        return 0.0
-    if current.bins != previous.bins:
-        raise ValueError(
-            f"free-space conflict: range images of {previous.bins} and {current.bins} bins"
-        )
-    return float(
-        kernels.conflict_at(
-            previous.points,
-            previous.ranges,
-            np.ascontiguousarray(previous_pose, dtype=np.float64),
-            current.points,
-            current.ranges,
-            np.ascontiguousarray(pose, dtype=np.float64),
-            previous.scale,
-            previous.bins,
-            margin,
-            margin_rate,
-        )
-    )
+    rotation, t = relative[:2, :2], relative[:2, 3]
+    # both directions in one pass: the current points against the previous image (bins
+    # 0 .. bins - 1), the previous points against the current image (bins .. 2 bins - 1)
+    points = np.concatenate([current.points @ rotation.T + t, (previous.points - t) @ rotation])
+    ranges, index = previous.polar(points)
+    index[n_forward:] += previous.bins
+    images = np.concatenate([previous.ranges, current.ranges])
+    seen_through = ranges * (1.0 + margin_rate) < images[index] - margin
+    forward = np.count_nonzero(seen_through[:n_forward]) / n_forward
+    return max(forward, np.count_nonzero(seen_through[n_forward:]) / n_backward)

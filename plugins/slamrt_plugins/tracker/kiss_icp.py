@@ -14,9 +14,7 @@ heading of a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33;
 corridor, which the lines leave free, the prediction decides (``corridor_prior``). The
 checks' own window of recent scans does take a failed frame that could be registered, so
 that one frame of new ground does not leave the following ones without a reference; a
-kidnapping is flagged on its first frame. The per-point loops of the refinement, the checks
-and the range filter are compiled (:mod:`slamrt_plugins.tracker.kernels`, built or loaded
-from numba's cache when the tracker is made).
+kidnapping is flagged on its first frame.
 
 The tracker works in one continuous frame, the frame of the current map of the atlas, until
 ``reset`` (a new frame starting at the identity) or ``load_local_map`` (the frame of the loaded
@@ -24,7 +22,9 @@ points). Each result goes to ``ctx.board.tracking``, a
 :class:`~slamrt.components.board.TrackingResult`:
 
 * ``ok``, ``reason`` (``ok``, ``first_frame``, ``too_few_points``, ``low_inlier_ratio``,
-  ``degenerate``, ``free_space_conflict``, ``odometry_disagreement``, ``no_measurement``);
+  ``degenerate``, ``free_space_conflict``, ``odometry_disagreement``, ``no_odometry`` (a frame
+  without odometry where at least ``ODOMETRY_NORM`` (90%) of the frames so far had it, not
+  confident; see the checks), ``no_measurement``);
 * ``pose`` (the prediction when not ok), ``delta`` (motion since the previous frame's pose);
 * ``information`` (body frame, right perturbation):
   ``J^T J / n * min(n, information_points) / sigma^2`` with ``sigma = information_sigma``; a
@@ -70,13 +70,15 @@ from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError
 from slamrt.measurement import Measurement
 from slamrt_plugins.geometry.lie import rigid_inverse
-from slamrt_plugins.tracker import kernels
 from slamrt_plugins.tracker.checks import CheckParams, CheckResult, check_alignment
-from slamrt_plugins.tracker.free_space import RangeImage, conflict_at
+from slamrt_plugins.tracker.free_space import RangeImage, conflict
 from slamrt_plugins.tracker.line_refine import LineWindow
 from slamrt_plugins.tracker.search import SearchParams, search_start
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
+_ONES = np.ones(3)
+#: Share of the frames so far with odometry from which a frame without has a hole in it.
+ODOMETRY_NORM = 0.9
 _RETRIED = ("low_inlier_ratio", "free_space_conflict", "odometry_disagreement")
 
 
@@ -163,7 +165,6 @@ class KissIcpTracker:
 
     def __init__(self, params: KissTrackerParams, context: SlamContext | None = None) -> None:
         self.params = params
-        kernels.warm_up()  # compiled here, not on the first frame
         self.dim: int | None = None
         self.frame_id = 0
         self.frame_node: int | None = None
@@ -172,6 +173,11 @@ class KissIcpTracker:
         self._last_ok: float | None = None
         self._since_ok: np.ndarray | None = np.eye(4)
         self._gap_from: float | None = None
+        # frames seen and frames with odometry: where odometry is the norm, a frame without has
+        # a hole in it (on a log whose odometry is mostly missing, a frame without is normal)
+        self._stream_started = False
+        self._frames_seen = 0
+        self._frames_with_odometry = 0
 
     def kiss_config(self, dimension: int) -> Any:
         """The KISS-ICP config this tracker builds for data of ``dimension`` (2 or 3)."""
@@ -232,6 +238,10 @@ class KissIcpTracker:
             self._publish(ctx, None, CheckResult(False, "no_measurement"), self.pose, np.zeros(0))
             return {"able_to_track": False}
         result, pose, guess, half, source = self.register(m)
+        if self._stream_started:  # a stream's first frame has no increment to report
+            self._frames_seen += 1
+            self._frames_with_odometry += m.odometry is not None and self.params.use_odometry
+        self._stream_started = True
         aligned = None  # the frame's map points in the tracker's frame
         delta = rigid_inverse(self.pose) @ pose
         if result.ok:
@@ -326,10 +336,10 @@ class KissIcpTracker:
 
     def _within_range(self, points: np.ndarray) -> np.ndarray:
         """The points with ``min_range < |p| < max_range``, in order."""
+        squared = (points * points) @ _ONES  # twice as fast as einsum here
         low, high = self.config.data.min_range, self.config.data.max_range
-        if points.ndim != 2 or points.shape[1] != 3:
-            raise ComponentError(f"tracker: points of shape {points.shape}, not (N, 3)")
-        return kernels.within_range(np.ascontiguousarray(points), float(low), float(high))
+        keep = (squared < high * high) & (squared > low * low)  # drops (0, 0, 0) too
+        return points if keep.all() else np.compress(keep, points, axis=0)
 
     def _align(self, source: np.ndarray, start: np.ndarray, sigma: float, reach=3.0) -> np.ndarray:
         align = self.registration.align_points_to_map  # KISS-ICP's own reach: 3 sigma
@@ -358,11 +368,16 @@ class KissIcpTracker:
             if self.latest is not None and self.latest is not self.reference:
                 scans.append(self.latest)
             for image, reference_pose in scans:
-                value = conflict_at(image, reference_pose, self._image, pose, *margins)
+                relative = rigid_inverse(reference_pose) @ pose
+                value = conflict(image, self._image, relative, *margins)
                 share = value if share is None else min(share, value)
         filled = self.lines is not None and self.params.corridor_prior
+        seen = self._frames_seen
+        expected = (
+            odometry is None and seen > 0 and self._frames_with_odometry >= ODOMETRY_NORM * seen
+        )
         return check_alignment(
-            self.stats, source, pose, guess, odometry, self.voxel, checks, share, filled
+            self.stats, source, pose, guess, odometry, self.voxel, checks, share, filled, expected
         )
 
     def _publish(

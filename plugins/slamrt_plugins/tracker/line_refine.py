@@ -18,10 +18,6 @@ of sliding along the lines (measured on Intel: 0.35 m along a corridor at scan 7
 given a ``prior`` (the tracker's prediction: odometry), those directions take the prior's value
 instead, since KISS-ICP's point-to-point fit falls short of the motion along a corridor.
 It also gives the information of the pose (``J^T W J`` in the body frame).
-
-The loops are compiled (:mod:`slamrt_plugins.tracker.kernels`): the normals' nearest
-neighbours, the window's correspondence grid (rebuilt on each ``add``, a counting sort, no
-KD-tree) and the whole fit (:func:`~slamrt_plugins.tracker.kernels.refine_pose`).
 """
 
 from __future__ import annotations
@@ -31,8 +27,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from slamrt_plugins.tracker import kernels
+from slamrt_plugins.tracker.checks import smallest_eigenvalue_3x3
 
 
 @dataclass(slots=True)
@@ -55,8 +52,24 @@ def line_normals(points: np.ndarray, neighbours: int) -> tuple[np.ndarray, np.nd
     if count < 3:
         return np.zeros((count, 2)), np.ones(count)
     k = min(neighbours, count)
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    return kernels.line_moments(points, kernels.nearest_k(points, k))
+    _, index = cKDTree(points).query(points, k=k)
+    near_x, near_y = points[:, 0][index], points[:, 1][index]  # (N, k) each
+    mean_x, mean_y = near_x.mean(axis=1), near_y.mean(axis=1)
+    # second moments about the mean: (sum u v - k mean_u mean_v) / k, here times k
+    a = np.einsum("nk,nk->n", near_x, near_x) - k * mean_x * mean_x
+    b = np.einsum("nk,nk->n", near_x, near_y) - k * mean_x * mean_y
+    c = np.einsum("nk,nk->n", near_y, near_y) - k * mean_y * mean_y
+    diff = a - c
+    half = np.sqrt(diff * diff + 4.0 * b * b)
+    small, large = 0.5 * (a + c - half), 0.5 * (a + c + half)
+    # the small axis is at half the angle phi = atan2(2 b, a - c) plus 90 degrees:
+    # (-sin(phi / 2), cos(phi / 2)), from cos(phi) by the half-angle formulas
+    cosine = np.divide(diff, half, out=np.ones_like(half), where=half > 0.0)
+    normals = np.empty((count, 2))
+    normals[:, 0] = np.sqrt(np.maximum(0.5 * (1.0 - cosine), 0.0))
+    normals[:, 0] *= np.where(b > 0.0, -1.0, 1.0)
+    normals[:, 1] = np.sqrt(np.maximum(0.5 * (1.0 + cosine), 0.0))
+    return normals, np.maximum(small, 0.0) / np.maximum(large, 1e-12)
 
 
 class LineWindow:
@@ -100,32 +113,27 @@ class LineWindow:
         self.min_eigenvalue = min_eigenvalue
         self.reuse = reuse
         self.tolerance = tolerance
-        self.clear()
+        self._tree: cKDTree | None = None
+        self._points = np.zeros((0, 2))
+        self._lines = np.zeros((0, 3))  # per window point: normal (2), normal . point
 
     def clear(self) -> None:
         """Forget every scan."""
         self.scans.clear()
-        # the window's points sorted by cell (kernels.grid_build with max_distance), the grid,
-        # and per point: normal (2), normal . point
-        self._points = np.zeros((0, 2))
-        self._lines = np.zeros((0, 3))
-        self._starts = np.zeros(1, dtype=np.int64)
-        self._frame = np.array((0.0, 0.0, 1.0, 0.0, 0.0))
+        self._tree = None
 
     def add(self, points_map: np.ndarray) -> None:
         """Add a scan given in the map frame ((N, 2) or (N, 3); z is ignored)."""
-        kept, lines = kernels.scan_lines(
-            np.ascontiguousarray(points_map, dtype=np.float64), self.neighbours, self.max_flatness
-        )
+        points = np.ascontiguousarray(points_map[:, :2], dtype=np.float64)
+        normals, flatness = line_normals(points, self.neighbours)
+        keep = np.flatnonzero(flatness <= self.max_flatness)
+        kept, lines = points[keep], np.empty((len(keep), 3))
+        lines[:, :2] = normals[keep]
+        lines[:, 2] = np.einsum("ij,ij->i", lines[:, :2], kept)
         self.scans.append((kept, lines))  # per line point: normal (2), normal . point
-        if len(self.scans) == 1:
-            window, window_lines = kept, lines
-        else:
-            window = np.concatenate([p for p, _ in self.scans])
-            window_lines = np.concatenate([n for _, n in self.scans])
-        self._points, self._lines, self._starts, self._frame = kernels.window_grid(
-            window, window_lines, self.max_distance
-        )
+        self._points = np.concatenate([p for p, _ in self.scans])
+        self._lines = np.concatenate([n for _, n in self.scans])
+        self._tree = cKDTree(self._points) if len(self._points) else None
 
     def refine(
         self,
@@ -142,28 +150,116 @@ class LineWindow:
         (the first of them gives ``rms`` and ``information``); the fit stops at the first step
         under ``tolerance``, or after ``iterations`` steps.
         """
-        if not len(self._points) or len(source) == 0:
-            return Refinement(pose.copy(), 0, math.inf, np.zeros((3, 3)))
-        out, information = np.empty((4, 4)), np.empty((3, 3))
-        status, matched, rms = kernels.refine_pose(
-            np.ascontiguousarray(source[:, :2], dtype=np.float64),
-            self._starts,
-            self._frame,
-            self._points,
-            self._lines,
-            np.ascontiguousarray(pose, dtype=np.float64),
-            pose if prior is None else np.ascontiguousarray(prior, dtype=np.float64),
-            prior is not None,
-            self.max_distance,
-            self.huber,
-            self.min_eigenvalue,
-            self.iterations,
-            self.reuse,
-            self.tolerance[0],
-            self.tolerance[1],
-            min_matched,
-            out,
-            information,
+        start = pose
+        if self._tree is None or len(source) == 0:
+            return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
+        p = np.ascontiguousarray(source[:, :2], dtype=np.float64)
+        x, y = float(pose[0, 3]), float(pose[1, 3])
+        theta = math.atan2(pose[1, 0], pose[0, 0])
+        matched, rms, information = 0, math.inf, np.zeros((3, 3))
+        floor, huber = self.min_eigenvalue, self.huber
+        tolerance_t, tolerance_r = self.tolerance
+        steps = 0
+        while steps < self.iterations:
+            c, s = math.cos(theta), math.sin(theta)
+            q = p @ np.array(((c, s), (-s, c)))
+            q += (x, y)
+            distance, index = self._tree.query(q, distance_upper_bound=self.max_distance)
+            found = np.flatnonzero(distance < math.inf)
+            matched = len(found)
+            if matched < min_matched:
+                return Refinement(start.copy(), matched, math.inf, np.zeros((3, 3)))
+            # With the correspondences fixed, the residual n . (R p + t) - n . q and its
+            # derivative by the heading are linear in (x, y, cos, sin, 1): per point,
+            # features = (n_x, n_y, n . p, n x p, n . q), with p in the body frame.
+            lines = self._lines[index[found]]
+            body_points = p[found]
+            features = np.empty((matched, 5))
+            features[:, :2] = lines[:, :2]
+            features[:, 2] = np.einsum("ij,ij->i", lines[:, :2], body_points)
+            features[:, 3] = lines[:, 1] * body_points[:, 0] - lines[:, 0] * body_points[:, 1]
+            features[:, 4] = lines[:, 2]
+            # columns: d r / d (x, y, yaw), r
+            system = np.empty((matched, 4))
+            system[:, :2] = lines[:, :2]
+            for k in range(self.reuse):
+                c, s = math.cos(theta), math.sin(theta)
+                residual = features @ (x, y, c, s, -1.0)
+                system[:, 2] = features[:, 2:4] @ (-s, c)
+                system[:, 3] = residual
+                weight = np.abs(residual)
+                np.maximum(weight, huber, out=weight)
+                np.divide(huber, weight, out=weight)
+                normal = (system * weight[:, None]).T @ system  # [[J^T W J, J^T W r], ...]
+                hessian = normal[:3, :3]
+                step = _solve(hessian, normal[:3, 3], matched, floor)
+                if step is None:
+                    return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
+                if k == 0:
+                    rms = math.sqrt(max(float(normal[3, 3]), 0.0) / matched)
+                    information = hessian / matched
+                x, y, theta = x - step[0], y - step[1], theta - step[2]
+                steps += 1
+                if abs(step[0]) + abs(step[1]) < tolerance_t and abs(step[2]) < tolerance_r:
+                    steps = self.iterations  # converged
+                    break
+                if steps >= self.iterations:
+                    break
+        if prior is not None:
+            x, y, theta = _prior_along_weak(information, floor, (x, y, theta), prior)
+        out = pose.copy()
+        c, s = math.cos(theta), math.sin(theta)
+        # keep the start's z and out-of-plane parts: a planar correction about the z axis
+        yaw0 = math.atan2(pose[1, 0], pose[0, 0])
+        dc, ds = math.cos(theta - yaw0), math.sin(theta - yaw0)
+        out[:2, :3] = np.array(((dc, -ds), (ds, dc))) @ pose[:2, :3]
+        out[0, 3], out[1, 3] = x, y
+        # information in the body frame: rotate the translation block by the final heading
+        rotation = np.eye(3)
+        rotation[:2, :2] = ((c, -s), (s, c))
+        return Refinement(out, matched, rms, rotation.T @ information @ rotation)
+
+
+def _prior_along_weak(
+    information: np.ndarray, floor: float, now: tuple[float, float, float], prior: np.ndarray
+) -> tuple[float, float, float]:
+    """``now`` (x, y, yaw) with its components along the directions of ``information`` whose
+    eigenvalue is at most ``floor`` replaced by the prior pose's: along a corridor, where the
+    lines say nothing, the odometry's estimate instead of the point-to-point fit's (which
+    KISS-ICP makes short of the true motion there)."""
+    values, vectors = np.linalg.eigh(information)
+    weak = vectors[:, values <= floor]
+    if not weak.shape[1]:
+        return now
+    start = np.array((prior[0, 3], prior[1, 3], math.atan2(prior[1, 0], prior[0, 0])))
+    d = np.asarray(now) - start
+    d[2] = math.atan2(math.sin(d[2]), math.cos(d[2]))
+    x, y, theta = (np.asarray(now) - weak @ (weak.T @ d)).tolist()
+    return x, y, theta
+
+
+def _solve(
+    hessian: np.ndarray, gradient: np.ndarray, matched: int, floor: float
+) -> tuple[float, float, float] | None:
+    """``H^-1 g`` restricted to the directions whose eigenvalue of ``H / matched`` exceeds
+    ``floor`` (solution remapping); None when no direction does. When all do (the usual case),
+    a closed-form 3x3 solve instead of an eigendecomposition."""
+    (a, b, c), (_, d, e), (_, _, f) = hessian.tolist()
+    g0, g1, g2 = gradient.tolist()
+    if smallest_eigenvalue_3x3(a, b, c, d, e, f) > floor * matched:
+        # Cramer's rule with the cofactors of the symmetric matrix
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        inverse_det = 1.0 / (a * c00 + b * c01 + c * c02)
+        return (
+            (c00 * g0 + c01 * g1 + c02 * g2) * inverse_det,
+            (c01 * g0 + c11 * g1 + c12 * g2) * inverse_det,
+            (c02 * g0 + c12 * g1 + c22 * g2) * inverse_det,
         )
-        # status 1: too few matched, 2: no direction constrained; the start stands
-        return Refinement(out, matched, rms, information)
+    values, vectors = np.linalg.eigh(hessian * (1.0 / matched))
+    strong = values > floor
+    if not strong.any():
+        return None
+    along = vectors[:, strong]
+    step = along @ ((along.T @ gradient) / (values[strong] * matched))
+    return float(step[0]), float(step[1]), float(step[2])

@@ -3,13 +3,11 @@
 KISS-ICP's own voxel map answers no queries from Python, and a KD-tree rebuilt on every frame
 costs a third of the frame rate. The checks compare a frame with the last few scans only (a
 whole-building map would match a scan from anywhere), a few hundred points in 2D: this grid is
-rebuilt from them on every frame in one compiled pass (:meth:`VoxelStats.push`,
-:func:`~slamrt_plugins.tracker.kernels.voxel_table_2d`; in 3D, where a scan has thousands of
-points, each scan is summarised once and the summaries are merged). For each
+rebuilt from them on every frame with one sort (:meth:`VoxelStats.push`; in 3D, where a scan
+has thousands of points, each scan is summarised once and the summaries are merged). For each
 voxel it keeps, in one table row, what a query needs: the mean of its points, the inverse of
 their covariance plus a noise term (for a Mahalanobis distance), the plane (line in 2D) normal
-and whether the voxel is planar. Voxel keys are kept sorted; ``searchsorted`` looks them up
-(in 2D the checks' whole measurement is one compiled loop, :meth:`VoxelStats.measure_planar`).
+and whether the voxel is planar. Voxel keys are kept sorted; ``searchsorted`` looks them up.
 In 3D the rows are made only for the voxels a query hits (a few hundred of thousands), with a
 closed-form eigen-analysis (:func:`symmetric_3x3`; batched LAPACK costs ~3 us a matrix).
 """
@@ -19,8 +17,6 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-
-from slamrt_plugins.tracker import kernels
 
 _RADIX = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)
 _THIRDS = np.array([0.0, 2.0 * np.pi / 3.0])  # the eigenvalue angles: largest, smallest
@@ -198,39 +194,7 @@ class VoxelStats:
 
     def build(self, points: np.ndarray) -> None:
         """Replace the grid by the voxels of ``points`` (N, 3) (the window is left alone)."""
-        if self.dim == 2:  # one compiled pass: sort, sums, rows
-            keys, table = kernels.voxel_table_2d(
-                np.ascontiguousarray(points, dtype=np.float64),
-                self.voxel_size,
-                self.noise,
-                self.max_planarity,
-            )
-            if not len(keys):
-                self._empty()
-                return
-            self._keys, self._table = keys, table
-            return
         self.merge([self.summarize(points)])
-
-    def measure_planar(
-        self, source: np.ndarray, pose: np.ndarray, max_squared: float, information: np.ndarray
-    ) -> tuple[int, int, int]:
-        """2D: the points of ``source`` (N, 3, body frame) at ``pose`` (4x4) in an occupied
-        voxel, those within ``max_squared`` (squared Mahalanobis distance) of its points, and
-        those of them on a planar voxel; ``information`` (3, 3) gets those last points'
-        point-to-line ``J^T J`` (body frame, (x, y, yaw))."""
-        points = np.ascontiguousarray(source, dtype=np.float64)
-        if points.shape[1] < 3:  # (N, 2): z = 0
-            points = np.concatenate([points, np.zeros((len(points), 1))], axis=1)
-        return kernels.check_2d(
-            points,
-            np.ascontiguousarray(pose, dtype=np.float64),
-            self._keys,
-            self.table,
-            self.voxel_size,
-            max_squared,
-            information,
-        )
 
     def summarize(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sorted voxel keys of ``points`` and each voxel's sums (count, coordinates, products).
