@@ -86,20 +86,21 @@ def test_session_and_pipeline_give_the_same_outputs(drives, tmp_path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("sensor", "tracker", "merger"),
-    [
-        ("laser2d", {"voxel_size": 0.1, "max_range": 30.0}, (3.0, 60.0, 0.05)),
-        ("lidar3d", {"voxel_size": 1.0, "max_range": 100.0}, (10.0, 90.0, 0.5)),
+    ("sensor", "table", "tracker", "merger"),
+    [  # the auto tracker: kiss_icp's table on 2D data, gicp's on 3D
+        ("laser2d", "planar", {"voxel_size": 0.1, "max_range": 30.0}, (3.0, 60.0, 0.05)),
+        ("lidar3d", "lidar", {"range_fraction": 0.04, "max_range": 100.0}, (10.0, 90.0, 0.5)),
     ],
 )
 def test_config_toml_holds_the_dimension_defaults_that_ran(
-    drives, tmp_path, sensor, tracker, merger
+    drives, tmp_path, sensor, table, tracker, merger
 ) -> None:
     data = drives[sensor]
     result = run(data, output_dir=tmp_path / "first", plot=False)
     written = tomllib.loads((tmp_path / "first" / "config.toml").read_text(encoding="utf-8"))
     components = written["components"]
-    assert {k: components["tracker"][k] for k in tracker} == tracker
+    assert components["tracker"]["plugin"] == "auto"
+    assert {k: components["tracker"][table][k] for k in tracker} == tracker
     merger_keys = ("distance", "rotation_deg", "voxel_size")
     assert tuple(components["map_merger"][k] for k in merger_keys) == merger
     # the map store's run settings are this run's, listed in a comment (a config cannot set
