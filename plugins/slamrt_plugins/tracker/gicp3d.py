@@ -53,6 +53,7 @@ from slamrt.measurement import Measurement
 from slamrt_plugins.by_dimension import ByDimension
 from slamrt_plugins.geometry.lie import rigid_inverse
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
+from slamrt_plugins.tracker.odometry_gap import FollowsOdometryGap
 
 
 class GicpChecks(ParamsModel):
@@ -168,7 +169,7 @@ def plane_information(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return jac.T @ jac / max(len(points), 1)
 
 
-class GicpTracker:
+class GicpTracker(FollowsOdometryGap):
     """Tracks a 3D sensor in a GICP voxel map and reports ``able_to_track``."""
 
     role: ClassVar[str] = "tracker"
@@ -366,28 +367,6 @@ class GicpTracker:
             frame_node=self.frame_node,
             gap=self.gap,
         )
-
-    def _follow_gap(self, m: Measurement, ok: bool, pose: np.ndarray) -> None:
-        """Chain the odometry from the last accepted frame; close a gap on the first after it."""
-        odometry = m.odometry
-        moved = None
-        if self._since_ok is not None and odometry is not None:
-            moved = self._since_ok @ np.asarray(odometry, dtype=float)
-        if not ok:
-            self._since_ok = moved
-            return
-        if self._gap_from is not None:
-            self.gap = None
-            if moved is not None:
-                self.gap = OdometryGap(
-                    timestamp=self._gap_from,
-                    motion=moved,
-                    frame_timestamp=float(m.timestamp),
-                    frame_pose=pose.copy(),
-                    frame_id=self.frame_id,
-                )
-            self._gap_from = None
-        self._last_ok, self._since_ok = float(m.timestamp), np.eye(4)
 
     def reset(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Forget the map and the motion; the next frame starts a new frame at the identity."""

@@ -73,6 +73,7 @@ from slamrt_plugins.geometry.lie import rigid_inverse
 from slamrt_plugins.tracker.checks import CheckParams, CheckResult, check_alignment
 from slamrt_plugins.tracker.free_space import RangeImage, conflict
 from slamrt_plugins.tracker.line_refine import LineWindow
+from slamrt_plugins.tracker.odometry_gap import FollowsOdometryGap
 from slamrt_plugins.tracker.search import SearchParams, search_start
 from slamrt_plugins.tracker.voxel_stats import VoxelStats
 
@@ -155,7 +156,7 @@ class KissTrackerParams(ParamsModel):
         )
 
 
-class KissIcpTracker:
+class KissIcpTracker(FollowsOdometryGap):
     """Tracks the sensor in a KISS-ICP voxel map and reports ``able_to_track``."""
 
     role: ClassVar[str] = "tracker"
@@ -410,28 +411,6 @@ class KissIcpTracker:
             frame_node=self.frame_node,
             gap=self.gap,
         )
-
-    def _follow_gap(self, m: Measurement, ok: bool, pose: np.ndarray) -> None:
-        """Chain the odometry from the last accepted frame; close a gap on the first after it."""
-        odometry = m.odometry
-        moved = None
-        if self._since_ok is not None and odometry is not None:
-            moved = self._since_ok @ np.asarray(odometry, dtype=float)
-        if not ok:
-            self._since_ok = moved
-            return
-        if self._gap_from is not None:
-            self.gap = None
-            if moved is not None:
-                self.gap = OdometryGap(
-                    timestamp=self._gap_from,
-                    motion=moved,
-                    frame_timestamp=float(m.timestamp),
-                    frame_pose=pose.copy(),
-                    frame_id=self.frame_id,
-                )
-            self._gap_from = None
-        self._last_ok, self._since_ok = float(m.timestamp), np.eye(4)
 
     def reset(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Forget the map and the motion; the next frame starts a new frame at the identity."""
