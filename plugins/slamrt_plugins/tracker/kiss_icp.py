@@ -10,7 +10,13 @@ from a correlative scan-to-map search around the constant-velocity prediction
 (:mod:`slamrt_plugins.tracker.search`), whose match then stands for the prediction. In 2D
 each registration is refined point-to-line against the last accepted scans
 (:mod:`slamrt_plugins.tracker.line_refine`): KISS-ICP's point-to-point fit leaves the
-heading of a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33; along a
+heading of a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33. With
+``line_wide_distance`` (off by default) the refinement first pairs points up to that far
+away, then fits finely: in edmonton's turns of over 25 degrees between scans the odometry's
+heading is 2.8 degrees off (rms, up to 7), KISS-ICP's 2.2, the fine fit's alone 1.0 and the
+two fits' (1 m) 0.56; over all of edmonton's scans 0.61 and 0.39 degrees rms. It is off
+because on the 13 real logs it also changes which closures and merges are made (orebro,
+without odometry, then ends as one map at 16 m APE instead of two maps). Along a
 corridor, which the lines leave free, the prediction decides (``corridor_prior``). The
 checks' own window of recent scans does take a failed frame that could be registered, so
 that one frame of new ground does not leave the following ones without a reference; a
@@ -136,6 +142,13 @@ class KissTrackerParams(ParamsModel):
     )
     line_min_eigenvalue: float = Field(
         0.1, gt=0.0, description="2D refinement: weaker directions (per point) are left free."
+    )
+    line_wide_distance: float | None = Field(
+        None,
+        gt=0.0,
+        description="2D refinement: a first fit pairs points up to this far (m), so that the "
+        "prediction's heading error in a turn is taken out before the fine fit (None: no "
+        "first fit).",
     )
     corridor_prior: bool = Field(
         True, description="2D refinement: free directions take the prediction's (odometry) value."
@@ -347,10 +360,16 @@ class KissIcpTracker(FollowsOdometryGap):
         return align(source, self.local_map, start, reach * sigma, sigma * reach / 3.0)
 
     def _refine(self, points: np.ndarray, pose: np.ndarray, prior: np.ndarray) -> np.ndarray:
-        """The 2D point-to-line refinement of ``pose`` (:mod:`slamrt_plugins.tracker.line_refine`);
-        along the directions the lines leave free the pose takes ``prior`` (the prediction)."""
+        """The 2D point-to-line refinement of ``pose`` (:mod:`slamrt_plugins.tracker.line_refine`):
+        with ``line_wide_distance``, a first fit pairing points up to that far, then the fine
+        fit from it; along the directions the lines leave free the pose takes ``prior`` (the
+        prediction) with ``corridor_prior``, else KISS-ICP's value."""
         if self.lines is None:
             return pose
+        wide = self.params.line_wide_distance
+        if wide is not None and wide > self.lines.max_distance:
+            first = self.lines.refine(points, pose, max_distance=wide)
+            pose = first.pose if first.matched else pose
         along = prior if self.params.corridor_prior else None
         return self.lines.refine(points, pose, prior=along).pose
 

@@ -141,16 +141,19 @@ class LineWindow:
         pose: np.ndarray,
         min_matched: int = 10,
         prior: np.ndarray | None = None,
+        max_distance: float | None = None,
     ) -> Refinement:
         """Refine ``pose`` (4x4) of ``source`` ((N, 2|3), body frame); None-safe: returns the
         start with ``matched = 0`` when the window has too few lines. With ``prior`` (4x4, the
         odometry's prediction), the directions the lines leave free take the prior's value.
+        ``max_distance``: the correspondence distance of this fit (default: the window's).
 
         Each query of the window's nearest points serves up to ``reuse`` Gauss-Newton steps
         (the first of them gives ``rms`` and ``information``); the fit stops at the first step
         under ``tolerance``, or after ``iterations`` steps.
         """
         start = pose
+        reach = self.max_distance if max_distance is None else max_distance
         if self._tree is None or len(source) == 0:
             return Refinement(start.copy(), 0, math.inf, np.zeros((3, 3)))
         p = np.ascontiguousarray(source[:, :2], dtype=np.float64)
@@ -164,7 +167,7 @@ class LineWindow:
             c, s = math.cos(theta), math.sin(theta)
             q = p @ np.array(((c, s), (-s, c)))
             q += (x, y)
-            distance, index = self._tree.query(q, distance_upper_bound=self.max_distance)
+            distance, index = self._tree.query(q, distance_upper_bound=reach)
             found = np.flatnonzero(distance < math.inf)
             matched = len(found)
             if matched < min_matched:

@@ -100,3 +100,30 @@ def test_empty_window_returns_the_start() -> None:
     result = LineWindow().refine(walls(ROOM), start)
     assert result.matched == 0
     assert np.allclose(result.pose, start)
+
+
+HALL = [((-12, -5), (12, -5)), ((12, -5), (12, 5)), ((12, 5), (-12, 5)), ((-12, 5), (-12, -5)),
+        ((6, -5), (6, -2)), ((-7, 5), (-7, 2))]  # fmt: skip
+
+
+def test_a_wide_first_fit_takes_out_a_heading_error_the_fine_fit_cannot_reach() -> None:
+    """10 degrees off in a hall whose walls are 5-12 m away: every point is 0.9-2 m from its
+    wall, beyond the fine fit's 0.3 m pairing; measured: the fine fit alone ends 6.1 degrees
+    off with 222 of 740 points matched, a first fit pairing up to 1 m then the fine fit end
+    under 0.001 degrees off with all matched."""
+    world = walls(HALL)
+    window = LineWindow()
+    window.add(world)
+    scan = body(world[::2], pose2d(0.0, 0.0, 0.0))
+    start = pose2d(0.0, 0.0, 10.0)
+
+    def yaw_error(pose: np.ndarray) -> float:
+        return abs(math.degrees(math.atan2(pose[1, 0], pose[0, 0])))
+
+    fine = window.refine(scan, start)
+    assert yaw_error(fine.pose) > 3.0
+    first = window.refine(scan, start, max_distance=1.0)
+    both = window.refine(scan, first.pose)
+    assert yaw_error(both.pose) < 0.05
+    assert np.linalg.norm(both.pose[:2, 3]) < 0.01
+    assert both.matched == len(scan)
