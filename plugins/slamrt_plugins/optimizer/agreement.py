@@ -16,10 +16,23 @@ enough within ``lost_after_load`` frames of the load when the tracker lost the l
 whatever the agreement (a corridor wall lies near half the points of a wrong scan): the
 chart would otherwise go to ``Idle`` and keep the closure (on Intel a single wrong pool claiming
 an 8 m displacement bent 60 odometry edges with none above its quantile). Only a load that a
-closure of the graph explains counts (one touching the loaded local maps). Measured on Intel
-with the ``consensus`` validator, all of whose pools were right: after about 10 frames in
-Localized the tracker drifted from the loaded map (0.2 m, 8 degrees), bringing the agreement
-alone to 0.3-0.46 while the tracker's inlier ratio mostly stayed above 0.5: both must drop.
+closure of the graph explains counts (one touching the loaded local maps). Within the same
+``lost_after_load`` frames, a frame the tracker barely fits (inlier ratio below
+``max_lost_inlier_ratio``), tracked or lost for another reason (``free_space_conflict``,
+``odometry_disagreement``: its pose is then the prediction from the load), is one frame of
+evidence when it contradicts the map: agreement below ``min_agreement``, or (2D) a share of
+the map's points seen through (below) above ``max_see_through``, whether or not
+``see_through`` is on. Measured on belgioioso with the relocalizer's local check off (a
+relocalization 8.2-8.4 m off the reference at scans 104-108 accepted): the next frame fit the
+loaded map with inliers 0.14-0.21 and agreement 0.34-0.57, and saw through 0.21-0.38 of the
+map's points; the right frames of that log saw through 0.11-0.19 with inliers 0.8-1.0. On
+orebro (no odometry) a right relocalization was lost two frames after its load
+(``free_space_conflict``, inliers 0.50, agreement 0.23 at the prediction) and tracked with
+inliers 0.22-0.25, agreement 0.74 and 0.11 seen through before: the inlier bound and the
+contradiction keep it out. Measured on Intel with the ``consensus`` validator, all of whose
+pools were right: after about 10 frames in Localized the tracker drifted from the loaded map
+(0.2 m, 8 degrees), bringing the agreement alone to 0.3-0.46 while the tracker's inlier ratio
+mostly stayed above 0.5: both must drop.
 
 **Seen through** (2D): the agreement only counts scan points near the map, so a robot that
 looks into a room unlike the one the map has there sees mostly "new ground" and agrees; the
@@ -93,6 +106,13 @@ class AgreementParams(ParamsModel):
     lost_after_load: int = Field(
         2, ge=0, description="Frames after a load in which one lost, disagreeing frame is enough."
     )
+    max_lost_inlier_ratio: float = Field(
+        0.25,
+        ge=0.0,
+        le=1.0,
+        description="Right after a load, a frame the tracker fits below this inlier ratio is "
+        "evidence when it contradicts the map (agreement or seen-through share).",
+    )
     see_through: bool = Field(False, description="Run the seen-through test (2D).")
     see_through_margin: float = Field(
         0.5, gt=0.0, description="A return this much beyond a map point sees through it, m."
@@ -137,6 +157,8 @@ class MapAgreement:
     """Counts frames whose scan disagrees with the local maps the robot is localized in."""
 
     COUNTED = ("ok", "low_inlier_ratio")
+    #: losses that say the scan does not fit the loaded map, judged right after a load only
+    AFTER_LOAD = ("free_space_conflict", "odometry_disagreement")
 
     def __init__(self, params: AgreementParams) -> None:
         self.params = params
@@ -180,22 +202,28 @@ class MapAgreement:
         if frame_id != self._frame_id:  # a new load: new evidence
             self.streak, self._frame_id, self._since_load, self.through = 0, frame_id, 0, 0
         self._since_load += 1
-        if tracking.reason not in self.COUNTED:
+        p = self.params
+        after_load = self._since_load <= p.lost_after_load
+        reason = tracking.reason
+        if reason not in self.COUNTED and not (reason in self.AFTER_LOAD and after_load):
             return self._evidence()
         dim = by_dimension(atlas.dimension, 2, 3)
         agreement = self.agreement(atlas, node, tracking, version, dim)
         self.last = agreement
-        if agreement is not None:
-            tracker = float(tracking.inlier_ratio or 0.0)
-            low = agreement < self.params.min_agreement and tracker < self.params.max_inlier_ratio
+        tracker = float(tracking.inlier_ratio or 0.0)
+        if agreement is not None and reason in self.COUNTED:
+            low = agreement < p.min_agreement and tracker < p.max_inlier_ratio
             self.streak = self.streak + 1 if low else 0
-            lost = tracking.reason == "low_inlier_ratio"
-            if lost and self._since_load <= self.params.lost_after_load:
+            if reason == "low_inlier_ratio" and after_load:
                 # the load itself was wrong: a right pool puts the tracker where its scans
                 # match the loaded map (Intel, a wrong pool: inliers 0.06 on the next frame,
                 # while half of the scan lay near some corridor wall of the map, agreement 0.53)
-                self.streak = max(self.streak, self.params.frames)
-        p = self.params
+                self.streak = max(self.streak, p.frames)
+        if after_load and tracker < p.max_lost_inlier_ratio:
+            if self._contradicts(atlas, node, tracking, agreement, dim):
+                self.streak = max(self.streak, p.frames)
+        if reason not in self.COUNTED:
+            return self._evidence()
         if is_planar(dim) and (p.see_through or p.free_space):
             bad: bool | None = None  # None: neither test had enough to judge
             if p.see_through:
@@ -212,6 +240,24 @@ class MapAgreement:
             if bad is not None:
                 self.through = self.through + 1 if bad else 0
         return self._evidence()
+
+    def _contradicts(
+        self,
+        atlas: Atlas,
+        node: int,
+        tracking: TrackingResult,
+        agreement: float | None,
+        dim: int,
+    ) -> bool:
+        """Whether a frame right after a load that the tracker barely fits contradicts the
+        map: few of its known-ground points on the map, or (2D) its beams through the map's
+        walls (``max_see_through``)."""
+        if agreement is not None and agreement < self.params.min_agreement:
+            return True
+        if not is_planar(dim):
+            return False
+        share = self.seen_through(atlas, node, tracking)
+        return share is not None and share > self.params.max_see_through
 
     def _evidence(self) -> bool:
         p = self.params

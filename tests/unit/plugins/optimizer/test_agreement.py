@@ -62,3 +62,63 @@ def test_a_confident_tracker_or_an_unexplained_load_is_no_evidence() -> None:
     fresh = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=1))
     assert not fresh.update(atlas, tracking(wrong, scan, 0.3), version=0)
     assert not fresh.update(atlas, None, version=0) and fresh.streak == 0
+
+
+def lost(pose: np.ndarray, scan: np.ndarray, inliers: float, reason: str) -> TrackingResult:
+    """A frame after the load with ``reason`` (``ok``: tracked)."""
+    return tracking_result(
+        ok=reason == "ok",
+        reason=reason,
+        pose=pose,
+        points=scan,
+        frame_node=0,
+        inlier_ratio=inliers,
+        frame_id=1,
+    )
+
+
+def test_a_frame_barely_fit_right_after_a_wrong_load_is_evidence_at_once() -> None:
+    """The tracker barely fits the loaded map on the next frame (tracked, or lost not for its
+    inliers): at a wrong load the scan disagrees with the map, at a right one it agrees."""
+    atlas, walls = room()
+    scan = walls[::3] - np.array([3.0, 2.0, 0.0])
+    right = se2(1.0, -1.0, 0.0)
+    wrong = right @ se2(0.25, 0.6, -0.4)
+    for reason in ("ok", *MapAgreement.AFTER_LOAD):
+        test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
+        assert test.update(atlas, lost(wrong, scan, 0.1, reason), version=0)
+        assert test.last is not None and test.last < 0.4
+        test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
+        assert not test.update(atlas, lost(right, scan, 0.1, reason), version=0)
+        assert test.last is not None and test.last > 0.9 and test.streak == 0
+        # the tracker still matched a share of the scan: a loss of its own, no evidence
+        test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
+        assert not test.update(atlas, lost(wrong, scan, 0.5, reason), version=0)
+
+
+def test_a_loss_long_after_the_load_is_no_evidence() -> None:
+    atlas, walls = room()
+    scan = walls[::3] - np.array([3.0, 2.0, 0.0])
+    right = se2(1.0, -1.0, 0.0)
+    wrong = right @ se2(0.25, 0.6, -0.4)
+    test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3, lost_after_load=2))
+    for _ in range(2):
+        assert not test.update(atlas, tracking(right, scan, 0.9), version=0)
+    assert not test.update(atlas, lost(wrong, scan, 0.1, "odometry_disagreement"), version=0)
+
+
+def test_beams_through_a_map_wall_right_after_the_load_are_evidence() -> None:
+    """The scan lies on the map (agreement 1.0) but its beams pass where the map has the wall
+    at x = 4 m: 0.078 of the tested map points seen through (measured), 0 for the full scan."""
+    atlas, walls = room()
+    inner = (np.abs(walls[:, 0] - 4.0) < 1e-9) & (walls[:, 1] <= 3.0)
+    right = se2(1.0, -1.0, 0.0)
+    params = AgreementParams(exclude_recent_nodes=0, frames=3, max_see_through=0.04)
+    through = walls[~inner][::3] - np.array([3.0, 2.0, 0.0])
+    test = MapAgreement(params)
+    assert test.update(atlas, lost(right, through, 0.1, "ok"), version=0)
+    assert test.last is not None and test.last > 0.9
+    full = walls[::3] - np.array([3.0, 2.0, 0.0])
+    assert not MapAgreement(params).update(atlas, lost(right, full, 0.1, "ok"), version=0)
+    # the tracker fits the scan: its own map holds what the beams saw, no evidence
+    assert not MapAgreement(params).update(atlas, lost(right, through, 0.5, "ok"), version=0)
