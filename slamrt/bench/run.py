@@ -30,6 +30,11 @@ machine slows both alike. Per run:
   which). It includes the frames held in memory (``frames_rss_mb``: the resident memory
   before the first run) and the bare loop.
 
+``sparse_solver`` names the pose graph's sparse factorisation in use
+(:func:`slamrt.posegraph.linear.solver_name`: ``cholmod`` when scikit-sparse is installed, else
+``superlu``): the two round differently, so a run's poses, and what the chart does after, can
+differ with it; compare benches and runs made with the same one.
+
 The result's figures are medians over the runs (``max_ms`` of the latencies, ``frame_max_ms``
 and ``peak_rss_mb``: the largest over the runs); ``runs`` keeps every run's figures.
 """
@@ -59,6 +64,7 @@ from slamrt.errors import SlamrtError
 from slamrt.io.sources import open_source
 from slamrt.mapstore.settings import StoreDurability
 from slamrt.measurement import Measurement
+from slamrt.posegraph.linear import solver_name
 
 #: Name of the time outside the components' operations in ``roles``.
 ENGINE = "engine"
@@ -120,6 +126,7 @@ class RunBench:
     dimension: int
     repeat: int
     durability: str
+    sparse_solver: str
     ratio: float
     ratio_cpu: float
     ratio_with_final: float
@@ -395,6 +402,7 @@ def bench_run(
         dimension=frames[0].dimension,
         repeat=repeat,
         durability=str(getattr(store_params, "durability", "")),
+        sparse_solver=solver_name(),
         ratio=statistics.median(r.ratio for r in runs),
         ratio_cpu=statistics.median(r.ratio_cpu for r in runs),
         ratio_with_final=statistics.median(r.ratio_with_final for r in runs),
@@ -427,7 +435,7 @@ def _print_table(result: RunBench) -> None:
     console = Console()
     console.print(
         f"{result.data}: {result.frames} frames ({result.dimension}D), {result.repeat} runs, "
-        f"checkpoints by {result.durability or '?'}",
+        f"checkpoints by {result.durability or '?'}, sparse solver {result.sparse_solver}",
         markup=False,
         highlight=False,
     )

@@ -111,19 +111,24 @@ def icp(
     pose = np.asarray(initial, dtype=float).copy()
     distance = max_distance
     done = 0
+    # a neighbour the tree does not find has index len(points): pairs with a valid normal in
+    # one lookup
+    valid = np.append(np.asarray(target.valid, dtype=bool), False)
+    ridge = 1e-9 * np.eye(model.dof)
     for _ in range(iterations):
         done += 1
         moved = model.move(pose, source)
-        d, idx = target.tree.query(moved, distance_upper_bound=distance)
-        ok = np.isfinite(d)
-        ok[ok] &= target.valid[idx[ok]]
-        if ok.sum() < model.min_pairs:
+        _, idx = target.tree.query(moved, distance_upper_bound=distance)
+        ok = valid[idx]
+        if np.count_nonzero(ok) < model.min_pairs:
             break
-        p, n = moved[ok], target.normals[idx[ok]]
-        r = np.einsum("ij,ij->i", p - target.points[idx[ok]], n)
+        paired = idx[ok]
+        p, n = moved[ok], target.normals[paired]
+        r = np.einsum("ij,ij->i", p - target.points[paired], n)
         jac = model.jacobian(p, n)
-        w = np.where(np.abs(r) <= huber, 1.0, huber / np.maximum(np.abs(r), 1e-12))
-        h = jac.T @ (jac * w[:, None]) + 1e-9 * np.eye(model.dof)
+        size = np.abs(r)
+        w = np.where(size <= huber, 1.0, huber / np.maximum(size, 1e-12))
+        h = jac.T @ (jac * w[:, None]) + ridge
         step = -np.linalg.solve(h, jac.T @ (w * r))
         pose = model.update(step) @ pose
         distance = max(3.0 * inlier_distance, 0.7 * distance)
@@ -135,11 +140,11 @@ def icp(
     counts = np.ones(len(source), dtype=bool) if counted is None else np.asarray(counted)
     inliers = int((ok & counts).sum())
     overlap = inliers / max(int(counts.sum()), 1)
-    good = ok.copy()
-    good[ok] &= target.valid[idx[ok]]
-    if good.sum() >= model.dof:
-        p, n = moved[good], target.normals[idx[good]]
-        r = np.einsum("ij,ij->i", p - target.points[idx[good]], n)
+    good = valid[idx]
+    if np.count_nonzero(good) >= model.dof:
+        paired = idx[good]
+        p, n = moved[good], target.normals[paired]
+        r = np.einsum("ij,ij->i", p - target.points[paired], n)
         rmse = float(np.sqrt(np.mean(r**2)))
         jac = model.jacobian(p, n)
         count = len(r)

@@ -33,7 +33,8 @@ class LineTarget:
         k = min(neighbours, len(self.xy))
         _, index = self.tree.query(self.xy, k=k)
         index = np.asarray(index).reshape(len(self.xy), -1)
-        nb = self.xy[index] - self.xy[index].mean(axis=1, keepdims=True)
+        near = self.xy[index]
+        nb = near - near.mean(axis=1, keepdims=True)
         cov = np.einsum("nki,nkj->nij", nb, nb) / max(k, 1)
         values, vectors = np.linalg.eigh(cov)
         self.normals = vectors[:, :, 0]  # eigenvector of the smallest eigenvalue

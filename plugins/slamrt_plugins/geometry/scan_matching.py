@@ -10,9 +10,12 @@
 * :func:`correlative_match` finds the pose of a scan in the grid's frame that maximises the
   mean likelihood of its points over a window of x, y and theta around a guess: every
   rotation of the window is tried, translations are searched by branch and bound over the
-  pyramid, all in numpy per level. The search is exact: it returns the pose the exhaustive
-  search returns (the best score above ``min_score``; among equal scores the first in
-  (rotation, x, y) order), whatever the pyramid's depth.
+  pyramid, all in numpy per level; before a level is pruned, a greedy descent from its best
+  branch to full resolution raises the score branches must reach. Candidates whose points
+  reach off the grid read a copy of the level over the search's window with the border
+  values extended (the same values, without clipping each lookup). The search is exact: it
+  returns the pose the exhaustive search returns (the best score above ``min_score``; among
+  equal scores the first in (rotation, x, y) order), whatever the pyramid's depth.
 * :func:`correlative_search` is the same search as a generator that yields the work done
   (point lookups) every few hundred thousand lookups and returns the match, so that a caller
   can spread one search over several frames with a deterministic work budget.
@@ -143,11 +146,145 @@ class LikelihoodGrid:
 
 def _shifted_max(grid: np.ndarray, step: int) -> np.ndarray:
     """``max`` of a grid and its copies shifted by ``step`` cells in x, y and both (0-padded)."""
-    out = grid.copy()
-    out[:-step, :] = np.maximum(out[:-step, :], grid[step:, :])
-    shifted = out.copy()
-    out[:, :-step] = np.maximum(out[:, :-step], shifted[:, step:])
+    rows = grid.copy()
+    np.maximum(rows[:-step], grid[step:], out=rows[:-step])
+    out = rows.copy()
+    np.maximum(out[:, :-step], rows[:, step:], out=out[:, :-step])
     return out
+
+
+class _Cells:
+    """A search's point cells at each of its rotations, and the means of a level's values over
+    them at candidate offsets (the search's inner loop).
+
+    A candidate whose cells all lie on the grid reads the level at its rotation's flat indices
+    plus one offset. One reaching off the grid reads border cells (each axis clipped); once a
+    level has had as many such lookups as a *window* of it holds, the level's window is copied
+    out with its border values extended (every cell any candidate of the search can reach,
+    each the value the clipped lookup reads), and every later candidate of that level reads it
+    unclipped. The values read are the same either way, so the means are.
+
+    Args:
+        bx, by: padded cell indices (R, N) of the points at each rotation.
+        shape: the padded grid's shape (every level's).
+        reach: most cells a candidate's offset moves a point on either axis.
+        rows: most candidates scored at once (the buffers' rows).
+    """
+
+    def __init__(
+        self, bx: np.ndarray, by: np.ndarray, shape: tuple[int, int], reach: int, rows: int
+    ) -> None:
+        self.nx, self.ny = shape
+        self.points = bx.shape[1]
+        self.x_low, self.x_high = bx.min(axis=1), bx.max(axis=1)
+        self.y_low, self.y_high = by.min(axis=1), by.max(axis=1)
+        self.bx, self.by = bx.astype(np.intp), by.astype(np.intp)
+        self.flat_cells = self.bx * self.ny + self.by
+        # the window of cells any candidate reaches
+        self.x0 = int(self.x_low.min()) - reach
+        self.y0 = int(self.y_low.min()) - reach
+        self.window = (
+            int(self.x_high.max()) + reach + 1 - self.x0,
+            int(self.y_high.max()) + reach + 1 - self.y0,
+        )
+        self._window_cells: np.ndarray | None = None
+        self._windows: dict[int, np.ndarray] = {}
+        self._clipped_lookups: dict[int, int] = {}
+        size = rows * self.points
+        self._index = np.empty(size, dtype=np.intp)
+        self._other = np.empty(size, dtype=np.intp)
+        self._values: np.ndarray | None = None
+
+    def means(
+        self, key: int, level: np.ndarray, rot: np.ndarray, dx: np.ndarray, dy: np.ndarray
+    ) -> np.ndarray:
+        """Mean of ``level`` (pyramid level ``key``) over the points at rotation ``rot`` moved by
+        ``(dx, dy)`` cells, per candidate (float32, one row of values per candidate)."""
+        window = self._windows.get(key)
+        if window is not None:
+            return self._in_window(window, rot, dx, dy)
+        nx, ny = self.nx, self.ny
+        inside = (
+            (self.x_low[rot] + dx >= 0)
+            & (self.x_high[rot] + dx < nx)
+            & (self.y_low[rot] + dy >= 0)
+            & (self.y_high[rot] + dy < ny)
+        )
+        flat = level.reshape(-1)
+        if inside.all():
+            return self._inside(flat, rot, dx * ny + dy)
+        outside = ~inside
+        lookups = self._clipped_lookups.get(key, 0) + int(outside.sum()) * self.points
+        self._clipped_lookups[key] = lookups
+        if 4 * lookups >= self.window[0] * self.window[1]:
+            window = self._windows[key] = self._extended(level)
+            return self._in_window(window, rot, dx, dy)
+        out = np.empty(len(rot), dtype=np.float32)
+        if inside.any():
+            out[inside] = self._inside(flat, rot[inside], dx[inside] * ny + dy[inside])
+        out[outside] = self._clipped(flat, rot[outside], dx[outside], dy[outside])
+        return out
+
+    def _rows(self, buffer: np.ndarray, count: int) -> np.ndarray:
+        return buffer[: count * self.points].reshape(count, self.points)
+
+    def _mean(self, flat: np.ndarray, index: np.ndarray) -> np.ndarray:
+        if self._values is None or self._values.dtype != flat.dtype:
+            self._values = np.empty(len(self._index), dtype=flat.dtype)
+        values = self._rows(self._values, len(index))
+        # the indices are valid: mode "clip" clips nothing and spares mode "raise"'s copy
+        np.take(flat, index, out=values, mode="clip")
+        result: np.ndarray = values.mean(axis=1)
+        return result
+
+    def _inside(self, flat: np.ndarray, rot: np.ndarray, offset: np.ndarray) -> np.ndarray:
+        """Candidates whose cells all lie on the grid."""
+        index = self._rows(self._index, len(rot))
+        np.take(self.flat_cells, rot, axis=0, out=index, mode="clip")
+        index += offset[:, None]
+        return self._mean(flat, index)
+
+    def _clipped(
+        self, flat: np.ndarray, rot: np.ndarray, dx: np.ndarray, dy: np.ndarray
+    ) -> np.ndarray:
+        """Candidates reaching off the grid: each axis clipped to the border cells."""
+        nx, ny = self.nx, self.ny
+        index = self._rows(self._index, len(rot))
+        np.take(self.bx, rot, axis=0, out=index, mode="clip")
+        index += dx[:, None]
+        np.clip(index, 0, nx - 1, out=index)
+        index *= ny
+        other = self._rows(self._other, len(rot))
+        np.take(self.by, rot, axis=0, out=other, mode="clip")
+        other += dy[:, None]
+        np.clip(other, 0, ny - 1, out=other)
+        index += other
+        return self._mean(flat, index)
+
+    def _extended(self, level: np.ndarray) -> np.ndarray:
+        """The level over the search's window, each cell the value its clipped lookup reads."""
+        (x0, width), (y0, height) = (self.x0, self.window[0]), (self.y0, self.window[1])
+        x_low, x_high = min(max(x0, 0), self.nx - 1), min(max(x0 + width, 1), self.nx)
+        y_low, y_high = min(max(y0, 0), self.ny - 1), min(max(y0 + height, 1), self.ny)
+        pads = ((x_low - x0, x0 + width - x_high), (y_low - y0, y0 + height - y_high))
+        if min(pads[0] + pads[1]) >= 0:  # the window overlaps the grid on both axes
+            block = level[x_low:x_high, y_low:y_high]
+            return np.pad(block, pads, mode="edge").reshape(-1)
+        rows = np.clip(np.arange(x0, x0 + width), 0, self.nx - 1)
+        columns = np.clip(np.arange(y0, y0 + height), 0, self.ny - 1)
+        return np.take(level, columns, axis=1)[rows].reshape(-1)
+
+    def _in_window(
+        self, window: np.ndarray, rot: np.ndarray, dx: np.ndarray, dy: np.ndarray
+    ) -> np.ndarray:
+        """Candidates read in a level's extended window (no cell of it is clipped)."""
+        height = self.window[1]
+        if self._window_cells is None:
+            self._window_cells = (self.bx - self.x0) * height + (self.by - self.y0)
+        index = self._rows(self._index, len(rot))
+        np.take(self._window_cells, rot, axis=0, out=index, mode="clip")
+        index += (dx * height + dy)[:, None]
+        return self._mean(window, index)
 
 
 def grid_work(grid: LikelihoodGrid) -> int:
@@ -250,27 +387,25 @@ def correlative_search(
 
     nx, ny = grid.pyramid[0].shape
     # a cell farther off the grid than the window reads the same border values as one at the
-    # window's distance: bounded indices, 32-bit when the flat index fits
-    bx = np.clip(bx, -half - 1, nx + half)
-    by = np.clip(by, -half - 1, ny + half)
-    index = np.int32 if (nx + 2 * half + 2) * (ny + 2 * half + 2) < 2**31 else np.int64
-    bx, by = bx.astype(index), by.astype(index)
+    # window's distance: bounded indices
+    cells = _Cells(
+        np.clip(bx, -half - 1, nx + half),
+        np.clip(by, -half - 1, ny + half),
+        (nx, ny),
+        half,
+        per_chunk,
+    )
+    n = len(xy)
 
     def bounds(cands: np.ndarray, level: int) -> Generator[int, None, np.ndarray]:
         out = np.empty(len(cands), dtype=np.float32)
-        flat = grid.pyramid[level].reshape(-1)
+        values = grid.pyramid[level]
         for lo in range(0, len(cands), per_chunk):
             chunk = cands[lo : lo + per_chunk]
-            ix = bx[chunk[:, 0]]
-            ix += chunk[:, 1:2].astype(index)
-            np.clip(ix, 0, nx - 1, out=ix)
-            ix *= ny
-            iy = by[chunk[:, 0]]
-            iy += chunk[:, 2:3].astype(index)
-            np.clip(iy, 0, ny - 1, out=iy)
-            ix += iy
-            out[lo : lo + per_chunk] = np.take(flat, ix).mean(axis=1)
-            yield len(chunk) * len(xy)
+            out[lo : lo + per_chunk] = cells.means(
+                level, values, chunk[:, 0], chunk[:, 1], chunk[:, 2]
+            )
+            yield len(chunk) * n
         return out
 
     def children(cands: np.ndarray, level: int) -> np.ndarray:
@@ -280,24 +415,32 @@ def correlative_search(
         keep = (kids_all[:, 1] <= half) & (kids_all[:, 2] <= half)
         return kids_all[keep]
 
+    def dive(branch: np.ndarray, level: int) -> Generator[int, None, tuple[float, int]]:
+        """Greedy descent from ``branch`` (``level`` > 0) to full resolution: the score of the
+        leaf it ends on and the candidates scored on the way."""
+        count = 0
+        while True:
+            kids = children(branch, level)
+            level -= 1
+            kid_scores = yield from bounds(kids, level)
+            count += len(kids)
+            best = int(np.argmax(kid_scores))
+            if level == 0:
+                return float(kid_scores[best]), count
+            branch = kids[[best]]
+
     scores = yield from bounds(cand, top)
     evaluated = len(cand)
-    # a greedy dive from the best top branch gives a first full-resolution score to prune with
-    dive, level = cand[[int(np.argmax(scores))]], top
-    while level > 0:
-        kids = children(dive, level)
-        level -= 1
-        kid_scores = yield from bounds(kids, level)
-        evaluated += len(kids)
-        dive = kids[[int(np.argmax(kid_scores))]]
-    dive_scores = yield from bounds(dive, 0)
-    floor, found = float(min_score), False
-    if float(dive_scores[0]) > floor:
-        floor, found = float(dive_scores[0]), True
     # exact: keep every branch whose bound reaches the best score found (ties too, so that the
-    # first of equal poses in (rotation, x, y) order is returned, as the exhaustive search does)
+    # first of equal poses in (rotation, x, y) order is returned, as the exhaustive search does);
+    # before pruning a level, a greedy dive from its best branch raises that score
+    floor, found = float(min_score), False
     level = top
     while level > 0 and len(cand):
+        leaf, count = yield from dive(cand[[int(np.argmax(scores))]], level)
+        evaluated += count
+        if leaf > floor:
+            floor, found = leaf, True
         keep = scores >= floor if found else scores > floor
         cand = children(cand[keep], level)
         level -= 1

@@ -47,6 +47,7 @@ def test_bench_run_measures_every_role_and_both_loops(drive: Path, tmp_path: Pat
     result = bench_run(drive, repeat=2, max_frames=30, workdir=tmp_path)
     assert result.frames == 30 and result.dimension == 2 and result.repeat == 2
     assert result.durability == "rename"
+    assert result.sparse_solver in {"cholmod", "superlu"}
     assert len(result.runs) == 2
     for value in (result.ratio, result.ratio_cpu, result.ratio_with_final):
         assert _finite_positive(value)

@@ -10,6 +10,7 @@ from slamrt_plugins.geometry.lie import se2
 from slamrt_plugins.geometry.scan_matching import (
     CHUNK_LOOKUPS,
     LikelihoodGrid,
+    _Cells,
     correlative_match,
     correlative_search,
     rotated_cells,
@@ -67,6 +68,73 @@ def test_branch_and_bound_returns_the_exhaustive_best(seed: int) -> None:
     angles, _, _ = rotated_cells(grid, source, guess, angular, step)
     want = se2(guess[0, 3] + ox * grid.resolution, guess[1, 3] + oy * grid.resolution, angles[r])
     np.testing.assert_allclose(match.pose, want, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_a_wide_window_over_a_small_grid_returns_the_exhaustive_best(seed: int) -> None:
+    """Windows several times the map's size (most candidates read border cells): same score
+    (to the bit) and pose as brute force."""
+    rng = np.random.default_rng(100 + seed)
+    grid = LikelihoodGrid(
+        rng.uniform(0.0, 0.6, size=(int(rng.integers(5, 30)), 2)),
+        resolution=0.05,
+        sigma=float(rng.uniform(0.05, 0.2)),
+        margin=0.1,
+        levels=int(rng.integers(2, 6)),
+    )
+    source = rng.uniform(-0.5, 0.5, size=(int(rng.integers(5, 30)), 2))
+    guess = se2(*rng.uniform(-0.5, 1.0, size=2), rng.uniform(-math.pi, math.pi))
+    args = (grid, source, guess, float(rng.uniform(0.6, 1.0)), 0.1, 0.05, 0.0)
+    expected = brute_force(*args)
+    match = correlative_match(*args)
+    assert expected is not None and match is not None
+    score, r, ox, oy = expected
+    assert match.score == score
+    angles, _, _ = rotated_cells(grid, source, guess, 0.1, 0.05)
+    want = se2(guess[0, 3] + ox * grid.resolution, guess[1, 3] + oy * grid.resolution, angles[r])
+    np.testing.assert_allclose(match.pose, want, atol=1e-12)
+
+
+def test_every_lookup_path_reads_the_same_means() -> None:
+    """The search's three ways to read a level (cells on the grid, clipped cells, the level's
+    extended window) give the bit-identical means of the clipped lookups, whatever the batch."""
+    rng = np.random.default_rng(21)
+    grid = LikelihoodGrid(rng.uniform(0, 1.0, size=(40, 2)), 0.05, 0.1, margin=0.1, levels=3)
+    angles, bx, by = rotated_cells(
+        grid, rng.uniform(-0.3, 0.3, (25, 2)), se2(0.5, 0.5, 0), 0.2, 0.1
+    )
+    half = 30
+    nx, ny = grid.pyramid[0].shape
+    bx = np.clip(bx + grid.pad, -half - 1, nx + half)
+    by = np.clip(by + grid.pad, -half - 1, ny + half)
+    count = 400
+    rot = rng.integers(0, len(angles), size=count)
+    dx, dy = rng.integers(-half, half + 1, size=(2, count))
+    on_grid = (
+        ((bx[rot] + dx[:, None]) >= 0).all(axis=1)
+        & ((bx[rot] + dx[:, None]) < nx).all(axis=1)
+        & ((by[rot] + dy[:, None]) >= 0).all(axis=1)
+        & ((by[rot] + dy[:, None]) < ny).all(axis=1)
+    )
+    assert 0 < on_grid.sum() < count  # both kinds of candidate
+    for level in range(grid.levels + 1):
+        values = grid.pyramid[level]
+        ix = np.clip(bx[rot] + dx[:, None], 0, nx - 1)
+        iy = np.clip(by[rot] + dy[:, None], 0, ny - 1)
+        expected = values[ix, iy].mean(axis=1)
+        one_by_one = []
+        for k in range(count):  # a fresh reader per candidate: too few lookups for a window
+            few = _Cells(bx, by, (nx, ny), half, 1)
+            one_by_one.append(
+                few.means(level, values, rot[k : k + 1], dx[k : k + 1], dy[k : k + 1])
+            )
+            assert not few._windows
+        many = _Cells(bx, by, (nx, ny), half, count)  # the whole batch: the window is copied
+        batch = many.means(level, values, rot, dx, dy)
+        assert level in many._windows
+        assert np.array_equal(np.concatenate(one_by_one), expected)
+        assert np.array_equal(batch, expected)
+        assert np.array_equal(many.means(level, values, rot[:7], dx[:7], dy[:7]), expected[:7])
 
 
 def test_ties_go_to_the_first_pose_in_search_order() -> None:
