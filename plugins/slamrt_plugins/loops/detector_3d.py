@@ -43,9 +43,11 @@ candidates with the 3D consensus validator (:mod:`slamrt_plugins.loops.validator
 planar one fits them point-to-line in x, y and gives 3x3 information, which the global
 optimizer drops on a 3D graph (a pool is accepted, no edge is inserted).
 
-Indoors (the simulator's 12 m hall) it needs finer settings than ``map_closures``' outdoor
-defaults: local maps 3 m apart with 0.1 m points (map merger) and a 0.05 m density image; with
-the defaults (10 m, 0.5 m, 0.5 m) no closure is found there.
+The density image's cell (``density_map_resolution``) is, unless set, derived from the data
+when the database is built: the first entry's ground extent over ``image_cells`` cells
+(:func:`density_resolution`), so that indoors (a 10-30 m entry: about 0.05 m) and outdoors
+(a 150 m street: about 0.7 m) ORB sees an image of the same size. One cell serves every entry
+of a database (the images of a match must share their scale).
 """
 
 from __future__ import annotations
@@ -66,6 +68,22 @@ from slamrt.posegraph.graph import EdgeKind, PoseGraph
 from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
 from slamrt_plugins.relocalizer.common import TimeBudget
+
+
+def density_resolution(cloud: np.ndarray, cells: int) -> float:
+    """The density-image cell that spans ``cloud``'s ground extent with ``cells`` cells, m.
+
+    The extent is the larger of the x and y spans between the 2nd and 98th percentiles (a few
+    far returns do not widen it); the cell is kept within 0.01-10 m (the parameters' bounds).
+    ORB needs an image of a few hundred pixels: a fixed cell gives a 12 m hall a 24-pixel
+    image at 0.5 m and a 150 m street a 3000-pixel one at 0.05 m.
+    """
+    xy = np.asarray(cloud, dtype=float)[:, :2]
+    if len(xy) < 2 or not np.all(np.isfinite(xy)):
+        raise ValueError("density_resolution needs two or more finite points")
+    low, high = np.percentile(xy, [2.0, 98.0], axis=0)
+    span = float(np.max(high - low))
+    return float(np.clip(span / cells, 0.01, 10.0))
 
 
 def closure_database(resolution: float, density_threshold: float, hamming: int) -> Any:
@@ -95,11 +113,14 @@ class LoopDetector3DParams(ParamsModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    density_map_resolution: float = Field(
-        0.5,
+    density_map_resolution: float | None = Field(
+        None,
         ge=0.01,
         le=10.0,
-        description="Density image cell, m (map_closures' default; 0.05 indoors).",
+        description="Density image cell, m (None: the first entry's extent / image_cells).",
+    )
+    image_cells: int = Field(
+        200, ge=20, le=5000, description="Density image cells across the first entry's extent."
     )
     density_threshold: float = Field(
         0.05, ge=0.0, lt=1.0, description="Density below this share of the peak is dropped."
@@ -141,6 +162,7 @@ class MapClosuresLoopDetector:
     def __init__(self, params: LoopDetector3DParams, context: SlamContext | None = None) -> None:
         self.params = params
         self.database: Any = None
+        self.resolution = params.density_map_resolution or 0.0  # set with the database
         self.entries: list[int] = []  # database id -> anchor node id
         self._entered: set[int] = set()
         self.pending: list[int] = []
@@ -194,8 +216,9 @@ class MapClosuresLoopDetector:
         if len(cloud) < p.min_points:
             return []
         if self.database is None:
+            self.resolution = p.density_map_resolution or density_resolution(cloud, p.image_cells)
             self.database = closure_database(
-                p.density_map_resolution, p.density_threshold, p.hamming_distance_threshold
+                self.resolution, p.density_threshold, p.hamming_distance_threshold
             )
         query_id = len(self.entries)
         self.entries.append(node)  # the id is used even if the call fails: ids stay in order
@@ -239,7 +262,8 @@ class MapClosuresLoopDetector:
             kept.append((inliers, target, np.asarray(c.pose, dtype=float)))
         kept.sort(key=lambda k: -k[0])
         out = []
-        r, step = p.density_map_resolution, math.radians(1.0)
+        r = self.resolution or density_resolution(cloud, p.image_cells)
+        step = math.radians(1.0)
         information = np.diag([1 / r**2] * 3 + [1 / step**2] * 3)
         for inliers, target, pose in kept[: p.max_candidates]:
             ids = neighbours(graph, target, p.target_neighbours)

@@ -61,7 +61,9 @@ class LoopValidator3DParams(LoopValidatorParams):
     inlier_distance: float = Field(0.15, gt=0.0, description="Overlap pairing distance, m.")
     min_overlap: float = Field(0.5, ge=0.0, le=1.0, description="Least ICP overlap ratio.")
     max_rmse: float = Field(0.08, gt=0.0, description="Largest point-to-plane RMS residual, m.")
-    max_icp_shift: float = Field(0.6, gt=0.0, description="Largest ICP move from the match, m.")
+    max_icp_shift: float = Field(
+        1.0, gt=0.0, description="Largest ICP move from the match, m (ICP's first reach)."
+    )
     chi2_threshold: float = Field(16.81, gt=0.0, description="Cycle chi2 bound (6 dof, 99%).")
     information_points: int = Field(100, ge=1, description="Points the information counts.")
     voxel: float = Field(0.15, gt=0.0, description="Thinning voxel of the ICP clouds, m.")

@@ -10,10 +10,12 @@ repeatable):
 
 1. *Places.* Every node of every earlier map becomes one entry of a
    :class:`map_closures.MapClosures` database: its local map with ``place_neighbours`` local
-   maps on each side, in its frame. ``map_closures`` never matches the 3 most recent entries,
-   so three blank entries (a single point, no features) follow each batch of places before a
-   query is made. Places are added incrementally as earlier maps gain nodes; an entry whose
-   node has since joined the current map is ignored.
+   maps on each side, in its frame. The density image's cell is, unless set, the first
+   place's ground extent over ``image_cells`` cells
+   (:func:`~slamrt_plugins.loops.detector_3d.density_resolution`). ``map_closures`` never
+   matches the 3 most recent entries, so three blank entries (a single point, no features)
+   follow each batch of places before a query is made. Places are added incrementally as
+   earlier maps gain nodes; an entry whose node has since joined the current map is ignored.
 2. *Query.* When the current map has a new newest node, or every ``query_every`` frames, the
    query is that node's local map with ``query_maps - 1`` before it (its frame). Its closures
    with at least ``min_inliers`` inliers whose entry is a place of an earlier map (every query
@@ -27,10 +29,13 @@ repeatable):
    kidnapping shows no wheel motion: that guess fails its ICP.
 3. *Validate.* Each candidate goes to a :class:`~slamrt_plugins.loops.validator_3d.
    ConsensusLoopValidator3D` kept per target map: point-to-plane ICP verification, then a
-   pool over time accepted only when enough candidates from different query nodes agree with
-   each other through the odometry of both maps, and no disjoint set agrees as well
-   (perceptual aliasing), neither in its own pool nor among the same query nodes'
-   candidates in another map's (decided after the query is matched in every map).
+   pool over time (a candidate stays while it is younger than the consensus' ``pool_frames``
+   or its query node is one of the current map's ``pool_nodes`` newest: local maps 10 m
+   apart take longer than ``pool_frames`` to drive) accepted only when enough candidates
+   from different query nodes agree with each other through the odometry of both maps, and
+   no disjoint set agrees as well (perceptual aliasing), neither in its own pool nor among
+   the same query nodes' candidates in another map's (decided after the query is matched in
+   every map).
 
 On acceptance it writes ``ctx.board.accepted`` of kind ``EdgeKind.RELOCALIZATION`` (the
 global optimizer merges the maps through them) and ``ctx.board.handover`` (with
@@ -59,7 +64,7 @@ from slamrt.components.context import SlamContext
 from slamrt.config.types import ParamsModel
 from slamrt_plugins.geometry.icp3d import voxel_thin
 from slamrt_plugins.geometry.lie import transform
-from slamrt_plugins.loops.detector_3d import closure_database
+from slamrt_plugins.loops.detector_3d import closure_database, density_resolution
 from slamrt_plugins.loops.graph import neighbours, points_in_frame
 from slamrt_plugins.loops.localized import LocalizedWatch
 from slamrt_plugins.loops.validator import rival_sets
@@ -87,11 +92,14 @@ class Relocalizer3DParams(ParamsModel):
         0.5, gt=0.0, description="Budget: map_closures operations (place or query) per frame."
     )
     burst_ops: float = Field(8.0, gt=0.0, description="Budget: most operations in one frame.")
-    density_map_resolution: float = Field(
-        0.5,
+    density_map_resolution: float | None = Field(
+        None,
         ge=0.01,
         le=10.0,
-        description="Density image cell, m (map_closures' default; 0.05 indoors).",
+        description="Density image cell, m (None: the first place's extent / image_cells).",
+    )
+    image_cells: int = Field(
+        200, ge=20, le=5000, description="Density image cells across the first place's extent."
     )
     density_threshold: float = Field(
         0.05, ge=0.0, lt=1.0, description="Density below this share of the peak is dropped."
@@ -105,6 +113,11 @@ class Relocalizer3DParams(ParamsModel):
     min_query_points: int = Field(100, ge=10, description="Fewer query points: no search.")
     place_neighbours: int = Field(1, ge=0, description="Local maps each side in a place.")
     candidates: int = Field(3, ge=1, description="Place matches per query, most inliers first.")
+    pool_nodes: int = Field(
+        3,
+        ge=1,
+        description="A candidate stays pooled while its query node is one of this many newest.",
+    )
     load_neighbours: int = Field(2, ge=0, description="Local maps each side loaded with target.")
     odometry_prior: bool = Field(
         True, description="Also try where the odometry across the last loss points to."
@@ -127,6 +140,12 @@ class Relocalizer3DParams(ParamsModel):
     consensus: LoopValidator3DParams = Field(
         default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
     )
+
+
+def recent_nodes(graph: Any, map_id: int, count: int) -> set[int]:
+    """The ``count`` newest nodes (highest ids) of map ``map_id``."""
+    ids = sorted(k for k, n in graph.nodes.items() if n.map_id == map_id)
+    return set(ids[-count:])
 
 
 class LocalizedWatch3D(LocalizedWatch):
@@ -162,6 +181,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         self.stats = {"places": 0, "queries": 0, "matches": 0, "verified": 0, "accepted": 0}
         self.stats["errors"] = self.stats["prior_jobs"] = 0
         self.database: Any = None  # the map_closures database (built on the first insert)
+        self.resolution = params.density_map_resolution or 0.0  # set with the database
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
         self._placed: set[int] = set()
         self._padded = True
@@ -239,8 +259,9 @@ class MapClosuresRelocalizer(RelocalizerDriver):
     def _insert(self, cloud: np.ndarray, place: int | None) -> list[Any]:
         p = self.params
         if self.database is None:
+            self.resolution = p.density_map_resolution or density_resolution(cloud, p.image_cells)
             self.database = closure_database(
-                p.density_map_resolution, p.density_threshold, p.hamming_distance_threshold
+                self.resolution, p.density_threshold, p.hamming_distance_threshold
             )
         query_id = len(self.entries)
         self.entries.append(place)
@@ -271,7 +292,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
     ) -> Pool | None:
         """Verify each (inliers, place, pose) job and pool it; the accepted pool or None."""
         p, graph = self.params, atlas.graph
-        r = p.density_map_resolution
+        r = self.resolution
         information = np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3)
         touched: list[int] = []
         for inliers, target, pose in jobs:
@@ -300,8 +321,11 @@ class MapClosuresRelocalizer(RelocalizerDriver):
                 continue
             self.stats["verified"] += 1
             validator.pool.append(dict(verified, frame=frame))
+            recent = recent_nodes(graph, graph.nodes[source].map_id, p.pool_nodes)
             validator.pool = [
-                c for c in validator.pool if frame - c["frame"] <= p.consensus.pool_frames
+                c
+                for c in validator.pool
+                if frame - c["frame"] <= p.consensus.pool_frames or c["source_node"] in recent
             ]
             if map_id not in touched:
                 touched.append(map_id)

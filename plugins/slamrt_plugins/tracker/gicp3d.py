@@ -19,16 +19,35 @@ the points with a map voxel mean within ``known_factor`` reaches, so that new gr
 count against a frame),
 ``degenerate`` (the point-to-plane translational information per point, ``mean(n n^T)`` over
 the matched points' normals, has an eigenvalue below
-``min_eigenvalue``), ``odometry_disagreement`` (with odometry, the registered motion differs
-from the odometry's by more than ``max_odometry_translation`` metres or
-``max_odometry_rotation_deg``).
+``min_eigenvalue``), ``free_space_conflict`` (more than ``max_conflict`` of one scan's points,
+the frame at its registered pose or the last accepted frame, lie where the other saw through:
+:func:`free_space_conflict` of their :class:`RangeImage3D`, ``cell_deg`` cells, tolerance
+``margin_factor`` resolutions plus ``margin_rate`` per metre), ``odometry_disagreement`` (with
+odometry, the registered motion differs from the odometry's by more than
+``max_odometry_translation`` metres or ``max_odometry_rotation_deg``).
+
+The inlier ratio is measured against the voxel map, so it depends on what the map holds: after
+``load_local_map`` re-seeds it with a merged map's points, a scan of another place can find
+more than half its points near some surface. The free-space check compares two scans only
+(the map plays no part): a scan at the right pose puts almost none of its points in the space
+the last frame saw empty (simulated 16-ring runs: 0.025 at most), a scan of another place puts
+walls there (0.2-0.3 on the simulated teleports). Seeing new ground (beyond the last frame's
+walls, or outside its view) is no conflict. The last accepted frame moves with the pose on
+``load_local_map`` and is forgotten on ``reset``.
+
+Without odometry, a frame that fails ``low_inlier_ratio`` or ``free_space_conflict`` from the
+constant-velocity guess is aligned again from the last pose moved by the velocity scaled by
+each of ``retry_scales`` (0: the last pose), and the passing attempt with the least conflict
+is taken: a sensor that stops or speeds up, or frames that come at uneven intervals (dropped
+frames), break the constant velocity, and GICP from a guess a few metres off can settle at a
+wrong pose whose known-space inlier ratio still passes (the free-space check flags it).
 
 The contract is the ``kiss_icp`` tracker's (:mod:`slamrt_plugins.tracker.kiss_icp`): one
 :class:`~slamrt.components.board.TrackingResult` per frame on ``ctx.board.tracking``;
-``reset`` starts a new frame at the identity, ``load_local_map`` re-seeds the map and the pose
-from ``ctx.board.handover``; ``information`` is the point-to-plane ``J^T J / n`` (translation
-first, body frame) times ``min(n, information_points) / information_sigma^2``; ``gap`` is the
-odometry chained across a loss.
+``reset`` starts a new frame at the identity, ``load_local_map`` re-seeds the map and the
+pose from ``ctx.board.handover``; ``information`` is the point-to-plane ``J^T J / n``
+(translation first, body frame) times ``min(n, information_points) / information_sigma^2``;
+``gap`` is the odometry chained across a loss.
 
 :class:`AutoTracker` (the ``auto`` tracker) is ``kiss_icp`` on 2D data and ``gicp`` on 3D data
 (:class:`slamrt_plugins.by_dimension.ByDimension`; tables ``planar`` and ``lidar``).
@@ -44,6 +63,7 @@ from typing import ClassVar
 import numpy as np
 import small_gicp
 from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation
 
 from slamrt.components.board import OdometryGap, TrackingResult
 from slamrt.components.context import SlamContext
@@ -54,6 +74,8 @@ from slamrt_plugins.by_dimension import ByDimension
 from slamrt_plugins.geometry.lie import rigid_inverse
 from slamrt_plugins.tracker.kiss_icp import KissIcpTracker, KissTrackerParams
 from slamrt_plugins.tracker.odometry_gap import FollowsOdometryGap
+
+_RETRIED = ("low_inlier_ratio", "free_space_conflict")
 
 
 class GicpChecks(ParamsModel):
@@ -83,6 +105,21 @@ class GicpChecks(ParamsModel):
     max_odometry_rotation_deg: float = Field(
         10.0, gt=0.0, description="Registered vs odometry motion, degrees per frame."
     )
+    free_space: bool = Field(
+        True, description="Check the free-space conflict with the last accepted frame."
+    )
+    max_conflict: float = Field(
+        0.1, ge=0.0, le=1.0, description="Share of points in the other frame's free space."
+    )
+    cell_deg: float = Field(
+        2.0, gt=0.0, le=30.0, description="Range image cell (azimuth and elevation), degrees."
+    )
+    margin_factor: float = Field(
+        2.0, ge=0.0, description="Free-space margin, in downsampling resolutions."
+    )
+    margin_rate: float = Field(
+        0.05, ge=0.0, description="Free-space margin added per metre of range."
+    )
 
 
 class GicpTrackerParams(ParamsModel):
@@ -107,6 +144,12 @@ class GicpTrackerParams(ParamsModel):
     threads: int = Field(1, ge=1, le=1024, description="Registration threads.")
     lru_horizon: int = Field(100, ge=1, description="Map voxels unseen this many frames go.")
     use_odometry: bool = Field(True, description="Use the odometry increment as initial guess.")
+    retry_scales: tuple[float, ...] = Field(
+        (0.0, 0.5, 2.0, 3.0),
+        description="Without odometry, a frame that fails from the constant-velocity guess is "
+        "aligned again from the velocity scaled by each of these (0: the last pose; empty: no "
+        "retry).",
+    )
     information_sigma: float = Field(
         0.05, gt=0.0, description="Point noise (m) that scales the registration information."
     )
@@ -139,6 +182,76 @@ class Registration:
     min_eigenvalue: float = 0.0
     information: np.ndarray | None = None
     inliers: int = 0
+    conflict: float | None = None
+
+
+class RangeImage3D:
+    """The nearest return per (azimuth, elevation) cell of a 3D scan, in its sensor frame.
+
+    Each cell holds the least range of its own and its 8 neighbours' returns (a surface seen
+    at a grazing angle, or a point near a cell's edge, does not conflict with itself); a cell
+    without a return says nothing (0).
+
+    Args:
+        points: (N, 3) points in the sensor frame (within the tracker's range limits).
+        cell_deg: cell size in azimuth and in elevation, degrees.
+    """
+
+    def __init__(self, points: np.ndarray, cell_deg: float) -> None:
+        self.scale = 1.0 / np.radians(cell_deg)
+        self.columns = int(round(360.0 / cell_deg))
+        self.rows = int(np.ceil(180.0 / cell_deg))
+        self.points = np.ascontiguousarray(points[:, :3], dtype=np.float64)
+        ranges, index = self.polar(self.points)
+        flat = np.full((self.rows + 2) * (self.columns + 2), np.inf)
+        row, column = np.divmod(index, self.columns)
+        np.minimum.at(flat, (row + 1) * (self.columns + 2) + column + 1, ranges)
+        image = flat.reshape(self.rows + 2, self.columns + 2)
+        image[:, 0], image[:, -1] = image[:, -2], image[:, 1]  # azimuth wraps around
+        widened = image[1:-1, 1:-1].copy()
+        for dr in (0, 1, 2):
+            for dc in (0, 1, 2):
+                np.minimum(widened, image[dr : dr + self.rows, dc : dc + self.columns], widened)
+        widened[np.isinf(widened)] = 0.0
+        self.ranges = widened.ravel()
+
+    def polar(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Range and flat cell index of each point."""
+        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+        flat = np.hypot(x, y)
+        column = (np.arctan2(y, x) * self.scale).astype(np.int64) % self.columns
+        elevation = (np.arctan2(z, flat) + np.pi / 2) * self.scale
+        row = np.clip(elevation.astype(np.int64), 0, self.rows - 1)
+        return np.hypot(flat, z), row * self.columns + column
+
+    def seen_through(self, points: np.ndarray, margin: float, margin_rate: float) -> float:
+        """Share of ``points`` (this image's frame) nearer than their cell's return by more
+        than ``margin + margin_rate * range``: in the space this scan saw empty."""
+        if not len(points):
+            return 0.0
+        ranges, index = self.polar(points)
+        limit = self.ranges[index] - margin
+        return float(np.count_nonzero(ranges * (1.0 + margin_rate) < limit)) / len(points)
+
+
+def free_space_conflict(
+    previous: RangeImage3D,
+    current: RangeImage3D,
+    relative: np.ndarray,
+    margin: float,
+    margin_rate: float,
+) -> float:
+    """The larger share, in either direction, of one scan's points in the other's free space.
+
+    Args:
+        previous, current: the two scans' images (each in its own sensor frame).
+        relative: 4x4 pose of the current sensor in the previous sensor's frame.
+        margin, margin_rate: tolerance ``margin + margin_rate * range``, metres.
+    """
+    rotation, t = relative[:3, :3], relative[:3, 3]
+    forward = previous.seen_through(current.points @ rotation.T + t, margin, margin_rate)
+    backward = current.seen_through((previous.points - t) @ rotation, margin, margin_rate)
+    return max(forward, backward)
 
 
 def derived_resolution(points: np.ndarray, params: GicpTrackerParams) -> float:
@@ -151,6 +264,17 @@ def derived_resolution(points: np.ndarray, params: GicpTrackerParams) -> float:
         raise ComponentError("gicp tracker: the first frame has no point within range")
     value = params.range_fraction * float(np.median(ranges))
     return float(np.clip(value, params.min_resolution, params.max_resolution))
+
+
+def scaled_motion(motion: np.ndarray, scale: float) -> np.ndarray:
+    """``motion`` (4x4) with its translation and its rotation angle times ``scale`` (about the
+    same axis): the constant velocity over ``scale`` frame intervals."""
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(
+        Rotation.from_matrix(motion[:3, :3]).as_rotvec() * scale
+    ).as_matrix()
+    out[:3, 3] = motion[:3, 3] * scale
+    return out
 
 
 def orthonormal(pose: np.ndarray) -> np.ndarray:
@@ -191,6 +315,8 @@ class GicpTracker(FollowsOdometryGap):
         self.velocity = np.eye(4)
         self.map: small_gicp.GaussianVoxelMap | None = None
         self.map_frames = 0
+        self.reference: tuple[RangeImage3D, np.ndarray] | None = None  # last accepted frame
+        self._image: RangeImage3D | None = None  # the frame being registered
         sigma = params.information_sigma
         self.fallback_information = np.diag([1.0 / sigma**2] * 3 + [1.0 / np.radians(1.0) ** 2] * 3)
 
@@ -203,7 +329,8 @@ class GicpTracker(FollowsOdometryGap):
         self.map_frames = 0
 
     def _prepare(self, points: np.ndarray) -> small_gicp.PointCloud:
-        """The frame's points within range, downsampled, with covariances and normals."""
+        """The frame's points within range, downsampled, with covariances and normals (and
+        their range image, when the free-space check is on)."""
         p = self.params
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] < 3:
@@ -211,6 +338,10 @@ class GicpTracker(FollowsOdometryGap):
         pts = pts[:, :3]
         squared = np.einsum("ij,ij->i", pts, pts)
         pts = pts[(squared > p.min_range**2) & (squared < p.max_range**2)]
+        checks = p.checks
+        self._image = None
+        if checks.enabled and checks.free_space and len(pts):
+            self._image = RangeImage3D(pts, checks.cell_deg)
         if self.resolution is None:
             if not len(pts):
                 return small_gicp.PointCloud(np.zeros((0, 3)))
@@ -236,6 +367,24 @@ class GicpTracker(FollowsOdometryGap):
             return Registration(False, "too_few_points", guess, guess), cloud
         if self.map is None or self.map_frames == 0:
             return Registration(True, "first_frame", guess, guess), cloud
+        reg = self._attempt(cloud, guess, prior, odometry is not None)
+        if reg.ok or odometry is not None or reg.reason not in _RETRIED:
+            return reg, cloud
+        passed = []
+        for scale in p.retry_scales:
+            step = scaled_motion(self.velocity, scale)
+            again = self._attempt(cloud, self.pose @ step, step, False)
+            if again.ok:
+                passed.append(again)
+        if passed:
+            return min(passed, key=lambda r: (r.conflict or 0.0, -r.inlier_ratio)), cloud
+        return reg, cloud
+
+    def _attempt(
+        self, cloud: small_gicp.PointCloud, guess: np.ndarray, prior: np.ndarray, odometry: bool
+    ) -> Registration:
+        """Align ``cloud`` to the map from ``guess`` and check the result."""
+        p = self.params
         assert self.resolution is not None
         reach = self.resolution * p.reach_factor
         result = small_gicp.align(
@@ -250,10 +399,11 @@ class GicpTracker(FollowsOdometryGap):
         n = cloud.size()
         info, low, ratio = self._information(cloud, pose, reach)
         inliers = min(int(result.num_inliers), n)
-        reg = Registration(True, "ok", pose, guess, ratio, low, info, inliers)
+        conflict = self._conflict(pose)
+        reg = Registration(True, "ok", pose, guess, ratio, low, info, inliers, conflict)
         if not p.checks.enabled:
-            return reg, cloud
-        return self._check(reg, prior, odometry is not None), cloud
+            return reg
+        return self._check(reg, prior, odometry)
 
     def _information(
         self, cloud: small_gicp.PointCloud, pose: np.ndarray, reach: float
@@ -286,6 +436,17 @@ class GicpTracker(FollowsOdometryGap):
         low = float(np.linalg.eigvalsh(info[:3, :3])[0])
         return info, low, ratio
 
+    def _conflict(self, pose: np.ndarray) -> float | None:
+        """The free-space conflict of the frame at ``pose`` with the last accepted frame
+        (None without one)."""
+        if self._image is None or self.reference is None or self.resolution is None:
+            return None
+        c = self.params.checks
+        image, reference_pose = self.reference
+        relative = rigid_inverse(reference_pose) @ pose
+        margin = c.margin_factor * self.resolution
+        return free_space_conflict(image, self._image, relative, margin, c.margin_rate)
+
     def _check(self, reg: Registration, prior: np.ndarray, odometry: bool) -> Registration:
         c = self.params.checks
         reason = "ok"
@@ -293,6 +454,8 @@ class GicpTracker(FollowsOdometryGap):
             reason = "low_inlier_ratio"
         elif reg.min_eigenvalue < c.min_eigenvalue:
             reason = "degenerate"
+        elif reg.conflict is not None and reg.conflict > c.max_conflict:
+            reason = "free_space_conflict"
         elif odometry:
             motion = rigid_inverse(self.pose) @ reg.pose
             diff = rigid_inverse(prior) @ motion
@@ -311,6 +474,7 @@ class GicpTracker(FollowsOdometryGap):
             reg.min_eigenvalue,
             reg.information,
             reg.inliers,
+            reg.conflict,
         )
 
     # -- operations -----------------------------------------------------------------------
@@ -330,6 +494,8 @@ class GicpTracker(FollowsOdometryGap):
             self.map_frames += 1
             if reg.reason == "ok":
                 self.velocity = delta
+        if reg.ok and self._image is not None:
+            self.reference = (self._image, pose.copy())
         self.pose = pose
         self.recent.append((float(m.timestamp), pose))
         self._follow_gap(m, reg.ok, pose)
@@ -359,7 +525,7 @@ class GicpTracker(FollowsOdometryGap):
             information=information,
             inlier_ratio=reg.inlier_ratio,
             min_eigenvalue=reg.min_eigenvalue,
-            conflict=None,
+            conflict=reg.conflict,
             frame=ctx.frame,
             timestamp=m.timestamp if m is not None else None,
             points=points,
@@ -374,6 +540,7 @@ class GicpTracker(FollowsOdometryGap):
         if self.resolution is not None:
             self._new_map()
         self.pose, self.velocity = np.eye(4), np.eye(4)
+        self.reference = None
         self.frame_id += 1
         self.frame_node = None
         return {"able_to_track": False}
@@ -406,6 +573,9 @@ class GicpTracker(FollowsOdometryGap):
             pose = pose @ rigid_inverse(then[-1]) @ self.pose
         self.recent.clear()
         self.gap = self._gap_from = None
+        if self.reference is not None:  # the last accepted frame, moved into the new frame
+            image, reference_pose = self.reference
+            self.reference = (image, pose @ rigid_inverse(self.pose) @ reference_pose)
         self.pose, self.frame_id = pose.copy(), self.frame_id + 1
         self.frame_node = handover.node_id
 

@@ -275,3 +275,27 @@ def test_point_to_plane_icp_recovers_a_3d_offset() -> None:
     assert fit.overlap > 0.9 and fit.rmse < 0.02
     assert fit.information.shape == (6, 6)
     assert np.all(np.linalg.eigvalsh(0.5 * (fit.information + fit.information.T)) > 0)
+
+
+def test_the_density_cell_follows_the_entry_extent() -> None:
+    """A 12 m hall and a 150 m street get images of the same size (200 cells across)."""
+    from slamrt_plugins.loops.detector_3d import density_resolution
+
+    rng = np.random.default_rng(0)
+    hall = rng.uniform([0, 0, 0], [12, 8, 2.5], size=(5000, 3))
+    street = hall * [12.5, 12.5, 1.0]
+    assert density_resolution(hall, 200) == pytest.approx(12 * 0.96 / 200, rel=0.02)
+    assert density_resolution(street, 200) == pytest.approx(150 * 0.96 / 200, rel=0.02)
+    far = np.vstack([hall, [[500.0, 500.0, 0.0]] * 10])  # a few far returns do not widen it
+    assert density_resolution(far, 200) == pytest.approx(density_resolution(hall, 200), rel=0.02)
+    with pytest.raises(ValueError, match="finite"):
+        density_resolution(np.array([[0.0, 0.0, 0.0], [np.nan, 1.0, 0.0]]), 200)
+
+
+def test_an_unset_density_cell_is_derived_from_the_first_entry() -> None:
+    params = LoopDetector3DParams()
+    assert params.density_map_resolution is None
+    detector = MapClosuresLoopDetector(params)
+    assert detector.resolution == 0.0
+    fixed = MapClosuresLoopDetector(LoopDetector3DParams(density_map_resolution=0.3))
+    assert fixed.resolution == 0.3

@@ -357,3 +357,19 @@ def test_after_a_sensor_failure_the_odometry_prior_joins_the_pool(tmp_path: Path
     ]
     print("node errors (m)", np.round(errors, 3).tolist())
     assert max(errors) < 0.2
+
+
+def test_pooled_candidates_live_as_long_as_their_query_node_is_recent() -> None:
+    """Local maps 10 m apart take longer than ``pool_frames`` to drive: a pool keeps the
+    candidates of the ``pool_nodes`` newest query nodes whatever their age."""
+    from slamrt_plugins.relocalizer.lidar3d import recent_nodes
+
+    from slamrt.posegraph.graph import PoseGraph
+
+    graph = PoseGraph(dimension=3)
+    for k in range(6):
+        graph.add_node(np.eye(4), map_id=0 if k < 2 else 1)
+    assert recent_nodes(graph, 1, 3) == {3, 4, 5}
+    assert recent_nodes(graph, 0, 3) == {0, 1}
+    assert Relocalizer3DParams().pool_nodes == 3
+    assert Relocalizer3DParams().density_map_resolution is None
