@@ -2,9 +2,19 @@
 
 One call runs Levenberg-Marquardt (or plain Gauss-Newton) from a state with one kernel until
 convergence, the iteration budget or a failure. A step is kept only if it is finite and (LM)
-lowers the robust cost; the best state seen is returned, so a failed solve never yields NaN.
-Damping: a rejected step multiplies lambda by nu (doubling nu); an accepted one divides lambda
-by 10 when the gain ratio exceeds 0.25.
+lowers the robust cost with a gain ratio (actual over predicted decrease) above
+``Settings.min_gain_ratio``; the best state seen is returned, so a failed solve never yields NaN.
+
+Damping (Levenberg's, as gtsam's default ``LevenbergMarquardtParams``): ``lambda * I`` is added
+to H, lambda in the units of the information matrices and starting small (1e-5), so that the
+first step is nearly Gauss-Newton. A rejected step multiplies lambda by ``lambda_factor``; a
+kept one divides it by the same factor, so a run of good steps stays undamped. Damping scaled
+by diag(H) instead (Marquardt's) took 2-4x the iterations on MIT, manhattan and cubicle.
+
+Stopping: an accepted step that lowers the cost by at most ``max(absolute_tolerance,
+relative_tolerance * cost)``, a step whose largest component is below ``step_tolerance``, or a
+rejected step that changes the cost by less than the relative tolerance (larger damping cannot
+gain more than that) ends the run as converged; lambda above ``max_lambda`` ends it as stalled.
 """
 
 from __future__ import annotations
@@ -21,6 +31,8 @@ from slamrt.posegraph.problem import Problem, State
 
 if TYPE_CHECKING:
     from slamrt.posegraph.optimize import Settings
+
+_MIN_LAMBDA = 1e-20  # below this the damping is far under the rounding of diag(H)
 
 
 @dataclass
@@ -52,7 +64,7 @@ def iterate(
         return float(np.sum(robust_costs(kern, chi, problem.loop))), chi
 
     cost, chi = cost_of(state)
-    lam, nu = (cfg.initial_lambda if lm else 0.0), 2.0
+    lam = cfg.initial_lambda if lm else 0.0
     best = (state, cost, chi)
     converged, message = False, "maximum iterations reached"
     while it < cfg.max_iterations:
@@ -60,24 +72,36 @@ def iterate(
         e, ji, jj = problem.linearize(state)
         omega = problem.omega * robust_weights(kern, chi, problem.loop)[:, None, None]
         data, b = normal.assemble(e, ji, jj, omega)
+        small = max(cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost))
+        stop = ""
         while True:  # LM: raise the damping until a step lowers the cost
             why = ""
             try:
-                delta, predicted = normal.solve(data, b, lam)
+                delta, predicted = normal.solve(data, b, lam, absolute=True)
                 candidate = problem.retract(state, delta)
                 new_cost, new_chi = cost_of(candidate)
                 if not (candidate.is_finite() and np.isfinite(new_cost)):
                     why = "step gave non-finite poses"
             except SingularSystem as exc:
                 why = f"linear solve failed: {exc}"
-            if not lm or (not why and new_cost <= cost) or lam >= cfg.max_lambda:
+            if not lm:
                 break
-            lam, nu = max(lam * nu, 1e-9), nu * 2.0
+            if not why:
+                rho = (cost - new_cost) / predicted if predicted > 0 else 0.0
+                if new_cost < cost and rho > cfg.min_gain_ratio:
+                    break
+                if abs(cost - new_cost) <= cfg.relative_tolerance * abs(cost):
+                    stop = "converged: a damped step changes the cost by less than the tolerance"
+                    break
+            if lam >= cfg.max_lambda:
+                stop = why or "no damped step lowers the cost"
+                break
+            lam = max(lam * cfg.lambda_factor, cfg.initial_lambda * 1e-3)
         if why:
             message = f"{why}; kept the last good estimate"
             break
-        if lm and new_cost > cost:
-            converged, message = True, "no damped step lowers the cost"
+        if stop:
+            converged, message = True, stop
             break
         decrease = cost - new_cost
         step = float(np.max(np.abs(delta))) if delta.size else 0.0
@@ -86,14 +110,9 @@ def iterate(
             best = (state, cost, chi)
         if callback is not None:
             callback(it, cost, lam)
-        rho = decrease / predicted if predicted > 0 else 0.0
         if lm:
-            lam, nu = max(lam * (0.1 if rho > 0.25 else 1.0), 1e-12), 2.0
-        small = max(cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost))
-        # A nearly undamped step that the quadratic model predicted well, and that gained
-        # little, leaves even less for the next one: stop at 10x the tolerance then.
-        trusted = rho > 0.9 and lam < 1e-3 and decrease <= 10 * small
-        if step < cfg.step_tolerance or abs(decrease) <= small or trusted:
+            lam = max(lam / cfg.lambda_factor, _MIN_LAMBDA)
+        if step < cfg.step_tolerance or abs(decrease) <= small:
             converged, message = True, "converged"
             break
     state, cost, chi = best

@@ -6,16 +6,18 @@ Anchor (gauge) nodes have no variables. A fill-reducing ordering of the node gra
 symmetric minimum degree at block level, which gives less fill than a scalar ordering of the same
 matrix) is built into the variable numbering once. With CHOLMOD (scikit-sparse importable, the
 ``sparse`` extra) the symbolic analysis of that ordered pattern is made once and every iteration
-refactors numerically only; CHOLMOD picks a supernodal factor where the fill is dense (3D graphs)
-and a simplicial one otherwise. Without it SuperLU factors in natural order with diagonal pivots
-(H is symmetric positive definite).
+refactors numerically only: a supernodal factor for 6-dof blocks (3D graphs; CHOLMOD's own
+choice made a simplicial one on torus3D, about 4x slower per factorisation) and a simplicial one
+for 3-dof blocks (2D), where supernodes stay small. Without it SuperLU factors in natural
+order with diagonal pivots (H is symmetric positive definite).
 ``SLAMRT_SPARSE_SOLVER=superlu`` in the environment forces SuperLU.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.sparse import coo_matrix, csc_matrix
@@ -33,6 +35,28 @@ if os.environ.get("SLAMRT_SPARSE_SOLVER", "").lower() == "superlu":  # force the
     _cholmod = _analyze = None
 
 _SUPERLU = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
+_threads: list[Any] = []  # threadpoolctl's controller of the loaded BLAS / OpenMP, made once
+
+
+def one_thread() -> contextlib.AbstractContextManager[Any]:
+    """A context running BLAS and OpenMP on one thread (threadpoolctl, where importable).
+
+    CHOLMOD's supernodal factor calls BLAS on many small dense blocks; a threaded BLAS spends
+    more time starting and spinning its threads than it gains (sphere2500: 1.4-1.6 s of CPU for
+    the whole optimization with OpenBLAS's 2 threads, 0.6 s with one, same iterations).
+    :func:`slamrt.posegraph.optimize.optimize` runs inside it.
+    """
+    if not _threads:
+        try:
+            from threadpoolctl import (  # type: ignore[import-untyped, import-not-found, unused-ignore]
+                ThreadpoolController,
+            )
+        except Exception:  # noqa: BLE001 - any import failure means "not available"
+            _threads.append(None)
+        else:
+            _threads.append(ThreadpoolController())
+    ctl = _threads[0]
+    return contextlib.nullcontext() if ctl is None else ctl.limit(limits=1)
 
 
 def solver_name() -> str:
@@ -141,9 +165,9 @@ class NormalEquations:
         return data, b
 
     def solve(
-        self, data: np.ndarray, b: np.ndarray, damping: float = 0.0
+        self, data: np.ndarray, b: np.ndarray, damping: float = 0.0, absolute: bool = False
     ) -> tuple[np.ndarray, float]:
-        """Solve ``(H + damping * diag(H)) dx = -b``.
+        """Solve ``(H + damping * D) dx = -b``; D is diag(H), or the identity if ``absolute``.
 
         Returns the node increments (n_nodes, d) and the decrease of chi2 that the linearised
         model predicts for them (``-b.dx + damping * dx.D.dx``, for chi2 = sum e^T Omega e).
@@ -157,13 +181,14 @@ class NormalEquations:
             )
         h = self._h
         np.copyto(h.data, data)
-        scale = np.maximum(data[self.diag_slot], 1e-9)
+        scale = np.ones(self.n) if absolute else np.maximum(data[self.diag_slot], 1e-9)
         if damping > 0:
             h.data[self.diag_slot] += damping * scale
         try:
             if _cholmod is not None:
                 if self._factor is None:
-                    self._factor = _analyze(h, mode="auto", ordering_method="natural")
+                    mode = "supernodal" if self.d >= 6 else "simplicial"
+                    self._factor = _analyze(h, mode=mode, ordering_method="natural")
                 self._factor.cholesky_inplace(h)
                 x = self._factor(-b)
             else:

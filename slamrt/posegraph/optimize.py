@@ -22,7 +22,7 @@ from slamrt.posegraph.graph import PoseGraph
 from slamrt.posegraph.init import chordal_state, odometry_poses
 from slamrt.posegraph.iterate import iterate
 from slamrt.posegraph.kernels import Kernel, KernelName
-from slamrt.posegraph.linear import NormalEquations, solver_name
+from slamrt.posegraph.linear import NormalEquations, one_thread, solver_name
 from slamrt.posegraph.problem import Problem, State
 
 
@@ -69,10 +69,12 @@ class Settings:
     """Stopping rules and damping of the iterations."""
 
     max_iterations: int = 100
-    relative_tolerance: float = 1e-6  # stop when the cost falls by less than this fraction
-    absolute_tolerance: float = 1e-9  # ... or by less than this
+    relative_tolerance: float = 1e-5  # stop when the cost falls by less than this fraction
+    absolute_tolerance: float = 1e-5  # ... or by less than this
     step_tolerance: float = 1e-10  # ... or the largest step component is below this
-    initial_lambda: float = 1e-5  # LM damping, relative to diag(H)
+    initial_lambda: float = 1e-5  # LM damping lambda * I, in units of the information
+    lambda_factor: float = 10.0  # lambda is divided by this after a kept step, else multiplied
+    min_gain_ratio: float = 1e-3  # a step is kept if actual / predicted decrease exceeds this
     max_lambda: float = 1e10
     # DCS: begin with phi above 90% of the loop edges' starting chi2 and divide it by 10 per
     # stage down to the requested phi (graduated non-convexity), so that a poor start does not
@@ -135,7 +137,20 @@ def optimize(
         meth, ini, kern = Method(method), Init(init), Kernel.make(kernel, kernel_parameter)
     except ValueError as exc:
         raise OptimizerError(str(exc)) from None
-    cfg = settings or Settings()
+    with one_thread():  # BLAS threads cost more than they gain on the small dense blocks
+        return _optimize(graph, meth, ini, kern, settings or Settings(), update, callback, t0)
+
+
+def _optimize(
+    graph: PoseGraph,
+    meth: Method,
+    ini: Init,
+    kern: Kernel,
+    cfg: Settings,
+    update: bool,
+    callback: Callable[[int, float, float], None] | None,
+    t0: float,
+) -> OptimizeResult:
     if not graph.edges or not graph.nodes:
         raise OptimizerError("the pose graph has no edges to optimize")
     problem = Problem(graph)

@@ -80,9 +80,10 @@ def test_solve_matches_a_dense_solve_for_every_damping(
     h, bd, free = _dense(problem, normal, e, ji, jj)
     kept = data.copy()
     # the factorisation object is reused: a damped solve must not leak into the next one
-    for damping in [1e-3, 0.0, 10.0, 0.0]:
-        delta, predicted = normal.solve(data, b, damping)
-        dmat = np.diag(np.maximum(np.diag(h), 1e-9))
+    cases = [(1e-3, False), (0.0, False), (10.0, False), (5.0, True), (0.0, True)]
+    for damping, absolute in cases:  # D = diag(H), or the identity (Levenberg's damping)
+        delta, predicted = normal.solve(data, b, damping, absolute=absolute)
+        dmat = np.eye(h.shape[0]) if absolute else np.diag(np.maximum(np.diag(h), 1e-9))
         x = np.linalg.solve(h + damping * dmat, -bd)
         ours = delta.ravel()[free]
         assert np.max(np.abs(ours - x)) <= 1e-8 * max(1.0, np.max(np.abs(x)))
@@ -90,3 +91,15 @@ def test_solve_matches_a_dense_solve_for_every_damping(
         assert predicted == pytest.approx(want, rel=1e-8)
         assert np.all(delta[problem.anchors] == 0.0)
     assert np.array_equal(data, kept)  # the caller's H data is not modified
+
+
+def test_one_thread_limits_blas_where_threadpoolctl_imports(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    with linear.one_thread():
+        for info in threadpoolctl.threadpool_info():
+            assert info["num_threads"] == 1, info
+    monkeypatch.setattr(linear, "_threads", [None])  # threadpoolctl missing: a no-op context
+    with linear.one_thread():
+        pass

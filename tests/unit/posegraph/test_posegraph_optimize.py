@@ -111,15 +111,16 @@ def test_failed_solve_keeps_the_last_good_estimate(monkeypatch: pytest.MonkeyPat
     g, _ = grid_walk_2d(50, seed=1)
     before = {k: p.copy() for k, p in _poses(g).items()}
 
-    def fail(self, data, b, damping=0.0):
+    def fail(self, data, b, damping=0.0, absolute=False):
         raise SingularSystem("forced")
 
     monkeypatch.setattr(NormalEquations, "solve", fail)
-    res = optimize(g, method="gn")
-    assert not res.converged and "linear solve failed" in res.message
-    for k, p in _poses(g).items():
-        np.testing.assert_allclose(p, before[k], atol=1e-12)
-    assert np.isfinite(res.final_chi2)
+    for method in ("gn", "lm"):  # LM raises the damping up to max_lambda before it gives up
+        res = optimize(g, method=method)
+        assert not res.converged and "linear solve failed" in res.message
+        for k, p in _poses(g).items():
+            np.testing.assert_allclose(p, before[k], atol=1e-12)
+        assert np.isfinite(res.final_chi2)
 
 
 def test_unknown_options_raise_optimizer_error() -> None:
@@ -148,12 +149,24 @@ def test_disconnected_components_are_each_anchored() -> None:
 
 
 def test_intel_optimizes_in_a_few_iterations(shared_data: Path) -> None:
-    """Measured: 4 Levenberg-Marquardt iterations (of at most 100); 8 allowed, twice that."""
+    """Measured: 3 Levenberg-Marquardt iterations (of at most 100); 8 allowed."""
     data = read_g2o(shared_data / "pose-graph-g2o" / "intel.g2o")
     res = optimize(data.graph)
     assert res.converged and res.iterations <= 8, res.iterations
     # gtsam 4.3 Levenberg-Marquardt from the same start: 45.0042330890 (2 * graph error)
     assert res.final_chi2 <= 45.0042330890 * 1.001
+
+
+def test_mit_from_a_poor_start_in_as_many_iterations_as_gtsam(shared_data: Path) -> None:
+    """MIT's file start has chi2 7.1e9. Measured: 17 iterations, every step kept (lambda falls
+    tenfold each time), chi2 770.24474, as gtsam 4.3's default LM (17, 770.2447435);
+    diag(H)-scaled damping took 53. 22 allowed."""
+    data = read_g2o(shared_data / "pose-graph-g2o" / "MIT.g2o")
+    lambdas: list[float] = []
+    res = optimize(data.graph, callback=lambda it, cost, lam: lambdas.append(lam))
+    assert res.converged and res.iterations <= 22, res.iterations
+    assert res.final_chi2 <= 770.2447435 * 1.001
+    assert all(b < a for a, b in zip(lambdas, lambdas[1:], strict=False))
 
 
 def test_g2o_convention_is_close_to_gtsam_in_2d_near_the_optimum() -> None:
