@@ -54,15 +54,20 @@ def _errors(folder: Path, single: Path) -> tuple[np.ndarray, np.ndarray]:
     reference = read_tum(single / "trajectory.tum")
     times = reference.timestamps
 
-    def at(stamps: np.ndarray) -> np.ndarray:
+    def at(stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The single run's positions at the scans of ``stamps`` it posed, and which those are
+        (a frame its tracker failed has no pose there)."""
         index = np.array([int(np.argmin(np.abs(times - t))) for t in stamps])
-        assert np.abs(times[index] - stamps).max() < 1e-3  # the same scans
-        return reference.poses[index][:, :2, 3]
+        same = np.abs(times[index] - stamps) < 1e-3
+        assert same.mean() >= 0.95, f"{(~same).sum()} of {len(stamps)} scans not in the single run"
+        return reference.poses[index[same]][:, :2, 3], same
 
     session1 = read_tum(folder / "one" / "trajectory.tum")
-    rotation, shift = _rigid(session1.poses[:, :2, 3], at(session1.timestamps))
+    theirs, same = at(session1.timestamps)
+    rotation, shift = _rigid(session1.poses[same][:, :2, 3], theirs)
     localized = read_tum(folder / "two" / "trajectory.tum")
-    xy, truth = localized.poses[:, :2, 3], at(localized.timestamps)
+    truth, same = at(localized.timestamps)
+    xy = localized.poses[same][:, :2, 3]
     raw = np.linalg.norm(xy - truth, axis=1)
     fitted = np.linalg.norm(xy @ rotation.T + shift - truth, axis=1)
     return raw, fitted
@@ -120,8 +125,10 @@ def test_the_poses_agree_with_the_single_run(localization) -> None:
     # measured on three states of the tree: medians 0.204 / 0.069 / 0.089 m as the files are,
     # 0.124 / 0.068 / 0.049 m in the single run's frame; p90 0.20 / 2.23 / 0.12 m (the 2.23:
     # a stretch placed metres off, the failure this guards against); on the final tree of the
-    # work (commit cd81f2b) 0.255 m as the files are, 0.143 m in its frame, p90 0.223 m;
-    # margins of 0.05 m over the worst median, 0.2 m over the good p90s
+    # work (commit cd81f2b) 0.255 m as the files are, 0.143 m in its frame, p90 0.223 m; with
+    # the follower fitting every frame on d814014 and the trackers' changes of the next day,
+    # 0.056 / 0.055 m, p90 0.257 m; margins of 0.05 m over the worst median, 0.2 m over the
+    # good p90s
     assert np.median(raw) <= 0.305
     assert np.median(fitted) <= 0.175
     assert np.percentile(fitted, 90) <= 0.4
@@ -129,23 +136,23 @@ def test_the_poses_agree_with_the_single_run(localization) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue target not met: the relocalizer's first accepted pool comes at the session's "
-    "21st scan (59 s of data), from local maps the session builds itself",
+    reason="issue target not met: 5 s of data are the session's first two scans (3.5 s apart), "
+    "taken by Init and Idle; the robot turns on one spot for 20 s and the global search of "
+    "those scans finds no unique placement (one scan: best 0.830, a distinct one 0.826; the "
+    "first two local maps, 242 points: 0.747 against 0.738), so the consensus of moving query "
+    "nodes localizes, at the session's 21st scan (59 s)",
 )
 def test_localized_within_five_seconds(localization) -> None:
     folder, _, _ = localization
     assert _first_localized_after(folder) <= 5.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue target not met on the final tree (commit cd81f2b): median 0.143 m in the single "
-    "run's frame (0.049-0.124 m on earlier states of the tree)",
-)
 def test_pose_error_within_a_decimetre(localization) -> None:
-    """The issue's target, in the single run's frame: measured 0.068, 0.049 and 0.061 m median
-    on the last three states of the tree (0.124 m on an earlier one). As the files are it was
-    0.069, 0.089 and 0.100 m (0.204 m): too close to the target to be a guard."""
+    """The issue's target, in the single run's frame: measured 0.055 m median (0.056 m as the
+    files are; the follower fitting every frame, on the tree of d814014 with the trackers'
+    uncommitted changes of the same day); 0.068, 0.049, 0.061, 0.124 and 0.143 m on earlier
+    states of the tree, whose session 1 and single run differed more (0.14 m median as the
+    files are)."""
     folder, _, single = localization
     _, fitted = _errors(folder, single)
     assert np.median(fitted) <= 0.1

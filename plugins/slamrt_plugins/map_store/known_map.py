@@ -12,12 +12,13 @@ The map store's read-only operations (:mod:`slamrt_plugins.map_store.folder`, ch
   optimizer or merger runs on it).
 * :class:`MapFollower`: the robot on the known map after a relocalization. It runs the loop
   validator's Localized mode (:class:`~slamrt_plugins.loops.localized.LocalizedMode`, the
-  point-to-line fit of the scan to the local maps around the robot every few frames, which
-  corrects the tracker's drift; :class:`~slamrt_plugins.loops.validator_3d.LocalizedMode3D` on 3D
-  atlases) and writes one trajectory sample per frame, relative to the nearest known node, so
-  that the trajectory is in the atlas's frame. It ends (the robot is lost) when tracking fails,
-  no known node is near (the mode's ``left`` says why), or the scan has been off the known map
-  for ``off_map_travel`` metres or ``off_map_time`` seconds (``off_the_known_map``).
+  point-to-line fit of the scan to the local maps around the robot on every frame by default
+  (``localize_every``), which corrects the tracker's drift;
+  :class:`~slamrt_plugins.loops.validator_3d.LocalizedMode3D` on 3D atlases) and writes one
+  trajectory sample per frame, relative to the nearest known node, so that the trajectory is in
+  the atlas's frame. It ends (the robot is lost) when tracking fails, no known node is near (the
+  mode's ``left`` says why), or the scan has been off the known map for ``off_map_travel``
+  metres or ``off_map_time`` seconds (``off_the_known_map``).
 * :class:`LocalizationReport`: what the session did with the map, for ``summary.json``.
 """
 
@@ -70,7 +71,12 @@ class FollowParams(ParamsModel):
     off_map_time: float = Field(
         30.0, gt=0.0, description="Seconds of data with the scan below min_overlap that end it."
     )
-    localize_every: int = Field(5, ge=1, description="Frames between fits of the scan to the map.")
+    localize_every: int = Field(
+        1,
+        ge=1,
+        description="Frames between fits of the scan to the map (every frame: the fit is the "
+        "localization, and between fits the tracker's drift is not corrected).",
+    )
     max_distance: float = Field(
         5.0, gt=0.0, description="No known node this near the robot ends it, m."
     )

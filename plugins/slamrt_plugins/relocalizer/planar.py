@@ -85,7 +85,13 @@ half turn on the ``min_consistent + 2`` local maps of its map nearest it, and wh
 any pool, step 4). A search that is not unique gives nothing: the consensus goes on. With
 ``global_hold`` (off by default) a consensus pool found while the young map's global search
 runs waits for it: the unique peak's pool goes first, and the consensus pool is dropped when a
-distinct peak places the search's query ``global_margin`` better than the pool does.
+distinct peak places the search's query ``global_margin`` better than the pool does. With
+``global_veto_margin`` (None, off, by default) and without ``global_hold``, a consensus pool
+found while the young map's global search runs is taken at once unless a peak that search has
+already found, distinct from the pool's placement of the search's query, scores
+``global_veto_margin`` (0: any better score) above that placement (Intel split at scan 650: a
+corridor placed half a turn wrong by three consecutive query nodes, 0.816 against a peak's
+0.907, is dropped; but at scan 800 a right pool, 0.652 against 0.858, is dropped too).
 """
 
 from __future__ import annotations
@@ -276,6 +282,8 @@ class GlobalRelocalizer2D(RelocalizerDriver):
                     accepted = self._decide(atlas.graph, map_id)
             if accepted is not None and self._global is not None and p.global_hold:
                 self._waiting, accepted = accepted, None  # the global search's verdict first
+            elif accepted is not None and self._global is not None:
+                accepted = self._checked_by_peaks(atlas, self._global, accepted)
         return accepted
 
     # -- the search ---------------------------------------------------------------------------
@@ -597,11 +605,32 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             return None
         return waiting
 
-    def _vetoed(self, atlas: Atlas, search: GlobalSearch, peaks: list[Peak], pool: Pool) -> bool:
+    def _checked_by_peaks(self, atlas: Atlas, search: GlobalSearch, pool: Pool) -> Pool | None:
+        """A consensus pool found while a global search runs, checked against the peaks that
+        search found so far: None (the pool dropped) when one of them, distinct from the pool's
+        placement of the search's query, scores ``global_veto_margin`` above it (the pool's
+        placement is not the best one known of that query: Intel split at scan 650, a corridor
+        placed turned by half a turn, 0.816 against 0.907)."""
+        margin = self.params.global_veto_margin
+        if margin is None or not search.found:
+            return pool
+        if self._vetoed(atlas, search, search.peaks(), pool, margin):
+            return None
+        return pool
+
+    def _vetoed(
+        self,
+        atlas: Atlas,
+        search: GlobalSearch,
+        peaks: list[Peak],
+        pool: Pool,
+        margin: float | None = None,
+    ) -> bool:
         """Whether the global search places its query clearly better elsewhere than ``pool``
-        does: a distinct peak scores ``global_margin`` above the pool's placement of the
-        search's query node (the pool is dropped with its map's validator)."""
+        does: a distinct peak scores ``margin`` (``global_margin`` by default) above the pool's
+        placement of the search's query node (the pool is dropped with its map's validator)."""
         p, graph = self.params, atlas.graph
+        margin = p.global_margin if margin is None else margin
         best = max(pool, key=lambda c: c.get("overlap", 0.0))
         s, t, g = best["source_node"], best["target_node"], search.source
         if any(k not in graph.nodes for k in (s, t, g)):
@@ -614,9 +643,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         placed = graph.nodes[t].pose @ np.linalg.inv(best["measurement"]) @ here
         own = Peak(map_id, placed, self.grids.get(index).score(placed, search.points))
         apart = (p.global_distinct, p.global_distinct_deg)
-        if not any(
-            q.score >= own.score + p.global_margin and distinct(own, q, *apart) for q in peaks
-        ):
+        if not any(q.score >= own.score + margin and distinct(own, q, *apart) for q in peaks):
             return False
         self.stats["global_vetoes"] += 1
         self.validators.pop(map_id, None)

@@ -127,6 +127,16 @@ class Relocalizer2DParams(ParamsModel):
         "its verdict (Intel split at scan 650: merged right instead of 6 m off; at 450: "
         "Localized at step 30 instead of 21).",
     )
+    global_veto_margin: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="A consensus pool found while a young map's global search runs is dropped "
+        "when a peak that search has found, distinct from the pool's placement of its query, "
+        "scores this much above that placement (None, the default: no such check; 0 merges "
+        "Intel's split at scan 650 right but leaves the split and the kidnapping at 800 in two "
+        "maps, a right pool there dropped, 0.652 against 0.858).",
+    )
     global_growth: float = Field(
         1.5,
         gt=1.0,

@@ -14,6 +14,7 @@ from slamrt_plugins.relocalizer.global_search import Peak, unique_peak
 from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D, Relocalizer2DParams
 
 from slamrt.atlas import Atlas
+from slamrt.components.context import SlamContext
 from slamrt.posegraph.graph import EdgeKind
 from tests.unit.plugins.relocalizer.test_reloc_unit import (
     OFFSET,
@@ -23,6 +24,11 @@ from tests.unit.plugins.relocalizer.test_reloc_unit import (
     path,
     world,
 )
+
+
+def _at(ctx: SlamContext, frame: int) -> SlamContext:
+    ctx.frame = frame
+    return ctx
 
 
 def _standing(atlas: Atlas, reloc: GlobalRelocalizer2D, frames: int) -> int | None:
@@ -146,3 +152,42 @@ def test_older_nodes_are_queried_so_a_map_merges_where_its_older_ground_is_known
 
     assert merged(older=True)
     assert not merged(older=False)
+
+
+def test_a_consensus_pool_beaten_by_a_peak_of_the_running_search_is_dropped() -> None:
+    """A pool that places the search's query where a peak found so far scores better (a
+    distinct placement) is dropped with ``global_veto_margin`` 0; one that agrees with the peak
+    is kept; so is any pool with ``global_veto_margin`` None (the default)."""
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    add_map(atlas, walls, [se2(9.0, 5.0, 0.7)], OFFSET)
+    params = Relocalizer2DParams(
+        global_tiles_per_frame=1.0, global_burst_tiles=1.0, global_veto_margin=0.0
+    )
+    reloc = GlobalRelocalizer2D(params)
+    reloc.relocalize(_at(context(atlas), 0))
+    search = reloc._global
+    assert search is not None and not search.done  # one tile searched of many
+    graph, source = atlas.graph, search.source
+    earlier = min(n.map_id for n in graph.nodes.values())
+    truth = OFFSET @ graph.nodes[source].pose  # the query node in the earlier map
+    grid = reloc.grids.get(reloc.indexes[earlier])
+    search.found = [Peak(earlier, truth, grid.score(truth, search.points))]
+    target = min(
+        (k for k, n in graph.nodes.items() if n.map_id == earlier),
+        key=lambda k: float(np.linalg.norm(graph.nodes[k].pose[:2, 3] - truth[:2, 3])),
+    )
+
+    def pool(placed: np.ndarray) -> list[dict]:
+        """One candidate placing the query node at ``placed`` in the earlier map."""
+        measurement = np.linalg.inv(np.linalg.inv(graph.nodes[target].pose) @ placed)
+        return [{"source_node": source, "target_node": target, "measurement": measurement}]
+
+    wrong = truth @ se2(3.0, 0.0, 0.0)
+    assert grid.score(wrong, search.points) < search.found[0].score  # the premise
+    assert reloc._checked_by_peaks(atlas, search, pool(wrong)) is None
+    assert reloc.stats["global_vetoes"] == 1
+    assert reloc._checked_by_peaks(atlas, search, pool(truth)) is not None
+    reloc.params = params.model_copy(update={"global_veto_margin": None})
+    assert reloc._checked_by_peaks(atlas, search, pool(wrong)) is not None
