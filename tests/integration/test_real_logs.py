@@ -31,8 +31,11 @@ import pytest
 
 from slamrt.experiments.logs import run_logs
 
+# (the optimizer's gtsam-like LM schedule, 6b48746, moved the APE of single runs both ways:
+# intel 0.128 -> 0.167, acapulco 0.152 -> 0.183, infinite-corridor 0.480 -> 0.559, campus
+# 1.865 -> 2.835 m; mit-csail 1.142 -> 0.737, belgioioso 1.099 -> 0.395, fr079 0.131 -> 0.110)
 #: The code the bounds were measured on (``git rev-parse --short HEAD``, plus uncommitted work).
-MEASURED_ON = "3074224, 2026-12-25"
+MEASURED_ON = "dace0f1, 2026-12-25"
 
 # The issue's targets (issue "Every real log, not just Intel"), the same for every log.
 TARGET_MAPS = 1
@@ -63,22 +66,22 @@ R = "radish-gfs-corrected/"
 
 # path, posed %, maps, APE rmse (m) as measured; the CPU seconds of the run in the comment
 LOGS: dict[str, Measured] = {
-    "intel": Measured("intel/intel-corrected.log.gz", 99.2, 1, 0.128),  # 10 s
-    "fr079": Measured("fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.131, slow=True),  # 47 s
+    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.167),  # 10 s
+    "fr079": Measured("fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.110, slow=True),  # 47 s
     # 12 s (largest of 3 maps; every merge within 0.35 m of the reference's relative pose, the
     # APE from a tracker error inside the merged map)
-    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 96.1, 3, 1.142),
-    "aces": Measured("aces/aces-corrected.log.gz", 98.9, 1, 0.107),  # 7 s
-    "acapulco": Measured(R + "acapulco-corrected.log.gz", 98.7, 1, 0.152),  # 14 s
+    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.8, 3, 0.737),
+    "aces": Measured("aces/aces-corrected.log.gz", 98.9, 1, 0.109),  # 7 s
+    "acapulco": Measured(R + "acapulco-corrected.log.gz", 98.8, 1, 0.183),  # 14 s
     # 7 s (one map; every relocalization within 0.07 m of the reference's relative pose)
-    "belgioioso": Measured(R + "belgioioso-corrected.log.gz", 97.7, 1, 1.099),
+    "belgioioso": Measured(R + "belgioioso-corrected.log.gz", 97.7, 1, 0.395),
     "edmonton": Measured(R + "edmonton-corrected.log.gz", 99.4, 1, 0.468),  # 4 s
-    "fhw": Measured(R + "fhw-corrected.log.gz", 94.3, 7, 0.164),  # 9 s (largest of 7 maps)
+    "fhw": Measured(R + "fhw-corrected.log.gz", 94.3, 7, 0.171),  # 9 s (largest of 7 maps)
     "freiburg-101": Measured(R + "freiburg-101-corrected.log.gz", 98.3, 1, 0.072),  # 4 s
     # 48 s, 529 MB peak; the APE is the largest of the 43 maps'
-    "freiburg-campus": Measured(R + "freiburg-campus-corrected.log.gz", 90.5, 43, 1.865, slow=True),
-    "infinite-corridor": Measured(R + "infinite-corridor-corrected.log.gz", 99.7, 1, 0.480),  # 14 s
-    "orebro": Measured(R + "orebro-corrected.log.gz", 97.0, 2, 1.369),  # 16 s (largest of 2 maps)
+    "freiburg-campus": Measured(R + "freiburg-campus-corrected.log.gz", 90.6, 43, 2.835, slow=True),
+    "infinite-corridor": Measured(R + "infinite-corridor-corrected.log.gz", 99.7, 1, 0.559),  # 14 s
+    "orebro": Measured(R + "orebro-corrected.log.gz", 97.0, 2, 1.368),  # 16 s (largest of 2 maps)
     "seattle": Measured(R + "seattle-corrected.log.gz", 99.2, 1, 0.042),  # 3 s
 }
 
