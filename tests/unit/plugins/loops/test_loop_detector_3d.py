@@ -299,3 +299,36 @@ def test_an_unset_density_cell_is_derived_from_the_first_entry() -> None:
     assert detector.resolution == 0.0
     fixed = MapClosuresLoopDetector(LoopDetector3DParams(density_map_resolution=0.3))
     assert fixed.resolution == 0.3
+
+
+def test_pooled_candidates_stay_while_their_query_node_is_among_the_newest() -> None:
+    """Query nodes a local map's drive apart (more than ``pool_frames``) still meet in the pool:
+    a candidate of one of the ``pool_nodes`` newest nodes stays, an older one ages out."""
+    from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
+
+    atlas = chain_atlas(10)  # nodes 0-9; the newest three are 7, 8, 9
+    params = LoopValidator3DParams(pool_frames=150, pool_nodes=3)
+    validator = ConsensusLoopValidator3D(params)
+
+    def pooled(source: int, frame: int) -> dict[str, object]:
+        return {
+            "source_node": source,
+            "target_node": 0,
+            "measurement": np.eye(4),
+            "information": np.eye(6),
+            "score": 5,
+            "frame": frame,
+        }
+
+    validator.pool = [pooled(8, 0), pooled(5, 0)]  # both 400 frames old at frame 400
+    ctx = SlamContext(atlas=atlas, frame=400)
+    validator.validate(ctx)
+    assert [c["source_node"] for c in validator.pool] == [8]
+
+    frames_only = ConsensusLoopValidator3D(LoopValidator3DParams(pool_frames=150, pool_nodes=0))
+    frames_only.pool = [pooled(8, 0)]
+    frames_only.validate(SlamContext(atlas=atlas, frame=400))
+    assert frames_only.pool == []
+    frames_only.pool = [pooled(5, 300)]  # young: kept by pool_frames alone
+    frames_only.validate(SlamContext(atlas=atlas, frame=400))
+    assert len(frames_only.pool) == 1
