@@ -59,7 +59,8 @@ class SplitRow:
     lost: int | None = None
 
 
-def _lines(path: Path) -> list[str]:
+def read_log_lines(path: Path) -> list[str]:
+    """The lines of a CARMEN log, gzipped or not."""
     opener = gzip.open if path.suffix == ".gz" else open
     try:
         with opener(path, "rt", encoding="utf-8", errors="replace") as f:
@@ -190,7 +191,7 @@ def run_splits(
     on_row: Callable[[SplitRow], None] | None = None,
 ) -> list[SplitRow]:
     """Run the uncut log, every split and every kidnapping (see the module docstring)."""
-    lines = _lines(log)
+    lines = read_log_lines(log)
     times = _scan_times(lines)
     for scan, end in [*((k, k) for k in splits), *((k, k + gap) for k in kidnaps)]:
         if not 0 < scan <= end < len(times):

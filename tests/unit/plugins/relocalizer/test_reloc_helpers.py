@@ -1,14 +1,14 @@
-"""Helpers of the relocalization tests: a kidnapped or split copy of a CARMEN log, the config.
-
-Kept out of the components: only the tests cut logs and read the reference.
+"""Helpers of the relocalization tests: a kidnapped or split copy of a CARMEN log (cut as
+``slamrt experiment splits`` cuts it), the config. Kept out of the components: only the tests
+and the experiments cut logs and read the reference.
 """
 
 from __future__ import annotations
 
-import gzip
 import json
 from pathlib import Path
 
+from slamrt.experiments.splits import read_log_lines, write_kidnap, write_split
 from slamrt.io.relations import Relations
 
 RELOC_CONFIG = """
@@ -38,44 +38,16 @@ def config_text(relocalizer: str = "global2d") -> str:
     return RELOC_CONFIG.format(relocalizer=relocalizer)
 
 
-def _lines(path: Path) -> list[str]:
-    opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "rt", encoding="utf-8", errors="replace") as f:
-        return f.readlines()
-
-
 def kidnapped_log(source: Path, target: Path, start: int, stop: int) -> Path:
     """A copy of ``source`` without scans ``start`` to ``stop - 1`` and with no odometry motion
     across the gap (the robot was carried): everything after the ODOM line that re-anchors on
     scan ``start - 1`` up to scan ``stop`` is left out, so the increment is the identity."""
-    out, scan, dropping, anchored = [], -1, False, False
-    for line in _lines(source):
-        kind = line.split(" ", 1)[0]
-        if kind == "FLASER":
-            scan += 1
-            if scan == stop:
-                dropping = False
-            anchored = False
-        if dropping:
-            continue
-        out.append(line)
-        if kind == "ODOM" and scan == start - 1 and not anchored:
-            anchored, dropping = True, True
-    target.write_text("".join(out), encoding="utf-8")
-    return target
+    return write_kidnap(read_log_lines(source), target, start, stop)
 
 
 def split_log(source: Path, target: Path, start: int, stop: int) -> Path:
     """A copy of ``source`` with scans ``start`` to ``stop - 1`` only (one session)."""
-    out, scan = [], -1
-    for line in _lines(source):
-        kind = line.split(" ", 1)[0]
-        if kind == "FLASER":
-            scan += 1
-        if kind == "PARAM" or start <= scan < stop:
-            out.append(line)
-    target.write_text("".join(out), encoding="utf-8")
-    return target
+    return write_split(read_log_lines(source), target, start, stop)
 
 
 def entered_sequence(trace: Path) -> list[tuple[int, list[str]]]:
@@ -91,7 +63,7 @@ def entered_sequence(trace: Path) -> list[tuple[int, list[str]]]:
 def scan_times(source: Path) -> list[float]:
     """The log time of every FLASER scan of ``source``, in file order (what the cut counts)."""
     times = []
-    for line in _lines(source):
+    for line in read_log_lines(source):
         if line.startswith("FLASER "):
             fields = line.split()
             times.append(float(fields[int(fields[1]) + 8]))
