@@ -14,9 +14,11 @@ ways:
   borderline loss or closure by a frame or two and the APE by a few centimetres; a whole extra
   map or a drift of half the error again is a change of behaviour, not of rounding.
 * ``test_issue_target``: the issue's targets (one map at the end, a pose for at least 95% of
-  the scans, APE rmse at most 0.3 m). Where a log misses them today the test is
-  ``xfail(strict=True)``: it reports the gap, and it fails (XPASS) the day the log meets them,
-  so that the mark is taken off and the target guarded.
+  the scans, APE rmse at most 0.3 m). Where a log misses them on ``MEASURED_ON`` the test is
+  ``xfail``: it reports the gap, and an XPASS in the summary says the log met them on this
+  machine. Not strict: a log near the target crosses it with the solver or the kernel
+  (belgioioso's APE is 0.395 m with SuperLU and 0.224 m with CHOLMOD on the same tree), and
+  the guard above is what fails when a log gets worse.
 
 Runs over about a minute of CPU time are marked ``slow``.
 """
@@ -106,7 +108,7 @@ def _params(target: bool) -> list[Any]:
         if target and not measured.meets_targets:
             marks.append(
                 pytest.mark.xfail(
-                    strict=True,
+                    strict=False,
                     reason=f"{name} misses the issue's targets today: {measured.maps} maps, "
                     f"{measured.posed_pct:.0f}% posed, APE {measured.ape_rmse:.2f} m",
                 )

@@ -250,14 +250,13 @@ class MapAgreement:
         dim: int,
     ) -> bool:
         """Whether a frame right after a load that the tracker barely fits contradicts the
-        map: few of its known-ground points on the map, or (2D) its beams through the map's
-        walls (``max_see_through``)."""
-        if agreement is not None and agreement < self.params.min_agreement:
-            return True
-        if not is_planar(dim):
-            return False
-        share = self.seen_through(atlas, node, tracking)
-        return share is not None and share > self.params.max_see_through
+        map: (2D) its beams through the map's walls (``max_see_through``); where too few map
+        points are tested for that, and in 3D, few of its known-ground points on the map."""
+        if is_planar(dim):
+            share = self.seen_through(atlas, node, tracking)
+            if share is not None:
+                return share > self.params.max_see_through
+        return agreement is not None and agreement < self.params.min_agreement
 
     def _evidence(self) -> bool:
         p = self.params

@@ -77,23 +77,72 @@ def lost(pose: np.ndarray, scan: np.ndarray, inliers: float, reason: str) -> Tra
     )
 
 
+#: the room's walls as segments (x0, y0, x1, y1), as :func:`room` draws them
+SEGMENTS = np.array(
+    [[0, 0, 10, 0], [0, 6, 10, 6], [0, 0, 0, 6], [10, 0, 10, 6], [4, 0, 4, 3]], dtype=float
+)
+
+
+def cast(x: float, y: float, beams: int = 360) -> np.ndarray:
+    """A laser scan of the room taken at (x, y), heading 0: each beam's first wall, sensor frame."""
+    angles = np.linspace(-np.pi, np.pi, beams, endpoint=False)
+    direction = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    best = np.full(beams, np.inf)
+    for x0, y0, x1, y1 in SEGMENTS:
+        edge = np.array([x1 - x0, y1 - y0])
+        offset = np.array([x0 - x, y0 - y])
+        det = direction[:, 0] * -edge[1] + direction[:, 1] * edge[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (offset[0] * -edge[1] + offset[1] * edge[0]) / det
+            u = (direction[:, 0] * offset[1] - direction[:, 1] * offset[0]) / det
+        hit = (np.abs(det) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+        best = np.where(hit & (t < best), t, best)
+    points = direction * best[:, None]
+    return np.hstack([points, np.zeros((beams, 1))])
+
+
 def test_a_frame_barely_fit_right_after_a_wrong_load_is_evidence_at_once() -> None:
     """The tracker barely fits the loaded map on the next frame (tracked, or lost not for its
-    inliers): at a wrong load the scan disagrees with the map, at a right one it agrees."""
-    atlas, walls = room()
-    scan = walls[::3] - np.array([3.0, 2.0, 0.0])
-    right = se2(1.0, -1.0, 0.0)
-    wrong = right @ se2(0.25, 0.6, -0.4)
+    inliers): at a wrong load the scan's beams pass through the map's walls, at a right one they
+    end on them. The wrong scan is taken at (7, 4.5), behind the inner wall, placed at (3, 2)."""
+    atlas, _ = room()
+    right = se2(1.0, -1.0, 0.0)  # the sensor at (3, 2) in the map, in node 0's frame
+    here, elsewhere = cast(3.0, 2.0), cast(7.0, 4.5)
     for reason in ("ok", *MapAgreement.AFTER_LOAD):
         test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
-        assert test.update(atlas, lost(wrong, scan, 0.1, reason), version=0)
-        assert test.last is not None and test.last < 0.4
+        assert test.update(atlas, lost(right, elsewhere, 0.1, reason), version=0)
+        share = test.seen_through(atlas, 0, lost(right, elsewhere, 0.1, reason))
+        assert share is not None and share > 0.25  # measured 0.30 (agreement 0.23)
         test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
-        assert not test.update(atlas, lost(right, scan, 0.1, reason), version=0)
+        assert not test.update(atlas, lost(right, here, 0.1, reason), version=0)
         assert test.last is not None and test.last > 0.9 and test.streak == 0
         # the tracker still matched a share of the scan: a loss of its own, no evidence
         test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
-        assert not test.update(atlas, lost(wrong, scan, 0.5, reason), version=0)
+        assert not test.update(atlas, lost(right, elsewhere, 0.5, reason), version=0)
+
+
+def test_a_right_load_whose_scan_lies_off_the_walls_is_no_evidence() -> None:
+    """Right after a right load, a scan mostly of clutter 0.6 m in front of the walls (known
+    ground, off the map: agreement under ``min_agreement``) whose beams end before the walls is
+    no evidence: on Intel such a frame (inliers 0.23, agreement 0.34, 0.03 seen through) came
+    after a right relocalization."""
+    atlas, _ = room()
+    right = se2(1.0, -1.0, 0.0)
+    clutter_x = np.linspace(5.0, 9.5, 120)
+    clutter = np.concatenate(
+        [
+            np.stack([clutter_x, 0 * clutter_x + 0.6], 1),
+            np.stack([clutter_x, 0 * clutter_x + 5.4], 1),
+        ]
+    )
+    clutter = np.hstack([clutter - np.array([3.0, 2.0]), np.zeros((len(clutter), 1))])
+    scan = np.concatenate([cast(3.0, 2.0, beams=90), clutter])
+    test = MapAgreement(AgreementParams(exclude_recent_nodes=0, frames=3))
+    frame = lost(right, scan, 0.1, "ok")
+    assert not test.update(atlas, frame, version=0)
+    assert test.last is not None and test.last < AgreementParams().min_agreement
+    share = test.seen_through(atlas, 0, frame)
+    assert share is not None and share < 0.1
 
 
 def test_a_loss_long_after_the_load_is_no_evidence() -> None:
