@@ -202,10 +202,13 @@ class RangeImage3D:
         self.columns = int(round(360.0 / cell_deg))
         self.rows = int(np.ceil(180.0 / cell_deg))
         self.points = np.ascontiguousarray(points[:, :3], dtype=np.float64)
-        ranges, index = self.polar(self.points)
+        ranges, row, column = self.cells(self.points)
         flat = np.full((self.rows + 2) * (self.columns + 2), np.inf)
-        row, column = np.divmod(index, self.columns)
-        np.minimum.at(flat, (row + 1) * (self.columns + 2) + column + 1, ranges)
+        row += 1
+        row *= self.columns + 2
+        row += column
+        row += 1
+        np.minimum.at(flat, row, ranges)
         image = flat.reshape(self.rows + 2, self.columns + 2)
         image[:, 0], image[:, -1] = image[:, -2], image[:, 1]  # azimuth wraps around
         widened = image[1:-1, 1:-1].copy()
@@ -215,14 +218,28 @@ class RangeImage3D:
         widened[np.isinf(widened)] = 0.0
         self.ranges = widened.ravel()
 
-    def polar(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Range and flat cell index of each point."""
-        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    def cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Range, cell row (elevation) and cell column (azimuth) of each of ``points`` (finite)."""
+        x, y, z = np.ascontiguousarray(points[:, :3].T)  # the passes below read rows, not columns
         flat = np.hypot(x, y)
-        column = (np.arctan2(y, x) * self.scale).astype(np.int64) % self.columns
-        elevation = (np.arctan2(z, flat) + np.pi / 2) * self.scale
-        row = np.clip(elevation.astype(np.int64), 0, self.rows - 1)
-        return np.hypot(flat, z), row * self.columns + column
+        angle = np.arctan2(y, x)
+        angle *= self.scale
+        column = angle.astype(np.int64)  # within (-columns, columns): the modulo is one add
+        column[column < 0] += self.columns
+        angle = np.arctan2(z, flat, out=angle)
+        angle += np.pi / 2
+        angle *= self.scale
+        row = angle.astype(np.int64)
+        np.maximum(row, 0, out=row)
+        np.minimum(row, self.rows - 1, out=row)
+        return np.hypot(flat, z, out=flat), row, column
+
+    def polar(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Range and flat cell index of each of ``points`` (finite)."""
+        ranges, row, column = self.cells(points)
+        row *= self.columns
+        row += column
+        return ranges, row
 
     def seen_through(self, points: np.ndarray, margin: float, margin_rate: float) -> float:
         """Share of ``points`` (this image's frame) nearer than their cell's return by more

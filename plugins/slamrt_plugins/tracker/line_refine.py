@@ -27,9 +27,14 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from slamrt_plugins.geometry.nearest import PlanarNeighbours
 from slamrt_plugins.tracker.checks import smallest_eigenvalue_3x3
+
+#: Margin (relative to the trace) by which the closed-form smallest eigenvalue of the information
+#: must clear the floor for LAPACK's to be taken as clear of it too (the closed form's error is
+#: ~1e-8 of the trace at worst, where two eigenvalues meet).
+CLEAR = 1e-6
 
 
 @dataclass(slots=True)
@@ -52,9 +57,10 @@ def line_normals(points: np.ndarray, neighbours: int) -> tuple[np.ndarray, np.nd
     if count < 3:
         return np.zeros((count, 2)), np.ones(count)
     k = min(neighbours, count)
-    _, index = cKDTree(points).query(points, k=k)
+    index = PlanarNeighbours(points).neighbours(k)
     near_x, near_y = points[:, 0][index], points[:, 1][index]  # (N, k) each
-    mean_x, mean_y = near_x.mean(axis=1), near_y.mean(axis=1)
+    # ``mean(axis=1)``'s own sum and division, without its Python wrapper
+    mean_x, mean_y = np.add.reduce(near_x, axis=1) / k, np.add.reduce(near_y, axis=1) / k
     # second moments about the mean: (sum u v - k mean_u mean_v) / k, here times k
     a = np.einsum("nk,nk->n", near_x, near_x) - k * mean_x * mean_x
     b = np.einsum("nk,nk->n", near_x, near_y) - k * mean_x * mean_y
@@ -113,7 +119,7 @@ class LineWindow:
         self.min_eigenvalue = min_eigenvalue
         self.reuse = reuse
         self.tolerance = tolerance
-        self._tree: cKDTree | None = None
+        self._tree: PlanarNeighbours | None = None
         self._points = np.zeros((0, 2))
         self._lines = np.zeros((0, 3))  # per window point: normal (2), normal . point
 
@@ -133,7 +139,7 @@ class LineWindow:
         self.scans.append((kept, lines))  # per line point: normal (2), normal . point
         self._points = np.concatenate([p for p, _ in self.scans])
         self._lines = np.concatenate([n for _, n in self.scans])
-        self._tree = cKDTree(self._points) if len(self._points) else None
+        self._tree = PlanarNeighbours(self._points) if len(self._points) else None
 
     def refine(
         self,
@@ -162,13 +168,14 @@ class LineWindow:
         matched, rms, information = 0, math.inf, np.zeros((3, 3))
         floor, huber = self.min_eigenvalue, self.huber
         tolerance_t, tolerance_r = self.tolerance
+        pose_terms, heading = np.array((0.0, 0.0, 0.0, 0.0, -1.0)), np.empty(2)
         steps = 0
         while steps < self.iterations:
             c, s = math.cos(theta), math.sin(theta)
             q = p @ np.array(((c, s), (-s, c)))
             q += (x, y)
-            distance, index = self._tree.query(q, distance_upper_bound=reach)
-            found = np.flatnonzero(distance < math.inf)
+            index, hit = self._tree.nearest(q, reach)
+            found = hit.nonzero()[0]
             matched = len(found)
             if matched < min_matched:
                 return Refinement(start.copy(), matched, math.inf, np.zeros((3, 3)))
@@ -186,9 +193,12 @@ class LineWindow:
             system = np.empty((matched, 4))
             system[:, :2] = lines[:, :2]
             for k in range(self.reuse):
-                c, s = math.cos(theta), math.sin(theta)
-                residual = features @ (x, y, c, s, -1.0)
-                system[:, 2] = features[:, 2:4] @ (-s, c)
+                if k:
+                    c, s = math.cos(theta), math.sin(theta)
+                pose_terms[:4] = x, y, c, s  # (x, y, cos, sin, -1)
+                heading[:] = -s, c
+                residual = features @ pose_terms
+                system[:, 2] = features[:, 2:4] @ heading
                 system[:, 3] = residual
                 weight = np.abs(residual)
                 np.maximum(weight, huber, out=weight)
@@ -230,6 +240,9 @@ def _prior_along_weak(
     eigenvalue is at most ``floor`` replaced by the prior pose's: along a corridor, where the
     lines say nothing, the odometry's estimate instead of the point-to-point fit's (which
     KISS-ICP makes short of the true motion there)."""
+    (a, b, c), (_, d, e), (_, _, f) = information.tolist()
+    if smallest_eigenvalue_3x3(a, b, c, d, e, f) > floor + CLEAR * (abs(a) + abs(d) + abs(f)):
+        return now  # no direction is weak, by a margin far above either method's rounding
     values, vectors = np.linalg.eigh(information)
     weak = vectors[:, values <= floor]
     if not weak.shape[1]:

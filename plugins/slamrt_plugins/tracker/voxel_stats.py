@@ -3,8 +3,10 @@
 KISS-ICP's own voxel map answers no queries from Python, and a KD-tree rebuilt on every frame
 costs a third of the frame rate. The checks compare a frame with the last few scans only (a
 whole-building map would match a scan from anywhere), a few hundred points in 2D: this grid is
-rebuilt from them on every frame with one sort (:meth:`VoxelStats.push`; in 3D, where a scan
-has thousands of points, each scan is summarised once and the summaries are merged). For each
+rebuilt from them on every frame with one sort (:meth:`VoxelStats.push`: each scan's voxel keys
+and per-point terms are computed once, and the sums follow the one sort of the window's points,
+so the grid is to the bit the grid of those points; in 3D, where a scan has thousands of
+points, each scan is summarised once and the summaries are merged). For each
 voxel it keeps, in one table row, what a query needs: the mean of its points, the inverse of
 their covariance plus a noise term (for a Mahalanobis distance), the plane (line in 2D) normal
 and whether the voxel is planar. Voxel keys are kept sorted; ``searchsorted`` looks them up.
@@ -176,8 +178,12 @@ class VoxelStats:
         """Add a scan (N, 3) to the window, dropping the oldest beyond ``window``; the grid
         becomes the voxels of the window's scans."""
         if self.dim == 2:
-            self._scans.append(points)
-            self.build(points if len(self._scans) == 1 else np.concatenate(self._scans))
+            # each scan's keys and per-point sums once; every frame one sort of them all
+            self._scans.append((self._key(points), self._features(points[:, :2])))
+            keys = np.concatenate([k for k, _ in self._scans])
+            order = np.argsort(keys)
+            features = np.concatenate([f for _, f in self._scans])
+            self.merge([self._reduce(keys[order], np.take(features, order, axis=0))])
         else:
             self._scans.append(self.summarize(points))
             self.merge(list(self._scans))
@@ -202,17 +208,21 @@ class VoxelStats:
         One scan's summary is computed once and merged into the grid on every frame it stays
         in the window (:meth:`merge`).
         """
-        dim = self.dim
         keys = self._key(points)
         order = np.argsort(keys)
-        keys = keys[order]
-        p = np.take(points[:, :dim], order, axis=0)
+        features = self._features(np.take(points[:, : self.dim], order, axis=0))
+        return self._reduce(keys[order], features)
+
+    def _features(self, p: np.ndarray) -> np.ndarray:
+        """Per point of ``p`` (N, dim): 1, the coordinates and their products (the sums'
+        terms)."""
+        dim = self.dim
         features = np.empty((len(p), 1 + dim + len(self._pairs)))
         features[:, 0] = 1.0
         features[:, 1 : 1 + dim] = p
         first, second = self._pair_index
         np.multiply(p[:, first], p[:, second], out=features[:, 1 + dim :])
-        return self._reduce(keys, features)
+        return features
 
     @staticmethod
     def _reduce(keys: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

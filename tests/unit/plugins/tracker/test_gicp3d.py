@@ -342,3 +342,26 @@ def test_load_local_map_moves_the_last_frame_with_the_pose() -> None:
     got = tracked(ctx)
     assert got.ok and got.conflict is not None and got.conflict < 0.02, got.reason
     assert np.linalg.norm(got.pose[:3, 3] - truth[5][:3, 3]) < 0.03
+
+
+def test_range_image_cells_are_the_modulo_and_clip_of_the_angles() -> None:
+    # the cells by in-place passes and one add for the azimuth's wrap: bit for bit the
+    # plain formula (range by two hypots, column modulo the columns, row clipped)
+    rng = np.random.default_rng(11)
+    points = rng.normal(0.0, 10.0, (5000, 3))
+    points[:40, :2] = 0.0  # straight up and down
+    points[40:80, 1] = 0.0  # azimuth 0 and 180 degrees
+    for cell_deg in (2.0, 7.0, 30.0):
+        image = RangeImage3D(points, cell_deg)
+        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+        flat = np.hypot(x, y)
+        column = (np.arctan2(y, x) * image.scale).astype(np.int64) % image.columns
+        elevation = (np.arctan2(z, flat) + np.pi / 2) * image.scale
+        row = np.clip(elevation.astype(np.int64), 0, image.rows - 1)
+        ranges, index = image.polar(points)
+        assert ranges.tobytes() == np.hypot(flat, z).tobytes()
+        np.testing.assert_array_equal(index, row * image.columns + column)
+        lowest = np.full(image.rows * image.columns, np.inf)
+        np.minimum.at(lowest, index, ranges)
+        seen = image.ranges.reshape(image.rows, image.columns)
+        assert np.all(seen[np.isfinite(lowest.reshape(seen.shape))] > 0.0)  # each cell hit

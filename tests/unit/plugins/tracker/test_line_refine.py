@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from slamrt_plugins.tracker.line_refine import LineWindow, line_normals
+from slamrt_plugins.tracker.line_refine import LineWindow, _prior_along_weak, line_normals
 
 
 def pose2d(x: float, y: float, yaw_deg: float) -> np.ndarray:
@@ -127,3 +127,27 @@ def test_a_wide_first_fit_takes_out_a_heading_error_the_fine_fit_cannot_reach() 
     assert yaw_error(both.pose) < 0.05
     assert np.linalg.norm(both.pose[:2, 3]) < 0.01
     assert both.matched == len(scan)
+
+
+def test_prior_along_weak_is_the_eigendecomposition_s_answer() -> None:
+    # where the closed form shows every eigenvalue clear of the floor, the decomposition is
+    # skipped; near the floor (and below) it decides, as it always did
+    def by_eigh(information, floor, now, prior):
+        values, vectors = np.linalg.eigh(information)
+        weak = vectors[:, values <= floor]
+        if not weak.shape[1]:
+            return now
+        start = np.array((prior[0, 3], prior[1, 3], math.atan2(prior[1, 0], prior[0, 0])))
+        d = np.asarray(now) - start
+        d[2] = math.atan2(math.sin(d[2]), math.cos(d[2]))
+        return tuple((np.asarray(now) - weak @ (weak.T @ d)).tolist())
+
+    rng = np.random.default_rng(4)
+    prior, now, floor = pose2d(0.3, -0.2, 4.0), (0.5, 0.1, 0.2), 0.1
+    for smallest in (0.05, 0.1, 0.1 + 1e-9, 0.1 + 1e-6, 0.11, 0.5):
+        axes, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        information = (axes * (smallest, 2.0, 30.0)) @ axes.T
+        assert _prior_along_weak(information, floor, now, prior) == by_eigh(
+            information, floor, now, prior
+        )
+    assert _prior_along_weak(np.diag([0.05, 1.0, 1.0]), floor, now, prior) != now

@@ -216,6 +216,19 @@ def test_voxel_stats_window_is_the_grid_of_its_last_scans() -> None:
         np.testing.assert_allclose(stats.table, whole.table, rtol=1e-9, atol=1e-9)
 
 
+def test_voxel_stats_2d_window_is_bit_for_bit_the_grid_of_its_scans() -> None:
+    # in 2D each scan's keys and sums are kept and the window's grid is one sort of them all:
+    # exactly the grid of the window's points (the 2D tracker's results depend on its bits)
+    rng = np.random.default_rng(8)
+    stats, whole = VoxelStats(0.3, 2, 0.01, 0.2, window=3), VoxelStats(0.3, 2, 0.01, 0.2)
+    scans = [rng.normal(0.0, 2.0, (150, 3)) + 0.1 * k for k in range(6)]
+    for k, scan in enumerate(scans):
+        stats.push(scan)
+        whole.build(np.concatenate(scans[max(0, k - 2) : k + 1]))
+        assert stats._keys.tobytes() == whole._keys.tobytes()
+        assert stats.table.tobytes() == whole.table.tobytes()
+
+
 def test_far_voxels_leave_the_map_every_prune_every_frames() -> None:
     tracker = KissIcpTracker(KissTrackerParams(prune_every=3))
     tracker._build(2)  # max_range 30 m
