@@ -278,3 +278,31 @@ def test_a_pool_over_long_chains_holds_no_closure_metres_off(
         return score_relations(estimate, reference, time_offset=INTEL_TIME_OFFSET).trans_mean
 
     assert error(out) <= 1.2 * error(intel_default_run)
+
+
+def test_a_session_starting_while_turning_on_the_spot_merges_right_with_sources_apart(
+    shared_data, tmp_path
+) -> None:
+    """Session 1 on scans 0-649, session 2 from scan 650: session 2 begins turning on the spot
+    in a corridor (a local map every 60 degrees, its first query nodes 0.2 m apart) where
+    session 1 anchored no local map within 2.8 m. Counted as independent evidence (the
+    default), those query nodes placed the corridor half a turn wrong with CHOLMOD (5.7 m off,
+    step 10, 20.86x the single run; with SuperLU the right pool happened to come first). With
+    ``sources_apart`` they wait for a query node from ``linear_window`` away, and the merge is
+    right with either solver (measured: step 59 with CHOLMOD, 32 with SuperLU; closures within
+    0.19 m): each relocalization closure within 0.3 m of the reference (evaluation only)."""
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    if not log.is_file():
+        pytest.skip(f"{log} not found")
+    config = tmp_path / "apart.toml"
+    config.write_text("[components.relocalizer.planar]\nsources_apart = true\n")
+    first = split_log(log, tmp_path / "s1.log", 0, 650)
+    second = split_log(log, tmp_path / "s2.log", 650, 10**6)
+    run(first, output_dir=tmp_path / "one", config=config, plot=False)
+    atlas = tmp_path / "one" / "atlas"
+    run(second, output_dir=tmp_path / "two", config=config, plot=False, atlas_dir=atlas)
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert summary["maps"] == 1
+    errors = _closure_errors(tmp_path / "two" / "atlas", CarmenLog(log).reference_poses())
+    print(f"relocalization closures, metres off: {sorted(errors.values())}")
+    assert len(errors) >= 3 and max(errors.values()) < 0.3, errors

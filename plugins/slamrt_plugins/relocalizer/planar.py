@@ -39,7 +39,13 @@ only reported):
    one piece of evidence counted twice (Intel, a second session from scan 600, counted by
    node id: merged 25-28 m off, turned 90 degrees, at step 8; counted as independent
    evidence: merged right at step 47). It costs a few frames where the double count happened
-   to be right (a second session from scan 300: step 28 instead of 25). Each pool is
+   to be right (a second session from scan 300: step 28 instead of 25). With
+   ``sources_apart`` (off by default), nor do query nodes anchored less than
+   ``linear_window`` apart (the robot turned on the spot, a local map every 60 degrees):
+   they fit the same places, right or look-alike, and their pool waits for a query node
+   from further away (Intel split at scan 650, CHOLMOD: three such nodes 0.2 m apart placed
+   a corridor half a turn wrong, 5.7 m off, at step 10; but orebro's one right pool, from
+   nodes 0.06 m apart, then never forms again). Each pool is
    decided against the other maps' consistent sets of the same query nodes, once the query's
    matches against them have run (``_decide``): one query lies in one place, and look-alike
    places mapped in two maps would otherwise go to the map whose pool was complete first.
@@ -174,6 +180,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         self.stats["older_queries"] = self.stats["global_searches"] = 0
         self.stats["global_tiles"] = self.stats["global_unique"] = self.stats["global_vetoes"] = 0
         self.stats["half_turns"] = self.stats["map_conflicts"] = self.stats["fine_half_turns"] = 0
+        self.stats["same_place"] = 0
         self._gap: OdometryGap | None = None
         super().__init__(context)
 
@@ -681,4 +688,23 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             self._held.add(map_id)
             return None
         self._held.discard(map_id)
-        return validator.decide(graph, rival_sets(self.validators, map_id, graph))
+        before = list(validator.pool)
+        pool = validator.decide(graph, rival_sets(self.validators, map_id, graph))
+        if pool is not None and self.params.sources_apart and not self._apart(graph, pool):
+            validator.pool = before  # kept: a query from elsewhere may still confirm it
+            self.stats["same_place"] += 1
+            return None
+        return pool
+
+    def _apart(self, graph: PoseGraph, pool: Pool) -> bool:
+        """Whether two of the pool's query nodes are anchored ``linear_window`` apart or more.
+
+        Query nodes that share no local map still see the same ground when the robot turned
+        on the spot between them (a local map every ``rotation_deg``): their places fit the
+        same look-alike (Intel split at scan 650: three query nodes 0.2 m apart placed a
+        corridor half a turn wrong, 5.7 m off). Within the search's own window the second
+        query tests the same placement again; it counts as other evidence only from further
+        away."""
+        xy = np.array([graph.nodes[c["source_node"]].pose[:2, 3] for c in pool])
+        spread = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2).max()
+        return bool(spread >= self.params.linear_window)

@@ -61,6 +61,13 @@ class Relocalizer2DParams(ParamsModel):
         description="The consensus counts query nodes as distinct only when their queries "
         "share no local map (source_spacing at least query_maps).",
     )
+    sources_apart: bool = Field(
+        False,
+        description="A consensus pool also needs two of its query nodes anchored linear_window "
+        "apart or more (off by default: on, Intel's split at scan 650 merges right with "
+        "CHOLMOD, 0.98x instead of 20.86x, but orebro's only relocalization, right, from "
+        "query nodes 0.06 m apart, is held back and never made).",
+    )
     half_turn_margin: float | None = Field(
         0.05,
         ge=0.0,

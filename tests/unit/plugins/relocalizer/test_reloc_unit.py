@@ -8,6 +8,7 @@ that transform through a consensus pool.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -417,3 +418,35 @@ def test_without_a_half_turned_rival_the_placement_stands() -> None:
     validator = _StubValidator({})
     out = against_half_turn(validator, None, verified, dict, lambda: None, 0.05, 0.5, stats)
     assert out is verified and stats == {"half_turns": 0, "fine_half_turns": 0}
+
+
+def test_query_nodes_on_one_spot_are_one_piece_of_evidence() -> None:
+    """With ``sources_apart``: the robot turns on the spot (a local map every 60 degrees),
+    and query nodes that share no local map but are anchored at one place (they fit the same
+    places, right or look-alike) make no pool until a query node from ``linear_window`` away
+    or more agrees (Intel split at scan 650: three such nodes, 0.2 m apart, placed a corridor
+    half a turn wrong). Off (the default), their pool is accepted as soon as it forms."""
+    walls = world()
+    atlas = Atlas(dimension=2)
+    add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
+    turning = [se2(4.0, 4.3, 0.1 + math.radians(60.0) * k) for k in range(7)]
+    add_map(atlas, walls, turning[:1], OFFSET)
+    # the consensus alone (the global search of a young map places it by its own rule)
+    params = Relocalizer2DParams(matches_per_frame=3.0, global_search=False)
+    assert not params.sources_apart
+    default = GlobalRelocalizer2D(params)
+    assert grow_until_relocalized(default, context(copy.deepcopy(atlas)), walls, turning)
+    reloc = GlobalRelocalizer2D(params.model_copy(update={"sources_apart": True}))
+    ctx = context(atlas)
+    assert not grow_until_relocalized(reloc, ctx, walls, turning), reloc.stats
+    assert reloc.stats["same_place"] >= 1  # a consistent pool was found and held back
+    onwards = [se2(4.0 + 2.0 * k, 4.3 + 0.2 * k, 0.1) for k in range(1, 10)]
+    assert grow_until_relocalized(reloc, ctx, walls, [turning[-1], *onwards]), reloc.stats
+    accepted = ctx.board.accepted
+    assert accepted is not None and len(accepted.closures) >= 3
+    graph = atlas.graph
+    for closure in accepted.closures:
+        s, t = graph.nodes[closure.source_node], graph.nodes[closure.target_node]
+        truth = np.linalg.inv(OFFSET @ s.pose) @ t.pose  # target in source frame, world-true
+        error = np.linalg.inv(truth) @ closure.measurement
+        assert np.hypot(*error[:2, 3]) < 0.1
