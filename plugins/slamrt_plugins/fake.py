@@ -111,7 +111,7 @@ class FakeGlobalOptimizer(_Fake):
     """Optimizes nothing; the map stays as consistent as the script says."""
 
     role = "global_optimizer"
-    operations = ("optimize", "refine")
+    operations = ("optimize", "refine", *ROLE_OPTIONAL_OPERATIONS["global_optimizer"])
     flags = {"consistent_map": True}
 
 

@@ -64,7 +64,10 @@ ROLE_OPERATIONS: Mapping[str, tuple[str, ...]] = MappingProxyType(
 #: ``statecharts/localization.scxml``), so chart checks without a configuration know them; a run
 #: checks them against its configured plugins like any operation.
 ROLE_OPTIONAL_OPERATIONS: Mapping[str, tuple[str, ...]] = MappingProxyType(
-    {"map_store": ("load_read_only", "release", "localize", "follow")}
+    {
+        "map_store": ("load_read_only", "release", "localize", "follow"),
+        "global_optimizer": ("check",),
+    }
 )
 
 #: The standard flag each role reports by convention (informative; not enforced).

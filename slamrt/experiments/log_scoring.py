@@ -10,6 +10,11 @@ APE: the estimate is fitted to the reference by a 2D rotation and translation (U
 planar positions, so a fit can never mirror the trajectory), then the position errors are taken
 (evo's ``evo_ape -a`` on planar data). RPE: consecutive matched pairs (delta 1 frame), the
 translation norm of ``(Q_i^-1 Q_j)^-1 (P_i^-1 P_j)`` (evo's ``evo_rpe``).
+
+Wrong merges: every closure or relocalization edge (each non-odometry edge) left in the final
+atlas is compared with the reference's relative pose of its two nodes (each node paired with
+the reference scan of its stamp): an edge more than :data:`WRONG_MERGE_M` off is a wrong merge
+left in the map (:func:`closure_errors`, :func:`wrong_merges`).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from slamrt.eval.geometry import umeyama
 from slamrt.eval.rpe import rpe
 from slamrt.eval.stats import ErrorStats
 from slamrt.io.trajectory import Trajectory
+from slamrt.posegraph.graph import EdgeKind, PoseGraph
 
 #: The stamps a scan line can be paired by, in the order a tie is broken.
 CLOCKS = ("ipc_timestamp", "logger_timestamp", "index")
@@ -39,6 +45,8 @@ _FLASER_TAIL = 9
 # laser_x laser_y laser_theta, then from the robot pose on: robot_x robot_y robot_theta tv rv
 # fwd side turn ipc host logger
 _ROBOTLASER_TAIL = 11
+#: A closure more than this far off the reference's relative pose is a wrong merge, m.
+WRONG_MERGE_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -211,3 +219,80 @@ def trace_counts(path: Path) -> dict[str, Any]:
         "corrupted_map": entered.get("CorruptedMap", 0),
         "final": "Final" in entered,
     }
+
+
+@dataclass(frozen=True)
+class ClosureError:
+    """How far one closure edge of a graph is off the reference's relative pose.
+
+    Attributes:
+        source, target: the edge's nodes.
+        kind: the edge's kind (``loop`` or ``relocalization``).
+        pool: the edge's pool id.
+        source_stamp, target_stamp: the nodes' stamps.
+        metres: translation of ``(R_s^-1 R_t)^-1 Z`` (reference poses ``R``, measurement ``Z``).
+        degrees: its rotation, absolute.
+    """
+
+    source: int
+    target: int
+    kind: str
+    pool: int | None
+    source_stamp: float
+    target_stamp: float
+    metres: float
+    degrees: float
+
+
+def closure_errors(
+    graph: PoseGraph, reference: Reference, max_diff: float = DEFAULT_MAX_DIFF
+) -> list[ClosureError]:
+    """Every non-odometry edge of ``graph`` against the reference (evaluation only).
+
+    The nodes are paired with the reference scans on the clock that matches most node stamps
+    (:func:`choose_clock`); an edge with a node that no reference stamp within ``max_diff``
+    matches is left out.
+    """
+    if not graph.nodes or not any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
+        return []
+    stamps = np.array([n.timestamp for n in graph.nodes.values()], dtype=float)
+    clock = reference.stamps[choose_clock(reference, stamps, max_diff)]
+    order = np.argsort(clock)
+    ordered = clock[order]
+
+    def scan_of(stamp: float) -> int | None:
+        at = int(np.clip(np.searchsorted(ordered, stamp), 1, max(1, len(ordered) - 1)))
+        best = min(
+            (k for k in (at - 1, at) if 0 <= k < len(ordered)),
+            key=lambda k: abs(ordered[k] - stamp),
+        )
+        return int(order[best]) if abs(ordered[best] - stamp) <= max_diff else None
+
+    out = []
+    for e in graph.edges:
+        if e.kind == EdgeKind.ODOMETRY:
+            continue
+        a, b = graph.nodes[e.source], graph.nodes[e.target]
+        ka, kb = scan_of(a.timestamp), scan_of(b.timestamp)
+        if ka is None or kb is None:
+            continue
+        ra, rb = reference.poses[ka], reference.poses[kb]
+        off = np.linalg.inv(np.linalg.inv(ra) @ rb) @ np.asarray(e.measurement, dtype=float)
+        out.append(
+            ClosureError(
+                source=e.source,
+                target=e.target,
+                kind=str(e.kind),
+                pool=e.pool,
+                source_stamp=float(a.timestamp),
+                target_stamp=float(b.timestamp),
+                metres=float(np.hypot(off[0, 3], off[1, 3])),
+                degrees=float(abs(np.degrees(np.arctan2(off[1, 0], off[0, 0])))),
+            )
+        )
+    return out
+
+
+def wrong_merges(errors: list[ClosureError], limit: float = WRONG_MERGE_M) -> list[ClosureError]:
+    """The closures more than ``limit`` metres off the reference."""
+    return [e for e in errors if e.metres > limit]

@@ -9,6 +9,11 @@ APE after a 2D rotation and translation fit, and RPE over consecutive pairs.
 A run that ends with several maps keeps each map in its own frame, so one fit over all poses
 would mix frames: then only the map with the most poses is scored, and the row says so
 (``scored``: ``"all"`` or ``"largest map (id <id>) of <M>"``).
+
+The saved atlas's closures and relocalizations are compared with the reference too
+(:func:`~slamrt.experiments.log_scoring.closure_errors`): ``wrong_merges`` counts those left
+more than 1 m off the reference's relative pose of their nodes, ``wrong_merge_max_m`` is the
+largest error of any closure (m), ``closures`` how many were compared.
 """
 
 from __future__ import annotations
@@ -25,9 +30,17 @@ from pathlib import Path
 from typing import Any
 
 from slamrt.errors import ConfigError, DataError, SlamrtError
-from slamrt.experiments.log_scoring import choose_clock, read_reference, score, trace_counts
+from slamrt.experiments.log_scoring import (
+    choose_clock,
+    closure_errors,
+    read_reference,
+    score,
+    trace_counts,
+    wrong_merges,
+)
 from slamrt.experiments.log_worker import BENCH_DIR
 from slamrt.io.trajectory import Trajectory, read_tum
+from slamrt.mapstore import MapStore
 
 #: The table's columns: (key of a row, heading).
 COLUMNS = (
@@ -37,6 +50,8 @@ COLUMNS = (
     ("maps", "maps"),
     ("losses", "losses"),
     ("corrupted_map", "CorruptedMap"),
+    ("wrong_merges", "wrong merges"),
+    ("wrong_merge_max_m", "closure max off m"),
     ("scored", "scored"),
     ("ape_rmse", "APE rmse m"),
     ("ape_max", "APE max m"),
@@ -114,6 +129,7 @@ def score_run(log: Path, output: Path, run: dict[str, Any]) -> dict[str, Any]:
     row.update(scans=None, posed=0, posed_pct=None, maps=None, scored=None, clock=None)
     row.update(losses=None, corrupted_map=None, final=False, error=None, matched=0)
     row.update(ape_rmse=None, ape_max=None, ape_mean=None, rpe_rmse=None, rpe_mean=None)
+    row.update(closures=None, wrong_merges=None, wrong_merge_max_m=None)
     try:
         worker = json.loads((output / BENCH_DIR / "worker.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
@@ -130,6 +146,10 @@ def score_run(log: Path, output: Path, run: dict[str, Any]) -> dict[str, Any]:
         row["status"] = status(row)
         return row
     row["scans"] = len(reference)
+    if MapStore(output / "atlas").exists():
+        errors = closure_errors(MapStore(output / "atlas").load().graph, reference)
+        row.update(closures=len(errors), wrong_merges=len(wrong_merges(errors)))
+        row["wrong_merge_max_m"] = max((e.metres for e in errors), default=None)
     maps = worker.get("maps") or {}
     trajectories = _map_trajectories(output / BENCH_DIR, maps)
     if trajectories:
@@ -233,7 +253,7 @@ def cell(row: dict[str, Any], key: str) -> str:
         return "-"
     if key == "posed_pct":
         return f"{row['posed']} ({value:.0f}%)"
-    if key in ("ape_rmse", "ape_max", "rpe_rmse"):
+    if key in ("ape_rmse", "ape_max", "rpe_rmse", "wrong_merge_max_m"):
         return f"{value:.3f}"
     if key in ("cpu_s", "peak_mb"):
         return f"{value:.0f}"

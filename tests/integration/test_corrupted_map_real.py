@@ -5,8 +5,10 @@ belgioioso (radish, GMapping-corrected) loses tracking at a sharp turn near scan
 started after it matches the old one 8.2-8.4 m off (scans 104-108) by appearance. The
 relocalizer's local free-space check refuses that pool by default; here it is switched off
 (``max_local_conflict = 1.0``, the only change to the default configuration) so that the wrong
-pool is accepted and merged, as it was before that check existed. The scans that follow must
-then take the chart to ``CorruptedMap`` and the repair must remove the pool. The log's
+pool is accepted and merged. The scans that follow must then take the chart to
+``CorruptedMap`` and the repair must remove the pool; so for a second wrong relocalization
+that the chart leaves ``Localized`` for ``Mapping`` right after. No closure more than 1 m off
+the reference may be left (:func:`~slamrt.experiments.log_scoring.closure_errors`). The log's
 reference poses (its FLASER pose fields) judge the closures here, in the test only; they never
 reach a component.
 """
@@ -16,13 +18,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
-from slamrt.experiments.log_scoring import choose_clock, read_reference, trace_counts
+from slamrt.experiments.log_scoring import (
+    ClosureError,
+    closure_errors,
+    read_reference,
+    trace_counts,
+)
 from slamrt.mapstore import MapStore
 from slamrt.pipeline import run
-from slamrt.posegraph.graph import EdgeKind
 
 CONFIG = """
 [components.relocalizer.planar]
@@ -42,17 +47,7 @@ def belgioioso(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> d
     out = folder / "out"
     run(log, output_dir=out, config=folder / "run.toml", plot=False)
     atlas = MapStore(out / "atlas").load()
-    reference = read_reference(log)
-    stamps = np.array([n.timestamp for n in atlas.graph.nodes.values()])
-    clock = reference.stamps[choose_clock(reference, stamps)]
-    errors = []
-    for e in atlas.graph.edges:
-        if e.kind == EdgeKind.ODOMETRY:
-            continue
-        a, b = atlas.graph.nodes[e.source], atlas.graph.nodes[e.target]
-        ra, rb = (reference.poses[int(np.argmin(np.abs(clock - n.timestamp)))] for n in (a, b))
-        off = np.linalg.inv(np.linalg.inv(ra) @ rb) @ np.asarray(e.measurement)
-        errors.append((a.timestamp, b.timestamp, float(np.hypot(off[0, 3], off[1, 3]))))
+    errors = closure_errors(atlas.graph, read_reference(log))
     return {"trace": trace_counts(out / "trace.jsonl"), "errors": errors}
 
 
@@ -61,18 +56,22 @@ def test_the_wrong_relocalization_is_caught_and_removed(belgioioso) -> None:
     assert trace["final"]
     assert trace["corrupted_map"] >= 1
     low, high = WRONG_SCANS
-    around = [off for ta, tb, off in belgioioso["errors"] if low <= ta <= high or low <= tb <= high]
+    errors: list[ClosureError] = belgioioso["errors"]
+    around = [
+        e.metres for e in errors if low <= e.source_stamp <= high or low <= e.target_stamp <= high
+    ]
     # measured: the repaired map relocalized again at scans 115-119 onto scans 100-108, within
     # 0.11 m of the reference
     assert around, "no relocalization touches the wrong one's scans after the repair"
     assert max(around) < 1.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a second wrong relocalization (scans 193-199, 8-15 m and 180 degrees off: the "
-    "corridor matched turned round) is Localized for one frame, then Mapping: the sensor test "
-    "runs only while Localized, and its scans agree with the turned corridor (0.9)",
-)
 def test_no_wrong_relocalization_is_left(belgioioso) -> None:
-    assert max(off for _, _, off in belgioioso["errors"]) < 1.0
+    """A second wrong relocalization (scans 193-199, 8-19 m and 180 degrees off: the corridor
+    matched turned round) is Localized for one frame, then Mapping, its scans agreeing with the
+    turned corridor (0.9): the sensor test after a merge, run in Mapping too, sees its beams
+    pass through the older map (measured: bad from its 4th frame, 9 of its first 15 when not
+    acted on; caught at the 5th) and the repair removes it. With CHOLMOD a third one follows
+    (scans 272-275 onto 134-142, 49 m off), caught as well (agreement below 0.2)."""
+    assert belgioioso["trace"]["corrupted_map"] >= 2
+    assert max(e.metres for e in belgioioso["errors"]) < 1.0

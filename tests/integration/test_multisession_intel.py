@@ -137,20 +137,7 @@ def first_600(shared_data, tmp_path_factory):
     return log, folder
 
 
-@pytest.mark.parametrize(
-    "independent",
-    [
-        True,
-        pytest.param(
-            False,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="counted by node id, two neighbouring query nodes (one local map in both "
-                "queries) make the pool, and session 2 merges 25-28 m off, turned 90 degrees",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("independent", [True, False])
 def test_a_session_that_starts_among_look_alike_places_merges_right(
     first_600, tmp_path, independent: bool
 ) -> None:
@@ -158,7 +145,10 @@ def test_a_session_that_starts_among_look_alike_places_merges_right(
     degrees. The relocalizer's consensus needs two query nodes: counted as distinct only when
     their queries share no local map (``independent_sources``, the default), the session
     merges later (step 47 when measured) and right (closures 0.01-0.06 m off); counted by node
-    id, it merged at step 8 on the candidates of nodes 87 and 88, 25-28 m off. The search's
+    id, it merged at step 8 on the candidates of nodes 87 and 88, 25-28 m off, turned 90
+    degrees, and left Localized at step 9: the sensor test after a merge, run in Mapping too,
+    took it to CorruptedMap at step 18, the repair removed the pool and the session merged
+    right at step 52 (closures 0.01-0.04 m off; SuperLU and CHOLMOD). The search's
     work is counted (matches, tiles), not timed, so the outcome does not depend on the
     machine's load."""
     log, folder = first_600

@@ -66,6 +66,30 @@ onto W1) 10-14 within a second of the hallway's east end wall coming into view w
 hallway goes on, more after. Without the inset the right ones reached 11-17 (grazed faces in
 room 1); with the robot's own newest local maps in, a wrong one hid (0 points on variant 4:
 the query's hallway local map holds that end wall). Off by default (``free_space``).
+
+**After a merge** (2D): the chart leaves ``Localized`` as soon as the validator reports no
+pool, which after a wrong relocalization can be the very next frame; the tracker then extends
+its own map and fits it well, so no test above sees anything. For the first
+``after_merge_frames`` frames of a load whose pool merged the robot's map with another
+(:meth:`merged`, told by the optimizer), in ``Localized`` (:meth:`update`) and in ``Mapping``
+(:meth:`follow`, this test alone), each tracked frame is compared with that other map alone (its
+nodes at the merge; the robot's own map, moved with it by a wrong merge, says nothing about the
+merge): a frame whose beams pass through more than ``max_merge_see_through`` of the other map's
+tested points, and through at least ``merge_see_through_points`` of them, is bad, and so is a
+frame whose agreement (above) is below ``merge_min_agreement``; ``merge_frames`` bad frames of
+the load, in a row or not, are evidence. Measured on the 13
+corrected CARMEN logs (default configuration, SuperLU, the map then taken as the older of the
+two), the 18 loads after a merge, all right (0.04-0.35 m off the reference; on 5 of them,
+outdoors, too few map points were tested): at most 2 frames of 15 seen through (mit-csail, a
+merge 7 degrees off: 0.12 of 38 and of 29 points; fhw: 0.14 of 44 and 0.12 of 51, right at the
+load), at most 1 agreeing below 0.2 (freiburg-campus, 0.19; mit-csail's lowest 0.26). On
+belgioioso with the relocalizer's local check off, the relocalization that matched the corridor
+turned round (scans 193-199, 8-19 m and 180 degrees off) was ``Localized`` for one frame, then
+``Mapping``, its scans agreeing with the turned corridor (0.74-0.9): from its 4th frame on its
+beams passed through 0.10-0.36 of the other map's points (14-46 points), 9 bad frames of its
+first 15. With CHOLMOD, once that one is repaired, a relocalization 49 m off (scans 272-275 onto
+134-142, 3 degrees) follows, the robot's map being the older of the two: 0.11-0.18 of the other
+map seen through (3 frames with 20 points or more), agreement below 0.2 on 7 frames.
 """
 
 from __future__ import annotations
@@ -151,6 +175,33 @@ class AgreementParams(ParamsModel):
     hops: int = Field(
         3, ge=0, description="Local maps within this many odometry edges of the loaded node."
     )
+    after_merge_frames: int = Field(
+        15,
+        ge=0,
+        description="Frames after a load that merged two maps in which the scan is compared "
+        "with the map it joined, in any state (2D).",
+    )
+    max_merge_see_through: float = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="Share of the joined map's points seen through that makes a frame after a "
+        "merge bad.",
+    )
+    merge_see_through_points: int = Field(
+        20,
+        ge=1,
+        description="Joined map points a frame after a merge must see through to be bad.",
+    )
+    merge_min_agreement: float = Field(
+        0.2,
+        ge=0.0,
+        le=1.0,
+        description="Agreement below which a frame after a merge is bad.",
+    )
+    merge_frames: int = Field(
+        5, ge=1, description="Bad frames after a merge that are evidence (in a row or not)."
+    )
 
 
 class MapAgreement:
@@ -168,13 +219,17 @@ class MapAgreement:
         self.last_through: float | None = None
         self.last_through_points = 0
         self.last_free_points: int | None = None
+        self.merge_bad = 0  # frames since the load that saw through the joined map
+        self.last_merge_through: float | None = None
         self._frame_id: Any = None
         self._since_load = 0
         self._ignored: Any = None
         self._key: tuple[int, int, int, int] | None = None  # what the map tree was built for
         self._tree: cKDTree | None = None
         self._thin: np.ndarray | None = None
-        self._thin_key: tuple[int, tuple[float, ...], int, int] | None = None
+        self._thin_key: tuple[int, tuple[float, ...], int, int, int | None] | None = None
+        self.joined: frozenset[int] = frozenset()  # nodes of the map a load's merge joined
+        self._pending_joined: frozenset[int] = frozenset()
         self._free_grid: TracedGrid | None = None
         self._free_key: tuple[tuple[int, ...], int, int] | None = None
 
@@ -182,6 +237,7 @@ class MapAgreement:
         """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
         self.streak, self.last, self.through, self.last_through = 0, None, 0, None
         self.last_free_points = None
+        self.merge_bad, self.last_merge_through = 0, None
         if tracking is not None:
             self._ignored = tracking.frame_id
 
@@ -201,6 +257,8 @@ class MapAgreement:
             return False
         if frame_id != self._frame_id:  # a new load: new evidence
             self.streak, self._frame_id, self._since_load, self.through = 0, frame_id, 0, 0
+            self.joined, self._pending_joined = self._pending_joined, frozenset()
+            self.merge_bad, self.last_merge_through = 0, None
         self._since_load += 1
         p = self.params
         after_load = self._since_load <= p.lost_after_load
@@ -239,6 +297,57 @@ class MapAgreement:
                     bad = bool(bad) or count >= p.free_space_points
             if bad is not None:
                 self.through = self.through + 1 if bad else 0
+        self._after_merge(atlas, node, tracking, dim, agreement)
+        return self._evidence()
+
+    def _after_merge(
+        self,
+        atlas: Atlas,
+        node: int,
+        tracking: TrackingResult,
+        dim: int,
+        agreement: float | None,
+    ) -> None:
+        """Count the frame as bad when its beams pass through the map a merge joined, or when
+        almost none of its known-ground points lie on the loaded local maps."""
+        p = self.params
+        if not self.joined or not is_planar(dim) or self._since_load > p.after_merge_frames:
+            return
+        if agreement is not None and agreement < p.merge_min_agreement:
+            self.merge_bad += 1
+            return
+        points = self.last_through_points
+        share = self.seen_through(atlas, node, tracking, among=self.joined)
+        seen, self.last_through_points = self.last_through_points, points
+        self.last_merge_through = share
+        if share is not None and share > p.max_merge_see_through:
+            self.merge_bad += int(seen >= p.merge_see_through_points)
+
+    def merged(self, joined: frozenset[int]) -> None:
+        """The next load follows a merge of the robot's map with the map of ``joined`` nodes."""
+        self._pending_joined = joined
+
+    def follow(self, atlas: Atlas, tracking: TrackingResult | None, version: int) -> bool:
+        """The sensor test outside ``Localized``: on the first ``after_merge_frames`` frames of
+        a load that merged two maps (one :meth:`update` saw), the test after a merge alone (the
+        others' bounds hold while the tracker tracks in the loaded map); else no evidence."""
+        node = None if tracking is None else tracking.frame_node
+        if (
+            not self.params.enabled
+            or tracking is None
+            or node is None
+            or node not in atlas.graph.nodes
+            or not self.joined
+            or tracking.frame_id != self._frame_id
+            or self._since_load >= self.params.after_merge_frames
+        ):
+            return False
+        self._since_load += 1
+        if tracking.reason in self.COUNTED:
+            dim = by_dimension(atlas.dimension, 2, 3)
+            agreement = self.agreement(atlas, node, tracking, version, dim)
+            self.last = agreement
+            self._after_merge(atlas, node, tracking, dim, agreement)
         return self._evidence()
 
     def _contradicts(
@@ -260,16 +369,29 @@ class MapAgreement:
 
     def _evidence(self) -> bool:
         p = self.params
-        return self.streak >= p.frames or self.through >= p.see_through_frames
+        return (
+            self.streak >= p.frames
+            or self.through >= p.see_through_frames
+            or self.merge_bad >= p.merge_frames
+        )
 
-    def seen_through(self, atlas: Atlas, node: int, tracking: TrackingResult) -> float | None:
-        """Share of the map points the scan's beams passed (None: too few tested; 2D only)."""
+    def seen_through(
+        self,
+        atlas: Atlas,
+        node: int,
+        tracking: TrackingResult,
+        among: frozenset[int] | None = None,
+    ) -> float | None:
+        """Share of the map points the scan's beams passed (None: too few tested; 2D only).
+
+        The map points are those of the local maps near the robot (see the module docstring),
+        with ``among`` only those of these nodes."""
         p = self.params
         points = np.asarray(tracking.points, dtype=float)
         if len(points) == 0:
             return None
         pose = atlas.graph.nodes[node].pose @ np.asarray(tracking.pose, dtype=float)
-        thin = self._through_map(atlas, node, pose[:2, 3])
+        thin = self._through_map(atlas, node, pose[:2, 3], among)
         if thin is None:
             return None
         rel = (thin - pose[:2, 3]) @ pose[:2, :2]  # map points in the sensor frame
@@ -378,10 +500,19 @@ class MapAgreement:
             return None
         return float(np.mean(distance[known] < inlier_r))
 
-    def _through_map(self, atlas: Atlas, node: int, here: np.ndarray) -> np.ndarray | None:
-        """Thinned points (map frame, 2D) of the local maps near ``here`` (see the docstring)."""
+    def _through_map(
+        self, atlas: Atlas, node: int, here: np.ndarray, among: frozenset[int] | None = None
+    ) -> np.ndarray | None:
+        """Thinned points (map frame, 2D) of the local maps near ``here`` (see the docstring),
+        with ``among`` of these nodes only."""
         p, nodes = self.params, atlas.graph.nodes
-        key = (node, tuple(np.round(here, 0)), len(atlas.local_maps), len(atlas.graph.edges))
+        key = (
+            node,
+            tuple(np.round(here, 0)),
+            len(atlas.local_maps),
+            len(atlas.graph.edges),
+            None if among is None else hash(among),
+        )
         if key != self._thin_key:
             map_id = nodes[node].map_id
             recent = (
@@ -393,6 +524,7 @@ class MapAgreement:
                 if lm.node_id in nodes
                 and nodes[lm.node_id].map_id == map_id
                 and lm.node_id not in recent
+                and (among is None or lm.node_id in among)
                 and np.linalg.norm(nodes[lm.node_id].pose[:2, 3] - here) < p.see_through_radius
                 and len(lm.points)
             ]

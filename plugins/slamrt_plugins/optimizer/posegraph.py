@@ -20,6 +20,12 @@
    reasons, per-pool figures, agreement, the parameters, which map repair reuses, and the
    newest pool).
 
+``check`` (every measurement in ``Mapping``): the sensor test alone, no insert and no solve,
+on the first frames after a load that merged two maps (:meth:`MapAgreement.follow`): the chart
+leaves ``Localized`` as soon as the validator reports no pool, which after a wrong
+relocalization can be the next frame, and the scans that follow must still be able to show
+that the merge was wrong. ``consistent_map`` is the last residual verdict and that test.
+
 ``refine`` (``Final``): a batch optimization of the whole graph with more iterations, from the
 current poses and from a chordal initialisation; the lower robust cost wins.
 """
@@ -146,7 +152,7 @@ class PoseGraphOptimizer:
     """Inserts closures, keeps the atlas graph optimized and reports ``consistent_map``."""
 
     role: ClassVar[str] = "global_optimizer"
-    operations: ClassVar[tuple[str, ...]] = ("optimize", "refine")
+    operations: ClassVar[tuple[str, ...]] = ("optimize", "refine", "check")
     flags: ClassVar[Mapping[str, bool]] = {"consistent_map": True}
     Params: ClassVar[type[BaseModel]] = GlobalOptimizerParams
 
@@ -157,16 +163,14 @@ class PoseGraphOptimizer:
         self._version = 0  # bumped whenever node poses change
         self._verdict = assess_residuals(PoseGraph(), params.residuals)
         self._repair_seen: int | None = None
+        self._joined: frozenset[int] = frozenset()  # nodes of the map the robot's last joined
         self.last_result: OptimizeResult | None = None
 
     def optimize(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Insert accepted closures, optimize if the graph changed, judge consistency."""
         atlas = ctx.require_atlas("global_optimizer.optimize")
         inserted = self.insert_closures(ctx)
-        repair = ctx.board.repair
-        if repair is not None and repair.serial != self._repair_seen:
-            self._repair_seen = repair.serial
-            self.agreement.reset(ctx.board.tracking)  # until the tracker reloads
+        self._after_repair(ctx)
         graph = atlas.graph
         if graph_signature(graph) != self._signature:
             if any(e.kind != EdgeKind.ODOMETRY for e in graph.edges):
@@ -179,12 +183,40 @@ class PoseGraphOptimizer:
         tracking = ctx.board.tracking
         if inserted is not None:  # entry of Localized: the tracking result predates the load
             self.agreement.reset(tracking)
+            self.agreement.merged(self._joined)
         sensor_bad = self.agreement.update(
             atlas, localized_tracking(ctx.board.localized, tracking, ctx.frame), self._version
         )
         consistent = self._verdict.consistent and not sensor_bad
         self._publish(ctx, consistent, sensor_bad, inserted)
         return {"consistent_map": consistent}
+
+    def check(self, ctx: SlamContext) -> Mapping[str, bool]:
+        """``Mapping``: the sensor test on the first frames after a load (no insert, no solve).
+
+        The chart leaves ``Localized`` as soon as the validator stops reporting a pool, which
+        can be the frame after a wrong merge; the scans that follow are still compared with the
+        merged map (:meth:`MapAgreement.follow`).
+        """
+        atlas = ctx.atlas
+        if atlas is None:
+            return {"consistent_map": self._verdict.consistent}
+        self._after_repair(ctx)
+        sensor_bad = self.agreement.follow(
+            atlas,
+            localized_tracking(ctx.board.localized, ctx.board.tracking, ctx.frame),
+            self._version,
+        )
+        consistent = self._verdict.consistent and not sensor_bad
+        if sensor_bad:
+            self._publish(ctx, consistent, sensor_bad, None)
+        return {"consistent_map": consistent}
+
+    def _after_repair(self, ctx: SlamContext) -> None:
+        repair = ctx.board.repair
+        if repair is not None and repair.serial != self._repair_seen:
+            self._repair_seen = repair.serial
+            self.agreement.reset(ctx.board.tracking)  # until the tracker reloads
 
     def refine(self, ctx: SlamContext) -> Mapping[str, bool]:
         """Final batch refinement: more iterations, and a chordal start when it does better."""
@@ -240,6 +272,9 @@ class PoseGraphOptimizer:
             return None
         pool = graph.next_pool_id()
         merges = ctx.board.merges
+        # the robot's own map (that of the newest node) and the nodes of the maps it joins
+        robot = set(_ids(graph, graph.nodes[max(graph.nodes)].map_id)) if graph.nodes else set()
+        other: set[int] = set()
         for c in sorted(closures, key=lambda c: -float(c.score)):
             a, b = graph.nodes[c.source_node], graph.nodes[c.target_node]
             if a.map_id == b.map_id:
@@ -250,9 +285,15 @@ class PoseGraphOptimizer:
             z = np.asarray(c.measurement, dtype=float)
             rel = z if older is a else np.linalg.inv(z)  # newer node in older node's frame
             transform = older.pose @ rel @ np.linalg.inv(newer.pose)
+            ids_a, ids_b = _ids(graph, a.map_id), _ids(graph, b.map_id)
+            if robot.intersection(ids_a):
+                other.update(ids_b)
+            elif robot.intersection(ids_b):
+                other.update(ids_a)
             moved = _ids(graph, newer.map_id)
             merges.append(MergeRecord(pool, older.map_id, newer.map_id, moved, transform))
             atlas.merge_maps(older.map_id, newer.map_id, transform)
+        self._joined = frozenset(other - robot)
         for c in closures:
             info = np.asarray(c.information, dtype=float)
             edge = Edge(

@@ -55,8 +55,9 @@ def test_tracking_gives_core_with_mapping_and_relocalize():
     assert actives == [IDLE, MAPPING]
     record = result.steps[1].records[0]
     assert record.entered == ["Core", "MappingRegion", "Mapping", "RelocalizeRegion", "Relocalize"]
-    assert record.actions[-6:] == [
+    assert record.actions[-7:] == [
         "tracker.track",
+        "global_optimizer.check",
         "map_merger.merge",
         "map_store.checkpoint",
         "loop_detector.detect",

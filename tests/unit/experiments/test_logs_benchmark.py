@@ -10,13 +10,24 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from slamrt.atlas import Atlas
 from slamrt.cli import app
 from slamrt.errors import ConfigError, DataError
 from slamrt.eval.carmen_reference import planar_pose
-from slamrt.experiments.log_scoring import choose_clock, read_reference, score, trace_counts
+from slamrt.experiments.log_scoring import (
+    Reference,
+    choose_clock,
+    closure_errors,
+    read_reference,
+    score,
+    trace_counts,
+    wrong_merges,
+)
 from slamrt.experiments.log_worker import BENCH_DIR
 from slamrt.experiments.logs import log_name, markdown, run_logs, score_run
 from slamrt.io.trajectory import Trajectory, write_tum
+from slamrt.mapstore import MapStore
+from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
 from tests.unit.experiments.carmen_room import write_room_log
 
 SCANS = 12
@@ -41,6 +52,7 @@ def test_command_prints_one_json_document_with_the_row(bench: tuple[dict, Path])
     assert row["status"] == "ok" and row["exit_code"] == 0 and row["final"]
     assert row["maps"] == 1 and row["scored"] == "all"
     assert row["losses"] == 0 and row["corrupted_map"] == 0
+    assert row["wrong_merges"] in (0, None)  # a room this small may close no loop
     assert row["clock"] == "ipc_timestamp"
     # the room is noiseless and the odometry exact: the fit is within a few centimetres
     assert row["posed"] >= SCANS // 2 and row["matched"] == row["posed"]
@@ -152,3 +164,63 @@ def test_bad_arguments_are_config_errors(tmp_path: Path) -> None:
 def test_log_names() -> None:
     assert log_name(Path("a/intel-corrected.log.gz")) == "intel"
     assert log_name(Path("csail-corrected.log")) == "csail"
+
+
+def _reference(xy_theta: list[tuple[float, float, float]]) -> Reference:
+    stamps = np.arange(len(xy_theta), dtype=float) + 100.0
+    return Reference(
+        np.array([planar_pose(*p) for p in xy_theta]),
+        {"ipc_timestamp": stamps, "logger_timestamp": stamps + 0.5, "index": stamps - 100.0},
+    )
+
+
+def _closures_atlas(reference: Reference) -> Atlas:
+    """Three nodes at the reference poses (stamped by the reference's ipc clock), their
+    odometry, a right loop closure 2 -> 0 and a relocalization 2 -> 1 that is 3 m and 90
+    degrees off."""
+    atlas = Atlas(dimension=2)
+    graph = atlas.graph
+    stamps = reference.stamps["ipc_timestamp"]
+    for k, pose in enumerate(reference.poses):
+        atlas.new_local_map(pose, np.zeros((0, 3)), timestamp=float(stamps[k]))
+    poses = reference.poses
+    for k in range(len(poses) - 1):
+        graph.add_edge(Edge(k, k + 1, np.linalg.inv(poses[k]) @ poses[k + 1], np.eye(3)))
+    right = np.linalg.inv(poses[2]) @ poses[0]
+    wrong = np.linalg.inv(poses[2]) @ poses[1] @ planar_pose(3.0, 0.0, math.pi / 2)
+    graph.add_edge(Edge(2, 0, right, np.eye(3), EdgeKind.LOOP, pool=0))
+    graph.add_edge(Edge(2, 1, wrong, np.eye(3), EdgeKind.RELOCALIZATION, pool=1))
+    return atlas
+
+
+def test_closures_are_judged_by_the_reference_relative_pose() -> None:
+    reference = _reference([(0.0, 0.0, 0.0), (4.0, 1.0, 0.5), (2.0, 5.0, -1.0)])
+    errors = closure_errors(_closures_atlas(reference).graph, reference)
+    assert [(e.source, e.target, e.kind, e.pool) for e in errors] == [
+        (2, 0, "loop", 0),
+        (2, 1, "relocalization", 1),
+    ]
+    assert errors[0].metres == pytest.approx(0.0, abs=1e-9)
+    assert errors[1].metres == pytest.approx(3.0, abs=1e-9)
+    assert errors[1].degrees == pytest.approx(90.0, abs=1e-6)
+    (wrong,) = wrong_merges(errors)
+    assert wrong.target == 1 and wrong.source_stamp == 102.0
+    assert wrong_merges(errors, limit=5.0) == []
+    # a graph of odometry only, or stamps no reference scan has: nothing to judge
+    assert closure_errors(PoseGraph(2), reference) == []
+    far = _closures_atlas(_reference([(0.0, 0.0, 0.0), (4.0, 1.0, 0.5), (2.0, 5.0, -1.0)]))
+    for node in far.graph.nodes.values():
+        node.timestamp += 1000.0
+    assert closure_errors(far.graph, reference) == []
+
+
+def test_a_run_row_counts_the_wrong_merges_of_its_saved_atlas(tmp_path: Path) -> None:
+    log = write_room_log(tmp_path / "room.log", scans=3)
+    reference = read_reference(log)
+    out = tmp_path / "run"
+    MapStore(out / "atlas").save(_closures_atlas(reference))
+    row = score_run(log, out, {"exit_code": 0, "cpu_s": 1.0, "peak_mb": 10.0, "wall_s": 1.0})
+    assert row["closures"] == 2 and row["wrong_merges"] == 1
+    assert row["wrong_merge_max_m"] == pytest.approx(3.0, abs=1e-6)
+    table = markdown({"logs": [row]})
+    assert "wrong merges" in table and "| 1 | 3.000 |" in table

@@ -369,3 +369,19 @@ def test_the_sensor_test_reads_the_localized_pose_of_this_frame_only() -> None:
         assert localized_tracking(record, tracking, 12) is tracking
     assert localized_tracking(None, tracking, 12) is tracking
     assert localized_tracking(localized, None, 12) is None
+
+
+def test_a_merge_tells_the_sensor_test_the_joined_map_and_check_runs_in_mapping() -> None:
+    atlas, _, between = two_maps()
+    joined = frozenset(k for k, n in atlas.graph.nodes.items() if n.map_id == 0)
+    ctx = SlamContext(atlas=atlas)
+    optimizer = PoseGraphOptimizer(GlobalOptimizerParams())
+    ctx.board.accepted = accepted_closures(between[:3], EdgeKind.RELOCALIZATION)
+    assert optimizer.optimize(ctx) == {"consistent_map": True}
+    assert optimizer.agreement._pending_joined == joined  # the robot is on map 1
+    # Mapping: no load of this merge seen yet, nothing to compare
+    assert optimizer.check(ctx) == {"consistent_map": True}
+    assert "check" in PoseGraphOptimizer.operations
+    assert PoseGraphOptimizer(GlobalOptimizerParams()).check(SlamContext()) == {
+        "consistent_map": True
+    }
