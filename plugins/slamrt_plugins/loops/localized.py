@@ -22,8 +22,9 @@ robot drives on known ground. Two users share the pieces of this module:
   ``min_localized_overlap``, when tracking fails or the tracker's frame changes, or when no
   node of the map is within ``max_localized_distance`` of the robot; ``left`` records when
   and why. The 3D validator's
-  :class:`~slamrt_plugins.loops.validator_3d.LocalizedMode3D` gives it a point-to-plane fit
-  by overriding :meth:`LocalizedMode.build_known` and :meth:`LocalizedMode.localize`.
+  :class:`~slamrt_plugins.loops.validator_3d.LocalizedMode3D` gives it a point-to-plane fit,
+  weighed against the tracker's prediction, by overriding :meth:`LocalizedMode.build_known`,
+  :meth:`LocalizedMode.load` and :meth:`LocalizedMode.localize`.
 * :class:`LocalizedWatch`, the relocalizers' (``hold_localized``): after a relocalization,
   whether the robot is still on the ground it was relocalized in (the tracker tracks in the
   handed-over frame and its scans overlap the target map's known local maps). Each watched

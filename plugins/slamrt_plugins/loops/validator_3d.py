@@ -19,7 +19,10 @@ planar parts replaced for 3D point clouds (:mod:`slamrt_plugins.geometry.icp3d`)
   the next query's arrive, and the consensus (``min_sources`` query nodes) is never met;
 * Localized (:class:`LocalizedMode3D`): the known map is a
   :class:`~slamrt_plugins.geometry.icp3d.PlaneTarget`, the scan is fitted to it by
-  point-to-plane ICP.
+  point-to-plane ICP, and each fit is weighed against the tracker's prediction: refused when
+  it moves the pose further than the tracker's motion since the last fit and the known map's
+  resolution allow (``fit_gate``), taken in part otherwise. ``max_icp_shift`` bounds the loop
+  candidates' ICP and, as an outer limit, the fit.
 
 With a 2D atlas each method runs the planar validator's (with this class's parameters, whose
 defaults are 3D ones: give a 2D run the planar validator).
@@ -45,7 +48,7 @@ from slamrt_plugins.geometry.icp3d import (
     structure_mask,
     voxel_thin,
 )
-from slamrt_plugins.geometry.lie import pose_difference_3d, transform
+from slamrt_plugins.geometry.lie import log6, pose_difference_3d, rotation_angle, so3, transform
 from slamrt_plugins.loops.consistency import cycle_chains
 from slamrt_plugins.loops.graph import relative, travel
 from slamrt_plugins.loops.localized import LocalizedMode
@@ -91,6 +94,13 @@ class LoopValidator3DParams(LoopValidatorParams):
         description="A candidate also stays pooled while its query node is one of this many "
         "newest nodes of the current map (0: pool_frames alone).",
     )
+    fit_gate: float | None = Field(
+        16.81,
+        gt=0.0,
+        description="Localized: a fit whose move from the predicted pose scores above this "
+        "chi2 (6 dof) under the pose's uncertainty is refused, one below it is weighted by "
+        "it (LocalizedMode3D.weigh; None: every good fit is used in full).",
+    )
 
 
 def newest_nodes(graph: PoseGraph, map_id: int, count: int) -> set[int]:
@@ -103,9 +113,74 @@ def newest_nodes(graph: PoseGraph, map_id: int, count: int) -> set[int]:
 
 class LocalizedMode3D(LocalizedMode):
     """The Localized mode on 3D clouds: the known map a point-to-plane target, the scan fitted
-    to it by point-to-plane ICP (a 2D atlas runs the planar mode's)."""
+    to it by point-to-plane ICP (a 2D atlas runs the planar mode's).
+
+    A fit is a measurement of the pose on the known map, weighed against the pose the tracker
+    predicts (:meth:`weigh`, a Kalman filter per axis with diagonal 6-dof variances): the
+    prediction's variance grows with the tracker's motion since the last fit (the validator's
+    odometry model, ``odometry_sigma`` and ``odometry_sigma_deg`` per square root of a metre
+    of travel, a turn counted on the scan's median range), the fit's is the known map's
+    resolution (``voxel``; a uniform error over a voxel, and over the voxel's angle at the
+    scan's median range); the variance starts at a closure's noise floor when a node is
+    loaded and narrows with each fit used. A fit whose move scores above ``fit_gate`` is
+    refused (the variance keeps growing, so a lasting disagreement is taken in the end), one
+    below it moves the pose by the gain's share of its move.
+    """
 
     params: LoopValidator3DParams
+
+    def __init__(self, params: LoopValidator3DParams) -> None:
+        self._spread = self._load_spread(params)
+        self._fit_tracked: np.ndarray | None = None
+        self.used_fits, self.refused_fits = 0, 0  # fits weighed (diagnostics)
+        self.last_score: float | None = None  # the last weighed fit's chi2
+        super().__init__(params)
+
+    @staticmethod
+    def _load_spread(p: LoopValidator3DParams) -> np.ndarray:
+        """Variances (x, y, z, rx, ry, rz) of a pose loaded at an acceptance: a closure's."""
+        return np.array([p.closure_sigma**2] * 3 + [np.radians(p.closure_sigma_deg) ** 2] * 3)
+
+    def load(self, atlas: Atlas, target: int, pose: np.ndarray) -> None:
+        """Start on node ``target`` (the planar mode's), the pose known to a closure's noise."""
+        self._spread = self._load_spread(self.params)
+        self._fit_tracked = None
+        super().load(atlas, target, pose)
+
+    def weigh(
+        self, pose: np.ndarray, fit: np.ndarray, tracked: np.ndarray, scan: np.ndarray
+    ) -> np.ndarray | None:
+        """The pose to use from a fit ``fit`` of the scan ``scan`` (sensor frame) at the
+        predicted ``pose``, the tracker at ``tracked``; None when the fit is refused (see the
+        class docstring; ``fit_gate`` None: the fit as is)."""
+        p = self.params
+        if p.fit_gate is None:
+            return fit
+        reach = float(np.median(np.linalg.norm(scan, axis=1))) if len(scan) else 1.0
+        reach = max(reach, p.voxel)
+        if self._fit_tracked is not None:
+            step = np.linalg.inv(self._fit_tracked) @ tracked
+            travel = float(np.linalg.norm(step[:3, 3])) + reach * rotation_angle(step)
+            drift = np.array(
+                [p.odometry_sigma**2] * 3 + [np.radians(p.odometry_sigma_deg) ** 2] * 3
+            )
+            self._spread = self._spread + drift * travel
+        self._fit_tracked = tracked.copy()
+        noise = np.array([p.voxel**2 / 12.0] * 3 + [(p.voxel / reach) ** 2 / 12.0] * 3)
+        move = log6(np.linalg.inv(pose) @ fit)
+        total = self._spread + noise
+        score = float(np.sum(move**2 / total))
+        self.last_score = score
+        if score > p.fit_gate:
+            self.refused_fits += 1
+            return None
+        self.used_fits += 1
+        gain = self._spread / total
+        self._spread = self._spread * noise / total
+        part = gain * move
+        step = np.eye(4)
+        step[:3, :3], step[:3, 3] = so3(part[3:]), part[:3]
+        return pose @ step
 
     def build_known(self, atlas: Atlas, here: np.ndarray) -> None:
         """The known map around ``here`` as a plane target (thinned to ``voxel``)."""
@@ -143,10 +218,13 @@ class LocalizedMode3D(LocalizedMode):
             )
             shift, _ = pose_difference_3d(pose, fit.pose)
             if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
-                if shift <= p.max_icp_shift:
-                    self._correction = fit.pose @ np.linalg.inv(tracked)
+                used = (
+                    self.weigh(pose, fit.pose, tracked, xyz) if shift <= p.max_icp_shift else None
+                )
+                if used is not None:
+                    self._correction = used @ np.linalg.inv(tracked)
                     self.overlap = fit.overlap
-                    return fit.pose
+                    return used
         d, _ = known.tree.query(transform(pose, xyz), distance_upper_bound=p.inlier_distance)
         self.overlap = float(np.mean(np.isfinite(d)))
         return pose
