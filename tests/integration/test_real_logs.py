@@ -5,14 +5,15 @@ process, scored against the log's GMapping poses, evaluation only), and the row 
 ways:
 
 * ``test_regression_guard``: what holds today, with a margin, so that a change that makes a
-  log worse fails. The bounds are the figures measured on the code of the date in
-  ``MEASURED_ON`` (docs/results.md, "Real CARMEN logs"): at least the share of posed scans
-  measured minus 5 points, at most the maps measured plus 2 (or plus a quarter, whichever is more),
-  an APE rmse at most 1.5 x the measured one plus 0.05 m. Why these margins hold on other
-  machines: the four OpenBLAS kernels (``OPENBLAS_CORETYPE``) and SuperLU/CHOLMOD change the
-  last digits of the scan matching and the graph solution, which on these logs moves a
-  borderline loss or closure by a frame or two and the APE by a few centimetres; a whole extra
-  map or a drift of half the error again is a change of behaviour, not of rounding.
+  log worse fails. The bounds come from the worst of five runs of the code of ``MEASURED_ON``
+  (docs/results.md, "Real CARMEN logs"): SuperLU and CHOLMOD on OpenBLAS's default kernel, and
+  SuperLU on its SkylakeX, Sandybridge and Prescott kernels (``OPENBLAS_CORETYPE``). They
+  differ in the last digits of the scan matching and the graph solution, and on some logs that
+  is not rounding: a near-tie of the 2D tracker in a fast turn (belgioioso, scans 307-313:
+  0.39 m with the default kernel, 0.98 m with SkylakeX) or a wrong relocalization that the
+  sensor test catches on some runs only moves the APE by up to 0.6 m. Against that worst
+  run: at least its share of posed scans minus 5 points, at most its maps plus 2 (or plus a
+  quarter, whichever is more), an APE rmse at most 1.5 x its APE plus 0.05 m.
 * ``test_issue_target``: the issue's targets (one map at the end, a pose for at least 95% of
   the scans, APE rmse at most 0.3 m). Where a log misses them on ``MEASURED_ON`` the test is
   ``xfail``: it reports the gap, and an XPASS in the summary says the log met them on this
@@ -33,11 +34,8 @@ import pytest
 
 from slamrt.experiments.logs import run_logs
 
-# (the optimizer's gtsam-like LM schedule, 6b48746, moved the APE of single runs both ways:
-# intel 0.128 -> 0.167, acapulco 0.152 -> 0.183, infinite-corridor 0.480 -> 0.559, campus
-# 1.865 -> 2.835 m; mit-csail 1.142 -> 0.737, belgioioso 1.099 -> 0.395, fr079 0.131 -> 0.110)
 #: The code the bounds were measured on (``git rev-parse --short HEAD``, plus uncommitted work).
-MEASURED_ON = "dace0f1, 2026-12-25"
+MEASURED_ON = "5a50925, 2026-12-25"
 
 # The issue's targets (issue "Every real log, not just Intel"), the same for every log.
 TARGET_MAPS = 1
@@ -50,9 +48,10 @@ class Measured:
     """A log and what its default run gave on ``MEASURED_ON``."""
 
     path: str  # under ../shared/data
-    posed_pct: float
+    posed_pct: float  # SuperLU, the default kernel
     maps: int
     ape_rmse: float
+    worst: tuple[float, int, float]  # (posed %, maps, APE rmse): the worst of the five runs
     slow: bool = False  # over about a minute of CPU time
 
     @property
@@ -66,25 +65,32 @@ class Measured:
 
 R = "radish-gfs-corrected/"
 
-# path, posed %, maps, APE rmse (m) as measured; the CPU seconds of the run in the comment
+# path; posed %, maps, APE rmse (m) with SuperLU on the default kernel; the worst of the five
+# runs; the CPU seconds of the run in the comment
 LOGS: dict[str, Measured] = {
-    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.167),  # 10 s
-    "fr079": Measured("fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.110, slow=True),  # 47 s
-    # 12 s (largest of 3 maps; every merge within 0.35 m of the reference's relative pose, the
+    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.167, (99.2, 1, 0.172)),  # 10 s
+    "fr079": Measured(
+        "fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.110, (99.7, 1, 0.155), slow=True
+    ),  # 42 s
+    # 15 s (largest of 3 maps; every merge within 0.35 m of the reference's relative pose, the
     # APE from a tracker error inside the merged map)
-    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.8, 3, 0.737),
-    "aces": Measured("aces/aces-corrected.log.gz", 98.9, 1, 0.109),  # 7 s
-    "acapulco": Measured(R + "acapulco-corrected.log.gz", 98.8, 1, 0.183),  # 14 s
-    # 7 s (one map; every relocalization within 0.07 m of the reference's relative pose)
-    "belgioioso": Measured(R + "belgioioso-corrected.log.gz", 97.7, 1, 0.395),
-    "edmonton": Measured(R + "edmonton-corrected.log.gz", 99.4, 1, 0.468),  # 4 s
-    "fhw": Measured(R + "fhw-corrected.log.gz", 94.3, 7, 0.171),  # 9 s (largest of 7 maps)
-    "freiburg-101": Measured(R + "freiburg-101-corrected.log.gz", 98.3, 1, 0.072),  # 4 s
-    # 48 s, 529 MB peak; the APE is the largest of the 43 maps'
-    "freiburg-campus": Measured(R + "freiburg-campus-corrected.log.gz", 90.6, 43, 2.835, slow=True),
-    "infinite-corridor": Measured(R + "infinite-corridor-corrected.log.gz", 99.7, 1, 0.559),  # 14 s
-    "orebro": Measured(R + "orebro-corrected.log.gz", 97.0, 2, 1.368),  # 16 s (largest of 2 maps)
-    "seattle": Measured(R + "seattle-corrected.log.gz", 99.2, 1, 0.042),  # 3 s
+    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.8, 3, 0.737, (94.3, 4, 0.954)),
+    "aces": Measured("aces/aces-corrected.log.gz", 98.9, 1, 0.109, (98.9, 1, 0.158)),  # 8 s
+    "acapulco": Measured(R + "acapulco-corrected.log.gz", 98.8, 1, 0.183, (98.8, 1, 0.748)),
+    # 8 s (one map; every relocalization within 0.08 m of the reference's relative pose)
+    "belgioioso": Measured(R + "belgioioso-corrected.log.gz", 97.7, 1, 0.395, (97.7, 1, 0.983)),
+    "edmonton": Measured(R + "edmonton-corrected.log.gz", 99.4, 1, 0.468, (99.1, 1, 0.468)),
+    "fhw": Measured(R + "fhw-corrected.log.gz", 94.3, 7, 0.171, (94.3, 7, 0.179)),  # 7 maps
+    "freiburg-101": Measured(R + "freiburg-101-corrected.log.gz", 98.3, 1, 0.072, (98.3, 1, 0.074)),
+    # 54 s, 565 MB peak; the APE is the largest of the 43 maps'
+    "freiburg-campus": Measured(
+        R + "freiburg-campus-corrected.log.gz", 90.6, 43, 2.835, (90.2, 44, 2.835), slow=True
+    ),
+    "infinite-corridor": Measured(
+        R + "infinite-corridor-corrected.log.gz", 99.7, 1, 0.559, (99.6, 1, 0.604)
+    ),  # 18 s
+    "orebro": Measured(R + "orebro-corrected.log.gz", 97.0, 2, 1.368, (96.6, 2, 1.414)),  # 2 maps
+    "seattle": Measured(R + "seattle-corrected.log.gz", 99.2, 1, 0.042, (99.2, 1, 0.057)),  # 4 s
 }
 
 _ROWS: dict[str, dict[str, Any]] = {}
@@ -125,9 +131,10 @@ def test_regression_guard(
     row = _row(name, shared_data, tmp_path_factory)
     assert row["exit_code"] == 0 and not row["error"], row.get("error")
     assert row["final"], "the chart did not reach Final"
-    assert row["posed_pct"] >= measured.posed_pct - 5.0, row
-    assert row["maps"] <= measured.maps + max(2, measured.maps // 4), row
-    assert row["ape_rmse"] is not None and row["ape_rmse"] <= 1.5 * measured.ape_rmse + 0.05, row
+    posed, maps, ape = measured.worst
+    assert row["posed_pct"] >= posed - 5.0, row
+    assert row["maps"] <= maps + max(2, maps // 4), row
+    assert row["ape_rmse"] is not None and row["ape_rmse"] <= 1.5 * ape + 0.05, row
 
 
 @pytest.mark.parametrize("name", _params(target=True))
