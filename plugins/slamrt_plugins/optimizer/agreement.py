@@ -241,15 +241,17 @@ class MapAgreement:
         if tracking is not None:
             self._ignored = tracking.frame_id
 
+    def _tested_node(self, atlas: Atlas, tracking: TrackingResult | None) -> int | None:
+        """The graph node the tracking result is placed on, when the test is on and it has one."""
+        node = None if tracking is None else tracking.frame_node
+        if not self.params.enabled or node is None or node not in atlas.graph.nodes:
+            return None
+        return node
+
     def update(self, atlas: Atlas, tracking: TrackingResult | None, version: int) -> bool:
         """Look at one tracking result; True when the scans contradict the loaded local maps."""
-        node = None if tracking is None else tracking.frame_node
-        if (
-            not self.params.enabled
-            or tracking is None
-            or node is None
-            or node not in atlas.graph.nodes
-        ):
+        node = self._tested_node(atlas, tracking)
+        if tracking is None or node is None:
             self.reset()
             return False
         frame_id = tracking.frame_id
@@ -331,12 +333,10 @@ class MapAgreement:
         """The sensor test outside ``Localized``: on the first ``after_merge_frames`` frames of
         a load that merged two maps (one :meth:`update` saw), the test after a merge alone (the
         others' bounds hold while the tracker tracks in the loaded map); else no evidence."""
-        node = None if tracking is None else tracking.frame_node
+        node = self._tested_node(atlas, tracking)
         if (
-            not self.params.enabled
-            or tracking is None
+            tracking is None
             or node is None
-            or node not in atlas.graph.nodes
             or not self.joined
             or tracking.frame_id != self._frame_id
             or self._since_load >= self.params.after_merge_frames
