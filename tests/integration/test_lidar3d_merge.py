@@ -7,11 +7,12 @@ relocalizer with density images sized from the data, ``consensus3d`` validator).
 is read only to score the run.
 
 Guards: the first kidnapping is merged by relocalization edges; the map up to the second
-kidnapping is right (measured 0.013 m RMSE); the second teleport is flagged on its first frame
-(``free_space_conflict``: after the merge its inlier share, 0.56, passes) and every map of the
-run is right (measured 0.013 and 0.034 m RMSE). Known failure (``xfail``, strict): the east
-wing is never merged back (the drive-back queries find 2 place matches of 3 ORB inliers in 72
-queries), so the run ends with 2 maps. Slow (about 80-180 s).
+kidnapping is right (measured 0.018 m RMSE); the second teleport is flagged on its first frame
+(``free_space_conflict``: after the merge its inlier share, 0.56, passes); every map of the
+run is right; the east wing is merged back on the drive back (the relocalizer's plan search
+places the drive-back queries, driven the other way than the corridor was mapped, where
+``map_closures`` finds no place), so the run ends with one map, right over the whole run
+(measured 0.034 m RMSE, 0.065 m max). Slow (about 80-180 s).
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ def test_the_first_kidnapping_is_merged(merge_run) -> None:
 def test_the_map_is_right_up_to_the_second_kidnapping(merge_run) -> None:
     _, teleports, _, estimate, truth, *_ = merge_run
     stats = _ate(estimate, truth, before=teleports[1] / 10.0)
-    # measured 0.013 m RMSE, 0.044 m max: margins of about 4x and 2x
+    # measured 0.018 m RMSE, 0.053 m max: margins of about 3x and 2x
     assert stats.rmse < 0.05 and stats.max < 0.1, stats
 
 
@@ -89,20 +90,25 @@ def test_the_second_teleport_is_flagged_and_every_map_is_right(merge_run) -> Non
     near = [(f, tracked.get(f)) for f in range(frame - 1, frame + 3)]
     assert tracked[frame - 1][0], near
     assert any(not tracked[f][0] for f in range(frame, frame + 3) if f in tracked), near
-    assert len(pieces) >= 2
+    assert pieces
     for piece in pieces:
         stats = ape(piece, truth).stats
-        # measured 0.013 and 0.034 m RMSE, 0.044 and 0.072 m max: margins of 3x and 1.4x
+        # measured 0.034 m RMSE, 0.065 m max (one map): margins of about 3x and 2x
         assert stats.rmse < 0.1 and stats.max < 0.15, stats
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the east wing is not merged back: map_closures finds almost no place of the "
-    "first map for the drive-back queries (relocalizer/lidar3d.py)",
-)
 def test_one_map_after_each_kidnapping_and_ate_over_the_run(merge_run) -> None:
-    atlas, _, _, estimate, truth, *_ = merge_run
+    atlas, teleports, _, estimate, truth, *_ = merge_run
+    graph = atlas.graph
+    assert len({n.map_id for n in graph.nodes.values()}) == 1
+    east = {k for k, n in graph.nodes.items() if n.timestamp > teleports[1] / 10.0}
+    joined = [
+        e
+        for e in graph.edges
+        if e.kind == EdgeKind.RELOCALIZATION and (e.source in east) != (e.target in east)
+    ]
+    assert joined, [(e.source, e.target, e.kind) for e in graph.edges]
     stats = ape(estimate, truth).stats
-    assert len({n.map_id for n in atlas.graph.nodes.values()}) == 1
-    assert stats.rmse <= 0.1, stats
+    # measured 0.034 m RMSE, 0.065 m max over 2450 poses
+    assert len(estimate.timestamps) > 2400
+    assert stats.rmse <= 0.1 and stats.max < 0.2, stats

@@ -16,6 +16,22 @@ Its closures become candidates unless the target is graph-proximal: nodes within
 relocalizer searches those), and pairs already linked by a closure edge. The best
 ``max_candidates`` per entry (most inliers first) are kept.
 
+*Plan search* (``plan_search``, off by default): each entry is also placed on the plan of the
+nodes it may close with (the rules above: outside ``exclude_recent`` hops, ``min_travel``
+metres away, not linked yet), as the 3D relocalizer places its queries
+(:mod:`slamrt_plugins.relocalizer.lidar3d`): the entry's walls (:func:`walls_of`, its
+non-horizontal points) thinned to ``plan_cell`` (unless set, the first entry's median point
+spacing, :func:`point_spacing`), the targets' walls as a likelihood grid in the map's frame
+(:func:`wall_grid`), the 2D relocalizer's correlative search over every rotation in tiles of
+``plan_tile_cells`` cells around the targets (:func:`plan_tiles`). The best placement stands
+when every distinct one scores ``plan_margin`` below it and its own window's best turned
+placement ``plan_turn_margin`` below it (:func:`turned_rival`); it is one candidate, score
+the placement's (0-1), to the target nearest the placement, with the targets within the
+entry's reach as its cloud. ``map_closures`` skips the 3 most recent entries and compares
+density images that differ when a place is driven another way (2 laps of the simulated laps
+world: 2 candidates from 8 entries); the plan search sees every target. Its candidate is
+dropped when ``map_closures`` gave one to the same target.
+
 Time budget: entries wait in a queue; a :class:`~slamrt_plugins.relocalizer.common.TimeBudget`
 earns ``seconds_per_frame`` per call (up to ``burst_seconds``) and an entry is processed only
 while the credit is positive, its measured time taken off, so that a burst of closed local
@@ -66,8 +82,13 @@ from slamrt.components.context import SlamContext
 from slamrt.config.types import ParamsModel
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
 from slamrt_plugins.by_dimension import is_planar
+from slamrt_plugins.geometry.icp3d import structure_mask
+from slamrt_plugins.geometry.lie import se2
+from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, correlative_match, thin_points
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
 from slamrt_plugins.relocalizer.common import TimeBudget
+from slamrt_plugins.relocalizer.global_search import OVERLAP, GlobalSearch, Peak, Tile, unique_peak
+from slamrt_plugins.relocalizer.places import levels_for
 
 
 def density_resolution(cloud: np.ndarray, cells: int) -> float:
@@ -84,6 +105,72 @@ def density_resolution(cloud: np.ndarray, cells: int) -> float:
     low, high = np.percentile(xy, [2.0, 98.0], axis=0)
     span = float(np.max(high - low))
     return float(np.clip(span / cells, 0.01, 10.0))
+
+
+def point_spacing(cloud: np.ndarray) -> float:
+    """The median distance from a point of ``cloud`` (N, 3) to its nearest other point, m."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(cloud, dtype=float)[:, :3]
+    if len(pts) < 2 or not np.all(np.isfinite(pts)):
+        raise ValueError("point_spacing needs two or more finite points")
+    d, _ = cKDTree(pts).query(pts, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def walls_of(cloud: np.ndarray) -> np.ndarray:
+    """The non-horizontal points of ``cloud`` (own frame, z up): floor and ceiling left out."""
+    pts = np.asarray(cloud, dtype=float)[:, :3]
+    return pts[structure_mask(pts)] if len(pts) >= 3 else np.zeros((0, 3))
+
+
+def wall_grid(walls: np.ndarray, cell: float, tile_cells: int) -> LikelihoodGrid:
+    """The likelihood grid of a plan's ``walls`` (N, 3+, its frame) for tiles of
+    ``tile_cells`` cells: the window of :class:`GlobalSearch` and its pyramid."""
+    window = OVERLAP * tile_cells * cell
+    return LikelihoodGrid(
+        thin_points(walls, cell), cell, 2.0 * cell, window, levels_for(window, cell)
+    )
+
+
+def plan_tiles(map_id: int, positions: np.ndarray, half: float) -> list[Tile]:
+    """Tiles ``2 * half`` wide, row by row, within ``half`` (and a corner) of ``positions``."""
+    xy = np.asarray(positions, dtype=float).reshape(-1, 2)
+    if len(xy) == 0:
+        return []
+    lo, hi = xy.min(axis=0) - half, xy.max(axis=0) + half
+    near = half + half * math.sqrt(2.0)
+    out = []
+    for x in np.arange(lo[0] + half, hi[0] + half, 2 * half):
+        for y in np.arange(lo[1] + half, hi[1] + half, 2 * half):
+            if np.min(np.linalg.norm(xy - (x, y), axis=1)) <= near:
+                out.append(Tile(map_id, float(x), float(y)))
+    return out
+
+
+def turned_rival(
+    grid: LikelihoodGrid,
+    run: GlobalSearch,
+    peak: Peak,
+    distinct_deg: float,
+    step_deg: float,
+    margin: float,
+) -> bool:
+    """Whether a placement in the peak's own window, turned more than ``distinct_deg`` from
+    it, scores within ``margin`` of it (a tile keeps only its best placement, so the half
+    turn of a symmetric room never shows among the peaks). Both are refined first (two
+    cells, an eighth of the step): the coarse grid's rounding is of the order of the margin
+    (a room and its exact half turn: 0.996 and 0.985 coarse)."""
+    turned = peak.pose @ se2(0.0, 0.0, math.pi)
+    step = math.radians(step_deg)
+    window = math.pi - math.radians(distinct_deg)
+    rival = correlative_match(grid, run.points, turned, OVERLAP * run.half, window, step)
+    if rival is None:
+        return False
+    mine = correlative_match(grid, run.points, peak.pose, 2 * grid.resolution, step, step / 8)
+    theirs = correlative_match(grid, run.points, rival.pose, 2 * grid.resolution, step, step / 8)
+    assert mine is not None and theirs is not None  # min_score 0: always a match
+    return theirs.score > mine.score - margin
 
 
 def closure_database(resolution: float, density_threshold: float, hamming: int) -> Any:
@@ -145,6 +232,43 @@ class LoopDetector3DParams(ParamsModel):
         1.0, ge=0.0, description="Travel a closure edge counts for (metres)."
     )
     other_maps: bool = Field(False, description="Also keep candidates into the other maps.")
+    plan_search: bool = Field(
+        False,
+        description="Also place each entry's walls on the plan of the map's nodes that may be "
+        "targets, by a correlative search over every rotation (see the module docstring; "
+        "off: on 2 laps it adds one verified candidate and no pool).",
+    )
+    plan_cell: float | None = Field(
+        None,
+        ge=0.02,
+        le=5.0,
+        description="Plan grid cell, m (None: the first entry's median point spacing).",
+    )
+    plan_tile_cells: int = Field(
+        25, ge=4, le=1000, description="Plan search: half-width of a tile, in cells."
+    )
+    plan_points: int = Field(300, ge=20, description="Plan search: entry points placed at most.")
+    plan_step_deg: float = Field(
+        2.0, gt=0.0, le=10.0, description="Plan search: rotation step, degrees."
+    )
+    plan_margin: float = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="Plan search: every distinct placement must score this below the best.",
+    )
+    plan_turn_margin: float = Field(
+        0.01,
+        ge=0.0,
+        le=1.0,
+        description="Plan search: the placement must score this above its best turned one.",
+    )
+    plan_distinct: float = Field(
+        1.0, gt=0.0, description="Plan search: placements this far apart are distinct, m."
+    )
+    plan_distinct_deg: float = Field(
+        10.0, gt=0.0, le=180.0, description="Plan search: or turned this much apart, deg."
+    )
     seconds_per_frame: float = Field(
         0.02, gt=0.0, description="Budget: seconds of map_closures work per frame on average."
     )
@@ -168,7 +292,10 @@ class MapClosuresLoopDetector:
         self.pending: list[int] = []
         self.budget = TimeBudget(params.seconds_per_frame, params.burst_seconds)
         self.stats = {"entries": 0, "closures": 0, "candidates": 0, "excluded": 0, "errors": 0}
+        self.stats["plan_searches"] = self.stats["plan_candidates"] = 0
         self.searches = 0
+        self.plan_cell = params.plan_cell or 0.0  # set with the first entry
+        self._walls: dict[tuple[int, int], np.ndarray] = {}  # (node, points) -> walls
 
     def detect(self, ctx: SlamContext) -> None:
         """Enter the local maps closed since the last call (budget allowing); their candidates."""
@@ -229,7 +356,98 @@ class MapClosuresLoopDetector:
             return []
         self.stats["entries"] += 1
         self.searches += 1
-        return self.candidates(atlas, node, cloud, closures, frame)
+        out = self.candidates(atlas, node, cloud, closures, frame)
+        if p.plan_search:
+            found = {c.target_node for c in out}
+            out += [
+                c
+                for c in self.plan_candidates(atlas, node, cloud, frame)
+                if c.target_node not in found
+            ]
+        return out
+
+    def _allowed_targets(self, atlas: Atlas, node: int) -> list[int]:
+        """The current map's nodes a closure of ``node`` may go to (the candidates' rules)."""
+        p, graph = self.params, atlas.graph
+        excluded = set(neighbours(graph, node, p.exclude_recent))
+        distance = travel(graph, node, p.closure_length)
+        linked = closed_edges(graph)
+        here = graph.nodes[node].map_id
+        return [
+            k
+            for k, n in sorted(graph.nodes.items())
+            if n.map_id == here
+            and k not in excluded
+            and (node, k) not in linked
+            and distance.get(k, math.inf) >= p.min_travel
+        ]
+
+    def plan_candidates(
+        self, atlas: Atlas, node: int, cloud: np.ndarray, frame: int
+    ) -> list[ClosureCandidate]:
+        """The plan search's candidate of entry ``node``: its walls placed on the walls of
+        the nodes it may close with (at most one, to the node nearest the placement)."""
+        p, graph = self.params, atlas.graph
+        targets = self._allowed_targets(atlas, node)
+        if not targets:
+            return []
+        if self.plan_cell <= 0.0:
+            self.plan_cell = float(np.clip(point_spacing(cloud), 0.02, 5.0))
+        cell = self.plan_cell
+        lms = {lm.node_id: lm for lm in atlas.local_maps.values()}
+        chunks = [np.zeros((0, 3))]
+        for k in targets:
+            lm = lms.get(k)
+            if lm is None or len(lm.points) < 3:
+                continue
+            walls = self._walls.get((k, len(lm.points)))
+            if walls is None:
+                walls = self._walls[(k, len(lm.points))] = walls_of(np.asarray(lm.points))
+            pose = graph.nodes[k].pose
+            chunks.append(walls @ pose[:3, :3].T + pose[:3, 3])
+        points = thin_points(walls_of(cloud), cell, p.plan_points)
+        if len(points) < 20:
+            return []
+        half = p.plan_tile_cells * cell
+        here = graph.nodes[node].map_id
+        positions = np.array([graph.nodes[k].pose[:2, 3] for k in targets])
+        run = GlobalSearch(node, points, plan_tiles(here, positions, half), half)
+        grid = wall_grid(np.concatenate(chunks), cell, p.plan_tile_cells)
+        step = math.radians(p.plan_step_deg)
+        while not run.done:
+            run.step(grid, step, 0.0)
+        self.stats["plan_searches"] += 1
+        peak = unique_peak(run.peaks(), p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
+        if peak is None or turned_rival(
+            grid, run, peak, p.plan_distinct_deg, p.plan_step_deg, p.plan_turn_margin
+        ):
+            return []
+        placed = np.array(peak.pose, dtype=float)  # the entry's node in the map's frame
+        ids = {k: graph.nodes[k] for k in targets}
+        xyz = np.array([n.pose[:3, 3] for n in ids.values()])
+        target = list(ids)[int(np.argmin(np.linalg.norm(xyz[:, :2] - placed[:2, 3], axis=1)))]
+        placed[2, 3] = graph.nodes[target].pose[2, 3]
+        reach = float(np.percentile(np.linalg.norm(cloud[:, :2], axis=1), 95))
+        around = [k for k in targets if np.linalg.norm(ids[k].pose[:2, 3] - placed[:2, 3]) <= reach]
+        if target not in around:
+            around.insert(0, target)
+        measurement = np.linalg.inv(placed) @ graph.nodes[target].pose  # target in source
+        distance = travel(graph, node, p.closure_length)
+        information = np.diag([1 / cell**2] * 3 + [1 / math.radians(1.0) ** 2] * 3)
+        self.stats["plan_candidates"] += 1
+        return [
+            ClosureCandidate(
+                source_node=node,
+                target_node=target,
+                measurement=measurement,
+                score=float(peak.score),
+                information=information,
+                source_points=cloud,
+                target_points=points_in_frame(atlas, around, target),
+                travel=min(distance.get(target, 1e6), 1e6),
+                frame=frame,
+            )
+        ]
 
     def candidates(
         self, atlas: Atlas, node: int, cloud: np.ndarray, closures: list[Any], frame: int

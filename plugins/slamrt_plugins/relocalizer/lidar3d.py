@@ -27,7 +27,30 @@ repeatable):
    :func:`~slamrt_plugins.relocalizer.common.odometry_guess`), as a candidate to the old map's
    nearest node: a short loss in a corridor must not leave only a look-alike to be found. A
    kidnapping shows no wheel motion: that guess fails its ICP.
-3. *Validate.* Each candidate goes to a :class:`~slamrt_plugins.loops.validator_3d.
+3. *Plan search* (``plan_search``, on by default; its own budget, ``plan_tiles_per_frame``
+   tiles on average, ``plan_burst_tiles`` at most at once). ``map_closures``' density images
+   of one place seen on two drives the opposite way differ (the query's and the place's
+   local maps hold other stretches of the same walls, and ORB finds no common features:
+   0 right matches on the kidnap run's drive back), so the query's walls (its
+   non-horizontal points, :func:`walls_of`, thinned to ``plan_cell``) are also placed
+   on each earlier map's plan, the likelihood grid of that map's walls in its frame
+   (``plan_cell``: unless set, the median point spacing of the first earlier map's first
+   local map, :func:`point_spacing`), by the 2D relocalizer's global search
+   (:class:`~slamrt_plugins.relocalizer.global_search.GlobalSearch`: tiles of
+   ``plan_tile_cells`` cells around the map's robot poses, every rotation at
+   ``plan_step_deg``). The best placement is kept only when every distinct placement in any
+   earlier map scores ``plan_margin`` below it
+   (:func:`~slamrt_plugins.relocalizer.global_search.unique_peak`) and the best placement in
+   its own window turned more than ``plan_distinct_deg`` scores ``plan_turn_margin`` below it
+   (a tile keeps only its best placement, so a corridor's half turn would never show). It
+   becomes one candidate to the earlier map's node nearest the placement, verified against
+   the map's local maps within the query's reach (the query's 95th-percentile distance):
+   a query of three local maps reaches past the place's two neighbours. The newest node is
+   searched when new and again once its query holds ``plan_growth`` times the points; each
+   other of the current map's ``pool_nodes`` newest nodes once more when its query has
+   changed (a closed local map, whole); a new search's candidate for the same pair
+   replaces the older one in the pool.
+4. *Validate.* Each candidate goes to a :class:`~slamrt_plugins.loops.validator_3d.
    ConsensusLoopValidator3D` kept per target map: point-to-plane ICP verification, then a
    pool over time (a candidate stays while it is younger than the consensus' ``pool_frames``
    or its query node is one of the current map's ``pool_nodes`` newest: local maps 10 m
@@ -52,7 +75,8 @@ places, queries, spent time, last error); the run goes on mapping.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+import math
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -64,19 +88,40 @@ from slamrt.components.context import SlamContext
 from slamrt.config.types import ParamsModel
 from slamrt_plugins.geometry.icp3d import voxel_thin
 from slamrt_plugins.geometry.lie import transform
-from slamrt_plugins.loops.detector_3d import closure_database, density_resolution
+from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, thin_points
+from slamrt_plugins.loops.detector_3d import (
+    closure_database,
+    density_resolution,
+    point_spacing,
+    turned_rival,
+    wall_grid,
+    walls_of,
+)
 from slamrt_plugins.loops.graph import neighbours, points_in_frame
 from slamrt_plugins.loops.localized import LocalizedWatch
 from slamrt_plugins.loops.validator import rival_sets
 from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
-from slamrt_plugins.relocalizer.common import TimeBudget, newest_node, odometry_guess
+from slamrt_plugins.relocalizer.common import TimeBudget, nearest_node, newest_node, odometry_guess
 from slamrt_plugins.relocalizer.common import query_points as query_cloud
 from slamrt_plugins.relocalizer.driver import Pool, RelocalizerDriver
+from slamrt_plugins.relocalizer.global_search import (
+    GlobalSearch,
+    tiles,
+    unique_peak,
+)
+from slamrt_plugins.relocalizer.places import MapKey, map_key
 
 _BLANK = np.zeros((1, 3))  # an entry without features: keeps places out of the 3 most recent
 _SKIPPED = 3  # map_closures never matches the 3 most recent entries
-# a place match: (inliers, place node, pose of the place in the query's frame)
-PlaceJob = tuple[int, int, np.ndarray]
+
+
+class PlaceJob(NamedTuple):
+    """A place match to verify: the place node and its pose in the query's frame."""
+
+    score: float  # map_closures' RANSAC inliers, or the plan search's peak score
+    place: int
+    pose: np.ndarray
+    around: tuple[int, ...] = ()  # the target's nodes verified against (empty: place +- 1)
 
 
 def _consensus_defaults() -> LoopValidator3DParams:
@@ -137,6 +182,56 @@ class Relocalizer3DParams(ParamsModel):
     localized_distance: float = Field(
         6.0, gt=0.0, description="Held: ends when no node of the map is this near, m."
     )
+    plan_search: bool = Field(
+        True,
+        description="Also place the query's walls (non-horizontal points) on each earlier "
+        "map's plan by a correlative search over every rotation (see the module docstring).",
+    )
+    plan_cell: float | None = Field(
+        None,
+        ge=0.02,
+        le=5.0,
+        description="Plan grid cell, m (None: the median point spacing of the first earlier "
+        "map's first local map).",
+    )
+    plan_tile_cells: int = Field(
+        25, ge=4, le=1000, description="Plan search: half-width of a tile, in cells."
+    )
+    plan_points: int = Field(300, ge=20, description="Plan search: query points placed at most.")
+    plan_step_deg: float = Field(
+        2.0, gt=0.0, le=10.0, description="Plan search: rotation step, degrees."
+    )
+    plan_tiles_per_frame: float = Field(
+        1.0, gt=0.0, description="Plan search budget: tiles searched per frame on average."
+    )
+    plan_burst_tiles: float = Field(
+        4.0, gt=0.0, description="Plan search budget: most tiles in one frame."
+    )
+    plan_growth: float = Field(
+        1.5,
+        gt=1.0,
+        description="Plan search: a node is searched again once its query holds this many "
+        "times the points of its last search.",
+    )
+    plan_margin: float = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="Plan search: every distinct placement must score this below the best.",
+    )
+    plan_turn_margin: float = Field(
+        0.01,
+        ge=0.0,
+        le=1.0,
+        description="Plan search: the placement must score this above the best one turned "
+        "more than plan_distinct_deg in its own window (a corridor's half turn scores close).",
+    )
+    plan_distinct: float = Field(
+        1.0, gt=0.0, description="Plan search: placements this far apart are distinct, m."
+    )
+    plan_distinct_deg: float = Field(
+        10.0, gt=0.0, le=180.0, description="Plan search: or turned this much apart, deg."
+    )
     consensus: LoopValidator3DParams = Field(
         default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
     )
@@ -185,6 +280,10 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
         self._placed: set[int] = set()
         self._padded = True
+        self.stats["plan_searches"] = self.stats["plan_peaks"] = 0
+        self.plan_cell = params.plan_cell or 0.0  # set with the first plan grid
+        self._grids: dict[int, tuple[MapKey, LikelihoodGrid]] = {}  # map -> (key, grid)
+        self._walls: dict[tuple[int, int], np.ndarray] = {}  # (node, points) -> walls
         super().__init__(context)
 
     # -- the driver's hooks -------------------------------------------------------------------
@@ -198,6 +297,12 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         self._source: int | None = None
         self._queried_at = -(10**9)
         self._prior_tried: set[int] = set()
+        self.plan_budget = TimeBudget(
+            self.params.plan_tiles_per_frame, self.params.plan_burst_tiles
+        )
+        self._plan_run: GlobalSearch | None = None
+        self._plan_query = np.zeros((0, 3))
+        self._plan_sizes: dict[int, int] = {}  # query node -> query points at its last search
 
     def _note(self, note: RelocalizationStatus, done: bool) -> None:
         note.places = len(self._placed)
@@ -209,6 +314,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
 
     def _forget_pools(self) -> None:
         self.validators = {}
+        self._plan_run = None
 
     # -- the search ---------------------------------------------------------------------------
 
@@ -216,6 +322,10 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         """Index the earlier maps' new places, then query the newest node when one is due."""
         atlas, p = ctx.atlas, self.params
         assert atlas is not None
+        if p.plan_search:
+            accepted = self._plan(ctx, others)
+            if accepted is not None:
+                return accepted
         graph = atlas.graph
         places = sorted(
             k for k, n in graph.nodes.items() if n.map_id in others and k not in self._placed
@@ -242,7 +352,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         self.stats["queries"] += 1
         closures = self._insert(query, None)
         found = [self._place_match(atlas, c, others) for c in closures]
-        jobs = sorted((f for f in found if f is not None), key=lambda f: -f[0])
+        jobs = sorted((f for f in found if f is not None), key=lambda f: -f.score)
         jobs = jobs[: p.candidates]
         tracking = ctx.board.tracking
         if p.odometry_prior and source not in self._prior_tried:
@@ -253,8 +363,128 @@ class MapClosuresRelocalizer(RelocalizerDriver):
                 self.stats["prior_jobs"] += 1
                 target, guess = prior
                 in_source = np.linalg.inv(guess) @ graph.nodes[target].pose
-                jobs.insert(0, (0, target, in_source))
+                jobs.insert(0, PlaceJob(0, target, in_source))
         return self._validate(atlas, source, query, jobs, ctx.frame)
+
+    # -- the plan search ----------------------------------------------------------------------
+
+    def _plan(self, ctx: SlamContext, others: list[int]) -> Pool | None:
+        """Step the plan search of the node due (:meth:`_plan_due`); its unique peak, verified."""
+        atlas, p = ctx.atlas, self.params
+        assert atlas is not None
+        self.plan_budget.earn()
+        if self._plan_run is None and not self._start_plan(atlas, others):
+            return None
+        run = self._plan_run
+        assert run is not None
+        step = math.radians(p.plan_step_deg)
+        while not run.done and self.plan_budget.available():
+            run.step(self._plan_grid(atlas, run.left[0].map_id), step, 0.0)
+            self.plan_budget.charge_units(1.0)
+        if not run.done:
+            return None
+        self._plan_run = None
+        self.stats["plan_searches"] += 1
+        graph = atlas.graph
+        if run.source not in graph.nodes or graph.nodes[run.source].map_id != atlas.current_map:
+            return None
+        peak = unique_peak(run.peaks(), p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
+        if peak is None or peak.map_id not in others:
+            return None
+        grid = self._plan_grid(atlas, peak.map_id)
+        if turned_rival(grid, run, peak, p.plan_distinct_deg, p.plan_step_deg, p.plan_turn_margin):
+            return None
+        self.stats["plan_peaks"] += 1
+        placed = np.array(peak.pose, dtype=float)  # the query node in the peak's map frame
+        target = nearest_node(graph, peak.map_id, placed[:3, 3])
+        placed[2, 3] = graph.nodes[target].pose[2, 3]
+        query = self._plan_query
+        reach = float(np.percentile(np.linalg.norm(query[:, :2], axis=1), 95))
+        around = [
+            k
+            for k, n in sorted(graph.nodes.items())
+            if n.map_id == peak.map_id and np.linalg.norm(n.pose[:2, 3] - placed[:2, 3]) <= reach
+        ]
+        if target not in around:
+            around.insert(0, target)
+        pose = np.linalg.inv(placed) @ graph.nodes[target].pose  # the place in the query's frame
+        job = PlaceJob(peak.score, target, pose, tuple(around))
+        return self._validate(atlas, run.source, query, [job], ctx.frame)
+
+    def _start_plan(self, atlas: Atlas, others: list[int]) -> bool:
+        """Start the plan search of the next node due (see :meth:`_plan_due`)."""
+        p = self.params
+        due = self._plan_due(atlas)
+        if due is None:
+            return False
+        source, query = due
+        self._plan_sizes[source] = len(query)
+        cell = self._cell(atlas, others)
+        if cell <= 0.0:
+            return False
+        points = thin_points(walls_of(query), cell, p.plan_points)
+        if len(points) < 20:
+            return False
+        half = p.plan_tile_cells * cell
+        left = [t for m in others for t in tiles(atlas, m, half, half)]
+        self._plan_run = GlobalSearch(source, points, left, half)
+        self._plan_query = query
+        return bool(left)
+
+    def _plan_due(self, atlas: Atlas) -> tuple[int, np.ndarray] | None:
+        """The node to search next and its query, or None.
+
+        The newest node is due when never searched or its query holds ``plan_growth`` times
+        the points of its last search; else the newest of the current map's other
+        ``pool_nodes`` newest nodes whose query has changed since its last search (a closed
+        local map is searched once more, whole: a search made while it filled sees less).
+        """
+        p = self.params
+        for rank, node in enumerate(
+            sorted(recent_nodes(atlas.graph, atlas.current_map, p.pool_nodes), reverse=True)
+        ):
+            query = query_cloud(atlas, node, p.query_maps - 1)
+            last = self._plan_sizes.get(node)
+            if len(query) < p.min_query_points:
+                continue
+            if rank == 0 and last is not None and len(query) < p.plan_growth * last:
+                continue
+            if rank > 0 and last == len(query):
+                continue
+            return node, query
+        return None
+
+    def _cell(self, atlas: Atlas, others: list[int]) -> float:
+        """The plan grid's cell: set, or the first earlier map's point spacing (0: none yet)."""
+        if self.plan_cell > 0.0:
+            return self.plan_cell
+        graph = atlas.graph
+        for lm in sorted(atlas.local_maps.values(), key=lambda lm: lm.node_id):
+            node = graph.nodes.get(lm.node_id)
+            if node is not None and node.map_id in others and len(lm.points) >= 50:
+                self.plan_cell = float(np.clip(point_spacing(np.asarray(lm.points)), 0.02, 5.0))
+                break
+        return self.plan_cell
+
+    def _plan_grid(self, atlas: Atlas, map_id: int) -> LikelihoodGrid:
+        """The likelihood grid of map ``map_id``'s walls, in its frame (rebuilt as it changes)."""
+        key = map_key(atlas, map_id)
+        cached = self._grids.get(map_id)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        graph, cell = atlas.graph, self.plan_cell
+        chunks = [np.zeros((0, 3))]
+        for lm in atlas.local_maps.values():
+            node = graph.nodes.get(lm.node_id)
+            if node is None or node.map_id != map_id:
+                continue
+            walls = self._walls.get((lm.node_id, len(lm.points)))
+            if walls is None:
+                walls = self._walls[(lm.node_id, len(lm.points))] = walls_of(np.asarray(lm.points))
+            chunks.append(walls @ node.pose[:3, :3].T + node.pose[:3, 3])
+        grid = wall_grid(np.concatenate(chunks), cell, self.params.plan_tile_cells)
+        self._grids[map_id] = (key, grid)
+        return grid
 
     def _insert(self, cloud: np.ndarray, place: int | None) -> list[Any]:
         p = self.params
@@ -285,17 +515,21 @@ class MapClosuresRelocalizer(RelocalizerDriver):
             return None
         if int(closure.number_of_inliers) < self.params.min_inliers:
             return None
-        return int(closure.number_of_inliers), place, np.asarray(closure.pose, dtype=float)
+        return PlaceJob(
+            int(closure.number_of_inliers), place, np.asarray(closure.pose, dtype=float)
+        )
 
     def _validate(
         self, atlas: Atlas, source: int, query: np.ndarray, jobs: list[PlaceJob], frame: int
     ) -> Pool | None:
         """Verify each (inliers, place, pose) job and pool it; the accepted pool or None."""
         p, graph = self.params, atlas.graph
-        r = self.resolution
+        r = self.resolution or self.plan_cell or 1.0  # replaced by the ICP information
         information = np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3)
         touched: list[int] = []
-        for inliers, target, pose in jobs:
+        for job in jobs:
+            inliers, target, pose = job.score, job.place, job.pose
+            around = list(job.around) or neighbours(graph, target, 1)
             self.stats["matches"] += 1
             map_id = graph.nodes[target].map_id
             candidate = {
@@ -306,7 +540,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
                 "inliers": inliers,
                 "information": information.copy(),
                 "source_points": query,
-                "target_points": points_in_frame(atlas, neighbours(graph, target, 1), target),
+                "target_points": points_in_frame(atlas, around, target),
                 "travel": 1e6,
                 "frame": frame,
             }
@@ -314,11 +548,17 @@ class MapClosuresRelocalizer(RelocalizerDriver):
             if validator is None:
                 validator = self.validators[map_id] = ConsensusLoopValidator3D(p.consensus)
             pairs = {(c["source_node"], c["target_node"]) for c in validator.pool}
-            if (source, target) in pairs:
+            if (source, target) in pairs and not job.around:
                 continue  # the same pair again: no new evidence
             verified = validator.verify(graph, candidate)
             if verified is None:
                 continue
+            if (source, target) in pairs:  # a plan search of a grown query: it supersedes
+                validator.pool = [
+                    c
+                    for c in validator.pool
+                    if (c["source_node"], c["target_node"]) != (source, target)
+                ]
             self.stats["verified"] += 1
             validator.pool.append(dict(verified, frame=frame))
             recent = recent_nodes(graph, graph.nodes[source].map_id, p.pool_nodes)

@@ -332,3 +332,51 @@ def test_pooled_candidates_stay_while_their_query_node_is_among_the_newest() -> 
     frames_only.pool = [pooled(5, 300)]  # young: kept by pool_frames alone
     frames_only.validate(SlamContext(atlas=atlas, frame=400))
     assert len(frames_only.pool) == 1
+
+
+def test_the_plan_search_closes_a_place_driven_the_other_way() -> None:
+    """A chain out along a floor plan and back the other way, its map drifted 0.3 m and
+    1 degree: the last entry's walls placed on the plan of the nodes it may close with give
+    one candidate whose measurement is the true relative pose, not the drifted one."""
+    from tests.unit.plugins.relocalizer.test_relocalizer_3d import (
+        ROOM,
+        _seen_from,
+        _walls,
+        _yaw_pose,
+    )
+
+    world = _walls(ROOM)
+    path = [(4.0, 4.0, 0.0), (10.0, 4.0, 0.0), (16.0, 4.0, 0.0)]
+    path += [(15.0, 3.0, 180.0), (10.5, 3.0, 175.0), (5.0, 3.5, 170.0)]
+    atlas = Atlas(dimension=3, sensor="lidar3d")
+    drift = _yaw_pose(0.0, 0.0, 0.0)
+    for k, (x, y, yaw) in enumerate(path):
+        truth = _yaw_pose(x, y, yaw)
+        if k >= 3:
+            drift = _yaw_pose(0.1 * (k - 2), 0.0, 0.33 * (k - 2))
+        node = atlas.graph.add_node(drift @ truth, timestamp=float(k))
+        atlas.local_maps[k] = LocalMap(k, node.id, _seen_from(world, truth, 7.0))
+        if k:
+            step = np.linalg.inv(atlas.graph.nodes[k - 1].pose) @ node.pose
+            atlas.graph.add_edge(Edge(k - 1, k, step, np.eye(6)))
+    det = MapClosuresLoopDetector(LoopDetector3DParams(exclude_recent=3, min_travel=8.0))
+    found = det.plan_candidates(atlas, 5, det.entry_points(atlas, 5), frame=3)
+    assert det.stats["plan_searches"] == 1
+    assert len(found) == 1, det.stats
+    c = found[0]
+    assert c.source_node == 5 and c.target_node in (0, 1) and c.frame == 3
+    x, y, yaw = path[c.target_node]
+    truth = np.linalg.inv(_yaw_pose(*path[5])) @ _yaw_pose(x, y, yaw)
+    error = np.linalg.inv(truth) @ c.measurement
+    # the search's grid: within a cell (0.1 m) and a step (2 degrees); the drift is 0.3 m, 1 deg
+    assert np.linalg.norm(error[:2, 3]) < 0.15, error
+    assert abs(np.degrees(np.arctan2(error[1, 0], error[0, 0]))) < 2.0, error
+    assert c.target_points.shape[1] == 3 and len(c.target_points) > 100
+
+
+def test_the_plan_search_skips_targets_within_reach_of_the_graph() -> None:
+    """No node outside ``exclude_recent`` hops and ``min_travel``: no plan search."""
+    atlas = chain_atlas(4)
+    det = MapClosuresLoopDetector(LoopDetector3DParams(exclude_recent=3, min_travel=8.0))
+    assert det.plan_candidates(atlas, 3, det.entry_points(atlas, 3), frame=0) == []
+    assert det.stats["plan_searches"] == 0

@@ -373,3 +373,106 @@ def test_pooled_candidates_live_as_long_as_their_query_node_is_recent() -> None:
     assert recent_nodes(graph, 0, 3) == {0, 1}
     assert Relocalizer3DParams().pool_nodes == 3
     assert Relocalizer3DParams().density_map_resolution is None
+
+
+# -- the plan search: walls placed on an earlier map's plan over every rotation ------------------
+
+ROOM = [  # (x0, y0, x1, y1) wall segments of an asymmetric floor plan, metres
+    (0.0, 0.0, 20.0, 0.0),
+    (20.0, 0.0, 20.0, 8.0),
+    (20.0, 8.0, 0.0, 8.0),
+    (0.0, 8.0, 0.0, 0.0),
+    (6.0, 0.0, 6.0, 3.0),
+    (12.0, 8.0, 12.0, 4.5),
+    (15.0, 2.0, 17.0, 2.0),
+    (2.0, 5.5, 3.5, 5.5),
+    (9.0, 1.5, 9.0, 2.5),
+]
+
+
+def _walls(segments: list[tuple[float, float, float, float]]) -> np.ndarray:
+    """Wall points every 0.1 m along each segment, 0.3 m apart in height, and a floor."""
+    out = []
+    for x0, y0, x1, y1 in segments:
+        n = max(2, int(np.hypot(x1 - x0, y1 - y0) / 0.1))
+        t = np.linspace(0.0, 1.0, n)
+        for z in np.arange(-0.4, 1.5, 0.3):
+            out.append(np.c_[x0 + t * (x1 - x0), y0 + t * (y1 - y0), np.full(n, z)])
+    xs, ys = np.meshgrid(np.arange(0.0, 20.0, 0.3), np.arange(0.0, 8.0, 0.3))
+    out.append(np.c_[xs.ravel(), ys.ravel(), np.full(xs.size, -0.5)])  # the floor
+    return np.concatenate(out)
+
+
+def _seen_from(world: np.ndarray, pose: np.ndarray, radius: float = 9.0) -> np.ndarray:
+    """The world points within ``radius`` (x, y) of ``pose``, in its frame."""
+    near = world[np.linalg.norm(world[:, :2] - pose[:2, 3], axis=1) < radius]
+    return (near - pose[:3, 3]) @ pose[:3, :3]
+
+
+def _yaw_pose(x: float, y: float, deg: float) -> np.ndarray:
+    from slamrt_plugins.geometry.lie import se2
+
+    return se2(x, y, np.radians(deg))
+
+
+def _plan_atlas(world: np.ndarray, query_at: np.ndarray) -> Atlas:
+    """Map 0: two nodes 6 m apart, each with the world around it; map 1 (current): one node at
+    ``query_at`` (world frame, unknown to map 1, whose frame is that node's)."""
+    atlas = Atlas(dimension=3)
+    for x in (4.0, 10.0, 16.0):
+        anchor = _yaw_pose(x, 4.0, 0.0)
+        atlas.new_local_map(anchor, _seen_from(world, anchor))
+    atlas.current_map = 1
+    atlas.new_local_map(np.eye(4), _seen_from(world, query_at))
+    return atlas
+
+
+def _run_plan(atlas: Atlas) -> MapClosuresRelocalizer:
+    params = Relocalizer3DParams.model_validate(
+        {"plan_tiles_per_frame": 100.0, "plan_burst_tiles": 100.0}
+    )
+    reloc = MapClosuresRelocalizer(params)
+    for frame in range(3):
+        reloc.relocalize(SlamContext(atlas=atlas, frame=frame))
+    return reloc
+
+
+def test_the_plan_search_places_a_query_driven_the_other_way() -> None:
+    """A query turned 170 degrees from how the place was mapped, 1 m off any anchor: its
+    walls placed on the earlier map's plan give one verified candidate at the true pose."""
+    world = _walls(ROOM)
+    query_at = _yaw_pose(11.0, 3.0, 170.0)
+    reloc = _run_plan(_plan_atlas(world, query_at))
+    assert reloc.stats["plan_searches"] >= 1 and reloc.stats["plan_peaks"] >= 1, reloc.stats
+    pool = reloc.validators[0].pool
+    assert pool, reloc.stats
+    best = pool[0]
+    target_world = _yaw_pose(4.0 + 6.0 * best["target_node"], 4.0, 0.0)
+    truth = np.linalg.inv(query_at) @ target_world  # the place in the query's frame
+    error = np.linalg.inv(truth) @ best["measurement"]
+    # ICP-refined: measured within about a centimetre and 0.1 degrees
+    assert np.linalg.norm(error[:3, 3]) < 0.1, error
+    assert abs(np.degrees(np.arctan2(error[1, 0], error[0, 0]))) < 1.0, error
+
+
+def test_the_plan_search_refuses_a_half_turn_look_alike() -> None:
+    """In a plan that is the same turned half a turn, the two placements score alike and the
+    search gives no candidate (the look-alike refusal, ``plan_margin``)."""
+    symmetric = [(0.0, 0.0, 20.0, 0.0), (20.0, 0.0, 20.0, 8.0), (20.0, 8.0, 0.0, 8.0)]
+    symmetric += [(0.0, 8.0, 0.0, 0.0), (6.0, 0.0, 6.0, 3.0), (14.0, 8.0, 14.0, 5.0)]
+    world = _walls(symmetric)
+    reloc = _run_plan(_plan_atlas(world, _yaw_pose(10.0, 4.0, 30.0)))
+    assert reloc.stats["plan_searches"] >= 1, reloc.stats
+    assert reloc.stats["plan_peaks"] == 0, reloc.stats
+    assert not any(v.pool for v in reloc.validators.values())
+
+
+def test_point_spacing_and_walls() -> None:
+    from slamrt_plugins.loops.detector_3d import point_spacing, walls_of
+
+    world = _walls(ROOM)
+    assert 0.09 < point_spacing(world) < 0.31
+    walls = walls_of(world)
+    assert len(walls) and np.all(walls[:, 2] > -0.45)  # the floor is left out
+    with pytest.raises(ValueError, match="two or more"):
+        point_spacing(np.zeros((1, 3)))
