@@ -12,7 +12,10 @@ are short when both closures link the same two stretches of the path. Verified c
 the pool, where they stay ``pool_frames`` frames. The pool is accepted when its largest set of
 pairwise consistent candidates has ``min_consistent`` members from ``min_sources`` distinct
 query nodes and no disjoint consistent set as large exists (aliasing); a pool that leaves
-this undecided until its candidates age out is rejected.
+this undecided until its candidates age out is rejected. The decision is taken on every call
+(``pool_frames`` only drops old candidates, it delays nothing), so no pool is held for time
+alone: a pool still undecided when the data ends lacks evidence, and the end of data has
+nothing of this validator's to decide.
 
 On acceptance the validator writes
 
