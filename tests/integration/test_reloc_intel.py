@@ -1,4 +1,5 @@
-"""Relocalization on the real Intel log: a kidnapping merged back, and the work it costs.
+"""Relocalization on the real Intel log: a kidnapping merged back, the work it costs, and a
+second session that starts turning on the spot in a corridor.
 
 The kidnapped log is written here (``reloc_helpers.kidnapped_log``): 60 scans removed and no
 odometry motion across the gap. The first runs use the real tracker, merger, validator,
@@ -16,12 +17,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
 import pytest
 
 from slamrt.eval.relations import INTEL_TIME_OFFSET, score_relations
+from slamrt.io.carmen import CarmenLog
 from slamrt.io.relations import read_relations
 from slamrt.io.trajectory import read_tum
+from slamrt.mapstore import MapStore
 from slamrt.pipeline import run
+from slamrt.posegraph.graph import EdgeKind
 from slamrt.session import Session
 from tests.unit.plugins.relocalizer.test_reloc_helpers import (
     config_text,
@@ -29,6 +34,7 @@ from tests.unit.plugins.relocalizer.test_reloc_helpers import (
     kidnapped_log,
     relations_outside,
     scan_times,
+    split_log,
 )
 
 
@@ -165,3 +171,43 @@ def test_kidnapping_under_the_default_config_is_as_accurate_as_the_uncut_run(
     uncut = _relations_error(intel_default_run, outside)
     print(f"relations outside the cut: kidnapped {error:.3f} m, uncut {uncut:.3f} m")
     assert error <= 1.2 * uncut
+
+
+def _relocalization_errors(atlas_dir: Path, log: Path) -> list[float]:
+    """Metres between each relocalization closure of a saved atlas and the log's reference
+    relative pose (FLASER pose fields, evaluation only)."""
+    atlas = MapStore(atlas_dir).load()
+    reference = CarmenLog(log).reference_poses()
+    stamps = np.array([t for t, _ in reference])
+
+    def truth(node: int) -> np.ndarray:
+        return reference[int(np.argmin(np.abs(stamps - atlas.graph.nodes[node].timestamp)))][1]
+
+    errors = []
+    for edge in atlas.graph.edges:
+        if edge.kind == EdgeKind.RELOCALIZATION:
+            expected = np.linalg.inv(truth(edge.source)) @ truth(edge.target)
+            errors.append(float(np.linalg.norm(expected[:2, 3] - edge.measurement[:2, 3])))
+    return errors
+
+
+def test_a_session_turning_on_the_spot_in_a_corridor_merges_right(shared_data, tmp_path) -> None:
+    """Session 1 on scans 0-649, session 2 from scan 650 (default configuration): session 2
+    begins turning on the spot in a corridor, its first query nodes 0.2 m apart. Their pool
+    is from one standpoint; with CHOLMOD it placed the corridor half a turn wrong (5.7 m off,
+    its candidates leading their half turns by only 0.05 and 0.07 of ICP overlap) until such
+    pools needed a ``standpoint_margin`` lead. Measured (CHOLMOD): merged at step 58, closures
+    0.02-0.19 m off. Asserted: one map, every relocalization closure within 0.3 m of the
+    reference, with either solver."""
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    if not log.is_file():
+        pytest.skip(f"{log} not found")
+    first = split_log(log, tmp_path / "s1.log", 0, 650)
+    second = split_log(log, tmp_path / "s2.log", 650, 10**6)
+    run(first, output_dir=tmp_path / "one", plot=False)
+    run(second, output_dir=tmp_path / "two", plot=False, atlas_dir=tmp_path / "one" / "atlas")
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert summary["maps"] == 1
+    errors = _relocalization_errors(tmp_path / "two" / "atlas", log)
+    print(f"relocalization closures, metres off: {sorted(errors)}")
+    assert len(errors) >= 3 and max(errors) < 0.3, errors

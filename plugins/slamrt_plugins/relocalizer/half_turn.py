@@ -46,18 +46,20 @@ def against_half_turn(
     0.91 to 1.0 (the correlative scores of the two tie there).
 
     ``margin`` and ``fine_share`` are the relocalizer's ``half_turn_margin`` and
-    ``half_turn_fine``; ``stats`` counts ``half_turns`` and ``fine_half_turns``.
+    ``half_turn_fine``; ``stats`` counts ``half_turns`` and ``fine_half_turns``. The returned
+    candidate carries ``half_turn_lead``: its ICP overlap minus its rival's (its whole overlap
+    when no half-turned placement scored ``min_score``).
     """
     rival = rival_match()
     if rival is None:
-        return verified
+        return dict(verified, half_turn_lead=float(verified["overlap"]))
     candidate = make(rival)
-    overlap = validator.fit(candidate).overlap
+    overlap = float(validator.fit(candidate).overlap)
     if verified["overlap"] >= overlap + margin:
-        return verified
+        return dict(verified, half_turn_lead=float(verified["overlap"]) - overlap)
     stats["half_turns"] += 1
     if overlap >= verified["overlap"] + margin:  # the turned placement fits clearly better
-        return validator.verify(graph, candidate)
+        return _led(validator.verify(graph, candidate), float(verified["overlap"]))
     if fine_share is None:
         return None
     # a tie at the inlier distance of verification: the right placement fits the walls
@@ -67,7 +69,14 @@ def against_half_turn(
     turned = validator.fit(candidate, fine)
     stats["fine_half_turns"] += 1
     if placed.overlap >= turned.overlap + margin:
-        return verified
+        return dict(verified, half_turn_lead=float(verified["overlap"]) - overlap)
     if turned.overlap >= placed.overlap + margin:
-        return validator.verify(graph, candidate)
+        return _led(validator.verify(graph, candidate), float(verified["overlap"]))
     return None
+
+
+def _led(candidate: Candidate | None, rival_overlap: float) -> Candidate | None:
+    """The turned candidate with its lead over the placement it replaced."""
+    if candidate is None:
+        return None
+    return dict(candidate, half_turn_lead=float(candidate["overlap"]) - rival_overlap)

@@ -39,13 +39,16 @@ only reported):
    one piece of evidence counted twice (Intel, a second session from scan 600, counted by
    node id: merged 25-28 m off, turned 90 degrees, at step 8; counted as independent
    evidence: merged right at step 47). It costs a few frames where the double count happened
-   to be right (a second session from scan 300: step 28 instead of 25). With
-   ``sources_apart`` (off by default), nor do query nodes anchored less than
-   ``linear_window`` apart (the robot turned on the spot, a local map every 60 degrees):
-   they fit the same places, right or look-alike, and their pool waits for a query node
-   from further away (Intel split at scan 650, CHOLMOD: three such nodes 0.2 m apart placed
-   a corridor half a turn wrong, 5.7 m off, at step 10; but orebro's one right pool, from
-   nodes 0.06 m apart, then never forms again). Each pool is
+   to be right (a second session from scan 300: step 28 instead of 25). Query nodes
+   anchored less than ``linear_window`` apart (the robot turned on the spot, a local map
+   every 60 degrees) fit the same places, right or look-alike: a pool of such nodes only
+   (one standpoint) stands when each candidate's ICP overlap leads its half turn's by
+   ``standpoint_margin`` (``_decisive``), else it waits for a query node from further away
+   (Intel split at scan 650, CHOLMOD: three nodes 0.2 m apart placed a corridor half a turn
+   wrong, 5.7 m off, leading by 0.05 and 0.07; right ones led by 0.19 to 0.51, Intel split
+   at scan 200 with SuperLU, and by 0.36 to 0.46, orebro's one right pool, from nodes 0.06 m
+   apart). With ``sources_apart`` (off by default) every such pool
+   waits (orebro's right one then never forms again). Each pool is
    decided against the other maps' consistent sets of the same query nodes, once the query's
    matches against them have run (``_decide``): one query lies in one place, and look-alike
    places mapped in two maps would otherwise go to the map whose pool was complete first.
@@ -690,11 +693,33 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         self._held.discard(map_id)
         before = list(validator.pool)
         pool = validator.decide(graph, rival_sets(self.validators, map_id, graph))
-        if pool is not None and self.params.sources_apart and not self._apart(graph, pool):
+        if pool is not None and not self._apart(graph, pool) and not self._decisive(pool):
             validator.pool = before  # kept: a query from elsewhere may still confirm it
             self.stats["same_place"] += 1
             return None
         return pool
+
+    def _decisive(self, pool: Pool) -> bool:
+        """Whether a pool from one standpoint (its query nodes anchored less than
+        ``linear_window`` apart) may stand: off with ``sources_apart``; else every candidate
+        beat its half-turned rival by ``standpoint_margin`` of ICP overlap (None: always; a
+        candidate without a measured lead, ``half_turn_margin`` None, counts as no lead).
+
+        Query nodes that share no local map still see the same ground when the robot turned
+        on the spot between them: the pool holds one place's evidence, and the look-alike
+        one place cannot exclude is its half turn (a corridor seen from the other end).
+        Measured: Intel split at scan 650, CHOLMOD, three query nodes 0.2 m apart placed a
+        corridor half a turn wrong, 5.7 m off, with leads of 0.05 and 0.07 over the half turn;
+        right pools led by 0.19 to 0.51 (Intel split at scan 200, SuperLU: with a margin of 0.2
+        it waited 11 frames for a query node from further away) and by 0.36 to 0.46 (orebro,
+        nodes 0.06 m apart). The default margin, 0.15, is three times ``half_turn_margin``.
+        """
+        p = self.params
+        if p.sources_apart:
+            return False
+        if p.standpoint_margin is None:
+            return True
+        return all(c.get("half_turn_lead", 0.0) >= p.standpoint_margin for c in pool)
 
     def _apart(self, graph: PoseGraph, pool: Pool) -> bool:
         """Whether two of the pool's query nodes are anchored ``linear_window`` apart or more.

@@ -64,9 +64,17 @@ class Relocalizer2DParams(ParamsModel):
     sources_apart: bool = Field(
         False,
         description="A consensus pool also needs two of its query nodes anchored linear_window "
-        "apart or more (off by default: on, Intel's split at scan 650 merges right with "
-        "CHOLMOD, 0.98x instead of 20.86x, but orebro's only relocalization, right, from "
-        "query nodes 0.06 m apart, is held back and never made).",
+        "apart or more, whatever its lead over the half turn (off by default: on, orebro's "
+        "only relocalization, right, from query nodes 0.06 m apart, is held back and never "
+        "made; standpoint_margin judges such pools instead).",
+    )
+    standpoint_margin: float | None = Field(
+        0.15,
+        ge=0.0,
+        le=1.0,
+        description="A consensus pool whose query nodes are all anchored less than "
+        "linear_window apart (one standpoint) needs each candidate's ICP overlap this far above "
+        "its half-turned rival's (None: no such check; sources_apart refuses such pools).",
     )
     half_turn_margin: float | None = Field(
         0.05,

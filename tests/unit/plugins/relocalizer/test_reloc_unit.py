@@ -417,7 +417,62 @@ def test_without_a_half_turned_rival_the_placement_stands() -> None:
     verified = {"name": "found", "overlap": 0.9}
     validator = _StubValidator({})
     out = against_half_turn(validator, None, verified, dict, lambda: None, 0.05, 0.5, stats)
-    assert out is verified and stats == {"half_turns": 0, "fine_half_turns": 0}
+    assert out == dict(verified, half_turn_lead=0.9)  # its lead: its whole overlap
+    assert stats == {"half_turns": 0, "fine_half_turns": 0}
+
+
+@pytest.mark.parametrize(
+    ("found", "turned", "fine", "expected", "lead"),
+    [
+        (0.95, 0.80, None, "found", 0.15),
+        (0.80, 0.95, None, "turned", 0.15),  # the turned one leads the placement it replaced
+        (0.76, 0.73, (0.57, 0.51), "found", 0.03),  # settled at the fine distance: a thin lead
+    ],
+)
+def test_a_kept_placement_carries_its_lead_over_the_half_turn(
+    found, turned, fine, expected, lead
+) -> None:
+    stats = {"half_turns": 0, "fine_half_turns": 0}
+    fines = {"found": fine[0], "turned": fine[1]} if fine else {}
+    validator = _StubValidator({"found": found, "turned": turned}, True, fines)
+    verified = {"name": "found", "overlap": found, "measurement": "found"}
+    make = lambda m: {"name": m, "measurement": m}  # noqa: E731
+    out = against_half_turn(validator, None, verified, make, lambda: "turned", 0.05, 0.5, stats)
+    assert out is not None and out["name"] == expected
+    assert out["half_turn_lead"] == pytest.approx(lead, abs=1e-9)
+
+
+def _standpoint_pool(leads: list[float | None]) -> list[dict]:
+    pool = []
+    for k, lead in enumerate(leads):
+        candidate = {"source_node": k, "target_node": 10 + k, "overlap": 0.8}
+        if lead is not None:
+            candidate["half_turn_lead"] = lead
+        pool.append(candidate)
+    return pool
+
+
+@pytest.mark.parametrize(
+    ("leads", "update", "stands"),
+    [
+        ([0.36, 0.38, 0.46, 0.67], {}, True),  # orebro's right pool, one standpoint
+        ([0.07, 0.05, 0.54, 0.57], {}, False),  # Intel split at 650: two thin leads
+        ([0.19, 0.51, 0.24], {}, True),  # Intel split at 200 (SuperLU), right
+        ([0.36, None], {}, False),  # no lead known (no half-turn check): not decisive
+        ([0.36, 0.38], {"sources_apart": True}, False),  # sources_apart refuses them all
+        ([0.07, 0.05], {"standpoint_margin": None}, True),  # no check: as any pool
+    ],
+)
+def test_a_pool_from_one_standpoint_needs_a_clear_lead_over_the_half_turn(
+    leads, update, stands
+) -> None:
+    """Query nodes anchored at one spot (the robot turned there) hold one place's evidence;
+    their pool stands only when every candidate beat its half turn by ``standpoint_margin``
+    (figures: the measured leads of orebro's right pool and of Intel's wrong one)."""
+    params = Relocalizer2DParams().model_copy(update=update)
+    assert Relocalizer2DParams().standpoint_margin == 0.15
+    reloc = GlobalRelocalizer2D(params)
+    assert reloc._decisive(_standpoint_pool(leads)) is stands
 
 
 def test_query_nodes_on_one_spot_are_one_piece_of_evidence() -> None:
@@ -425,7 +480,8 @@ def test_query_nodes_on_one_spot_are_one_piece_of_evidence() -> None:
     and query nodes that share no local map but are anchored at one place (they fit the same
     places, right or look-alike) make no pool until a query node from ``linear_window`` away
     or more agrees (Intel split at scan 650: three such nodes, 0.2 m apart, placed a corridor
-    half a turn wrong). Off (the default), their pool is accepted as soon as it forms."""
+    half a turn wrong). Off (the default), their pool is accepted as soon as it forms: on
+    random walls each candidate leads its half turn by more than ``standpoint_margin``."""
     walls = world()
     atlas = Atlas(dimension=2)
     add_map(atlas, walls, path((3, 4), 0.1, 12), np.eye(4))
