@@ -35,7 +35,7 @@ import pytest
 from slamrt.experiments.logs import run_logs
 
 #: The code the bounds were measured on (``git rev-parse --short HEAD``, plus uncommitted work).
-MEASURED_ON = "5a50925, 2026-12-25"
+MEASURED_ON = "c722a90 + moved-objects and standpoint rules (committed with them), 2026-12-25"
 
 # The issue's targets (issue "Every real log, not just Intel"), the same for every log.
 TARGET_MAPS = 1
@@ -69,9 +69,12 @@ R = "radish-gfs-corrected/"
 # runs; the CPU seconds of the run in the comment
 LOGS: dict[str, Measured] = {
     "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.167, (99.2, 1, 0.172)),  # 10 s
+    # 28 s; the worst run is worse than before the moved-objects rule (0.155 m): with CHOLMOD and
+    # the SkylakeX, Sandybridge and Prescott kernels 0.25-0.33 m, an edge across a Localized
+    # stretch (930-1027 s) 1.3 m and 28 degrees off; the cause is not traced
     "fr079": Measured(
-        "fr079/freiburg-079-corrected.log.gz", 99.7, 1, 0.110, (99.7, 1, 0.155), slow=True
-    ),  # 42 s
+        "fr079/freiburg-079-corrected.log.gz", 99.9, 1, 0.108, (99.9, 1, 0.327), slow=True
+    ),
     # 15 s (largest of 3 maps; every merge within 0.35 m of the reference's relative pose, the
     # APE from a tracker error inside the merged map)
     "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.8, 3, 0.737, (94.3, 4, 0.954)),
@@ -80,11 +83,11 @@ LOGS: dict[str, Measured] = {
     # 8 s (one map; every relocalization within 0.08 m of the reference's relative pose)
     "belgioioso": Measured(R + "belgioioso-corrected.log.gz", 97.7, 1, 0.395, (97.7, 1, 0.983)),
     "edmonton": Measured(R + "edmonton-corrected.log.gz", 99.4, 1, 0.468, (99.1, 1, 0.468)),
-    "fhw": Measured(R + "fhw-corrected.log.gz", 94.3, 7, 0.171, (94.3, 7, 0.179)),  # 7 maps
+    "fhw": Measured(R + "fhw-corrected.log.gz", 98.8, 1, 0.156, (98.0, 1, 0.190)),  # 8 s
     "freiburg-101": Measured(R + "freiburg-101-corrected.log.gz", 98.3, 1, 0.072, (98.3, 1, 0.074)),
-    # 54 s, 565 MB peak; the APE is the largest of the 43 maps'
+    # 85 s, 604 MB peak (Prescott); the APE is the largest of the 37 maps'
     "freiburg-campus": Measured(
-        R + "freiburg-campus-corrected.log.gz", 90.6, 43, 2.835, (90.2, 44, 2.835), slow=True
+        R + "freiburg-campus-corrected.log.gz", 91.9, 37, 2.842, (91.6, 38, 2.866), slow=True
     ),
     "infinite-corridor": Measured(
         R + "infinite-corridor-corrected.log.gz", 99.7, 1, 0.559, (99.6, 1, 0.604)

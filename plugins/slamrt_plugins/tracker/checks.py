@@ -33,7 +33,14 @@ The rule (:func:`decide`), thresholds in :class:`CheckParams`:
    prior, ``prior_fills_degenerate``): a corridor is then tracked on the wheels along it and
    the rules below decide (without it, a clean Intel frame in a corridor is flagged
    degenerate as soon as the registration's rounding changes);
-2. conflict above ``max_conflict`` (0.25): fail, whatever the overlap;
+2. conflict above ``max_conflict`` (0.25): fail, unless the fit is strong and has odometry
+   (``moved_objects``: ``inlier_ratio >= confident_inlier_ratio`` (0.5)): then rules 3 and 4
+   decide, which hold the registration to the odometry (the correction at most
+   ``weak_odometry_translation``). Things that moved put points in seen free space while the
+   walls still hold the fit: on fhw people stand round the robot (10 frames of 488, all within
+   0.23 m and 3.6 degrees of the reference's relative pose, inlier ratios 0.43-0.75, conflicts
+   0.27-0.54), on freiburg-campus people and foliage; the scans of other places injected into
+   Intel that this rule fails have inlier ratios of at most 0.37;
 3. a correction of the odometry prediction above ``odometry_translation`` + ``odometry_
    translation_rate`` x distance (0.2 m + 0.1 m/m) or ``odometry_rotation_deg`` + rate x angle
    (10 deg + 0.3): fail, unless the registration is confident (``inlier_ratio >=
@@ -63,7 +70,11 @@ percentile), 17 cm / 9.5 deg (99th). A frame that fails (1-4, 6) is registered a
 prediction with a third of the reach (ICP with little overlap can slide off a right
 prediction) and from the prediction turned by ``retry_yaw_deg`` (the odometry's heading is off
 by up to 10 deg now and then); the first result that passes is taken (see the tracker; a
-``no_odometry`` frame is not registered again).
+``no_odometry`` frame is not registered again). A frame that passes in a turn wider than the
+smallest offset with an inlier ratio below ``turn_retry_share`` (off by default: 0) of the
+median of the last accepted frames' is registered again from the prediction turned by that
+offset each way, and a start with clearly more inliers replaces the fit (a fast turn's local
+minimum; see the tracker).
 
 On the Intel log (906 scans, 1 m and ~22 degrees apart), with the tracker's 2D point-to-line
 refinement, ``tests/integration/test_tracker_intel.py`` asserts that at most 2 clean frames are
@@ -197,6 +208,11 @@ class CheckParams(ParamsModel):
     weak_max_conflict: float = Field(
         0.15, ge=0.0, le=1.0, description="Free-space conflict allowed at a weak overlap."
     )
+    moved_objects: bool = Field(
+        True,
+        description="A fit with at least confident_inlier_ratio inliers and odometry is not "
+        "failed by a free-space conflict alone (people round the robot); rule 4 still applies.",
+    )
     odometry_hole_confident: bool = Field(
         True,
         description="A frame without odometry after frames with it must be confident to pass.",
@@ -204,6 +220,15 @@ class CheckParams(ParamsModel):
     retry_yaw_deg: list[float] = Field(
         default_factory=lambda: [-6.0, 6.0, -12.0, 12.0],
         description="Yaw offsets (deg) of the initial guess re-tried when a 2D frame fails.",
+    )
+    turn_retry_share: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="2D: a passing frame whose odometry turns by more than the smallest retry "
+        "offset and whose inlier ratio is below this share of the median of the last accepted "
+        "frames' is registered again from the prediction turned by that offset each way (0: "
+        "never).",
     )
 
 
@@ -381,7 +406,11 @@ def decide(
     if result.min_eigenvalue < params.min_eigenvalue and not filled:
         return "degenerate"
     if conflict is not None and conflict > params.max_conflict:
-        return "free_space_conflict"
+        moved_objects = (
+            params.moved_objects and odometry is not None and ratio >= params.confident_inlier_ratio
+        )
+        if not moved_objects:
+            return "free_space_conflict"
     confident = ratio >= params.confident_inlier_ratio and (
         conflict is None or conflict <= params.confident_max_conflict
     )

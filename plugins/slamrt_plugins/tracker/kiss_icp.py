@@ -2,15 +2,22 @@
 
 ``KissICP.register_frame`` writes every frame into its map, right or wrong. This tracker drives
 KISS-ICP's parts itself (preprocessor, voxelization, adaptive threshold, registration, voxel
-map) so that it can check the registration (:mod:`slamrt_plugins.tracker.checks`) *before*
-the map, the threshold model and the velocity model are updated: a failed frame leaves them
+map) so that it can check the registration (:mod:`slamrt_plugins.tracker.checks`) *before* the
+map, the threshold model and the velocity model are updated: a failed frame leaves them
 untouched and only moves the pose by the prior (odometry, else constant velocity); a failed 2D
-frame is registered again from a few other starts first. A 2D frame without odometry starts
-from a correlative scan-to-map search around the constant-velocity prediction
-(:mod:`slamrt_plugins.tracker.search`), whose match then stands for the prediction. In 2D
-each registration is refined point-to-line against the last accepted scans
-(:mod:`slamrt_plugins.tracker.line_refine`): KISS-ICP's point-to-point fit leaves the
-heading of a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33. With
+frame is registered again from a few other starts first. With ``checks.turn_retry_share`` set
+(off by default), so is a 2D frame that passes in a fast turn with a weak fit (its odometry
+turns by more than the smallest of ``checks.retry_yaw_deg``, its inlier ratio is below
+``checks.turn_retry_share`` of the median of the last 20 accepted frames'): from the prediction
+turned by that smallest offset each way, and a start replaces the fit when it passes with
+clearly more inliers (``2 sqrt(n)``). In belgioioso's turns of 25-40 degrees a scan KISS-ICP
+stops in such a local minimum (scan 311: inlier ratio 0.62, 4.8 degrees off the reference's
+heading; from the start turned by -6 degrees 0.91 and 0.07 degrees off). A 2D frame without
+odometry starts from a correlative scan-to-map search around the constant-velocity prediction
+(:mod:`slamrt_plugins.tracker.search`), whose match then stands for the prediction. In 2D each
+registration is refined point-to-line against the last accepted scans
+(:mod:`slamrt_plugins.tracker.line_refine`): KISS-ICP's point-to-point fit leaves the heading of
+a 180-beam scan 0.8 degrees off (median, Intel), the refinement 0.33. With
 ``line_wide_distance`` (off by default) the refinement first pairs points up to that far
 away, then fits finely: in edmonton's turns of over 25 degrees between scans the odometry's
 heading is 2.8 degrees off (rms, up to 7), KISS-ICP's 2.2, the fine fit's alone 1.0 and the
@@ -75,7 +82,7 @@ from slamrt.components.context import SlamContext
 from slamrt.config.types import ParamsModel
 from slamrt.errors import ComponentError
 from slamrt.measurement import Measurement
-from slamrt_plugins.geometry.lie import rigid_inverse
+from slamrt_plugins.geometry.lie import rigid_inverse, rotation_angle
 from slamrt_plugins.tracker.checks import CheckParams, CheckResult, check_alignment
 from slamrt_plugins.tracker.free_space import RangeImage, conflict
 from slamrt_plugins.tracker.line_refine import LineWindow
@@ -87,6 +94,17 @@ _ONES = np.ones(3)
 #: Share of the frames so far with odometry from which a frame without has a hole in it.
 ODOMETRY_NORM = 0.9
 _RETRIED = ("low_inlier_ratio", "free_space_conflict", "odometry_disagreement")
+#: Accepted fits whose inlier ratios stand for the stream's usual fit (the last ones), and the
+#: fewest of them from which a fit is judged against them.
+_FIT_HISTORY, _FIT_HISTORY_MIN = 20, 3
+
+
+def _clearly_more(candidate: CheckResult, current: CheckResult) -> bool:
+    """Whether ``candidate`` has more inliers than ``current`` by more than twice the count's
+    Poisson spread (``2 sqrt(n)``): starts that reach the same pose differ by a few inliers,
+    which must not pick between them; a local minimum has far fewer (belgioioso scan 311: 66
+    inliers against 97)."""
+    return candidate.inliers - current.inliers > 2.0 * math.sqrt(max(current.inliers, 1))
 
 
 class KissTrackerParams(ParamsModel):
@@ -236,6 +254,7 @@ class KissIcpTracker(FollowsOdometryGap):
         )
         self.pose = np.eye(4)
         self.velocity = np.eye(4)
+        self._fits: deque[float] = deque(maxlen=_FIT_HISTORY)  # accepted 2D inlier ratios
         self.recent: deque[tuple[float, np.ndarray]] = deque(maxlen=8)  # (timestamp, pose)
         self.reference: tuple[RangeImage, np.ndarray] | None = None  # last accepted 2D scan
         self.latest: tuple[RangeImage, np.ndarray] | None = None  # last registered 2D scan
@@ -261,6 +280,7 @@ class KissIcpTracker(FollowsOdometryGap):
         if result.ok:
             if result.reason == "ok":
                 self.threshold.update_model_deviation(rigid_inverse(guess) @ pose)
+                self._fits.append(result.inlier_ratio)
             aligned = half @ pose[:3, :3].T + pose[:3, 3]
             self._update_map(aligned, pose)
             self.velocity = delta
@@ -321,20 +341,61 @@ class KissIcpTracker(FollowsOdometryGap):
         if not p.checks.enabled:
             return CheckResult(True, "ok"), pose, guess, half, source
         result = self._check(source, pose, guess, odometry)
-        if not result.ok and result.reason in _RETRIED and self._image is not None:
+        if self._image is None:
+            return result, pose, guess, half, source
+        if not result.ok and result.reason in _RETRIED:
             # Little overlap lets ICP slide off a right prediction or miss a heading error of
-            # the odometry: again from the prediction with a third of the reach, then turned.
-            for yaw, reach in [(0.0, 1.0)] + [(y, 3.0) for y in p.checks.retry_yaw_deg]:
-                turn = np.eye(4)
-                cos, sin = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-                turn[:2, :2] = [[cos, -sin], [sin, cos]]
-                start = guess @ turn
-                candidate = self._refine(half, self._align(source, start, sigma, reach), start)
+            # the odometry: again from the prediction with a third of the reach, then turned;
+            # the first start that passes is taken.
+            offsets = p.checks.retry_yaw_deg
+            for yaw, reach in [(0.0, 1.0)] + [(y, 3.0) for y in offsets]:
+                candidate = self._start_from(source, half, guess, yaw, sigma, reach)
                 retried = self._check(source, candidate, guess, odometry)
                 if retried.ok:
                     result, pose = retried, candidate
                     break
+        elif result.ok and odometry is not None and self._weak_turn(result, odometry):
+            # A fast turn whose fit is weak for this stream: a local minimum short of the
+            # scan's heading that still passes. Again from the prediction turned by the
+            # smallest offset each way (ICP's own turn does not tell the way: mit-csail scan
+            # 22, odometry 7 degrees short, ICP turned it 1 degree further off); a start
+            # replaces the fit only with clearly more inliers.
+            nearest = min(abs(y) for y in p.checks.retry_yaw_deg)
+            for yaw in (-nearest, nearest):
+                candidate = self._start_from(source, half, guess, yaw, sigma, 3.0)
+                retried = self._check(source, candidate, guess, odometry)
+                if retried.ok and _clearly_more(retried, result):
+                    result, pose = retried, candidate
         return result, pose, guess, half, source
+
+    def _start_from(
+        self,
+        source: np.ndarray,
+        half: np.ndarray,
+        guess: np.ndarray,
+        yaw_deg: float,
+        sigma: float,
+        reach: float,
+    ) -> np.ndarray:
+        """The registration (and refinement) from ``guess`` turned by ``yaw_deg``."""
+        turn = np.eye(4)
+        cos, sin = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+        turn[:2, :2] = [[cos, -sin], [sin, cos]]
+        start = guess @ turn
+        return self._refine(half, self._align(source, start, sigma, reach), start)
+
+    def _weak_turn(self, result: CheckResult, odometry: np.ndarray) -> bool:
+        """Whether a passing 2D fit is retried as a fast turn's local minimum: the odometry
+        turns by more than the smallest retry offset and the inlier ratio is below
+        ``checks.turn_retry_share`` of the median of the last accepted fits (at least
+        ``_FIT_HISTORY_MIN`` of them)."""
+        offsets = self.params.checks.retry_yaw_deg
+        share = self.params.checks.turn_retry_share
+        if not offsets or share <= 0.0 or len(self._fits) < _FIT_HISTORY_MIN:
+            return False
+        if math.degrees(rotation_angle(odometry)) <= min(abs(y) for y in offsets):
+            return False
+        return result.inlier_ratio < share * float(np.median(self._fits))
 
     def _update_map(self, points: np.ndarray, pose: np.ndarray) -> None:
         """KISS-ICP's map update (``points`` already in the map frame), except that the voxels
