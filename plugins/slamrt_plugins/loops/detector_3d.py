@@ -195,7 +195,40 @@ def closed_edges(graph: PoseGraph) -> set[tuple[int, int]]:
     return out
 
 
-class LoopDetector3DParams(ParamsModel):
+class PlanSearchParams(ParamsModel):
+    """The plan search's placement rules, shared by the 3D loop detector and relocalizer."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    plan_tile_cells: int = Field(
+        25, ge=4, le=1000, description="Plan search: half-width of a tile, in cells."
+    )
+    plan_points: int = Field(300, ge=20, description="Plan search: points placed at most.")
+    plan_step_deg: float = Field(
+        2.0, gt=0.0, le=10.0, description="Plan search: rotation step, degrees."
+    )
+    plan_margin: float = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="Plan search: every distinct placement must score this below the best.",
+    )
+    plan_turn_margin: float = Field(
+        0.01,
+        ge=0.0,
+        le=1.0,
+        description="Plan search: the placement must score this above the best one turned "
+        "more than plan_distinct_deg in its own window (a corridor's half turn scores close).",
+    )
+    plan_distinct: float = Field(
+        1.0, gt=0.0, description="Plan search: placements this far apart are distinct, m."
+    )
+    plan_distinct_deg: float = Field(
+        10.0, gt=0.0, le=180.0, description="Plan search: or turned this much apart, deg."
+    )
+
+
+class LoopDetector3DParams(PlanSearchParams):
     """Parameters of the ``map_closures`` loop detector."""
 
     model_config = ConfigDict(extra="forbid")
@@ -243,31 +276,6 @@ class LoopDetector3DParams(ParamsModel):
         ge=0.02,
         le=5.0,
         description="Plan grid cell, m (None: the first entry's median point spacing).",
-    )
-    plan_tile_cells: int = Field(
-        25, ge=4, le=1000, description="Plan search: half-width of a tile, in cells."
-    )
-    plan_points: int = Field(300, ge=20, description="Plan search: entry points placed at most.")
-    plan_step_deg: float = Field(
-        2.0, gt=0.0, le=10.0, description="Plan search: rotation step, degrees."
-    )
-    plan_margin: float = Field(
-        0.1,
-        ge=0.0,
-        le=1.0,
-        description="Plan search: every distinct placement must score this below the best.",
-    )
-    plan_turn_margin: float = Field(
-        0.01,
-        ge=0.0,
-        le=1.0,
-        description="Plan search: the placement must score this above its best turned one.",
-    )
-    plan_distinct: float = Field(
-        1.0, gt=0.0, description="Plan search: placements this far apart are distinct, m."
-    )
-    plan_distinct_deg: float = Field(
-        10.0, gt=0.0, le=180.0, description="Plan search: or turned this much apart, deg."
     )
     seconds_per_frame: float = Field(
         0.02, gt=0.0, description="Budget: seconds of map_closures work per frame on average."

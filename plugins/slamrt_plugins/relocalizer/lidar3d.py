@@ -85,11 +85,11 @@ from scipy.spatial import cKDTree
 from slamrt.atlas import Atlas
 from slamrt.components.board import RelocalizationStatus
 from slamrt.components.context import SlamContext
-from slamrt.config.types import ParamsModel
 from slamrt_plugins.geometry.icp3d import voxel_thin
 from slamrt_plugins.geometry.lie import transform
 from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, thin_points
 from slamrt_plugins.loops.detector_3d import (
+    PlanSearchParams,
     closure_database,
     density_resolution,
     point_spacing,
@@ -128,7 +128,7 @@ def _consensus_defaults() -> LoopValidator3DParams:
     return LoopValidator3DParams.model_validate({"min_consistent": 3, "min_sources": 2})
 
 
-class Relocalizer3DParams(ParamsModel):
+class Relocalizer3DParams(PlanSearchParams):
     """Parameters of the ``map_closures`` relocalizer."""
 
     model_config = ConfigDict(extra="forbid")
@@ -194,13 +194,6 @@ class Relocalizer3DParams(ParamsModel):
         description="Plan grid cell, m (None: the median point spacing of the first earlier "
         "map's first local map).",
     )
-    plan_tile_cells: int = Field(
-        25, ge=4, le=1000, description="Plan search: half-width of a tile, in cells."
-    )
-    plan_points: int = Field(300, ge=20, description="Plan search: query points placed at most.")
-    plan_step_deg: float = Field(
-        2.0, gt=0.0, le=10.0, description="Plan search: rotation step, degrees."
-    )
     plan_tiles_per_frame: float = Field(
         1.0, gt=0.0, description="Plan search budget: tiles searched per frame on average."
     )
@@ -212,25 +205,6 @@ class Relocalizer3DParams(ParamsModel):
         gt=1.0,
         description="Plan search: a node is searched again once its query holds this many "
         "times the points of its last search.",
-    )
-    plan_margin: float = Field(
-        0.1,
-        ge=0.0,
-        le=1.0,
-        description="Plan search: every distinct placement must score this below the best.",
-    )
-    plan_turn_margin: float = Field(
-        0.01,
-        ge=0.0,
-        le=1.0,
-        description="Plan search: the placement must score this above the best one turned "
-        "more than plan_distinct_deg in its own window (a corridor's half turn scores close).",
-    )
-    plan_distinct: float = Field(
-        1.0, gt=0.0, description="Plan search: placements this far apart are distinct, m."
-    )
-    plan_distinct_deg: float = Field(
-        10.0, gt=0.0, le=180.0, description="Plan search: or turned this much apart, deg."
     )
     consensus: LoopValidator3DParams = Field(
         default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
