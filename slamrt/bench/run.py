@@ -17,7 +17,12 @@ machine slows both alike. Per run:
   with its refinement and the fsynced final save, the outputs), outside the frame loop;
   ``ratio_with_final`` counts it in the pipeline's time;
 - ``latency``: the pipeline's frame latency (one ``Session.step``, wall) p50 / p99 / max in
-  milliseconds, and the bare loop's (``bare_latency``);
+  milliseconds, and the bare loop's (``bare_latency``); ``cpu_latency``: the same on the CPU
+  time of each step (every thread of the process), which a busy machine inflates less;
+- ``slowest``: the slowest 1% of the frames by wall latency (at least one), each with its
+  milliseconds, its CPU milliseconds and the milliseconds of each role in it (the roles above
+  :data:`SLOW_ROLE_MS` only), slowest first; ``slowest_roles``: each role's share of the wall
+  time of those frames (what stalls the slowest frames);
 - ``roles``: seconds spent in each role's operations during the frame loop, from the run's own
   timing wrapper of the component set (:class:`~slamrt.runresult.TimedComponents`, the
   wrapper every ``slamrt run`` reports in ``summary.json``; it does not change what the
@@ -44,6 +49,7 @@ from __future__ import annotations
 import ctypes
 import gc
 import json
+import math
 import resource
 import statistics
 import sys
@@ -69,6 +75,12 @@ from slamrt.posegraph.linear import solver_name
 #: Name of the time outside the components' operations in ``roles``.
 ENGINE = "engine"
 
+#: Share of a run's frames listed in ``slowest`` (at least one).
+SLOWEST_SHARE = 0.01
+
+#: Roles taking less than this (ms) in a slow frame are left out of its ``roles``.
+SLOW_ROLE_MS = 0.5
+
 
 @dataclass(frozen=True)
 class Latency:
@@ -83,6 +95,46 @@ class Latency:
         """The percentiles of per-frame ``seconds``."""
         ms = np.asarray(seconds, dtype=float) * 1000.0
         return cls(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)), float(np.max(ms)))
+
+
+@dataclass(frozen=True)
+class SlowFrame:
+    """One of a run's slowest frames: its index, wall and CPU milliseconds, and the
+    milliseconds of each role in it (:data:`SLOW_ROLE_MS` or more; ``engine``: the rest)."""
+
+    frame: int
+    ms: float
+    cpu_ms: float
+    roles: dict[str, float]
+
+
+def slowest_frames(
+    wall: list[float], cpu: list[float], roles: list[dict[str, float]]
+) -> list[SlowFrame]:
+    """The slowest :data:`SLOWEST_SHARE` of frames (at least one) by ``wall`` seconds, slowest
+    first (ties: the earlier frame), from per-frame wall, CPU and per-role seconds."""
+    count = max(1, int(math.ceil(SLOWEST_SHARE * len(wall))))
+    order = sorted(range(len(wall)), key=lambda k: (-wall[k], k))[:count]
+    out = []
+    for k in order:
+        ms = {role: 1000.0 * v for role, v in sorted(roles[k].items())}
+        rest = 1000.0 * wall[k] - sum(ms.values())
+        kept = {role: v for role, v in ms.items() if v >= SLOW_ROLE_MS}
+        if rest >= SLOW_ROLE_MS:
+            kept[ENGINE] = rest
+        out.append(SlowFrame(k, 1000.0 * wall[k], 1000.0 * cpu[k], kept))
+    return out
+
+
+def slow_shares(frames: list[SlowFrame]) -> dict[str, float]:
+    """Each role's share of the wall time of ``frames`` (largest first)."""
+    total = sum(f.ms for f in frames)
+    sums: dict[str, float] = defaultdict(float)
+    for f in frames:
+        for role, ms in f.roles.items():
+            sums[role] += ms
+    share = 1.0 / total if total > 0 else 0.0
+    return {role: v * share for role, v in sorted(sums.items(), key=lambda item: -item[1])}
 
 
 @dataclass(frozen=True)
@@ -115,6 +167,8 @@ class RunOnce:
     peak_rss_mb: float
     peak_of_run: bool
     states: list[str]
+    cpu_latency: Latency | None = None
+    slowest: list[SlowFrame] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -141,6 +195,8 @@ class RunBench:
     peak_rss_mb: float
     frames_rss_mb: float
     runs: list[RunOnce]
+    cpu_latency: Latency | None = None
+    slowest_roles: dict[str, float] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
         """The result as plain JSON values."""
@@ -248,6 +304,8 @@ def run_once(
         empty = np.zeros(0)
         wall, cpu = time.perf_counter, time.process_time
         ours: list[float] = []
+        ours_frame_cpu: list[float] = []
+        frame_roles: list[dict[str, float]] = []
         bare: list[float] = []
         ours_cpu = bare_cpu = 0.0
         peak_of_run = _reset_peak_rss()
@@ -269,13 +327,16 @@ def run_once(
             before = dict(timed)
             start, start_cpu = wall(), cpu()
             session.step(m)
-            ours_cpu += cpu() - start_cpu
+            ours_frame_cpu.append(cpu() - start_cpu)
+            ours_cpu += ours_frame_cpu[-1]
             ours.append(wall() - start)
             in_frame: dict[str, float] = defaultdict(float)
             for name, value in timed.items():
-                in_frame[name.partition(".")[0]] += value - before.get(name, 0.0)
+                if value != before.get(name, 0.0):
+                    in_frame[name.partition(".")[0]] += value - before.get(name, 0.0)
             for role, value in in_frame.items():
                 frame_max[role] = max(frame_max[role], value)
+            frame_roles.append(dict(in_frame))
             if not k % 2:
                 bare_step(m)
         seconds = dict(timed)
@@ -307,6 +368,8 @@ def run_once(
         peak_rss_mb=peak,
         peak_of_run=peak_of_run,
         states=list(result.states),
+        cpu_latency=Latency.of(ours_frame_cpu),
+        slowest=slowest_frames(ours, ours_frame_cpu, frame_roles),
     )
 
 
@@ -425,7 +488,27 @@ def bench_run(
         peak_rss_mb=max(r.peak_rss_mb for r in runs),
         frames_rss_mb=frames_rss if frames_rss is not None else float("nan"),
         runs=runs,
+        cpu_latency=_median_latency([r.cpu_latency for r in runs if r.cpu_latency is not None]),
+        slowest_roles=_median_shares([slow_shares(r.slowest) for r in runs]),
     )
+
+
+def _median_latency(latencies: list[Latency]) -> Latency | None:
+    """Medians of p50 and p99, the largest max (None without latencies)."""
+    if not latencies:
+        return None
+    return Latency(
+        statistics.median(x.p50_ms for x in latencies),
+        statistics.median(x.p99_ms for x in latencies),
+        max(x.max_ms for x in latencies),
+    )
+
+
+def _median_shares(shares: list[dict[str, float]]) -> dict[str, float]:
+    """Per role, the median of its shares over the runs (0 in a run without it)."""
+    names = {name for run in shares for name in run}
+    medians = {name: statistics.median(run.get(name, 0.0) for run in shares) for name in names}
+    return dict(sorted(medians.items(), key=lambda item: -item[1]))
 
 
 def _print_table(result: RunBench) -> None:
@@ -451,6 +534,11 @@ def _print_table(result: RunBench) -> None:
             f"{getattr(result.latency, key):.2f}",
             f"{getattr(result.bare_latency, key):.2f}",
         )
+    if result.cpu_latency is not None:
+        for label, key in (("p50", "p50_ms"), ("p99", "p99_ms"), ("max", "max_ms")):
+            table.add_row(
+                f"frame CPU time {label} (ms)", f"{getattr(result.cpu_latency, key):.2f}", ""
+            )
     table.add_row("ratio (bare time / pipeline time)", f"{result.ratio:.3f}", "")
     table.add_row("ratio, CPU time", f"{result.ratio_cpu:.3f}", "")
     table.add_row(
@@ -471,6 +559,9 @@ def _print_table(result: RunBench) -> None:
         most = f"{role.frame_max_ms:.1f}" if name != ENGINE else ""
         roles.add_row(name, f"{role.seconds:.3f}", f"{role.share:.1%}", str(role.calls), most)
     console.print(roles)
+    if result.slowest_roles:
+        shares = ", ".join(f"{name} {share:.0%}" for name, share in result.slowest_roles.items())
+        console.print(f"slowest 1% of frames, time by role: {shares}", markup=False)
 
 
 def register(bench_app: typer.Typer) -> None:

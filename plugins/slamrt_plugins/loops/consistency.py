@@ -24,7 +24,7 @@ graph, found exactly (Bron-Kerbosch with pivoting; pools are small).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,19 +84,46 @@ def cycle_variances(
 
 
 def cycle_chains(
-    graph: PoseGraph, a: Mapping[str, Any], b: Mapping[str, Any], length: float, dims: int
+    graph: PoseGraph,
+    a: Mapping[str, Any],
+    b: Mapping[str, Any],
+    length: float,
+    dims: int,
+    distances: Callable[[int], Mapping[int, float]] | None = None,
 ) -> list[tuple[float, float]]:
     """(travel, span) of the two graph chains of the cycle of closures ``a`` and ``b``: target
-    to target and source to source (travel 1e6 where the graph does not join them)."""
+    to target and source to source (travel 1e6 where the graph does not join them).
+
+    ``distances``: the travel from a node to every node of ``graph`` (default: computed,
+    :func:`~slamrt_plugins.loops.graph.travel` with ``length``); a :class:`Travels` of the
+    graph spares recomputing it for the nodes of many pairs."""
     nodes = graph.nodes
     ends = ((a["target_node"], b["target_node"]), (b["source_node"], a["source_node"]))
+    reach = distances or (lambda u: travel(graph, u, length))
     return [
         (
-            travel(graph, u, length).get(v, 1e6),
+            reach(u).get(v, 1e6),
             float(np.linalg.norm(nodes[u].pose[:dims, 3] - nodes[v].pose[:dims, 3])),
         )
         for u, v in ends
     ]
+
+
+class Travels:
+    """The travel (:func:`~slamrt_plugins.loops.graph.travel`) from nodes of one graph, each
+    source computed once: valid while the graph's nodes and edges stay as they are."""
+
+    def __init__(self, graph: PoseGraph, length: float) -> None:
+        self.graph = graph
+        self.length = length
+        self._from: dict[int, dict[int, float]] = {}
+
+    def __call__(self, source: int) -> dict[int, float]:
+        """Graph distance (m) from ``source`` to every node it reaches."""
+        out = self._from.get(source)
+        if out is None:
+            out = self._from[source] = travel(self.graph, source, self.length)
+        return out
 
 
 def chi2(error: np.ndarray, covariance: np.ndarray) -> float:

@@ -42,7 +42,10 @@ taken yet: there is no relocalizer contract for them; that call only sees loop c
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import hashlib
+from collections import OrderedDict
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, ClassVar
 
 import numpy as np
@@ -57,8 +60,8 @@ from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line
 from slamrt_plugins.geometry.lie import pose_difference
 from slamrt_plugins.geometry.scan_matching import thin_points
-from slamrt_plugins.loops.consistency import ChainNoise, chi2, cycle_chains, max_clique
-from slamrt_plugins.loops.graph import accepted_closures, relative, travel
+from slamrt_plugins.loops.consistency import ChainNoise, Travels, chi2, cycle_chains, max_clique
+from slamrt_plugins.loops.graph import accepted_closures, relative
 from slamrt_plugins.loops.localized import LocalizedMode
 
 
@@ -180,6 +183,33 @@ def verification_target(points: np.ndarray) -> LineTarget:
     return LineTarget(thin_points(points, 0.03))
 
 
+#: ICP targets the validator keeps, by content, for candidates on the same target points.
+TARGET_CACHE_ENTRIES = 16
+
+
+class TargetCache:
+    """:func:`verification_target` of target points, kept by their content (bytes, shape and
+    dtype), least recently used out first: a target matched again with the same points reuses
+    the target that would be built (it is a function of them, and ICP only reads it)."""
+
+    def __init__(self, entries: int = TARGET_CACHE_ENTRIES) -> None:
+        self.entries = entries
+        self._targets: OrderedDict[tuple[object, ...], LineTarget] = OrderedDict()
+
+    def get(self, points: np.ndarray) -> tuple[LineTarget, bool]:
+        """The ICP target of ``points``, and whether it was built (not reused)."""
+        data = np.ascontiguousarray(points)
+        key = (hashlib.blake2b(data.tobytes(), digest_size=16).digest(), data.shape, data.dtype.str)
+        target = self._targets.get(key)
+        if target is not None:
+            self._targets.move_to_end(key)
+            return target, False
+        target = self._targets[key] = verification_target(data)
+        if len(self._targets) > self.entries:
+            self._targets.popitem(last=False)
+        return target, True
+
+
 class ConsensusLoopValidator:
     """Accepts pools of mutually consistent, ICP-verified closures (see the module docstring)."""
 
@@ -209,6 +239,8 @@ class ConsensusLoopValidator:
         self.stats["contested"] = 0  # decisions held back by a rival set (see decide)
         self.accepted: list[dict[str, Any]] = []
         self.localized = self.localized_mode(params)
+        self.targets = TargetCache()
+        self._travels: Travels | None = None  # while a call reads one unchanged graph
         self.reset(context)
 
     @property
@@ -238,18 +270,19 @@ class ConsensusLoopValidator:
             raise ComponentError(
                 "loop_validator 'consensus' is planar; use 'consensus3d' (or 'auto') on 3D data"
             )
-        for candidate in ctx.board.closure_candidates:
-            self.stats["candidates"] += 1
-            verified = self.verify(atlas.graph, verification_input(candidate))
-            if verified is not None:
-                self.stats["verified"] += 1
-                self.pool.append(dict(verified, frame=frame))
-        aged = [c for c in self.pool if frame - c.get("frame", frame) > self.params.pool_frames]
-        if aged:
-            self.pool = [c for c in self.pool if c not in aged]
-            if not self.pool:
-                self.stats["rejected_pools"] += 1
-        accepted = self.decide(atlas.graph)
+        with self.same_graph(atlas.graph):
+            for candidate in ctx.board.closure_candidates:
+                self.stats["candidates"] += 1
+                verified = self.verify(atlas.graph, verification_input(candidate))
+                if verified is not None:
+                    self.stats["verified"] += 1
+                    self.pool.append(dict(verified, frame=frame))
+            aged = [c for c in self.pool if frame - c.get("frame", frame) > self.params.pool_frames]
+            if aged:
+                self.pool = [c for c in self.pool if c not in aged]
+                if not self.pool:
+                    self.stats["rejected_pools"] += 1
+            accepted = self.decide(atlas.graph)
         if accepted is None:
             return {"able_to_localize": False}
         self.stats["accepted_pools"] += 1
@@ -258,13 +291,32 @@ class ConsensusLoopValidator:
         self.localized.enter(ctx, accepted)
         return {"able_to_localize": True}
 
+    @contextmanager
+    def same_graph(self, graph: Any) -> Iterator[None]:
+        """Within the block ``graph`` does not change: the travel from each node is computed
+        once (the same values, :class:`~slamrt_plugins.loops.consistency.Travels`)."""
+        outer = self._travels
+        if outer is None or outer.graph is not graph:
+            self._travels = Travels(graph, self.params.closure_length)
+        try:
+            yield
+        finally:
+            self._travels = outer
+
+    def _travel(self, graph: Any) -> Travels:
+        """The travels of ``graph``: the block's (:meth:`same_graph`) or computed anew."""
+        travels = self._travels
+        if travels is not None and travels.graph is graph:
+            return travels
+        return Travels(graph, self.params.closure_length)
+
     def fit(self, candidate: Mapping[str, Any], inlier_distance: float | None = None) -> Any:
         """The ICP fit :meth:`verify` judges: the source points on the target's, from the
         candidate's pose (an :class:`~slamrt_plugins.geometry.icp.IcpResult`, not yet gated);
         its overlap counts points within ``inlier_distance`` (default: the parameter's)."""
         p = self.params
         source = thin_points(candidate["source_points"], 0.05)
-        target = candidate.get("target_line") or verification_target(candidate["target_points"])
+        target = candidate.get("target_line") or self.targets.get(candidate["target_points"])[0]
         return icp_point_to_line(
             source,
             target,
@@ -290,7 +342,7 @@ class ConsensusLoopValidator:
         out.update(measurement=np.linalg.inv(fit.pose), information=fit.information)
         out.update(overlap=fit.overlap, rmse=fit.rmse, points=candidate["target_points"])
         s, t = out["source_node"], out["target_node"]
-        moved = travel(graph, s, p.closure_length).get(t, 1e6)
+        moved = self._travel(graph)(s).get(t, 1e6)
         error = out["measurement"] @ relative(graph, t, s)
         if chi2(error, self.gate.covariance(moved, 0.0, 1)) > p.chi2_threshold:
             return None
@@ -305,16 +357,19 @@ class ConsensusLoopValidator:
             @ np.linalg.inv(b["measurement"])
             @ relative(graph, sb, sa)
         )
-        chains = cycle_chains(graph, a, b, self.params.closure_length, 2)
+        chains = cycle_chains(graph, a, b, self.params.closure_length, 2, self._travel(graph))
         covariance = self.noise.cycle_covariance(chains, 2)
         return chi2(error, covariance) <= self.params.chi2_threshold
 
     def _adjacency(self, graph: Any) -> np.ndarray:
         n = len(self.pool)
         adjacent = np.eye(n, dtype=bool)
-        for i in range(n):
-            for j in range(i + 1, n):
-                adjacent[i, j] = adjacent[j, i] = self.consistent(graph, self.pool[i], self.pool[j])
+        with self.same_graph(graph):
+            for i in range(n):
+                for j in range(i + 1, n):
+                    adjacent[i, j] = adjacent[j, i] = self.consistent(
+                        graph, self.pool[i], self.pool[j]
+                    )
         return adjacent
 
     def best_set(self, graph: Any) -> list[dict[str, Any]]:

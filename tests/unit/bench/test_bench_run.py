@@ -103,3 +103,31 @@ def test_the_fsync_policy_reaches_the_run(drive: Path, tmp_path: Path) -> None:
     assert bench_run(drive, repeat=1, max_frames=5, config=config).durability == "fsync"
     overridden = bench_run(drive, repeat=1, max_frames=5, config=config, durability="rename")
     assert overridden.durability == "rename"
+
+
+def test_bench_run_lists_its_slowest_frames_with_their_roles(drive: Path, tmp_path: Path) -> None:
+    result = bench_run(drive, repeat=1, max_frames=30, workdir=tmp_path)
+    (run,) = result.runs
+    assert run.cpu_latency is not None and result.cpu_latency is not None
+    assert run.cpu_latency.p50_ms <= run.cpu_latency.p99_ms <= run.cpu_latency.max_ms
+    assert len(run.slowest) == 1  # 1% of 30 frames, at least one
+    slow = run.slowest[0]
+    assert 0 <= slow.frame < 30 and math.isclose(slow.ms, run.latency.max_ms)
+    assert "tracker" in slow.roles and all(ms >= 0.5 for ms in slow.roles.values())
+    assert sum(slow.roles.values()) <= slow.ms * (1 + 1e-9)
+    assert result.slowest_roles and 0.0 < sum(result.slowest_roles.values()) <= 1.0 + 1e-9
+    assert json.loads(json.dumps(result.as_json()))["runs"][0]["slowest"][0]["frame"] == slow.frame
+
+
+def test_slowest_frames_are_the_slowest_share_slowest_first() -> None:
+    from slamrt.bench.run import slow_shares, slowest_frames
+
+    wall = [0.001 * (k % 7) for k in range(250)]  # 3 slowest: 1% of 250, rounded up
+    roles = [{"tracker": w / 2, "loop_detector": w / 4, "map_store": 1e-5} for w in wall]
+    frames = slowest_frames(wall, wall, roles)
+    assert [f.frame for f in frames] == [6, 13, 20]  # ties: the earlier frame first
+    # map_store's 0.01 ms is below SLOW_ROLE_MS: left out, and not counted as the engine's
+    assert frames[0].roles == pytest.approx({"tracker": 3.0, "loop_detector": 1.5, ENGINE: 1.49})
+    assert slow_shares(frames) == pytest.approx(
+        {"tracker": 0.5, "loop_detector": 0.25, ENGINE: 1.49 / 6}
+    )

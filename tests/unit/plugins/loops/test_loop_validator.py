@@ -331,3 +331,43 @@ def test_a_localized_fit_that_jumps_away_from_the_tracked_motion_waits_for_lasti
     assert min(ungated[jump_at + 5 : jump_at + 20]) > 0.17  # the first fit after it moved
     assert max(gated[jump_at : jump_at + 50]) < 0.03  # ten fits later, still on the truth
     assert min(gated[-10:]) > 0.17  # the lasting evidence was accepted
+
+
+def test_cached_icp_targets_and_travels_give_the_same_verification_and_consistency() -> None:
+    ctx = build()
+    graph = ctx.atlas.graph
+    fresh = ConsensusLoopValidator(LoopValidatorParams())
+    cached = ConsensusLoopValidator(LoopValidatorParams())
+    pairs = [(8, 0), (9, 1), (10, 2), (10, 1)]
+    inputs = [verification_input(candidate(ctx, s, t, False)) for s, t in pairs]
+    expected = [fresh.verify(graph, c) for c in inputs]
+    with cached.same_graph(graph):
+        got = [cached.verify(graph, c) for c in inputs + inputs]  # the second time: reused
+    assert all(e is not None for e in expected)
+    for e, g in zip(expected + expected, got, strict=True):
+        assert g is not None
+        assert np.array_equal(e["measurement"], g["measurement"])
+        assert np.array_equal(e["information"], g["information"])
+        assert (e["overlap"], e["rmse"]) == (g["overlap"], g["rmse"])
+    # one target per distinct target cloud, the same object when its points come again
+    first, _ = cached.targets.get(inputs[0]["target_points"])
+    assert cached.targets.get(inputs[0]["target_points"].copy()) == (first, False)
+    assert cached.targets.get(inputs[1]["target_points"])[0] is not first
+    verified = [e for e in expected if e is not None]
+    with cached.same_graph(graph):
+        inside = [[cached.consistent(graph, a, b) for b in verified] for a in verified]
+    outside = [[fresh.consistent(graph, a, b) for b in verified] for a in verified]
+    assert inside == outside and any(any(row) for row in inside)
+    assert cached._travels is None  # the block's travels end with it
+
+
+def test_the_icp_target_cache_keeps_at_most_its_entries() -> None:
+    from slamrt_plugins.loops.validator import TargetCache
+
+    ctx = build()
+    cache = TargetCache(entries=2)
+    clouds = [ctx.atlas.local_maps[k].points for k in range(3)]
+    targets = [cache.get(c) for c in clouds]
+    assert all(built for _, built in targets) and len(cache._targets) == 2
+    assert cache.get(clouds[2]) == (targets[2][0], False)
+    assert cache.get(clouds[0])[1]  # the oldest went out: built again

@@ -80,3 +80,26 @@ def test_disconnected_chains_are_never_consistent() -> None:
     covariance = noise().cycle_covariance([(1e6, 30.0), (2.0, 2.0)], 2)
     assert np.isfinite(covariance).all()
     assert covariance[0, 0] > 1e6
+
+
+def test_travels_are_the_graph_travels_each_source_computed_once() -> None:
+    from slamrt_plugins.loops.consistency import Travels, cycle_chains
+    from slamrt_plugins.loops.graph import travel
+
+    from slamrt.posegraph.graph import Edge, EdgeKind, PoseGraph
+
+    graph = PoseGraph(dimension=2)
+    poses = [np.eye(4) for _ in range(6)]
+    for k, pose in enumerate(poses):
+        pose[0, 3] = 1.5 * k
+        graph.add_node(pose)
+    for k in range(5):
+        graph.add_edge(Edge(k, k + 1, np.linalg.inv(poses[k]) @ poses[k + 1], np.eye(3)))
+    graph.add_edge(Edge(5, 0, np.eye(4), np.eye(3), kind=EdgeKind.LOOP))
+    travels = Travels(graph, 1.0)
+    for node in graph.nodes:
+        assert travels(node) == travel(graph, node, 1.0)
+        assert travels(node) is travels(node)
+    a = {"source_node": 5, "target_node": 0}
+    b = {"source_node": 4, "target_node": 1}
+    assert cycle_chains(graph, a, b, 1.0, 2, travels) == cycle_chains(graph, a, b, 1.0, 2)
