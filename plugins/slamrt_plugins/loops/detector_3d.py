@@ -24,13 +24,14 @@ non-horizontal points) thinned to ``plan_cell`` (unless set, the first entry's m
 spacing, :func:`point_spacing`), the targets' walls as a likelihood grid in the map's frame
 (:func:`wall_grid`), the 2D relocalizer's correlative search over every rotation in tiles of
 ``plan_tile_cells`` cells around the targets (:func:`plan_tiles`). The best placement stands
-when every distinct one scores ``plan_margin`` below it and its own window's best turned
-placement ``plan_turn_margin`` below it (:func:`turned_rival`); it is one candidate, score
-the placement's (0-1), to the target nearest the placement, with the targets within the
-entry's reach as its cloud. ``map_closures`` skips the 3 most recent entries and compares
-density images that differ when a place is driven another way (2 laps of the simulated laps
-world: 2 candidates from 8 entries); the plan search sees every target. Its candidate is
-dropped when ``map_closures`` gave one to the same target.
+when every distinct one, each tile's best on its window's border included (:class:`PlanSearch`,
+:func:`plan_peak`), scores ``plan_margin`` below it and its own window's best turned
+placement ``plan_turn_margin`` below it (:func:`turned_rival`); it is a candidate, score
+the placement's (0-1), to each of the ``plan_targets`` (1) targets nearest the placement, with
+the targets within the entry's reach as its cloud. ``map_closures`` skips the 3 most
+recent entries and compares density images that differ when a place is driven another way
+(2 laps of the simulated laps world: 2 candidates from 8 entries); the plan search sees
+every target. Its candidate to a target ``map_closures`` gave one to is dropped.
 
 Time budget: entries wait in a queue; a :class:`~slamrt_plugins.relocalizer.common.TimeBudget`
 earns ``seconds_per_frame`` per call (up to ``burst_seconds``) and an entry is processed only
@@ -71,6 +72,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -83,11 +85,18 @@ from slamrt.config.types import ParamsModel
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
 from slamrt_plugins.by_dimension import is_planar
 from slamrt_plugins.geometry.icp3d import structure_mask
-from slamrt_plugins.geometry.lie import se2
+from slamrt_plugins.geometry.lie import se2, se2_params
 from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, correlative_match, thin_points
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, predecessors, travel
 from slamrt_plugins.relocalizer.common import TimeBudget
-from slamrt_plugins.relocalizer.global_search import OVERLAP, GlobalSearch, Peak, Tile, unique_peak
+from slamrt_plugins.relocalizer.global_search import (
+    OVERLAP,
+    GlobalSearch,
+    Peak,
+    Tile,
+    distinct,
+    unique_peak,
+)
 from slamrt_plugins.relocalizer.places import levels_for
 
 
@@ -146,6 +155,49 @@ def plan_tiles(map_id: int, positions: np.ndarray, half: float) -> list[Tile]:
             if np.min(np.linalg.norm(xy - (x, y), axis=1)) <= near:
                 out.append(Tile(map_id, float(x), float(y)))
     return out
+
+
+@dataclass
+class PlanSearch(GlobalSearch):
+    """:class:`~slamrt_plugins.relocalizer.global_search.GlobalSearch` that also keeps each
+    tile's best placement found on its window's border (``rivals``): it is no peak (the
+    local maximum lies in the next tile), but it scores what the plan allows there, so a
+    peak's lead over it is measured (:func:`plan_peak`)."""
+
+    rivals: list[Peak] = field(default_factory=list)
+
+    def step(self, grid: LikelihoodGrid, step: float, min_score: float) -> None:
+        """Search the next tile over every rotation, as the base class does; a best placement
+        on the window's border goes to ``rivals``."""
+        tile = self.left.pop(0)
+        self.searched += 1
+        window = OVERLAP * self.half
+        guess = se2(tile.x, tile.y, 0.0)
+        match = correlative_match(grid, self.points, guess, window, math.pi, step, min_score)
+        if match is None:
+            return
+        x, y, _ = se2_params(match.pose)
+        edge = window - grid.resolution
+        peak = Peak(tile.map_id, match.pose, match.score)
+        if abs(x - tile.x) >= edge or abs(y - tile.y) >= edge:
+            self.rivals.append(peak)
+        else:
+            self.found.append(peak)
+
+
+def plan_peak(run: GlobalSearch, margin: float, apart: float, apart_deg: float) -> Peak | None:
+    """The plan search's unique peak (:func:`unique_peak`), also leading every distinct
+    border placement of a :class:`PlanSearch` (its ``rivals``) by ``margin``: a search whose
+    other tiles all had their best placement on a border ends with one peak, unique by
+    default (the 3D case study: the corridor by door C placed on the corridor by door B, the
+    world's designed look-alike)."""
+    peak = unique_peak(run.peaks(), margin, apart, apart_deg)
+    if peak is None:
+        return None
+    for other in getattr(run, "rivals", ()):
+        if distinct(peak, other, apart, apart_deg) and other.score > peak.score - margin:
+            return None
+    return peak
 
 
 def turned_rival(
@@ -225,6 +277,14 @@ class PlanSearchParams(ParamsModel):
     )
     plan_distinct_deg: float = Field(
         10.0, gt=0.0, le=180.0, description="Plan search: or turned this much apart, deg."
+    )
+    plan_targets: int = Field(
+        1,
+        ge=1,
+        description="Plan search: a unique placement is a candidate to this many of the "
+        "target nodes nearest it (within the query's reach), each verified (more than 1 "
+        "counts one placement several times in the consensus: on the 3D kidnap seed 1, "
+        "2 gave a wrong merge from two look-alike placements).",
     )
 
 
@@ -419,13 +479,13 @@ class MapClosuresLoopDetector:
         half = p.plan_tile_cells * cell
         here = graph.nodes[node].map_id
         positions = np.array([graph.nodes[k].pose[:2, 3] for k in targets])
-        run = GlobalSearch(node, points, plan_tiles(here, positions, half), half)
+        run = PlanSearch(node, points, plan_tiles(here, positions, half), half)
         grid = wall_grid(np.concatenate(chunks), cell, p.plan_tile_cells)
         step = math.radians(p.plan_step_deg)
         while not run.done:
             run.step(grid, step, 0.0)
         self.stats["plan_searches"] += 1
-        peak = unique_peak(run.peaks(), p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
+        peak = plan_peak(run, p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
         if peak is None or turned_rival(
             grid, run, peak, p.plan_distinct_deg, p.plan_step_deg, p.plan_turn_margin
         ):
@@ -439,23 +499,27 @@ class MapClosuresLoopDetector:
         around = [k for k in targets if np.linalg.norm(ids[k].pose[:2, 3] - placed[:2, 3]) <= reach]
         if target not in around:
             around.insert(0, target)
-        measurement = np.linalg.inv(placed) @ graph.nodes[target].pose  # target in source
         distance = travel(graph, node, p.closure_length)
         information = np.diag([1 / cell**2] * 3 + [1 / math.radians(1.0) ** 2] * 3)
-        self.stats["plan_candidates"] += 1
-        return [
+        near = sorted(
+            around, key=lambda k: float(np.linalg.norm(ids[k].pose[:2, 3] - placed[:2, 3]))
+        )
+        out = [
             ClosureCandidate(
                 source_node=node,
-                target_node=target,
-                measurement=measurement,
+                target_node=k,
+                measurement=np.linalg.inv(placed) @ graph.nodes[k].pose,  # target in source
                 score=float(peak.score),
-                information=information,
+                information=information.copy(),
                 source_points=cloud,
-                target_points=points_in_frame(atlas, around, target),
-                travel=min(distance.get(target, 1e6), 1e6),
+                target_points=points_in_frame(atlas, around, k),
+                travel=min(distance.get(k, 1e6), 1e6),
                 frame=frame,
             )
+            for k in near[: p.plan_targets]
         ]
+        self.stats["plan_candidates"] += len(out)
+        return out
 
     def candidates(
         self, atlas: Atlas, node: int, cloud: np.ndarray, closures: list[Any], frame: int

@@ -40,12 +40,29 @@ repeatable):
    ``plan_tile_cells`` cells around the map's robot poses, every rotation at
    ``plan_step_deg``). The best placement is kept only when every distinct placement in any
    earlier map scores ``plan_margin`` below it
-   (:func:`~slamrt_plugins.relocalizer.global_search.unique_peak`) and the best placement in
+   (:func:`~slamrt_plugins.loops.detector_3d.plan_peak`: also every tile's best placement
+   on its window's border, :class:`~slamrt_plugins.loops.detector_3d.PlanSearch`) and the
+   best placement in
    its own window turned more than ``plan_distinct_deg`` scores ``plan_turn_margin`` below it
    (a tile keeps only its best placement, so a corridor's half turn would never show). It
-   becomes one candidate to the earlier map's node nearest the placement, verified against
-   the map's local maps within the query's reach (the query's 95th-percentile distance):
-   a query of three local maps reaches past the place's two neighbours. The newest node is
+   becomes a candidate to each of the ``plan_targets`` (1) nodes of the earlier map nearest
+   the placement (more counts one placement several times: on the 3D kidnap seed 1, 2 let
+   two look-alike placements of neighbouring query nodes form a pool), verified
+   against the map's local maps within the query's reach (the query's 95th-percentile
+   distance): a query of three local maps reaches past the place's two neighbours. When the
+   query fails the verification, the query node's own local map is verified in its place:
+   a robot coming back onto known ground has its older local maps on ground the earlier map
+   never saw (the case study's re-entry into room 1: overlap 0.43 with three local maps,
+   0.70 with its own). While the current map is young (at most ``query_maps`` nodes: no
+   query node independent of the first exists yet, as after a power-on or a kidnapping) a
+   placement that leads every distinct one by ``plan_standing_margin`` is a pool by itself
+   (a standing start, as the 2D relocalizer's global search): candidates to the
+   ``min_consistent + 2`` nodes of its map nearest it, accepted when ``min_consistent`` of
+   them verify. It is off by default: on the 3D case study it merged the corridor by door C
+   onto the corridor by door B (the world's designed look-alike) from a search that found one
+   peak (every other tile's best placement lay on its window's border; those now count as
+   rivals, and the standing start has not been measured with them), and the map stayed
+   wrong. The newest node is
    searched when new and again once its query holds ``plan_growth`` times the points; each
    other of the current map's ``pool_nodes`` newest nodes once more when its query has
    changed (a closed local map, whole); a new search's candidate for the same pair
@@ -89,9 +106,11 @@ from slamrt_plugins.geometry.icp3d import voxel_thin
 from slamrt_plugins.geometry.lie import transform
 from slamrt_plugins.geometry.scan_matching import LikelihoodGrid, thin_points
 from slamrt_plugins.loops.detector_3d import (
+    PlanSearch,
     PlanSearchParams,
     closure_database,
     density_resolution,
+    plan_peak,
     point_spacing,
     turned_rival,
     wall_grid,
@@ -106,6 +125,7 @@ from slamrt_plugins.relocalizer.common import query_points as query_cloud
 from slamrt_plugins.relocalizer.driver import Pool, RelocalizerDriver
 from slamrt_plugins.relocalizer.global_search import (
     GlobalSearch,
+    Peak,
     tiles,
     unique_peak,
 )
@@ -113,6 +133,7 @@ from slamrt_plugins.relocalizer.places import MapKey, map_key
 
 _BLANK = np.zeros((1, 3))  # an entry without features: keeps places out of the 3 most recent
 _SKIPPED = 3  # map_closures never matches the 3 most recent entries
+_MIN_NEWEST = 100  # points the query node's own local map needs to stand in for its query
 
 
 class PlaceJob(NamedTuple):
@@ -206,6 +227,15 @@ class Relocalizer3DParams(PlanSearchParams):
         description="Plan search: a node is searched again once its query holds this many "
         "times the points of its last search.",
     )
+    plan_standing_margin: float | None = Field(
+        None,
+        ge=0.0,
+        le=1.0,
+        description="Plan search while the current map is young (at most query_maps nodes): "
+        "a placement leading every distinct one by this much is a pool by itself when "
+        "consensus.min_consistent of its map's nodes nearest it verify (None: off; see the "
+        "module docstring).",
+    )
     consensus: LoopValidator3DParams = Field(
         default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
     )
@@ -254,7 +284,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
         self._placed: set[int] = set()
         self._padded = True
-        self.stats["plan_searches"] = self.stats["plan_peaks"] = 0
+        self.stats["plan_searches"] = self.stats["plan_peaks"] = self.stats["standing"] = 0
         self.plan_cell = params.plan_cell or 0.0  # set with the first plan grid
         self._grids: dict[int, tuple[MapKey, LikelihoodGrid]] = {}  # map -> (key, grid)
         self._walls: dict[tuple[int, int], np.ndarray] = {}  # (node, points) -> walls
@@ -362,7 +392,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         graph = atlas.graph
         if run.source not in graph.nodes or graph.nodes[run.source].map_id != atlas.current_map:
             return None
-        peak = unique_peak(run.peaks(), p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
+        peak = plan_peak(run, p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
         if peak is None or peak.map_id not in others:
             return None
         grid = self._plan_grid(atlas, peak.map_id)
@@ -381,9 +411,66 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         ]
         if target not in around:
             around.insert(0, target)
-        pose = np.linalg.inv(placed) @ graph.nodes[target].pose  # the place in the query's frame
-        job = PlaceJob(peak.score, target, pose, tuple(around))
-        return self._validate(atlas, run.source, query, [job], ctx.frame)
+        by_distance = sorted(
+            (k for k, n in graph.nodes.items() if n.map_id == peak.map_id),
+            key=lambda k: float(np.linalg.norm(graph.nodes[k].pose[:2, 3] - placed[:2, 3])),
+        )
+        newest = query_cloud(atlas, run.source, 0)
+        if self._standing(atlas, run.peaks(), peak):
+            pool = self._standing_pool(
+                atlas, run.source, query, placed, by_distance, around, ctx.frame, newest
+            )
+            if pool is not None:
+                return pool
+        near = [k for k in by_distance if k in around][: p.plan_targets]
+        jobs = [  # the place in the query's frame
+            PlaceJob(peak.score, k, np.linalg.inv(placed) @ graph.nodes[k].pose, tuple(around))
+            for k in near
+        ]
+        return self._validate(atlas, run.source, query, jobs, ctx.frame, newest)
+
+    def _standing(self, atlas: Atlas, peaks: list[Peak], peak: Peak) -> bool:
+        """Whether the plan search's ``peak`` may stand alone: the current map is young (at
+        most ``query_maps`` nodes: no query node independent of the first exists yet) and
+        the peak leads every distinct placement by ``plan_standing_margin``."""
+        p = self.params
+        if p.plan_standing_margin is None:
+            return False
+        if len(recent_nodes(atlas.graph, atlas.current_map, p.query_maps + 1)) > p.query_maps:
+            return False
+        lead = unique_peak(peaks, p.plan_standing_margin, p.plan_distinct, p.plan_distinct_deg)
+        return lead is peak
+
+    def _standing_pool(
+        self,
+        atlas: Atlas,
+        source: int,
+        query: np.ndarray,
+        placed: np.ndarray,
+        by_distance: list[int],
+        around: list[int],
+        frame: int,
+        newest: np.ndarray,
+    ) -> Pool | None:
+        """A standing start's pool: the placement as candidates to the ``min_consistent + 2``
+        nodes of its map nearest it (``by_distance``), each verified against the map's local
+        maps within the query's reach (``around``); the pool when ``min_consistent`` verify
+        (the 2D relocalizer's global search), else None."""
+        graph, need = atlas.graph, self.params.consensus.min_consistent
+        validator = ConsensusLoopValidator3D(self.params.consensus)
+        pool: Pool = []
+        for k in by_distance[: need + 2]:
+            pose = np.linalg.inv(placed) @ graph.nodes[k].pose
+            job = PlaceJob(0.0, k, pose, tuple(around))
+            candidate = self._candidate(atlas, source, query, job, frame)
+            verified = self._verify(validator, graph, candidate, newest)
+            if verified is not None:
+                pool.append(verified)
+        self.stats["verified"] += len(pool)
+        if len(pool) < need:
+            return None
+        self.stats["standing"] += 1
+        return pool
 
     def _start_plan(self, atlas: Atlas, others: list[int]) -> bool:
         """Start the plan search of the next node due (see :meth:`_plan_due`)."""
@@ -401,7 +488,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
             return False
         half = p.plan_tile_cells * cell
         left = [t for m in others for t in tiles(atlas, m, half, half)]
-        self._plan_run = GlobalSearch(source, points, left, half)
+        self._plan_run = PlanSearch(source, points, left, half)
         self._plan_query = query
         return bool(left)
 
@@ -493,38 +580,67 @@ class MapClosuresRelocalizer(RelocalizerDriver):
             int(closure.number_of_inliers), place, np.asarray(closure.pose, dtype=float)
         )
 
-    def _validate(
-        self, atlas: Atlas, source: int, query: np.ndarray, jobs: list[PlaceJob], frame: int
-    ) -> Pool | None:
-        """Verify each (inliers, place, pose) job and pool it; the accepted pool or None."""
-        p, graph = self.params, atlas.graph
+    @staticmethod
+    def _verify(
+        validator: ConsensusLoopValidator3D,
+        graph: Any,
+        candidate: dict[str, Any],
+        newest: np.ndarray | None,
+    ) -> dict[str, Any] | None:
+        """The validator's verification of ``candidate``; when it fails and ``newest`` (the
+        query node's own local map) holds enough points, that of the candidate with
+        ``newest`` as its source points (see the module docstring, *Plan search*)."""
+        verified = validator.verify(graph, candidate)
+        if verified is not None or newest is None or len(newest) < _MIN_NEWEST:
+            return verified
+        return validator.verify(graph, dict(candidate, source_points=newest))
+
+    def _candidate(
+        self, atlas: Atlas, source: int, query: np.ndarray, job: PlaceJob, frame: int
+    ) -> dict[str, Any]:
+        """The closure candidate of ``job`` for the validator (the query node to the place)."""
         r = self.resolution or self.plan_cell or 1.0  # replaced by the ICP information
-        information = np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3)
+        around = list(job.around) or neighbours(atlas.graph, job.place, 1)
+        return {
+            "source_node": source,
+            "target_node": job.place,
+            "measurement": job.pose,  # the place in the query's frame
+            "score": job.score,
+            "inliers": job.score,
+            "information": np.diag([1 / r**2] * 3 + [1 / np.radians(1.0) ** 2] * 3),
+            "source_points": query,
+            "target_points": points_in_frame(atlas, around, job.place),
+            "travel": 1e6,
+            "frame": frame,
+        }
+
+    def _validate(
+        self,
+        atlas: Atlas,
+        source: int,
+        query: np.ndarray,
+        jobs: list[PlaceJob],
+        frame: int,
+        newest: np.ndarray | None = None,
+    ) -> Pool | None:
+        """Verify each (inliers, place, pose) job and pool it; the accepted pool or None.
+
+        ``newest``: the query node's own local map, verified in place of the query when the
+        query fails (:meth:`_verify`)."""
+        p, graph = self.params, atlas.graph
         touched: list[int] = []
         for job in jobs:
-            inliers, target, pose = job.score, job.place, job.pose
-            around = list(job.around) or neighbours(graph, target, 1)
+            target = job.place
             self.stats["matches"] += 1
             map_id = graph.nodes[target].map_id
-            candidate = {
-                "source_node": source,
-                "target_node": target,
-                "measurement": pose,  # the place in the query's frame
-                "score": inliers,
-                "inliers": inliers,
-                "information": information.copy(),
-                "source_points": query,
-                "target_points": points_in_frame(atlas, around, target),
-                "travel": 1e6,
-                "frame": frame,
-            }
+            candidate = self._candidate(atlas, source, query, job, frame)
             validator = self.validators.get(map_id)
             if validator is None:
                 validator = self.validators[map_id] = ConsensusLoopValidator3D(p.consensus)
             pairs = {(c["source_node"], c["target_node"]) for c in validator.pool}
             if (source, target) in pairs and not job.around:
                 continue  # the same pair again: no new evidence
-            verified = validator.verify(graph, candidate)
+            verified = self._verify(validator, graph, candidate, newest)
             if verified is None:
                 continue
             if (source, target) in pairs:  # a plan search of a grown query: it supersedes

@@ -337,7 +337,8 @@ def test_pooled_candidates_stay_while_their_query_node_is_among_the_newest() -> 
 def test_the_plan_search_closes_a_place_driven_the_other_way() -> None:
     """A chain out along a floor plan and back the other way, its map drifted 0.3 m and
     1 degree: the last entry's walls placed on the plan of the nodes it may close with give
-    one candidate whose measurement is the true relative pose, not the drifted one."""
+    a candidate to each of the ``plan_targets`` (here 2) targets nearest the placement, whose
+    measurement is the true relative pose, not the drifted one."""
     from tests.unit.plugins.relocalizer.test_relocalizer_3d import (
         ROOM,
         _seen_from,
@@ -359,19 +360,21 @@ def test_the_plan_search_closes_a_place_driven_the_other_way() -> None:
         if k:
             step = np.linalg.inv(atlas.graph.nodes[k - 1].pose) @ node.pose
             atlas.graph.add_edge(Edge(k - 1, k, step, np.eye(6)))
-    det = MapClosuresLoopDetector(LoopDetector3DParams(exclude_recent=3, min_travel=8.0))
+    params = LoopDetector3DParams(exclude_recent=3, min_travel=8.0, plan_targets=2)
+    det = MapClosuresLoopDetector(params)
     found = det.plan_candidates(atlas, 5, det.entry_points(atlas, 5), frame=3)
     assert det.stats["plan_searches"] == 1
-    assert len(found) == 1, det.stats
-    c = found[0]
-    assert c.source_node == 5 and c.target_node in (0, 1) and c.frame == 3
-    x, y, yaw = path[c.target_node]
-    truth = np.linalg.inv(_yaw_pose(*path[5])) @ _yaw_pose(x, y, yaw)
-    error = np.linalg.inv(truth) @ c.measurement
-    # the search's grid: within a cell (0.1 m) and a step (2 degrees); the drift is 0.3 m, 1 deg
-    assert np.linalg.norm(error[:2, 3]) < 0.15, error
-    assert abs(np.degrees(np.arctan2(error[1, 0], error[0, 0]))) < 2.0, error
-    assert c.target_points.shape[1] == 3 and len(c.target_points) > 100
+    assert sorted(c.target_node for c in found) == [0, 1], det.stats
+    for c in found:
+        assert c.source_node == 5 and c.frame == 3
+        x, y, yaw = path[c.target_node]
+        truth = np.linalg.inv(_yaw_pose(*path[5])) @ _yaw_pose(x, y, yaw)
+        error = np.linalg.inv(truth) @ c.measurement
+        # the search's grid: within a cell (0.1 m) and a step (2 degrees); the drift is 0.3 m,
+        # 1 degree
+        assert np.linalg.norm(error[:2, 3]) < 0.15, error
+        assert abs(np.degrees(np.arctan2(error[1, 0], error[0, 0]))) < 2.0, error
+        assert c.target_points.shape[1] == 3 and len(c.target_points) > 100
 
 
 def test_the_plan_search_skips_targets_within_reach_of_the_graph() -> None:
