@@ -29,11 +29,15 @@ machine slows both alike. Per run:
   components compute), each with its ``share`` of ``pipeline_s`` and the most it took in one
   frame (``frame_max_ms``); ``engine`` is the rest (the chart interpreter and the trace);
 - ``peak_rss_mb``: the process's resident-memory high-water mark during the run (Linux:
-  ``VmHWM`` reset before each run through ``/proc/self/clear_refs``, after the memory freed by
-  the previous run is given back (``malloc_trim``), so each run's own peak;
-  elsewhere, or where the reset is refused, the process's peak so far; ``peak_of_run`` says
-  which). It includes the frames held in memory (``frames_rss_mb``: the resident memory
-  before the first run) and the bare loop.
+  ``VmHWM`` reset before each run through ``/proc/self/clear_refs``, after the memory freed
+  before it (by the previous run, or by whatever ran earlier in the process) is collected and
+  given back (``gc.collect``, ``malloc_trim``), so each run's own peak; elsewhere, or where the
+  reset is refused, the process's peak so far; ``peak_of_run`` says which). It includes the
+  bare loop and all the run starts from: ``start_rss_mb``, the resident memory (``VmRSS``) just
+  after that reset (the frames held in memory, the opened session, the process's own). The
+  mark never falls while the run goes on, so ``peak_rss_mb >= start_rss_mb``; the result's
+  ``frames_rss_mb`` is the first run's ``start_rss_mb``, so its ``peak_rss_mb`` is at least
+  that too (NaN where ``/proc/self/status`` is missing).
 
 ``sparse_solver`` names the pose graph's sparse factorisation in use
 (:func:`slamrt.posegraph.linear.solver_name`: ``cholmod`` when scikit-sparse is installed, else
@@ -167,6 +171,7 @@ class RunOnce:
     peak_rss_mb: float
     peak_of_run: bool
     states: list[str]
+    start_rss_mb: float = math.nan
     cpu_latency: Latency | None = None
     slowest: list[SlowFrame] = field(default_factory=list)
 
@@ -309,6 +314,7 @@ def run_once(
         bare: list[float] = []
         ours_cpu = bare_cpu = 0.0
         peak_of_run = _reset_peak_rss()
+        start_rss = _status_mb("VmRSS")  # after the reset: the mark is at least this from now
 
         def bare_step(m: Measurement) -> None:
             nonlocal bare_cpu
@@ -368,6 +374,7 @@ def run_once(
         peak_rss_mb=peak,
         peak_of_run=peak_of_run,
         states=list(result.states),
+        start_rss_mb=start_rss if start_rss is not None else math.nan,
         cpu_latency=Latency.of(ours_frame_cpu),
         slowest=slowest_frames(ours, ours_frame_cpu, frame_roles),
     )
@@ -453,7 +460,6 @@ def bench_run(
         frames = frames[:max_frames]
     if not frames:
         raise SlamrtError(f"bench run: {data} has no measurements", path=data)
-    frames_rss = _status_mb("VmRSS")
     runs = []
     with tempfile.TemporaryDirectory(prefix="slamrt-bench-run-", dir=workdir) as tmp:
         for k in range(repeat):
@@ -486,7 +492,7 @@ def bench_run(
         ),
         roles=_median_roles(runs),
         peak_rss_mb=max(r.peak_rss_mb for r in runs),
-        frames_rss_mb=frames_rss if frames_rss is not None else float("nan"),
+        frames_rss_mb=runs[0].start_rss_mb,
         runs=runs,
         cpu_latency=_median_latency([r.cpu_latency for r in runs if r.cpu_latency is not None]),
         slowest_roles=_median_shares([slow_shares(r.slowest) for r in runs]),

@@ -1,7 +1,8 @@
 """``slamrt bench run``: the whole pipeline against bare KISS-ICP on a short simulated drive.
 
 Structure and sanity only (every role listed, positive finite ratios, latencies ordered,
-peak memory above the frames' own); never a time threshold.
+each run's peak memory at least the memory it starts from, whatever ran before it in the
+process); never a time threshold.
 """
 
 from __future__ import annotations
@@ -68,6 +69,9 @@ def test_bench_run_measures_every_role_and_both_loops(drive: Path, tmp_path: Pat
         assert run.roles["tracker"].calls >= 30 and run.roles["preprocessor"].calls == 30
         assert run.roles["tracker"].operations["track"] > 0
     assert set(result.roles) == set(ROLES) | {ENGINE}
+    for run in result.runs:  # the mark starts at the run's own resident memory, and never falls
+        assert run.peak_rss_mb >= run.start_rss_mb > 0
+    assert result.frames_rss_mb == result.runs[0].start_rss_mb
     assert result.peak_rss_mb >= result.frames_rss_mb > 0
     assert result.latency.max_ms == max(r.latency.max_ms for r in result.runs)
     assert not any(tmp_path.iterdir())  # the runs' outputs are removed
@@ -131,3 +135,16 @@ def test_slowest_frames_are_the_slowest_share_slowest_first() -> None:
     assert slow_shares(frames) == pytest.approx(
         {"tracker": 0.5, "loop_detector": 0.25, ENGINE: 1.49 / 6}
     )
+
+
+def test_peak_memory_is_at_least_the_start_whatever_ran_before(drive: Path) -> None:
+    # Garbage only the cycle collector frees, of small blocks glibc keeps after freeing: what a
+    # test run earlier in the same process leaves. The bench frees it before each run, so the
+    # figures it reports from must be read after that, not before.
+    junk: list[object] = [bytearray(1000) for _ in range(100_000)]  # about 100 MB
+    junk.append(junk)
+    del junk
+    result = bench_run(drive, repeat=1, max_frames=5)
+    (run,) = result.runs
+    assert run.peak_rss_mb >= run.start_rss_mb > 0
+    assert result.peak_rss_mb >= result.frames_rss_mb > 0
