@@ -89,12 +89,13 @@ class LikelihoodGrid:
         occupied = np.zeros(tuple(shape), dtype=bool)
         cells = np.floor((xy - self.origin) / resolution).astype(int)
         occupied[cells[:, 0], cells[:, 1]] = True
-        distance = distance_transform_edt(~occupied) * resolution
-        field = np.exp(-0.5 * (distance / sigma) ** 2).astype(np.float32)
         self.shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
         #: border cells before index 0 on both axes, in every level
-        self.pad = 1 << levels
-        level = np.pad(field, ((self.pad, 0), (self.pad, 0)), mode="edge")
+        self.pad = pad = 1 << levels
+        level = np.empty((self.shape[0] + pad, self.shape[1] + pad), dtype=np.float32)
+        _likelihood_field(occupied, self.resolution, float(sigma), level[pad:, pad:])
+        level[:pad, pad:] = level[pad, pad:]  # the border cells repeat the edge ("edge" padding)
+        level[:, :pad] = level[:, pad : pad + 1]
         self.pyramid: list[np.ndarray] = [level]
         for k in range(levels):
             self.pyramid.append(_shifted_max(self.pyramid[-1], 1 << k))
@@ -144,12 +145,48 @@ class LikelihoodGrid:
         return float(self.lookup(self.cells(transform_xy(pose, points))).mean())
 
 
+#: Beyond this many sigma from the nearest point the likelihood is 0 in float32
+#: (``exp(-0.5 * 15**2)`` is below half the smallest float32).
+_ZERO_SIGMAS = 15.0
+
+#: Cells of one band of the distance transform (its temporaries cost about 40 bytes a cell;
+#: each stays under :data:`slamrt.memory.MMAP_THRESHOLD`, so that the heap reuses them).
+_BAND_CELLS = 1 << 18
+
+
+def _likelihood_field(
+    occupied: np.ndarray, resolution: float, sigma: float, out: np.ndarray
+) -> None:
+    """Write ``exp(-d^2 / 2 sigma^2)`` (``d``: metres to the nearest occupied cell) into ``out``.
+
+    The distance transform runs on bands of rows, each with the rows within
+    :data:`_ZERO_SIGMAS` sigma on either side: a cell whose nearest occupied cell is that near
+    finds it in its band (the same distance as over the whole grid), and any other cell's value
+    is 0 either way. The field is the whole-grid computation's, bit for bit, without its float64
+    temporaries over the whole grid.
+    """
+    nx, ny = occupied.shape
+    halo = int(math.ceil(_ZERO_SIGMAS * sigma / resolution)) + 1
+    rows = max(1, _BAND_CELLS // max(ny, 1))
+    for start in range(0, nx, rows):
+        stop = min(nx, start + rows)
+        low, high = max(0, start - halo), min(nx, stop + halo)
+        band = occupied[low:high]
+        if not band.any():
+            out[start:stop] = 0.0
+            continue
+        distance = distance_transform_edt(~band)[start - low : stop - low] * resolution
+        out[start:stop] = np.exp(-0.5 * (distance / sigma) ** 2)
+
+
 def _shifted_max(grid: np.ndarray, step: int) -> np.ndarray:
     """``max`` of a grid and its copies shifted by ``step`` cells in x, y and both (0-padded)."""
-    rows = grid.copy()
-    np.maximum(rows[:-step], grid[step:], out=rows[:-step])
-    out = rows.copy()
-    np.maximum(out[:, :-step], rows[:, step:], out=out[:, :-step])
+    out = grid.copy()
+    np.maximum(out[:-step], grid[step:], out=out[:-step])
+    band = max(1, _BAND_CELLS // max(grid.shape[1], 1))
+    for start in range(0, len(out), band):  # in place, a band of rows at a time
+        rows = out[start : start + band]
+        np.maximum(rows[:, :-step], rows[:, step:], out=rows[:, :-step])
     return out
 
 
