@@ -49,6 +49,7 @@ from slamrt.io.sources import open_source, source_report
 from slamrt.io.writers import write_results, write_summary
 from slamrt.mapstore import MapStore, StoreRunSettings
 from slamrt.measurement import Measurement
+from slamrt.memory import fix_mmap_threshold
 from slamrt.outdir import OutputLock, claim_output
 from slamrt.runresult import RunResult, TimedComponents
 
@@ -153,6 +154,7 @@ class Session:
                 failing when the chart starts (the outputs are written first); an output
                 folder that cannot be made or that another running process holds.
         """
+        fix_mmap_threshold()  # freed large arrays leave the process (see slamrt.memory)
         out = Path(output_dir)
         lock = claim_output(out)  # held until close(); the kernel drops it if the process dies
         try:
