@@ -10,11 +10,13 @@ pool is accepted and merged. The scans that follow must then take the chart to
 that the chart leaves ``Localized`` for ``Mapping`` right after. No closure more than 1 m off
 the reference may be left (:func:`~slamrt.experiments.log_scoring.closure_errors`). The log's
 reference poses (its FLASER pose fields) judge the closures here, in the test only; they never
-reach a component.
+reach a component. A right merge that the tracker follows a few degrees off must not be taken
+for a wrong one (Intel kidnapped at scan 200).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +28,7 @@ from slamrt.experiments.log_scoring import (
     read_reference,
     trace_counts,
 )
+from slamrt.experiments.splits import read_log_lines, write_kidnap
 from slamrt.mapstore import MapStore
 from slamrt.pipeline import run
 
@@ -75,3 +78,21 @@ def test_no_wrong_relocalization_is_left(belgioioso) -> None:
     (scans 272-275 onto 134-142, 49 m off), caught as well (agreement below 0.2)."""
     assert belgioioso["trace"]["corrupted_map"] >= 2
     assert max(e.metres for e in belgioioso["errors"]) < 1.0
+
+
+def test_a_right_merge_tracked_a_few_degrees_off_is_kept(shared_data: Path, tmp_path: Path) -> None:
+    """Intel kidnapped at scan 200 (scans 200-259 left out, no odometry motion across the gap)
+    relocalizes right onto its old map; the tracker then follows it 0.2-0.3 m and 4 degrees off
+    (measured with CHOLMOD), so the beams down the corridor pass the old map's walls on every
+    frame at the tracked pose. Judged at the pose refined on the old map as well, the frames
+    are no evidence: the run ends as one map with every closure within 1 m of the reference."""
+    log = shared_data / "intel" / "intel-corrected.log.gz"
+    if not log.is_file():
+        pytest.skip(f"{log} not found")
+    cut = write_kidnap(read_log_lines(log), tmp_path / "kidnap200.log", 200, 260)
+    out = tmp_path / "out"
+    run(cut, output_dir=out, plot=False)
+    atlas = MapStore(out / "atlas").load()
+    assert json.loads((out / "summary.json").read_text(encoding="utf-8"))["maps"] == 1
+    errors = closure_errors(atlas.graph, read_reference(log))
+    assert errors and max(e.metres for e in errors) < 1.0

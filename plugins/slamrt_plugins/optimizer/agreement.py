@@ -77,7 +77,22 @@ nodes at the merge; the robot's own map, moved with it by a wrong merge, says no
 merge): a frame whose beams pass through more than ``max_merge_see_through`` of the other map's
 tested points, and through at least ``merge_see_through_points`` of them, is bad, and so is a
 frame whose agreement (above) is below ``merge_min_agreement``; ``merge_frames`` bad frames of
-the load, in a row or not, are evidence. Measured on the 13
+the load, in a row or not, are evidence. A frame is bad only when it is so both at its tracked
+pose and at the pose where its scan fits the joined map best (point-to-line ICP from the
+tracked pose, pairing within ``known_radius``), unless less than ``merge_refit_overlap`` of the
+scan lies within 0.1 m of that map there (the fit slid elsewhere: the tracked pose is judged
+alone). The tracker can be a few degrees off right after a merge (a fast turn), and then the
+beams down a corridor pass the joined map's walls seen at a grazing angle, which says nothing
+about the merge. Measured on Intel with CHOLMOD: kidnapped at scan 200, a right merge tracked
+0.21-0.26 m and 4 degrees off the reference saw through 0.12-0.18 of the joined map's tested
+points on each of its first 5 frames (nearly all on one or two bearings down the corridor, map
+points 5-10 m out, agreement 0.37-0.95) and was refused; at the refined pose (4.2 degrees
+turned back, 0.77-0.97 of the scan on the map) 2 of its 15 frames stay bad. Split at scan 200,
+a right merge tracked 4-5 degrees off from its 6th frame: 0.20-0.23 seen through, agreement
+down to 0.27; refined (0.87-1.0 on the map), 2 bad frames. The wrong merges (belgioioso's
+below, Intel's 90-degree look-alike) refine with 0.04-0.42 of the scan on the joined map, so
+they are judged where tracked and caught at the same frames (belgioioso's at their 9th and
+11th, Intel's at its 10th). Measured on the 13
 corrected CARMEN logs (default configuration, SuperLU, the map then taken as the older of the
 two), the 18 loads after a merge, all right (0.04-0.35 m off the reference; on 5 of them,
 outdoors, too few map points were tested): at most 2 frames of 15 seen through (mit-csail, a
@@ -94,6 +109,7 @@ map seen through (3 frames with 20 points or more), agreement below 0.2 on 7 fra
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -107,6 +123,7 @@ from slamrt.config.types import ParamsModel
 from slamrt.posegraph.graph import EdgeKind, PoseGraph
 from slamrt_plugins.by_dimension import by_dimension, is_planar
 from slamrt_plugins.geometry.free_space_grid import TracedGrid, traced_grid
+from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line
 
 
 class AgreementParams(ParamsModel):
@@ -202,6 +219,13 @@ class AgreementParams(ParamsModel):
     merge_frames: int = Field(
         5, ge=1, description="Bad frames after a merge that are evidence (in a row or not)."
     )
+    merge_refit_overlap: float = Field(
+        0.6,
+        ge=0.0,
+        le=1.0,
+        description="Share of a frame's points within 0.1 m of the joined map at the pose refined "
+        "on it that lets a frame after a merge be judged there.",
+    )
 
 
 class MapAgreement:
@@ -232,6 +256,8 @@ class MapAgreement:
         self._pending_joined: frozenset[int] = frozenset()
         self._free_grid: TracedGrid | None = None
         self._free_key: tuple[tuple[int, ...], int, int] | None = None
+        self._line: LineTarget | None = None  # the joined map's points as an ICP target
+        self._line_key: Any = None
 
     def reset(self, tracking: TrackingResult | None = None) -> None:
         """Forget the evidence; with ``tracking``, ignore results of its tracker frame too."""
@@ -299,7 +325,7 @@ class MapAgreement:
                     bad = bool(bad) or count >= p.free_space_points
             if bad is not None:
                 self.through = self.through + 1 if bad else 0
-        self._after_merge(atlas, node, tracking, dim, agreement)
+        self._after_merge(atlas, node, tracking, dim, agreement, version)
         return self._evidence()
 
     def _after_merge(
@@ -309,21 +335,63 @@ class MapAgreement:
         tracking: TrackingResult,
         dim: int,
         agreement: float | None,
+        version: int,
     ) -> None:
         """Count the frame as bad when its beams pass through the map a merge joined, or when
-        almost none of its known-ground points lie on the loaded local maps."""
+        almost none of its known-ground points lie on the loaded local maps, at the tracked
+        pose and at the pose refined on the joined map (:meth:`_refined`) alike."""
         p = self.params
         if not self.joined or not is_planar(dim) or self._since_load > p.after_merge_frames:
             return
-        if agreement is not None and agreement < p.merge_min_agreement:
-            self.merge_bad += 1
+        if not self._merge_frame_bad(atlas, node, tracking, agreement):
             return
+        refined = self._refined(atlas, node, tracking)
+        if refined is not None:
+            moved = self.agreement(atlas, node, refined, version, dim)
+            if not self._merge_frame_bad(atlas, node, refined, moved):
+                return
+        self.merge_bad += 1
+
+    def _merge_frame_bad(
+        self, atlas: Atlas, node: int, tracking: TrackingResult, agreement: float | None
+    ) -> bool:
+        """Whether the frame at its pose contradicts the map a merge joined: agreement below
+        ``merge_min_agreement``, or its beams through more than ``max_merge_see_through`` of
+        that map's tested points and through at least ``merge_see_through_points``."""
+        p = self.params
+        if agreement is not None and agreement < p.merge_min_agreement:
+            return True
         points = self.last_through_points
         share = self.seen_through(atlas, node, tracking, among=self.joined)
         seen, self.last_through_points = self.last_through_points, points
         self.last_merge_through = share
-        if share is not None and share > p.max_merge_see_through:
-            self.merge_bad += int(seen >= p.merge_see_through_points)
+        return (
+            share is not None
+            and share > p.max_merge_see_through
+            and seen >= p.merge_see_through_points
+        )
+
+    def _refined(self, atlas: Atlas, node: int, tracking: TrackingResult) -> TrackingResult | None:
+        """The frame at the pose where its scan fits the joined map's points near the robot
+        best, from the tracked pose (point-to-line ICP pairing within ``known_radius``); None
+        when too few of those points or pairs, or when less than ``merge_refit_overlap`` of
+        the scan lies on that map there (the fit slid to another place)."""
+        points = np.asarray(tracking.points, dtype=float)
+        anchor = atlas.graph.nodes[node].pose
+        pose = anchor @ np.asarray(tracking.pose, dtype=float)
+        thin = self._through_map(atlas, node, pose[:2, 3], self.joined)
+        if thin is None or len(thin) < self.params.min_known_points or len(points) == 0:
+            return None
+        if self._line is None or self._line_key != self._thin_key:
+            self._line, self._line_key = LineTarget(thin), self._thin_key
+        known_r = self.params.known_radius or 1.0
+        fit = icp_point_to_line(points[:, :2], self._line, pose, max_distance=known_r)
+        if (
+            fit.inliers < self.params.min_known_points
+            or fit.overlap < self.params.merge_refit_overlap
+        ):
+            return None
+        return replace(tracking, pose=np.linalg.inv(anchor) @ fit.pose)
 
     def merged(self, joined: frozenset[int]) -> None:
         """The next load follows a merge of the robot's map with the map of ``joined`` nodes."""
@@ -347,7 +415,7 @@ class MapAgreement:
             dim = by_dimension(atlas.dimension, 2, 3)
             agreement = self.agreement(atlas, node, tracking, version, dim)
             self.last = agreement
-            self._after_merge(atlas, node, tracking, dim, agreement)
+            self._after_merge(atlas, node, tracking, dim, agreement, version)
         return self._evidence()
 
     def _contradicts(

@@ -83,12 +83,15 @@ SEGMENTS = np.array(
 )
 
 
-def cast(x: float, y: float, beams: int = 360) -> np.ndarray:
-    """A laser scan of the room taken at (x, y), heading 0: each beam's first wall, sensor frame."""
+def cast(
+    x: float, y: float, beams: int = 360, segments: np.ndarray | tuple = SEGMENTS
+) -> np.ndarray:
+    """A laser scan of the room (or of wall ``segments`` (x0, y0, x1, y1)) taken at (x, y),
+    heading 0: each beam's first wall, sensor frame."""
     angles = np.linspace(-np.pi, np.pi, beams, endpoint=False)
     direction = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     best = np.full(beams, np.inf)
-    for x0, y0, x1, y1 in SEGMENTS:
+    for x0, y0, x1, y1 in segments:
         edge = np.array([x1 - x0, y1 - y0])
         offset = np.array([x0 - x, y0 - y])
         det = direction[:, 0] * -edge[1] + direction[:, 1] * edge[0]

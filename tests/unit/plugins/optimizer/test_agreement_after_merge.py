@@ -6,7 +6,9 @@ import numpy as np
 from slamrt_plugins.geometry.lie import se2
 from slamrt_plugins.optimizer.agreement import AgreementParams, MapAgreement
 
+from slamrt.atlas import Atlas
 from slamrt.components.board import TrackingResult
+from slamrt.posegraph.graph import Edge, EdgeKind
 from tests.unit.plugins.optimizer.test_agreement import cast, room
 from tests.unit.plugins.records import tracking_result
 
@@ -73,3 +75,58 @@ def test_mapping_checks_only_the_first_frames_of_the_load_it_saw() -> None:
     # past the window: the frames are not compared any more
     assert not any(late.follow(atlas, frame(wrong, k), version=0) for k in range(2, 8))
     assert late.merge_bad == 2
+
+
+#: a corridor 30 m long and 2 m wide, closed at both ends: wall segments (x0, y0, x1, y1)
+CORRIDOR = (
+    (0.0, 0.0, 30.0, 0.0),
+    (0.0, 2.0, 30.0, 2.0),
+    (0.0, 0.0, 0.0, 2.0),
+    (30.0, 0.0, 30.0, 2.0),
+)
+
+
+def corridor() -> Atlas:
+    """Two local maps of the corridor (anchors at x = 6 and 11 m, y = 1), joined by a closure."""
+    side = np.linspace(0.0, 1.0, 600)[:, None]
+    walls = np.concatenate(
+        [
+            np.hstack([x0 + side * (x1 - x0), y0 + side * (y1 - y0), 0 * side])
+            for x0, y0, x1, y1 in CORRIDOR
+        ]
+    )
+    atlas = Atlas(dimension=2)
+    for x in (6.0, 11.0):
+        anchor = se2(x, 1.0, 0.0)
+        atlas.new_local_map(anchor, walls - anchor[:3, 3])
+    step = se2(5.0, 0.0, 0.0)
+    atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0))
+    atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0, EdgeKind.LOOP, pool=0))
+    return atlas
+
+
+def test_a_right_merge_tracked_a_few_degrees_off_is_judged_where_its_scan_fits() -> None:
+    """A right merge whose tracker puts the robot 4 degrees and 0.2 m off (Intel kidnapped at
+    scan 200 merged right, then was tracked 4 degrees and 0.25 m off): at the tracked pose the
+    beams down the corridor pass the joined map's walls (0.14 of the tested points, 91 points,
+    measured), at the pose refined on that map they end on them, so no frame is bad."""
+    atlas = corridor()
+    scan = cast(5.0, 1.0, segments=CORRIDOR)  # the sensor at (5, 1): (-1, 0) in node 0's frame
+    off = se2(-1.0, 0.0, 0.0) @ se2(0.0, 0.2, np.radians(4.0))
+    test = MapAgreement(params(merge_frames=5))
+
+    def at(k: int) -> TrackingResult:
+        return tracking_result(
+            pose=off, points=scan, frame_node=0, inlier_ratio=0.9, frame_id=1, frame=k
+        )
+
+    share = test.seen_through(atlas, 0, at(1), among=JOINED)
+    assert share is not None and share > 0.12 and test.last_through_points >= 40
+    test.merged(JOINED)
+    assert not test.update(atlas, at(1), version=0)
+    refined = test._refined(atlas, 0, at(1))
+    assert refined is not None
+    heading = np.degrees(np.arctan2(refined.pose[1, 0], refined.pose[0, 0]))
+    assert abs(heading) < 1.0 and abs(refined.pose[1, 3]) < 0.05  # measured 0.0 deg, 0.0 m
+    assert not any(test.follow(atlas, at(k), version=0) for k in range(2, 16))
+    assert test.merge_bad == 0
