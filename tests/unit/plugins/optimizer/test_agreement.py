@@ -23,14 +23,20 @@ def room() -> tuple[Atlas, np.ndarray]:
             np.hstack([zero + 4, side * 3, zero]),
         ]
     )
+    return merged_atlas(walls, 2.0, 3.0), walls
+
+
+def merged_atlas(walls: np.ndarray, x: float, y: float) -> Atlas:
+    """Two local maps of ``walls`` anchored at (x, y) and (x + 5, y), joined by an odometry
+    edge and a closure (pool 0)."""
     atlas = Atlas(dimension=2)
-    for x in (2.0, 7.0):
-        anchor = se2(x, 3.0, 0.0)
+    for ax in (x, x + 5.0):
+        anchor = se2(ax, y, 0.0)
         atlas.new_local_map(anchor, walls - anchor[:3, 3])
     step = se2(5.0, 0.0, 0.0)
     atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0))
     atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0, EdgeKind.LOOP, pool=0))
-    return atlas, walls
+    return atlas
 
 
 def tracking(pose: np.ndarray, scan: np.ndarray, inliers: float) -> TrackingResult:

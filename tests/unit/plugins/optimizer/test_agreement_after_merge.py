@@ -8,8 +8,7 @@ from slamrt_plugins.optimizer.agreement import AgreementParams, MapAgreement
 
 from slamrt.atlas import Atlas
 from slamrt.components.board import TrackingResult
-from slamrt.posegraph.graph import Edge, EdgeKind
-from tests.unit.plugins.optimizer.test_agreement import cast, room
+from tests.unit.plugins.optimizer.test_agreement import cast, merged_atlas, room
 from tests.unit.plugins.records import tracking_result
 
 #: the sensor at (3, 2) in the map, in node 0's frame
@@ -95,14 +94,7 @@ def corridor() -> Atlas:
             for x0, y0, x1, y1 in CORRIDOR
         ]
     )
-    atlas = Atlas(dimension=2)
-    for x in (6.0, 11.0):
-        anchor = se2(x, 1.0, 0.0)
-        atlas.new_local_map(anchor, walls - anchor[:3, 3])
-    step = se2(5.0, 0.0, 0.0)
-    atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0))
-    atlas.graph.add_edge(Edge(0, 1, step, np.eye(3) * 100.0, EdgeKind.LOOP, pool=0))
-    return atlas
+    return merged_atlas(walls, 6.0, 1.0)
 
 
 def test_a_right_merge_tracked_a_few_degrees_off_is_judged_where_its_scan_fits() -> None:
