@@ -58,6 +58,19 @@ def thin_points(points: np.ndarray, cell: float, limit: int | None = None) -> np
     return out
 
 
+def _grid_frame(
+    points: np.ndarray, resolution: float, margin: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (N, 2) points (one point at the origin when there are none), the grid's origin and
+    its shape in cells."""
+    xy = np.asarray(points, dtype=float)[:, :2]
+    if len(xy) == 0:
+        xy = np.zeros((1, 2))
+    origin = xy.min(axis=0) - margin
+    shape = np.ceil((xy.max(axis=0) + margin - origin) / resolution).astype(int) + 1
+    return xy, origin, shape
+
+
 class LikelihoodGrid:
     """A likelihood field of points with a max pyramid for branch and bound.
 
@@ -78,14 +91,10 @@ class LikelihoodGrid:
         margin: float = 2.0,
         levels: int = 6,
     ) -> None:
-        xy = np.asarray(points, dtype=float)[:, :2]
-        if len(xy) == 0:
-            xy = np.zeros((1, 2))
         if levels < 0:
             raise ValueError(f"LikelihoodGrid: levels must be >= 0, got {levels}")
+        xy, self.origin, shape = _grid_frame(points, resolution, margin)
         self.resolution = float(resolution)
-        self.origin = xy.min(axis=0) - margin
-        shape = np.ceil((xy.max(axis=0) + margin - self.origin) / resolution).astype(int) + 1
         occupied = np.zeros(tuple(shape), dtype=bool)
         cells = np.floor((xy - self.origin) / resolution).astype(int)
         occupied[cells[:, 0], cells[:, 1]] = True
@@ -99,6 +108,14 @@ class LikelihoodGrid:
         self.pyramid: list[np.ndarray] = [level]
         for k in range(levels):
             self.pyramid.append(_shifted_max(self.pyramid[-1], 1 << k))
+
+    @staticmethod
+    def expected_nbytes(points: np.ndarray, resolution: float, margin: float, levels: int) -> int:
+        """The :attr:`nbytes` a grid of these points and settings will hold, without building
+        it (a cache frees room before a build, not after)."""
+        _, _, shape = _grid_frame(points, resolution, margin)
+        pad = 1 << levels
+        return (levels + 1) * int(shape[0] + pad) * int(shape[1] + pad) * 4  # float32 levels
 
     @property
     def values(self) -> np.ndarray:

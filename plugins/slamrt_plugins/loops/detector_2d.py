@@ -192,14 +192,16 @@ class GridCache:
             self._grids.move_to_end(key)
             self.stats.grids_reused += 1
             return grid, 0
+        size = LikelihoodGrid.expected_nbytes(xy, resolution, 1.0, levels)
+        kept = size <= self.max_bytes
+        while kept and self._bytes + size > self.max_bytes:  # room made before the build
+            _, old = self._grids.popitem(last=False)
+            self._bytes -= old.nbytes
         grid = LikelihoodGrid(xy, resolution, sigma, margin=1.0, levels=levels)
         self.stats.grids_built += 1
-        if grid.nbytes <= self.max_bytes:
+        if kept:
             self._grids[key] = grid
             self._bytes += grid.nbytes
-            while self._bytes > self.max_bytes:
-                _, old = self._grids.popitem(last=False)
-                self._bytes -= old.nbytes
         self.stats.cache_bytes = self._bytes
         self.stats.cache_peak_bytes = max(self.stats.cache_peak_bytes, self._bytes)
         self.stats.cache_entries = len(self._grids)

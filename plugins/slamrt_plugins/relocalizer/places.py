@@ -126,14 +126,15 @@ class PlaceGrids:
             self.reused += 1
             return grid
         self.drop(index.map_id)  # an older index of the map: replaced
+        size = LikelihoodGrid.expected_nbytes(index.points, self.resolution, 1.0, self.levels)
+        while self._grids and self.bytes + size > self.max_bytes:  # room made before the build
+            _, old = self._grids.popitem(last=False)
+            self.bytes -= old.nbytes
         grid = LikelihoodGrid(index.points, self.resolution, self.sigma, 1.0, self.levels)
         self.built += 1
         self._grids[key] = grid
         self.bytes += grid.nbytes
         self.peak_bytes = max(self.peak_bytes, self.bytes)
-        while self.bytes > self.max_bytes and len(self._grids) > 1:
-            _, old = self._grids.popitem(last=False)
-            self.bytes -= old.nbytes
         return grid
 
     def drop(self, map_id: int) -> None:

@@ -69,3 +69,13 @@ def test_far_cells_are_exactly_zero() -> None:
     """Beyond the bands' reach the whole-grid field is 0 in float32 too (why bands are exact)."""
     d = scan_matching._ZERO_SIGMAS  # distance in sigmas
     assert np.float32(np.exp(-0.5 * d**2)) == 0.0
+
+
+@pytest.mark.parametrize("levels", [0, 3, 6])
+@pytest.mark.parametrize("margin", [0.0, 1.0])
+def test_expected_bytes_are_the_built_grids(levels: int, margin: float) -> None:
+    rng = np.random.default_rng(levels)
+    points = rng.uniform(-7.0, 9.0, size=(300, 2))
+    for xy in (points, points[:0], points[:1]):
+        grid = LikelihoodGrid(xy, 0.07, 0.1, margin, levels)
+        assert LikelihoodGrid.expected_nbytes(xy, 0.07, margin, levels) == grid.nbytes

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from slamrt_plugins.geometry.lie import se2
+from slamrt_plugins.geometry.scan_matching import LikelihoodGrid
 from slamrt_plugins.relocalizer.places import PlaceGrids, PlaceIndex, levels_for, map_key
 from slamrt_plugins.relocalizer.planar import GlobalRelocalizer2D, Relocalizer2DParams
 
@@ -52,6 +53,23 @@ def test_the_cache_holds_at_most_its_bytes_but_always_the_last_grid() -> None:
     assert roomy.get(first) is kept and roomy.reused == 1 and len(roomy) == 2
     roomy.drop(1)
     assert len(roomy) == 1 and roomy.bytes == roomy.get(second).nbytes
+
+
+def test_room_is_made_before_a_build() -> None:
+    """A cache with room for one grid frees the older one before building the next, so it
+    never holds more than its bytes (the build's temporaries come on top of what it holds)."""
+    atlas = _atlas_with_three_maps()
+    p = Relocalizer2DParams()
+    first = PlaceIndex(atlas, 1, p, map_key(atlas, 1))
+    second = PlaceIndex(atlas, 2, p, map_key(atlas, 2))
+    sizes = [
+        LikelihoodGrid.expected_nbytes(i.points, p.resolution, 1.0, 5) for i in (first, second)
+    ]
+    grids = PlaceGrids(max(sizes), p.resolution, p.sigma, 5)
+    a = grids.get(first)
+    b = grids.get(second)
+    assert [a.nbytes, b.nbytes] == sizes
+    assert len(grids) == 1 and grids.bytes == b.nbytes and grids.peak_bytes == max(sizes)
 
 
 def test_an_index_holds_no_grid() -> None:
