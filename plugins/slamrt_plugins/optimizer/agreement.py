@@ -371,6 +371,10 @@ class MapAgreement:
             and seen >= p.merge_see_through_points
         )
 
+    def _known_radius(self, dim: int) -> float:
+        """``known_radius``, or its default for ``dim``: 1 m in 2D, 3 m in 3D."""
+        return self.params.known_radius or by_dimension(dim, 1.0, 3.0)
+
     def _refined(self, atlas: Atlas, node: int, tracking: TrackingResult) -> TrackingResult | None:
         """The frame at the pose where its scan fits the joined map's points near the robot
         best, from the tracked pose (point-to-line ICP pairing within ``known_radius``); None
@@ -384,7 +388,7 @@ class MapAgreement:
             return None
         if self._line is None or self._line_key != self._thin_key:
             self._line, self._line_key = LineTarget(thin), self._thin_key
-        known_r = self.params.known_radius or 1.0
+        known_r = self._known_radius(2)  # the refit is planar only
         fit = icp_point_to_line(points[:, :2], self._line, pose, max_distance=known_r)
         if (
             fit.inliers < self.params.min_known_points
@@ -560,7 +564,7 @@ class MapAgreement:
         tree = self._map_tree(atlas, node, version, dim)
         if tree is None:
             return None
-        known_r = self.params.known_radius or by_dimension(dim, 1.0, 3.0)
+        known_r = self._known_radius(dim)
         inlier_r = self.params.inlier_radius or by_dimension(dim, 0.3, 1.0)
         distance, _ = tree.query(world[:, :dim], distance_upper_bound=known_r)
         known = distance < known_r
