@@ -53,16 +53,7 @@ repeatable):
    query fails the verification, the query node's own local map is verified in its place:
    a robot coming back onto known ground has its older local maps on ground the earlier map
    never saw (the case study's re-entry into room 1: overlap 0.43 with three local maps,
-   0.70 with its own). While the current map is young (at most ``query_maps`` nodes: no
-   query node independent of the first exists yet, as after a power-on or a kidnapping) a
-   placement that leads every distinct one by ``plan_standing_margin`` is a pool by itself
-   (a standing start, as the 2D relocalizer's global search): candidates to the
-   ``min_consistent + 2`` nodes of its map nearest it, accepted when ``min_consistent`` of
-   them verify. It is off by default: on the 3D case study it merged the corridor by door C
-   onto the corridor by door B (the world's designed look-alike) from a search that found one
-   peak (every other tile's best placement lay on its window's border; those now count as
-   rivals, and the standing start has not been measured with them), and the map stayed
-   wrong. The newest node is
+   0.70 with its own). The newest node is
    searched when new and again once its query holds ``plan_growth`` times the points; each
    other of the current map's ``pool_nodes`` newest nodes once more when its query has
    changed (a closed local map, whole); a new search's candidate for the same pair
@@ -125,9 +116,7 @@ from slamrt_plugins.relocalizer.common import query_points as query_cloud
 from slamrt_plugins.relocalizer.driver import Pool, RelocalizerDriver
 from slamrt_plugins.relocalizer.global_search import (
     GlobalSearch,
-    Peak,
     tiles,
-    unique_peak,
 )
 from slamrt_plugins.relocalizer.places import MapKey, map_key
 
@@ -227,15 +216,6 @@ class Relocalizer3DParams(PlanSearchParams):
         description="Plan search: a node is searched again once its query holds this many "
         "times the points of its last search.",
     )
-    plan_standing_margin: float | None = Field(
-        None,
-        ge=0.0,
-        le=1.0,
-        description="Plan search while the current map is young (at most query_maps nodes): "
-        "a placement leading every distinct one by this much is a pool by itself when "
-        "consensus.min_consistent of its map's nodes nearest it verify (None: off; see the "
-        "module docstring).",
-    )
     consensus: LoopValidator3DParams = Field(
         default_factory=_consensus_defaults, description="The 3D loop validator's consensus."
     )
@@ -284,7 +264,7 @@ class MapClosuresRelocalizer(RelocalizerDriver):
         self.entries: list[int | None] = []  # database id -> place node (None: blank or query)
         self._placed: set[int] = set()
         self._padded = True
-        self.stats["plan_searches"] = self.stats["plan_peaks"] = self.stats["standing"] = 0
+        self.stats["plan_searches"] = self.stats["plan_peaks"] = 0
         self.plan_cell = params.plan_cell or 0.0  # set with the first plan grid
         self._grids: dict[int, tuple[MapKey, LikelihoodGrid]] = {}  # map -> (key, grid)
         self._walls: dict[tuple[int, int], np.ndarray] = {}  # (node, points) -> walls
@@ -416,61 +396,12 @@ class MapClosuresRelocalizer(RelocalizerDriver):
             key=lambda k: float(np.linalg.norm(graph.nodes[k].pose[:2, 3] - placed[:2, 3])),
         )
         newest = query_cloud(atlas, run.source, 0)
-        if self._standing(atlas, run.peaks(), peak):
-            pool = self._standing_pool(
-                atlas, run.source, query, placed, by_distance, around, ctx.frame, newest
-            )
-            if pool is not None:
-                return pool
         near = [k for k in by_distance if k in around][: p.plan_targets]
         jobs = [  # the place in the query's frame
             PlaceJob(peak.score, k, np.linalg.inv(placed) @ graph.nodes[k].pose, tuple(around))
             for k in near
         ]
         return self._validate(atlas, run.source, query, jobs, ctx.frame, newest)
-
-    def _standing(self, atlas: Atlas, peaks: list[Peak], peak: Peak) -> bool:
-        """Whether the plan search's ``peak`` may stand alone: the current map is young (at
-        most ``query_maps`` nodes: no query node independent of the first exists yet) and
-        the peak leads every distinct placement by ``plan_standing_margin``."""
-        p = self.params
-        if p.plan_standing_margin is None:
-            return False
-        if len(recent_nodes(atlas.graph, atlas.current_map, p.query_maps + 1)) > p.query_maps:
-            return False
-        lead = unique_peak(peaks, p.plan_standing_margin, p.plan_distinct, p.plan_distinct_deg)
-        return lead is peak
-
-    def _standing_pool(
-        self,
-        atlas: Atlas,
-        source: int,
-        query: np.ndarray,
-        placed: np.ndarray,
-        by_distance: list[int],
-        around: list[int],
-        frame: int,
-        newest: np.ndarray,
-    ) -> Pool | None:
-        """A standing start's pool: the placement as candidates to the ``min_consistent + 2``
-        nodes of its map nearest it (``by_distance``), each verified against the map's local
-        maps within the query's reach (``around``); the pool when ``min_consistent`` verify
-        (the 2D relocalizer's global search), else None."""
-        graph, need = atlas.graph, self.params.consensus.min_consistent
-        validator = ConsensusLoopValidator3D(self.params.consensus)
-        pool: Pool = []
-        for k in by_distance[: need + 2]:
-            pose = np.linalg.inv(placed) @ graph.nodes[k].pose
-            job = PlaceJob(0.0, k, pose, tuple(around))
-            candidate = self._candidate(atlas, source, query, job, frame)
-            verified = self._verify(validator, graph, candidate, newest)
-            if verified is not None:
-                pool.append(verified)
-        self.stats["verified"] += len(pool)
-        if len(pool) < need:
-            return None
-        self.stats["standing"] += 1
-        return pool
 
     def _start_plan(self, atlas: Atlas, others: list[int]) -> bool:
         """Start the plan search of the next node due (see :meth:`_plan_due`)."""

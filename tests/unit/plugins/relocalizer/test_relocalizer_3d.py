@@ -455,32 +455,27 @@ def _plan_errors(pool: list[dict], query_at: np.ndarray) -> list[tuple[float, fl
 
 
 def test_the_plan_search_places_a_query_driven_the_other_way() -> None:
-    """A query turned 170 degrees from how the place was mapped, 1 m off any anchor, on a map
-    of one node (young): its walls placed on the earlier map's plan lead every other
-    placement by more than ``plan_standing_margin`` (0.2; off by default), so the placement
-    is a pool by itself (a standing start): ``min_consistent`` candidates to the nearest
-    nodes, each verified, at the true pose."""
+    """A query turned 170 degrees from how the place was mapped, 1 m off any anchor: its
+    walls placed on the earlier map's plan give one verified candidate at the true pose."""
     world = _walls(ROOM)
     query_at = _yaw_pose(11.0, 3.0, 170.0)
-    reloc = _run_plan(_plan_atlas(world, query_at), plan_standing_margin=0.2)
+    reloc = _run_plan(_plan_atlas(world, query_at))
     assert reloc.stats["plan_searches"] >= 1 and reloc.stats["plan_peaks"] >= 1, reloc.stats
-    assert reloc.stats["standing"] == 1, reloc.stats
-    (accepted,) = reloc.accepted
-    pool = accepted["pool"]
-    assert len(pool) >= 3 and len({c["target_node"] for c in pool}) == len(pool)
+    pool = reloc.validators[0].pool
+    assert len(pool) == 1, reloc.stats
     # ICP-refined: measured within about a centimetre and 0.1 degrees
     for metres, degrees in _plan_errors(pool, query_at):
         assert metres < 0.1 and degrees < 1.0, (metres, degrees)
 
 
 def test_the_placement_joins_the_pool_once_per_nearest_node() -> None:
-    """The same query with the standing start off (the default) and ``plan_targets`` 2: the
-    unique placement becomes one verified candidate to each of the 2 nodes nearest it, pooled
-    for the consensus (which needs a second query node), each at the true pose."""
+    """The same query with ``plan_targets`` 2: the unique placement becomes one verified
+    candidate to each of the 2 nodes nearest it, pooled for the consensus (which needs a
+    second query node), each at the true pose."""
     world = _walls(ROOM)
     query_at = _yaw_pose(11.0, 3.0, 170.0)
     reloc = _run_plan(_plan_atlas(world, query_at), plan_targets=2)
-    assert reloc.stats["standing"] == 0 and not reloc.accepted, reloc.stats
+    assert not reloc.accepted, reloc.stats
     pool = reloc.validators[0].pool
     assert sorted(c["target_node"] for c in pool) == [1, 2], pool  # anchors at x 10 and 16
     for metres, degrees in _plan_errors(pool, query_at):
