@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from slamrt.posegraph.kernels import Kernel, robust_costs, robust_weights
+from slamrt.posegraph.kernels import Kernel, KernelName, robust_costs, robust_weights
 from slamrt.posegraph.linear import NormalEquations, SingularSystem
 from slamrt.posegraph.problem import Problem, State
 
@@ -69,9 +69,11 @@ def iterate(
     converged, message = False, "maximum iterations reached"
     while it < cfg.max_iterations:
         it += 1
-        e, ji, jj = problem.linearize(state)
-        omega = problem.omega * robust_weights(kern, chi, problem.loop)[:, None, None]
-        data, b = normal.assemble(e, ji, jj, omega)
+        e, jinv, adj = problem.jacobian_factors(state)
+        omega = problem.omega
+        if kern.name != KernelName.NONE:  # IRLS: the kernel's weights on the information
+            omega = omega * robust_weights(kern, chi, problem.loop)[:, None, None]
+        data, b = normal.assemble_factors(e, jinv, adj, omega)
         small = max(cfg.absolute_tolerance, cfg.relative_tolerance * abs(cost))
         stop = ""
         while True:  # LM: raise the damping until a step lowers the cost

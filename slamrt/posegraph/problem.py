@@ -49,6 +49,7 @@ class State:
     rot: np.ndarray
     t: np.ndarray
     errors: np.ndarray | None = None  # gtsam-convention errors, cached by Problem.residuals
+    between: tuple[np.ndarray, np.ndarray] | None = None  # Xi^-1 Xj of every edge, cached too
 
     def copy(self) -> State:
         return State(self.rot.copy(), self.t.copy())
@@ -125,14 +126,20 @@ class Problem:
     def residuals(self, s: State) -> np.ndarray:
         """gtsam-convention errors (m, d); cached on ``s`` (states are not mutated)."""
         if s.errors is None:
-            (re, te), _ = self._relative(s)
+            (re, te), s.between = self._relative(s)
             s.errors = se2.log(re, te) if self.dim == 2 else se3.se3_log(re, te)
         return s.errors
 
-    def linearize(self, s: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Errors (m, d) and their Jacobians (m, d, d) w.r.t. right perturbations of Xi, Xj."""
-        _, (rij, tij) = self._relative(s)
+    def jacobian_factors(self, s: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Errors (m, d), ``Jr^-1(e)`` and ``Ad(Xij^-1)`` (m, d, d) of every edge.
+
+        The Jacobians of the errors w.r.t. right perturbations of Xi and Xj are
+        ``-Jr^-1(e) Ad(Xij^-1)`` and ``Jr^-1(e)``.
+        """
         e = self.residuals(s)
+        if s.between is None:  # errors given without their relative poses
+            s.between = self._relative(s)[1]
+        rij, tij = s.between
         if self.dim == 2:
             jinv = se2.right_jacobian_inv(e)
             inv_th = -rij
@@ -141,6 +148,11 @@ class Problem:
             jinv = se3.se3_right_jacobian_inv(e)
             rinv = np.swapaxes(rij, 1, 2)
             adj = se3.se3_adjoint(rinv, -np.einsum("mab,mb->ma", rinv, tij))
+        return e, jinv, adj
+
+    def linearize(self, s: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Errors (m, d) and their Jacobians (m, d, d) w.r.t. right perturbations of Xi, Xj."""
+        e, jinv, adj = self.jacobian_factors(s)
         return e, -jinv @ adj, jinv
 
     def edge_chi2(self, s: State, convention: str = "gtsam") -> np.ndarray:

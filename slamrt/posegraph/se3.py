@@ -137,19 +137,26 @@ def se3_exp(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _q_matrix(w: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Barfoot's Q(v, w): the off-diagonal block of SE(3)'s left Jacobian."""
+    """Barfoot's Q(v, w): the off-diagonal block of SE(3)'s left Jacobian.
+
+    With W = hat(w), V = hat(v), s = w.v and theta = |w|, the products of Barfoot's series
+    reduce to outer products (WV = v w^T - s I, WVW = -s W, W^2 = w w^T - theta^2 I), so
+    ``Q = a (v w^T + w v^T - 2 s I - s W) + b (2 s W - theta^2 V) - 2 c s W^2 + V / 2``.
+    """
     theta, small = _theta(w)
     t = np.where(small, 1.0, theta)
     th2 = theta**2
-    a = np.where(small, 1 / 6 - th2 / 120, (t - np.sin(t)) / t**3)
-    b = np.where(small, 1 / 24 - th2 / 720, (t**2 + 2 * np.cos(t) - 2) / (2 * t**4))
-    c = np.where(small, 1 / 120 - th2 / 2520, (2 * t - 3 * np.sin(t) + t * np.cos(t)) / (2 * t**5))
-    p, r = hat(w), hat(v)
-    pr, rp = p @ r, r @ p
-    prp = pr @ p
-    out = 0.5 * r + a[:, None, None] * (pr + rp + prp)
-    out += b[:, None, None] * (p @ pr + rp @ p - 3 * prp)
-    out += c[:, None, None] * (prp @ p + p @ prp)
+    sin, cos = np.sin(t), np.cos(t)
+    a = np.where(small, 1 / 6 - th2 / 120, (t - sin) / t**3)
+    b = np.where(small, 1 / 24 - th2 / 720, (t**2 + 2 * cos - 2) / (2 * t**4))
+    c = np.where(small, 1 / 120 - th2 / 2520, (2 * t - 3 * sin + t * cos) / (2 * t**5))
+    s = np.einsum("mi,mi->m", w, v)
+    wv = w[:, :, None] * v[:, None, :]
+    out = a[:, None, None] * (wv + np.swapaxes(wv, 1, 2))
+    out -= (2 * c * s)[:, None, None] * (w[:, :, None] * w[:, None, :])
+    diag = np.arange(3)
+    out[:, diag, diag] += (2 * s * (c * th2 - a))[:, None]
+    out += (0.5 - b * th2)[:, None, None] * hat(v) + (s * (2 * b - a))[:, None, None] * hat(w)
     return out
 
 

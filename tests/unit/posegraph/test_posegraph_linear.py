@@ -103,3 +103,50 @@ def test_one_thread_limits_blas_where_threadpoolctl_imports(
     monkeypatch.setattr(linear, "_threads", [None])  # threadpoolctl missing: a no-op context
     with linear.one_thread():
         pass
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_3d_solves_refined_from_a_kept_factorisation_match_a_dense_solve(
+    solver: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Dampings of one H after the first are solved by conjugate gradients, not refactored."""
+    _use(solver, monkeypatch)
+    graph = _graph(3)
+    problem = Problem(graph)
+    normal = NormalEquations(len(problem.ids), problem.d, problem.i, problem.j, problem.anchors)
+    e, jinv, adj = problem.jacobian_factors(problem.state_of(graph))
+    data, b = normal.assemble_factors(e, jinv, adj, problem.omega)
+    h, bd, free = _dense(problem, normal, e, -jinv @ adj, jinv)
+    dampings = [1e-5, 1e-4, 1e-3, 1e-2]
+    for damping in dampings:
+        delta, predicted = normal.solve(data, b, damping, absolute=True)
+        x = np.linalg.solve(h + damping * np.eye(h.shape[0]), -bd)
+        assert np.max(np.abs(delta.ravel()[free] - x)) <= 1e-7 * max(1.0, np.max(np.abs(x)))
+        want = -2 * (bd @ x) - x @ h @ x  # the model's decrease at the exact solution
+        assert predicted == pytest.approx(want, rel=1e-7)
+    assert normal.factorizations < len(dampings) and normal.cg_iterations > 0
+
+
+def test_cholmod_stores_the_lower_triangle_of_superlus_matrix(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    if linear._cholmod is None:
+        pytest.skip("scikit-sparse (CHOLMOD) is not installed: pip install -e '.[sparse]'")
+    from scipy.sparse import csc_matrix, tril
+
+    for dim in (2, 3):
+        graph = _graph(dim)
+        problem = Problem(graph)
+        state = problem.state_of(graph)
+        args = (len(problem.ids), problem.d, problem.i, problem.j, problem.anchors)
+        lower = NormalEquations(*args)
+        with monkeypatch.context() as m:
+            m.setattr(linear, "_cholmod", None)
+            full = NormalEquations(*args)
+        mats = []
+        for normal in (lower, full):
+            e, jinv, adj = problem.jacobian_factors(state)
+            data, _ = normal.assemble_factors(e, jinv, adj, problem.omega)
+            mats.append(csc_matrix((data, normal.indices, normal.indptr), shape=(normal.n,) * 2))
+        assert lower.cholmod and not full.cholmod
+        assert abs(mats[0] - tril(mats[1])).max() == 0.0
