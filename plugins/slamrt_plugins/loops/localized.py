@@ -11,8 +11,9 @@ robot drives on known ground. Two users share the pieces of this module:
   ``known_radius / 2``). The tracker extends its own map and its frame drifts from the graph;
   every ``localize_every`` frames the scan is fitted to the known map (point-to-line ICP from
   the corrected pose) and the correction (known frame from tracker frame) updated when the fit
-  is good (and, with ``max_fit_move``, when its move is plausible under the pose's uncertainty
-  and the tracker's drift). The pose on the known map goes to the samples and to
+  is good and its move is plausible under the pose's uncertainty and the tracker's drift, or
+  the next fit confirms it (``max_fit_move``, :meth:`LocalizedMode.take_fit`; mapping resumes
+  from the last correction). The pose on the known map goes to the samples and to
   ``ctx.board.localized`` (a :class:`~slamrt.components.board.LocalizedPose`: ``pose`` in the
   loaded node's frame, ``correction`` with pose = correction @ tracker pose, ``sample_node``
   the node the frame's sample is relative to; ``active`` False, the last values kept, once
@@ -37,7 +38,7 @@ overlap with :class:`LowOverlap`.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -50,7 +51,13 @@ from slamrt.posegraph.graph import PoseGraph
 from slamrt_plugins.geometry.icp import IcpResult
 from slamrt_plugins.geometry.icp2d import LineTarget, icp_point_to_line
 from slamrt_plugins.geometry.icp3d import PlaneTarget
-from slamrt_plugins.geometry.lie import pose_difference, se2_params, transform_xy
+from slamrt_plugins.geometry.lie import (
+    adjoint,
+    planar_log,
+    pose_difference,
+    rotation_angle,
+    transform_xy,
+)
 from slamrt_plugins.geometry.scan_matching import thin_points
 from slamrt_plugins.loops.graph import neighbours, points_in_frame, relative
 
@@ -114,6 +121,43 @@ class LowOverlap:
         return self.low < self.leave_after
 
 
+#: The known map's point spacing (its clouds are thinned to it), m: the floor of a fit's error.
+KNOWN_RESOLUTION = 0.03
+
+
+@dataclass(frozen=True)
+class PendingFit:
+    """A Localized fit held because it moved the pose further than the drift allows: the
+    fitted ``pose`` (loaded frame), the ``tracked`` pose at its frame, its body-frame
+    ``covariance`` and its ``overlap``."""
+
+    pose: np.ndarray
+    tracked: np.ndarray
+    covariance: np.ndarray
+    overlap: float
+
+    def confirmed_by(
+        self,
+        mode: LocalizedMode,
+        fit: IcpResult,
+        tracked: np.ndarray,
+        covariance: np.ndarray,
+        reach: float,
+    ) -> bool:
+        """Whether the next good fit (at ``tracked``, body-frame ``covariance``; the scan's
+        median range ``reach``) says the same pose: at least this fit's overlap, and its pose
+        within ``max_fit_move`` of this one carried on by the tracked motion (both fits'
+        covariances and the tracker's drift over it)."""
+        if fit.overlap < self.overlap or mode.params.max_fit_move is None:
+            return False
+        step = np.linalg.inv(self.tracked) @ tracked
+        back = adjoint(np.linalg.inv(step), 2)
+        carried = back @ self.covariance @ back.T + mode.drift(step, reach)
+        move = planar_log(np.linalg.inv(self.pose @ step) @ fit.pose)
+        score = float(move @ np.linalg.solve(carried + covariance, move))
+        return score <= mode.params.max_fit_move
+
+
 class LocalizedMode:
     """The loop validator's Localized mode (see the module docstring).
 
@@ -140,7 +184,11 @@ class LocalizedMode:
         self._known: LineTarget | PlaneTarget | None = None
         self._centre: np.ndarray = np.zeros(2)
         self._correction, self._since = np.eye(4), 0
-        self._uncertainty = self._load_uncertainty()
+        # the pose's covariance (body frame) since the last used fit; None: no fit used yet
+        self._uncertainty: np.ndarray | None = None
+        self._tracked_at_fit: np.ndarray | None = None  # the tracked pose at the last fit
+        self._pending: PendingFit | None = None
+        self._used_overlap = 1.0  # the overlap of the last used fit
         self._low: LowOverlap | None = None
 
     def enter(self, ctx: SlamContext, accepted: list[dict[str, Any]]) -> None:
@@ -183,7 +231,8 @@ class LocalizedMode:
         self._loaded, self._frame = target, TrackerFrame(target)
         self._low = LowOverlap(p.min_localized_overlap, p.leave_after)
         self._correction, self._since = np.eye(4), p.localize_every
-        self._uncertainty = self._load_uncertainty()
+        self._uncertainty, self._tracked_at_fit, self._pending = None, None, None
+        self._used_overlap = 1.0
         self.build_known(atlas, atlas.graph.nodes[target].pose @ pose)
 
     def known_cloud(self, atlas: Atlas, here: np.ndarray) -> np.ndarray:
@@ -246,7 +295,7 @@ class LocalizedMode:
         The tracker's frame drifts from the graph as it extends its own map; the pose on the
         known map is the correction times ``tracked``, the correction refined by point-to-line
         ICP of the scan against the known map every ``localize_every`` frames (kept when the fit
-        is good, moves less than ``max_icp_shift`` and passes :meth:`plausible_move`).
+        is good, moves less than ``max_icp_shift`` and passes :meth:`take_fit`).
         """
         p = self.params
         pose = self._correction @ tracked
@@ -258,12 +307,23 @@ class LocalizedMode:
         self._since += 1
         if self._since >= p.localize_every:
             self._since = 0
-            drift = planar_covariance(p.fit_drift_sigma, p.fit_drift_sigma_deg)
-            self._uncertainty = self._uncertainty + drift
-            fit = icp_point_to_line(xy, known, pose, p.icp_max_distance, p.inlier_distance)
+            reach = max(float(np.median(np.linalg.norm(xy[:, :2], axis=1))), KNOWN_RESOLUTION)
+            if self._tracked_at_fit is not None and self._uncertainty is not None:
+                step = np.linalg.inv(self._tracked_at_fit) @ tracked
+                self._uncertainty = self._uncertainty + self.drift(step, reach)
+            self._tracked_at_fit = tracked.copy()
+            fit = icp_point_to_line(
+                xy,
+                known,
+                pose,
+                p.icp_max_distance,
+                p.inlier_distance,
+                sigma=p.icp_sigma,
+                information_points=p.information_points,
+            )
             shift, _ = pose_difference(pose, fit.pose)
             if fit.overlap >= p.min_localized_overlap and fit.rmse <= p.max_rmse:
-                if shift <= p.max_icp_shift and self.plausible_move(pose, fit):
+                if shift <= p.max_icp_shift and self.take_fit(pose, fit, tracked, reach):
                     self._correction = fit.pose @ np.linalg.inv(tracked)
                     self.overlap = fit.overlap
                     return fit.pose
@@ -271,33 +331,68 @@ class LocalizedMode:
         self.overlap = float(np.mean(np.isfinite(d)))
         return pose
 
-    def _load_uncertainty(self) -> np.ndarray:
-        """Covariance (x, y, theta) of the pose loaded at an acceptance: a closure's noise."""
-        return planar_covariance(self.params.closure_sigma, self.params.closure_sigma_deg)
+    def drift(self, step: np.ndarray, reach: float) -> np.ndarray:
+        """The tracker's drift (body-frame covariance) over its motion ``step``: the
+        validator's odometry model per metre of travel (``odometry_sigma``,
+        ``odometry_sigma_deg``), a turn counted as the arc at the scan's median range."""
+        p = self.params
+        travel = float(np.linalg.norm(step[:2, 3])) + reach * rotation_angle(step)
+        return planar_covariance(p.odometry_sigma, p.odometry_sigma_deg) * travel
 
-    def plausible_move(self, pose: np.ndarray, fit: IcpResult) -> bool:
-        """Whether the fit's move from the predicted ``pose`` is within ``max_fit_move``.
+    def fit_covariance(self, fit: IcpResult, reach: float) -> np.ndarray:
+        """The fit's covariance in the body frame: its information (point noise ``icp_sigma``,
+        which is the largest residual a good fit may have, ``max_rmse``; at most
+        ``information_points`` counted) inverted and moved from the known map's frame to the
+        body's, plus a floor of the known map's resolution (a uniform error over a
+        :data:`KNOWN_RESOLUTION` cell, and over its angle at the scan's median range ``reach``)."""
+        information = np.asarray(fit.information, dtype=float) + 1e-9 * np.eye(3)
+        to_body = adjoint(np.linalg.inv(fit.pose), 2)
+        covariance = to_body @ np.linalg.inv(information) @ to_body.T
+        floor = KNOWN_RESOLUTION**2 / 12.0
+        return covariance + np.diag([floor, floor, floor / reach**2])
 
-        The tracker is accurate from frame to frame, so the pose on the known map is known to
-        the uncertainty of the last accepted fit (or of the loaded pose) grown by the tracker's
-        drift since (``fit_drift_sigma`` per fit); a fit that moves the pose much further has
-        jumped (leaving the known stretch of a corridor, fits snapped 0.2 m back along it,
-        twice, while the tracker was right: mapping resumed 0.44 m off). The move is scored under
-        that uncertainty plus the fit's own covariance (its information inverted, in the known
-        map's frame); an accepted fit narrows the uncertainty (a Kalman update), a refused one
-        leaves it grown, so a lasting disagreement is accepted in the end."""
+    def take_fit(self, pose: np.ndarray, fit: IcpResult, tracked: np.ndarray, reach: float) -> bool:
+        """Whether the good fit ``fit`` of the scan at the predicted ``pose`` (the tracker at
+        ``tracked``) is used (``max_fit_move`` None: always).
+
+        The first fit after a load is used as is: the loaded pose comes from one closure to
+        another local map, and the fit is its first measurement on the known map (on Intel,
+        holding a first fit that moves the loaded pose 0.25 m took the exact relations from
+        0.0696 to 0.0780 m). From then on the tracker is accurate from frame to frame, so the
+        pose on the known map is known to the uncertainty of the last used fit, grown by the
+        tracker's drift since (:meth:`drift`). A fit whose move from the prediction scores
+        within ``max_fit_move`` (chi2, 3 dof) under that uncertainty plus its own covariance
+        (:meth:`fit_covariance`) is used, and so is one with at least the last used fit's
+        overlap (as well supported as the pose it corrects: in a fast turn on Intel the tracker
+        was 4.5 degrees off and a fit with the whole scan on the map said so). A fit that moves
+        the pose further with less of the scan on the map (leaving a known stretch, a fit with
+        half the scan on the map turned the pose 8 degrees, wrongly, and mapping resumed from
+        it) is held: it is used only when the next good fit, at least as well supported
+        (overlap), agrees with it at the tracked motion within the same bound (the known map
+        says that pose again). A used fit is taken whole, so the uncertainty becomes its
+        covariance."""
         p = self.params
         if p.max_fit_move is None:
             return True
         try:
-            information = fit.information + 1e-9 * np.eye(3)
-            covariance = np.linalg.inv(information) + self._uncertainty
-            move = np.asarray(se2_params(fit.pose @ np.linalg.inv(pose)))
-            if float(move @ np.linalg.solve(covariance, move)) > p.max_fit_move:
-                return False
-            self._uncertainty = np.linalg.inv(np.linalg.inv(self._uncertainty) + information)
+            covariance = self.fit_covariance(fit, reach)
+            move = planar_log(np.linalg.inv(pose) @ fit.pose)
+            pending, self._pending = self._pending, None
+            prior = self._uncertainty
+            score = (
+                0.0 if prior is None else float(move @ np.linalg.solve(prior + covariance, move))
+            )
+            strong = fit.overlap >= self._used_overlap  # as well supported as the last used
+            if score > p.max_fit_move and not strong:
+                confirmed = pending is not None and pending.confirmed_by(
+                    self, fit, tracked, covariance, reach
+                )
+                if not confirmed:
+                    self._pending = PendingFit(fit.pose, tracked.copy(), covariance, fit.overlap)
+                    return False
         except np.linalg.LinAlgError:
             return False
+        self._uncertainty, self._used_overlap = covariance, fit.overlap
         return True
 
     def _leave(self, ctx: SlamContext, reason: str) -> bool:

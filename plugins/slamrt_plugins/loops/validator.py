@@ -119,17 +119,11 @@ class LoopValidatorParams(ParamsModel):
         5.0, gt=0.0, description="Distance from the nearest known node that ends Localized, m."
     )
     max_fit_move: float | None = Field(
-        None,
+        16.27,
         gt=0.0,
         description="Localized fits whose move from the predicted pose exceeds this chi2 "
-        "(3 dof; under the fit's covariance plus the pose's, see _plausible_move) are not "
-        "used (None: every good fit is used).",
-    )
-    fit_drift_sigma: float = Field(
-        0.01, gt=0.0, description="The tracker's drift between two localized fits, m (std)."
-    )
-    fit_drift_sigma_deg: float = Field(
-        0.5, gt=0.0, description="The tracker's drift between two localized fits, deg (std)."
+        "(3 dof, 99.9%; under the fit's covariance plus the pose's, see LocalizedMode.take_fit) "
+        "are used only when the next fit confirms them (None: every good fit is used).",
     )
 
 

@@ -83,8 +83,9 @@ def test_nested_models_are_resolved() -> None:
 
 
 def test_the_keys_left_none_are_listed_in_the_written_file() -> None:
-    config = parse_config('[components.loop_validator]\nplugin = "consensus"\n')
-    assert config.component("loop_validator").params.model_dump()["max_fit_move"] is None
+    config = parse_config('[components.relocalizer]\nplugin = "global2d"\n')
+    assert config.component("relocalizer").params.model_dump()["max_map_conflict"] is None
     text = config_to_toml(resolve_for_dimension(config, 2))
-    assert "#   components.loop_validator.max_fit_move\n" in text
-    assert "max_fit_move =" not in text and parse_config(text) == resolve_for_dimension(config, 2)
+    assert "#   components.relocalizer.max_map_conflict\n" in text
+    assert "max_map_conflict =" not in text
+    assert parse_config(text) == resolve_for_dimension(config, 2)

@@ -11,6 +11,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from slamrt_plugins.geometry.icp import IcpResult
 from slamrt_plugins.geometry.lie import se2
 from slamrt_plugins.loops.localized import (
     LocalizedMode,
@@ -171,3 +172,39 @@ def test_the_watch_waits_two_frames_for_the_tracker_to_load_the_map() -> None:
     ctx.board.tracking = before
     assert watch.check(ctx) and watch.check(ctx)
     assert not watch.check(ctx)
+
+
+def held_fit(pose: np.ndarray, overlap: float) -> IcpResult:
+    """A good fit at ``pose`` (loaded frame), ``overlap`` of the scan on the known map, with
+    the information of 50 points on walls in two directions 5 m away."""
+    information = np.diag([20_000.0, 20_000.0, 500_000.0])
+    return IcpResult(pose, overlap, 0.02, 100, information, 5)
+
+
+def test_a_held_fit_needs_a_next_fit_at_least_as_well_supported_to_be_used() -> None:
+    """The first fit after a load is used as is (the loaded pose comes from another local
+    map's closure). Then a fit that turns the pose 8 degrees away from the tracked motion with
+    less of the scan on the known map than the last used fit is held (with as much, it is
+    used). The next fit that says the same pose at the tracked motion confirms it when as much
+    of the scan is on the map, not as the scan leaves the known map (less of it on the map); a
+    next fit that says another pose does not confirm it either."""
+    tracked, later = se2(1.0, 0.0, 0.0), se2(1.5, 0.0, 0.0)  # the tracker, two fits apart
+    turned = tracked @ se2(0.0, 0.0, np.radians(8.0))  # the held fit
+    same = turned @ np.linalg.inv(tracked) @ later  # its pose carried by the tracked motion
+    other = same @ se2(0.3, 0.0, 0.0)
+
+    def loaded() -> LocalizedMode:
+        mode = LocalizedMode(LoopValidatorParams())
+        assert mode.take_fit(tracked, held_fit(tracked @ se2(0.3, 0.0, 0.0), 0.9), tracked, 5.0)
+        return mode
+
+    for pose, overlap, used in ((same, 0.8, True), (same, 0.6, False), (other, 0.8, False)):
+        mode = loaded()
+        assert not mode.take_fit(tracked, held_fit(turned, 0.7), tracked, 5.0)
+        assert mode.take_fit(later, held_fit(pose, overlap), later, 5.0) is used
+    assert loaded().take_fit(tracked, held_fit(turned, 0.9), tracked, 5.0)  # as well supported
+    mode = loaded()  # a move within the drift is used at once
+    assert mode.take_fit(tracked, held_fit(tracked @ se2(0.02, 0.0, 0.002), 0.7), tracked, 5.0)
+    mode = LocalizedMode(LoopValidatorParams(max_fit_move=None))  # no gate: every good fit
+    assert mode.take_fit(tracked, held_fit(tracked, 0.9), tracked, 5.0)
+    assert mode.take_fit(tracked, held_fit(turned, 0.7), tracked, 5.0)

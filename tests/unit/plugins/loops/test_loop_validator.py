@@ -303,15 +303,25 @@ def test_localized_ends_when_tracking_fails_or_the_tracker_reloads() -> None:
     assert validator.left[-1]["reason"] == "tracker_frame_changed"
 
 
-def localized_offsets(gate: float | None, frames: int, jump_at: int) -> list[float]:
-    """Distances (m) of the localized samples from the truth when, from frame ``jump_at`` on,
-    every scan says the robot is 0.2 m from where the (right) tracker puts it."""
+def localized_offsets(
+    gate: float | None, frames: int, jump_at: int, until: int, clutter: int = 0
+) -> list[float]:
+    """Distances (m) of the localized samples from the truth when, in frames ``jump_at`` to
+    ``until`` (excluded), every scan says the robot is 0.2 m from where the (right) tracker
+    puts it, with ``clutter`` points off the known map added (less of the scan on it)."""
     ctx, validator, node, tracked = localized(LoopValidatorParams(max_fit_move=gate))
     origin = ctx.atlas.graph.nodes[node].pose
     samples = len(ctx.atlas.trajectory)
     moved = WORLD + np.array([0.2, 0.0])  # seen from the truth: the robot 0.2 m to the west
     truths = [se2(-0.02 * k, 0.01 * k, 0.0) for k in range(frames)]
-    results = [tracked(t, WORLD if k < jump_at else moved, k) for k, t in enumerate(truths)]
+    off_map = np.column_stack([np.linspace(-1.0, 1.0, clutter), np.full(clutter, 0.7)])
+    results = []
+    for k, t in enumerate(truths):
+        result = tracked(t, moved if jump_at <= k < until else WORLD, k)
+        if jump_at <= k < until and clutter:
+            points = np.vstack([result.points, np.column_stack([off_map, np.zeros(clutter)])])
+            result = replace(result, points=points)
+        results.append(result)
     assert all(run_localized(ctx, validator, results))
     return [
         float(np.linalg.norm(ctx.atlas.global_pose(s)[:2, 3] - (origin @ t)[:2, 3]))
@@ -319,18 +329,33 @@ def localized_offsets(gate: float | None, frames: int, jump_at: int) -> list[flo
     ]
 
 
-def test_a_localized_fit_that_jumps_away_from_the_tracked_motion_waits_for_lasting_evidence():
-    """Leaving the known stretch of a corridor, fits snapped 0.2 m back along it while the
-    tracker was right. With ``max_fit_move`` a fit that moves the pose
-    further than the last fit's uncertainty and the tracker's drift allow is not used; the
-    uncertainty grows with each fit, so a disagreement that lasts is taken in the end."""
-    frames, jump_at = 160, 10
-    ungated = localized_offsets(None, frames, jump_at)
-    gated = localized_offsets(16.27, frames, jump_at)
-    assert max(ungated[:jump_at]) < 0.03 and max(gated[:jump_at]) < 0.03
-    assert min(ungated[jump_at + 5 : jump_at + 20]) > 0.17  # the first fit after it moved
-    assert max(gated[jump_at : jump_at + 50]) < 0.03  # ten fits later, still on the truth
-    assert min(gated[-10:]) > 0.17  # the lasting evidence was accepted
+def test_a_localized_fit_that_jumps_away_from_the_tracked_motion_is_not_used() -> None:
+    """Leaving a known stretch, one fit with half the scan on the known map turned the pose
+    8 degrees while the tracker was right, and mapping resumed from it. By default
+    (``max_fit_move``) a fit that moves the pose further than the last fit's uncertainty and
+    the tracker's drift allow, with less of the scan on the map than the last used fit, is
+    held, and the next fit, back on the truth, drops it; without the gate the jump is taken
+    for a fit's interval."""
+    frames, jump_at, until = 40, 10, 15  # the fits run every 5 frames: one fit sees the jump
+    ungated = localized_offsets(None, frames, jump_at, until, clutter=40)
+    gated = localized_offsets(16.27, frames, jump_at, until, clutter=40)
+    assert max(ungated[:jump_at]) < 0.03
+    assert min(ungated[jump_at + 1 : until]) > 0.17  # the fit's jump, taken
+    assert max(gated) < 0.03  # never taken
+    assert LoopValidatorParams().max_fit_move == 16.27  # on by default
+
+
+def test_a_localized_move_seen_with_the_whole_scan_or_confirmed_is_taken() -> None:
+    """The tracker may be off (a fast turn) and the loaded pose too: a move seen with as much
+    of the scan on the known map as the last used fit is taken at once; one seen with less is
+    taken when the next fit, with as much of the scan on the map, says the same pose at the
+    tracked motion (one fit's interval late), and kept."""
+    frames, jump_at = 60, 10
+    whole = localized_offsets(16.27, frames, jump_at, frames)
+    assert max(whole[:jump_at]) < 0.03 and min(whole[jump_at + 1 :]) > 0.17
+    cluttered = localized_offsets(16.27, frames, jump_at, frames, clutter=40)
+    assert max(cluttered[: jump_at + 1]) < 0.03  # the first fit of the new pose is held
+    assert min(cluttered[jump_at + 6 :]) > 0.17  # confirmed by the second, taken from there on
 
 
 def test_cached_icp_targets_and_travels_give_the_same_verification_and_consistency() -> None:
