@@ -20,8 +20,8 @@
 6. On hand-over (:func:`~slamrt_plugins.relocalizer.common.hand_over`: ``board.accepted``
    of kind ``EdgeKind.RELOCALIZATION`` and ``board.handover``), this frame's
    ``board.closure_candidates`` are emptied (the chart's way to ``Localized`` calls the validator
-   again), the variant's pools are forgotten, the watch starts when ``hold_localized``, and the
-   flag is True.
+   again), the variant forgets its search of the map merged into (``_forget_pools``), the
+   watch starts when ``hold_localized``, and the flag is True.
 
 A variant supplies the search and its bookkeeping through the hooks ``_new_budget``,
 ``_reset_search``, ``_note``, ``_observe``, ``_handles``, ``_abandon``, ``_search``, ``_refused``
@@ -104,7 +104,7 @@ class RelocalizerDriver:
         return False
 
     def _forget_pools(self) -> None:
-        """After a hand-over: forget the pools (a new search starts from nothing)."""
+        """After a hand-over: forget the search of the map merged into (its pools and jobs)."""
 
     # -- the shared flow ----------------------------------------------------------------------
 

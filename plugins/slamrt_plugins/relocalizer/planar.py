@@ -52,6 +52,10 @@ only reported):
    decided against the other maps' consistent sets of the same query nodes, once the query's
    matches against them have run (``_decide``): one query lies in one place, and look-alike
    places mapped in two maps would otherwise go to the map whose pool was complete first.
+   The jobs a held decision waits for run before any other (``_awaited_first``): on ground
+   two earlier maps share, every new query node joins the held pool with jobs of its own
+   against the other map, and planned behind the newer queries' jobs they never ran
+   (mit-csail: six right candidates, 0.02-0.17 m off, held from scan 384 to the end).
    A verified match must fit better than its half turn
    (:func:`~slamrt_plugins.relocalizer.half_turn.against_half_turn`).
 4. *Check the maps.* Near the matched places (``max_local_conflict``, on by default; see
@@ -68,8 +72,13 @@ only reported):
 On acceptance the driver hands the pool over (``ctx.board.accepted`` of kind
 ``EdgeKind.RELOCALIZATION``, through which the global optimizer merges the maps, and
 ``ctx.board.handover``, the tracker continuing in the place's frame)
-and returns ``able_to_relocalize`` True. With ``hold_localized`` the flag then stays True while
-the robot is still on the ground it was relocalized in
+and returns ``able_to_relocalize`` True. The search of the map merged into ends there; the
+pools and jobs against the other earlier maps stay (``_forget_pools``): their candidates link
+nodes that still exist and are checked through the merged graph, so a fragment on ground that
+two earlier maps share merges into both in turn (mit-csail, OpenBLAS's Prescott kernel: the
+map of the start area joined at scan 402 with a candidate found before the merge into the main
+map at 395). With ``hold_localized``
+the flag then stays True while the robot is still on the ground it was relocalized in
 (:class:`~slamrt_plugins.loops.localized.LocalizedWatch`: the tracker tracks in the handed-over
 frame, ``localized_overlap`` of its scan lies on the target map's local maps within
 ``localized_radius`` of the robot, a node of that map is within ``localized_distance``), so
@@ -233,7 +242,13 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         return self._conflicts(atlas, accepted, note)
 
     def _forget_pools(self) -> None:
-        self.jobs, self.validators, self.followed, self.ambiguous = [], {}, set(), set()
+        """After a hand-over: the accepted map's search is over (that map is now the current
+        one); the pools and jobs of the other earlier maps stay (their candidates link nodes
+        that still exist, and the consensus checks them through the merged graph)."""
+        accepted = self.accepted[-1]["pool"] if self.accepted else []
+        done = {c["target_map"] for c in accepted if "target_map" in c}
+        self.validators = {m: v for m, v in self.validators.items() if m not in done and v.pool}
+        self.jobs = [job for job in self.jobs if job[3] not in done]
         self._held = set()
         self._global, self._waiting = None, None
 
@@ -285,6 +300,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
         if accepted is None and self._waiting is not None and self._global is None:
             accepted, self._waiting = self._waiting, None
         while self.jobs and self.budget.available() and accepted is None and not self._waiting:
+            self._awaited_first()
             accepted = self._match(atlas, self.jobs.pop(0), ctx.frame)
             self.budget.charge_units(1.0)
             for map_id in sorted(self._held):
@@ -514,6 +530,7 @@ class GlobalRelocalizer2D(RelocalizerDriver):
             return {
                 "source_node": source,
                 "target_node": target,
+                "target_map": map_id,
                 "measurement": np.linalg.inv(in_target),
                 "score": match.score,
                 "information": np.diag([1 / p.resolution**2, 1 / p.resolution**2, 1 / step**2]),
@@ -674,6 +691,26 @@ class GlobalRelocalizer2D(RelocalizerDriver):
                 pool.append(dict(verified, frame=frame))
         self.stats["verified"] += len(pool)
         return pool if len(pool) >= need else None
+
+    def _awaited_first(self) -> None:
+        """Move the jobs a held decision waits for (``_decide``) to the front of the queue.
+
+        New queries put their jobs first, and on ground that two earlier maps share each new
+        query node joins the held pool and brings its own jobs against the other map: without
+        this a held decision can wait for ever (mit-csail, the last fragment: a pool of six
+        right candidates held from scan 384 to the end of the log)."""
+        if not self._held:
+            return
+        waited = {
+            (source, map_id)
+            for map_id in self._held
+            if map_id in self.validators
+            for source in {c["source_node"] for c in self.validators[map_id].pool}
+        }
+        awaited = [any(j[0] == s and j[3] != m for s, m in waited) for j in self.jobs]
+        if any(awaited):
+            order = sorted(range(len(self.jobs)), key=lambda i: not awaited[i])  # stable
+            self.jobs = [self.jobs[i] for i in order]
 
     def _decide(self, graph: PoseGraph, map_id: int) -> Pool | None:
         """``map_id``'s pool decided against the other maps' pools (its rivals).
