@@ -16,7 +16,7 @@ Its closures become candidates unless the target is graph-proximal: nodes within
 relocalizer searches those), and pairs already linked by a closure edge. The best
 ``max_candidates`` per entry (most inliers first) are kept.
 
-*Plan search* (``plan_search``, off by default): each entry is also placed on the plan of the
+*Plan search* (``plan_search``, on by default): each entry is also placed on the plan of the
 nodes it may close with (the rules above: outside ``exclude_recent`` hops, ``min_travel``
 metres away, not linked yet), as the 3D relocalizer places its queries
 (:mod:`slamrt_plugins.relocalizer.lidar3d`): the entry's walls (:func:`walls_of`, its
@@ -27,18 +27,25 @@ spacing, :func:`point_spacing`), the targets' walls as a likelihood grid in the 
 when every distinct one, each tile's best on its window's border included (:class:`PlanSearch`,
 :func:`plan_peak`), scores ``plan_margin`` below it and its own window's best turned
 placement ``plan_turn_margin`` below it (:func:`turned_rival`); it is a candidate, score
-the placement's (0-1), to each of the ``plan_targets`` (1) targets nearest the placement, with
+the placement's (0-1), to each of the ``plan_targets`` (2) targets nearest the placement, with
 the targets within the entry's reach as its cloud. ``map_closures`` skips the 3 most
 recent entries and compares density images that differ when a place is driven another way
 (2 laps of the simulated laps world: 2 candidates from 8 entries); the plan search sees
-every target. Its candidate to a target ``map_closures`` gave one to is dropped.
+every target. Its candidate to a target ``map_closures`` gave one to is dropped. Each
+candidate is verified on its own target's clouds and gated by the odometry between its two
+nodes of one map (the validator's single-closure gate), which a relocalization between two
+maps lacks: the 3D relocalizer gives one target per placement. On 2 laps the plan search's
+two candidates of entry 7 and ``map_closures``' 5-1 are the pool that closes the loop.
 
 Time budget: entries wait in a queue; a :class:`~slamrt_plugins.relocalizer.common.TimeBudget`
 earns ``seconds_per_frame`` per call (up to ``burst_seconds``) and an entry is processed only
 while the credit is positive, its measured time taken off, so that a burst of closed local
 maps is spread over frames. Entries are always processed in order (the database's ids run
 0, 1, 2, ...). A failure inside ``map_closures`` is counted in ``stats["errors"]`` and the
-entry skipped.
+entry skipped. The plan search has its own queue and budget, counted in tiles (repeatable,
+as the relocalizer's): an entered entry's search runs, in order, while the credit
+(``plan_tiles_per_frame`` a call, ``plan_burst_tiles`` at most) is positive, its tiles taken
+off, so it never delays ``map_closures``' entries.
 
 Board contract (as :mod:`slamrt_plugins.loops.detector_2d`; written every call, an empty
 list when nothing was found): ``ctx.board.closure_candidates``, a list of
@@ -326,10 +333,16 @@ class LoopDetector3DParams(PlanSearchParams):
     )
     other_maps: bool = Field(False, description="Also keep candidates into the other maps.")
     plan_search: bool = Field(
-        False,
+        True,
         description="Also place each entry's walls on the plan of the map's nodes that may be "
-        "targets, by a correlative search over every rotation (see the module docstring; "
-        "off: on 2 laps it adds one verified candidate and no pool).",
+        "targets, by a correlative search over every rotation (see the module docstring).",
+    )
+    plan_targets: int = Field(
+        2,
+        ge=1,
+        description="Plan search: a unique placement is a candidate to this many of the "
+        "target nodes nearest it (within the entry's reach), each verified on its own "
+        "clouds and gated by the odometry between the nodes (see the module docstring).",
     )
     plan_cell: float | None = Field(
         None,
@@ -341,6 +354,12 @@ class LoopDetector3DParams(PlanSearchParams):
         0.02, gt=0.0, description="Budget: seconds of map_closures work per frame on average."
     )
     burst_seconds: float = Field(1.0, gt=0.0, description="Budget: most seconds at once.")
+    plan_tiles_per_frame: float = Field(
+        1.0, gt=0.0, description="Plan search budget: tiles searched per frame on average."
+    )
+    plan_burst_tiles: float = Field(
+        50.0, gt=0.0, description="Plan search budget: most tiles of credit at once."
+    )
 
 
 class MapClosuresLoopDetector:
@@ -364,6 +383,10 @@ class MapClosuresLoopDetector:
         self.searches = 0
         self.plan_cell = params.plan_cell or 0.0  # set with the first entry
         self._walls: dict[tuple[int, int], np.ndarray] = {}  # (node, points) -> walls
+        self.plan_budget = TimeBudget(params.plan_tiles_per_frame, params.plan_burst_tiles)
+        self.plan_pending: list[int] = []  # entries whose plan search is due, oldest first
+        self._found: dict[int, set[int]] = {}  # entry -> targets map_closures gave
+        self.plan_tiles = 0  # tiles the last plan search searched
 
     def detect(self, ctx: SlamContext) -> None:
         """Enter the local maps closed since the last call (budget allowing); their candidates."""
@@ -380,6 +403,20 @@ class MapClosuresLoopDetector:
             if node in atlas.graph.nodes:
                 out += self.enter(atlas, node, ctx.frame)
             self.budget.charge(started)
+        self.plan_budget.earn()
+        while self.plan_pending and self.plan_budget.available():
+            node = self.plan_pending.pop(0)
+            if node not in atlas.graph.nodes:
+                continue
+            found = self._found.pop(node, set())
+            cloud = self.entry_points(atlas, node)
+            self.plan_tiles = 0
+            out += [
+                c
+                for c in self.plan_candidates(atlas, node, cloud, ctx.frame)
+                if c.target_node not in found
+            ]
+            self.plan_budget.charge_units(max(1.0, float(self.plan_tiles)))
         ctx.board.closure_candidates = out
         return None
 
@@ -425,13 +462,9 @@ class MapClosuresLoopDetector:
         self.stats["entries"] += 1
         self.searches += 1
         out = self.candidates(atlas, node, cloud, closures, frame)
-        if p.plan_search:
-            found = {c.target_node for c in out}
-            out += [
-                c
-                for c in self.plan_candidates(atlas, node, cloud, frame)
-                if c.target_node not in found
-            ]
+        if p.plan_search:  # searched when the plan budget allows (detect)
+            self.plan_pending.append(node)
+            self._found[node] = {c.target_node for c in out}
         return out
 
     def _allowed_targets(self, atlas: Atlas, node: int) -> list[int]:
@@ -484,6 +517,7 @@ class MapClosuresLoopDetector:
         step = math.radians(p.plan_step_deg)
         while not run.done:
             run.step(grid, step, 0.0)
+        self.plan_tiles = run.searched
         self.stats["plan_searches"] += 1
         peak = plan_peak(run, p.plan_margin, p.plan_distinct, p.plan_distinct_deg)
         if peak is None or turned_rival(

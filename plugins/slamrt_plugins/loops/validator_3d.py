@@ -12,11 +12,13 @@ planar parts replaced for 3D point clouds (:mod:`slamrt_plugins.geometry.icp3d`)
   (x, y, z, rx, ry, rz), the graph's order;
 * ``consistent``: the cycle of two closures through the graph, as a 6-dof error;
 * the pool: a candidate stays while it is younger than ``pool_frames`` *or* its query node
-  is one of the current map's ``pool_nodes`` newest nodes (:meth:`validate`). The detector
-  enters a local map when it closes, so the candidates of consecutive query nodes arrive a
-  local map's drive apart (150-230 frames on the simulated laps world, where a lap is about
-  4.5 local maps); a lifetime in frames alone lets each query's candidates age out before
-  the next query's arrive, and the consensus (``min_sources`` query nodes) is never met;
+  is one of the current map's ``pool_nodes`` newest closed nodes, the newest node (whose
+  local map the merger is still filling) left out (:meth:`validate`). The detector enters
+  a local map when it closes, so its latest query nodes are the closed ones, and the
+  candidates of consecutive query nodes arrive a local map's drive apart (150-230 frames
+  on the simulated laps world, where a lap is about 4.5 local maps); a lifetime in frames
+  alone lets each query's candidates age out before the next query's arrive, and the
+  consensus (``min_sources`` query nodes) is never met;
 * Localized (:class:`LocalizedMode3D`): the known map is a
   :class:`~slamrt_plugins.geometry.icp3d.PlaneTarget`, the scan is fitted to it by
   point-to-plane ICP, and each fit is weighed against the tracker's prediction: refused when
@@ -92,7 +94,7 @@ class LoopValidator3DParams(LoopValidatorParams):
         3,
         ge=0,
         description="A candidate also stays pooled while its query node is one of this many "
-        "newest nodes of the current map (0: pool_frames alone).",
+        "newest closed nodes of the current map (0: pool_frames alone).",
     )
     fit_gate: float | None = Field(
         16.81,
@@ -103,12 +105,14 @@ class LoopValidator3DParams(LoopValidatorParams):
     )
 
 
-def newest_nodes(graph: PoseGraph, map_id: int, count: int) -> set[int]:
-    """The ``count`` newest nodes (highest ids) of map ``map_id``."""
+def newest_closed_nodes(graph: PoseGraph, map_id: int, count: int) -> set[int]:
+    """The ``count`` newest nodes of map ``map_id`` but its newest one: the newest closed
+    local maps, the loop detector's latest query nodes (it enters a local map when it
+    closes, never the one the merger is still filling)."""
     if count <= 0:
         return set()
     ids = sorted(k for k, n in graph.nodes.items() if n.map_id == map_id)
-    return set(ids[-count:])
+    return set(ids[-count - 1 : -1])
 
 
 class LocalizedMode3D(LocalizedMode):
@@ -258,11 +262,12 @@ class ConsensusLoopValidator3D(ConsensusLoopValidator):
     def validate(self, ctx: SlamContext) -> Mapping[str, bool]:
         """The planar validator's ``validate``, the pool's lifetime held by the newest query
         nodes (module docstring): a candidate whose query node is one of the current map's
-        ``pool_nodes`` newest has its pool stamp kept at the ``pool_frames`` limit."""
+        ``pool_nodes`` newest closed nodes has its pool stamp kept at the ``pool_frames``
+        limit."""
         atlas = ctx.atlas
         if self.pool and atlas is not None and not is_planar(atlas.dimension):
             p = self.params
-            recent = newest_nodes(atlas.graph, atlas.current_map, p.pool_nodes)
+            recent = newest_closed_nodes(atlas.graph, atlas.current_map, p.pool_nodes)
             limit = ctx.frame - p.pool_frames
             for c in self.pool:
                 if c["source_node"] in recent and c.get("frame", ctx.frame) < limit:

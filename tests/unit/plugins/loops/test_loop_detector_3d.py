@@ -201,6 +201,24 @@ def test_entries_wait_for_the_time_budget_and_keep_their_order() -> None:
     assert det.entries == [0, 1, 2, 3, 4] and det.pending == []
 
 
+def test_plan_searches_wait_for_their_own_budget_and_never_delay_entries() -> None:
+    """The plan search's queue is budgeted in tiles (at least 1 a search): with its credit
+    spent, entries are still entered and their searches wait, in order."""
+    atlas = chain_atlas(6)
+    params = LoopDetector3DParams(plan_tiles_per_frame=1e-6, plan_burst_tiles=1e-6)
+    assert params.plan_search and params.plan_targets == 2  # the detector's defaults
+    det = MapClosuresLoopDetector(params)
+    ctx = SlamContext(atlas=atlas, frame=0)
+    det.detect(ctx)
+    assert det.entries == [0, 1, 2, 3, 4]  # map_closures' budget: all entered
+    assert det.plan_pending == [1, 2, 3, 4]  # entry 0's search (no target) charged 1 tile
+    det.detect(ctx)
+    assert det.plan_pending == [1, 2, 3, 4]
+    det.plan_budget.burst = det.plan_budget.credit = 1e6
+    det.detect(ctx)
+    assert det.plan_pending == [] and det.entries == [0, 1, 2, 3, 4]
+
+
 def test_the_auto_plugins_pick_the_component_by_dimension() -> None:
     from slamrt_plugins.loops.auto import AutoLoopDetector, AutoLoopValidator
     from slamrt_plugins.loops.detector_2d import GridLoopDetector2D
@@ -303,10 +321,13 @@ def test_an_unset_density_cell_is_derived_from_the_first_entry() -> None:
 
 def test_pooled_candidates_stay_while_their_query_node_is_among_the_newest() -> None:
     """Query nodes a local map's drive apart (more than ``pool_frames``) still meet in the pool:
-    a candidate of one of the ``pool_nodes`` newest nodes stays, an older one ages out."""
+    a candidate of one of the ``pool_nodes`` newest closed nodes (the detector's latest query
+    nodes: the newest node's local map is still filling) stays, an older one ages out. On
+    2 laps of the simulated laps world, node 5's candidate has to meet node 7's, entered
+    when node 8 opens."""
     from slamrt_plugins.loops.validator_3d import ConsensusLoopValidator3D, LoopValidator3DParams
 
-    atlas = chain_atlas(10)  # nodes 0-9; the newest three are 7, 8, 9
+    atlas = chain_atlas(10)  # nodes 0-9; 9 is filling, the newest three closed are 6, 7, 8
     params = LoopValidator3DParams(pool_frames=150, pool_nodes=3)
     validator = ConsensusLoopValidator3D(params)
 
@@ -320,10 +341,10 @@ def test_pooled_candidates_stay_while_their_query_node_is_among_the_newest() -> 
             "frame": frame,
         }
 
-    validator.pool = [pooled(8, 0), pooled(5, 0)]  # both 400 frames old at frame 400
+    validator.pool = [pooled(8, 0), pooled(6, 0), pooled(5, 0)]  # 400 frames old at 400
     ctx = SlamContext(atlas=atlas, frame=400)
     validator.validate(ctx)
-    assert [c["source_node"] for c in validator.pool] == [8]
+    assert [c["source_node"] for c in validator.pool] == [8, 6]
 
     frames_only = ConsensusLoopValidator3D(LoopValidator3DParams(pool_frames=150, pool_nodes=0))
     frames_only.pool = [pooled(8, 0)]
