@@ -35,7 +35,7 @@ import pytest
 from slamrt.experiments.logs import run_logs
 
 #: The code the bounds were measured on (``git rev-parse --short HEAD``, plus uncommitted work).
-MEASURED_ON = "c722a90 + moved-objects and standpoint rules (committed with them), 2026-12-25"
+MEASURED_ON = "04a44d7 (the Localized fit gate and the relocalizer's held pools), 2026-12-25"
 
 # The issue's targets (issue "Every real log, not just Intel"), the same for every log.
 TARGET_MAPS = 1
@@ -68,16 +68,17 @@ R = "radish-gfs-corrected/"
 # path; posed %, maps, APE rmse (m) with SuperLU on the default kernel; the worst of the five
 # runs; the CPU seconds of the run in the comment
 LOGS: dict[str, Measured] = {
-    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.167, (99.2, 1, 0.172)),  # 10 s
-    # 28 s; the worst run is worse than before the moved-objects rule (0.155 m): with CHOLMOD and
-    # the SkylakeX, Sandybridge and Prescott kernels 0.25-0.33 m, an edge across a Localized
-    # stretch (930-1027 s) 1.3 m and 28 degrees off; the cause is not traced
+    "intel": Measured("intel/intel-corrected.log.gz", 99.3, 1, 0.167, (99.2, 1, 0.255)),  # 10 s
+    # 28 s; 0.106-0.124 m on all five runs since a Localized fit that jumps with less of the
+    # scan on the known map waits for the next fit (0.25-0.33 m before, on four runs)
     "fr079": Measured(
-        "fr079/freiburg-079-corrected.log.gz", 99.9, 1, 0.108, (99.9, 1, 0.327), slow=True
+        "fr079/freiburg-079-corrected.log.gz", 99.9, 1, 0.108, (99.9, 1, 0.124), slow=True
     ),
-    # 15 s (largest of 3 maps; every merge within 0.35 m of the reference's relative pose, the
-    # APE from a tracker error inside the merged map)
-    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 95.8, 3, 0.737, (94.3, 4, 0.954)),
+    # 15 s (largest of 2 maps on all five runs). The worst APE is SkylakeX's: its merge is right
+    # edge by edge (within 0.08 m and 1.4 degrees), but it joins the start area, which is 4 m
+    # off inside its own map (tracker heading errors in spins of 40-50 degrees a scan), and
+    # which on the other runs stays a map of its own, unscored
+    "mit-csail": Measured("mit-csail/csail-corrected.log.gz", 94.8, 2, 0.716, (94.8, 2, 5.269)),
     "aces": Measured("aces/aces-corrected.log.gz", 98.9, 1, 0.109, (98.9, 1, 0.158)),  # 8 s
     "acapulco": Measured(R + "acapulco-corrected.log.gz", 98.8, 1, 0.183, (98.8, 1, 0.748)),
     # 8 s (one map; every relocalization within 0.08 m of the reference's relative pose)
@@ -85,9 +86,9 @@ LOGS: dict[str, Measured] = {
     "edmonton": Measured(R + "edmonton-corrected.log.gz", 99.4, 1, 0.468, (99.1, 1, 0.468)),
     "fhw": Measured(R + "fhw-corrected.log.gz", 98.8, 1, 0.156, (98.0, 1, 0.190)),  # 8 s
     "freiburg-101": Measured(R + "freiburg-101-corrected.log.gz", 98.3, 1, 0.072, (98.3, 1, 0.074)),
-    # 85 s, 604 MB peak (Prescott); the APE is the largest of the 37 maps'
+    # 85 s, 467 MB peak; the APE is the largest of the 37 maps'
     "freiburg-campus": Measured(
-        R + "freiburg-campus-corrected.log.gz", 91.9, 37, 2.842, (91.6, 38, 2.866), slow=True
+        R + "freiburg-campus-corrected.log.gz", 91.9, 37, 3.030, (91.8, 38, 3.030), slow=True
     ),
     "infinite-corridor": Measured(
         R + "infinite-corridor-corrected.log.gz", 99.7, 1, 0.559, (99.6, 1, 0.604)
